@@ -1,0 +1,64 @@
+"""Our own RGB-D file format: one ``.npz`` per view.
+
+Keys (ground truth and segmentation optional):
+  rgb (H,W,3) uint8, depth (H,W) float32 metres (0 = missing), K (3,3) float64,
+  gt_poses (N,4,4) camera frame, gt_widths (N,), gt_object_ids (N,), gt_object_types (M,) str,
+  seg (H,W) int32, name () str, meta_json () str.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .types import FrameError, GroundTruth, RGBDFrame
+
+REQUIRED_KEYS = ("rgb", "depth", "K")
+
+
+def save_npz(frame: RGBDFrame, path: str | Path, compress: bool = True) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    d = {"rgb": frame.rgb, "depth": frame.depth.astype(np.float32), "K": frame.K, "name": np.array(frame.name)}
+    if frame.gt is not None:
+        d.update(
+            gt_poses=frame.gt.poses,
+            gt_widths=frame.gt.widths,
+            gt_object_ids=frame.gt.object_ids,
+            gt_object_types=np.array(frame.gt.object_types, dtype=str),
+        )
+    if frame.seg is not None:
+        d["seg"] = frame.seg.astype(np.int32)
+    if frame.meta:
+        d["meta_json"] = np.array(json.dumps(frame.meta))
+    (np.savez_compressed if compress else np.savez)(path, **d)
+    return path
+
+
+def load_npz(path: str | Path) -> RGBDFrame:
+    path = Path(path)
+    try:
+        z = np.load(path, allow_pickle=False)
+    except Exception as e:  # zipfile/pickle errors -> one clear message
+        raise FrameError(f"{path.name}: not a readable .npz file ({e})") from e
+    with z:
+        missing = [k for k in REQUIRED_KEYS if k not in z.files]
+        if missing:
+            raise FrameError(f"{path.name}: missing key(s) {missing}; an RGB-D .npz needs {list(REQUIRED_KEYS)}")
+        gt = None
+        if "gt_poses" in z.files:
+            for k in ("gt_widths", "gt_object_ids", "gt_object_types"):
+                if k not in z.files:
+                    raise FrameError(f"{path.name}: has gt_poses but is missing key {k!r}")
+            gt = GroundTruth(z["gt_poses"], z["gt_widths"], z["gt_object_ids"], list(z["gt_object_types"]))
+        return RGBDFrame(
+            rgb=z["rgb"],
+            depth=z["depth"],
+            K=z["K"],
+            gt=gt,
+            seg=z["seg"] if "seg" in z.files else None,
+            name=str(z["name"]) if "name" in z.files else path.stem,
+            meta=json.loads(str(z["meta_json"])) if "meta_json" in z.files else {},
+        )

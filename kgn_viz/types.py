@@ -1,0 +1,168 @@
+"""Typed dataclasses at the seams of the pipeline (DESIGN.md data flow).
+
+source -> RGBDFrame -> RawOutputs (cached) -> Detections -> Grasps -> Metrics
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+
+class FrameError(ValueError):
+    """Bad RGB-D input; the message names the problem."""
+
+
+@dataclass
+class GroundTruth:
+    """Ground-truth grasps in the camera frame (OpenCV)."""
+
+    poses: np.ndarray  # (N, 4, 4) float64
+    widths: np.ndarray  # (N,) metres
+    object_ids: np.ndarray  # (N,) int, index into object_types
+    object_types: list[str]  # one shape name per object id
+
+    def __post_init__(self) -> None:
+        self.poses = np.asarray(self.poses, dtype=np.float64).reshape(-1, 4, 4)
+        self.widths = np.asarray(self.widths, dtype=np.float64).reshape(-1)
+        self.object_ids = np.asarray(self.object_ids, dtype=np.int64).reshape(-1)
+        self.object_types = [str(s) for s in self.object_types]
+        n = len(self.poses)
+        if len(self.widths) != n or len(self.object_ids) != n:
+            raise FrameError(
+                f"ground truth: {n} poses but {len(self.widths)} widths and "
+                f"{len(self.object_ids)} object ids"
+            )
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+
+@dataclass
+class RGBDFrame:
+    """One RGB-D view. Everything downstream of a source sees only this type."""
+
+    rgb: np.ndarray  # (H, W, 3) uint8
+    depth: np.ndarray  # (H, W) float32 metres, 0 = missing
+    K: np.ndarray  # (3, 3) float64 intrinsics
+    gt: GroundTruth | None = None
+    seg: np.ndarray | None = None  # (H, W) int32 instance ids (object id, -1 = background)
+    name: str = "frame"
+    reference: dict | None = None  # e.g. the original KGN demo's stored predictions
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height)."""
+        return self.rgb.shape[1], self.rgb.shape[0]
+
+    def validate(self) -> None:
+        rgb, depth, K = self.rgb, self.depth, self.K
+        if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3:
+            raise FrameError(f"rgb must be H x W x 3, got shape {getattr(rgb, 'shape', None)}")
+        if rgb.dtype != np.uint8:
+            raise FrameError(f"rgb must be uint8, got {rgb.dtype}")
+        if not isinstance(depth, np.ndarray) or depth.ndim != 2:
+            raise FrameError(f"depth must be H x W, got shape {getattr(depth, 'shape', None)}")
+        if depth.shape != rgb.shape[:2]:
+            raise FrameError(
+                f"rgb is {rgb.shape[1]}x{rgb.shape[0]} but depth is {depth.shape[1]}x{depth.shape[0]}"
+            )
+        if not np.issubdtype(depth.dtype, np.floating):
+            raise FrameError(f"depth must be float metres, got {depth.dtype}")
+        self.depth = depth.astype(np.float32, copy=False)
+        if not np.all(np.isfinite(self.depth)):
+            raise FrameError("depth has NaN or infinite values (use 0 for missing depth)")
+        if np.any(self.depth < 0):
+            raise FrameError("depth has negative values")
+        if not np.any(self.depth > 0):
+            raise FrameError("depth is empty: every pixel is missing (0)")
+        K = np.asarray(K)
+        if K.shape != (3, 3):
+            raise FrameError(f"K must be 3 x 3, got shape {K.shape}")
+        if not np.all(np.isfinite(K)):
+            raise FrameError("K has NaN or infinite entries")
+        if K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise FrameError("K must have positive focal lengths")
+        self.K = K.astype(np.float64)
+        if self.seg is not None and self.seg.shape != rgb.shape[:2]:
+            raise FrameError(f"segmentation shape {self.seg.shape} differs from image {rgb.shape[:2]}")
+
+
+@dataclass(frozen=True)
+class DecodeParams:
+    """Everything decoding and PnP depend on; changing it never re-runs the network."""
+
+    threshold: float = 0.3
+    topk: int = 100
+    keypoint_type: str = "box"
+    solver: str = "IPPE"
+    orientation_check: bool = True
+    depth_refine: bool = False
+    rank: str = "score"  # "score" or "reproj" (reprojection error, ascending)
+
+    def with_(self, **kw) -> "DecodeParams":
+        return replace(self, **kw)
+
+
+@dataclass
+class RawOutputs:
+    """Network outputs for one frame, as numpy, at output resolution (h, w).
+
+    ``scale`` maps output pixels to frame pixels: u_img = u_out * scale (CenterNet
+    convention: integer peak + subpixel ``reg``, keypoint offsets in output pixels).
+    """
+
+    hm: np.ndarray  # (M, h, w) sigmoid scores
+    reg: np.ndarray  # (2, h, w) subpixel center offset, output pixels
+    w: np.ndarray  # (M, h, w) open width per class, metres
+    kpt: dict[str, np.ndarray]  # type -> (M*8, h, w) center-to-keypoint offsets, output pixels
+    scale: float  # frame pixels per output pixel
+    forward_ms: float = 0.0
+
+
+@dataclass
+class Detections:
+    """Decoded 2D detections before PnP."""
+
+    centers: np.ndarray  # (N, 2) frame pixels
+    keypoints: np.ndarray  # (N, 4, 2) frame pixels
+    scores: np.ndarray  # (N,)
+    classes: np.ndarray  # (N,) orientation class (heatmap channel)
+    widths: np.ndarray  # (N,) metres
+    counts: dict[str, int] = field(default_factory=dict)  # pipeline counts
+
+    def __len__(self) -> int:
+        return len(self.scores)
+
+
+@dataclass
+class Grasps:
+    """6-DoF grasps in the camera frame (OpenCV), one row per grasp."""
+
+    poses: np.ndarray  # (N, 4, 4)
+    widths: np.ndarray  # (N,)
+    scores: np.ndarray  # (N,)
+    classes: np.ndarray  # (N,)
+    reproj_errors: np.ndarray  # (N,) px, mean over the 4 keypoints
+    keypoints: np.ndarray  # (N, 4, 2) the detected 2D keypoints the pose came from
+    centers: np.ndarray  # (N, 2) px
+    counts: dict[str, int] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+    @staticmethod
+    def empty() -> "Grasps":
+        z = np.zeros(0)
+        return Grasps(np.zeros((0, 4, 4)), z, z, z.astype(int), z, np.zeros((0, 4, 2)), np.zeros((0, 2)))
+
+    def subset(self, idx) -> "Grasps":
+        return Grasps(
+            self.poses[idx], self.widths[idx], self.scores[idx], self.classes[idx],
+            self.reproj_errors[idx], self.keypoints[idx], self.centers[idx], dict(self.counts),
+        )
