@@ -3,7 +3,8 @@
 Keys (ground truth and segmentation optional):
   rgb (H,W,3) uint8, depth (H,W) float32 metres (0 = missing), K (3,3) float64,
   gt_poses (N,4,4) camera frame, gt_widths (N,), gt_object_ids (N,), gt_object_types (M,) str,
-  seg (H,W) int32, name () str, meta_json () str.
+  seg (H,W) int32, name () str, meta_json () str,
+  ref_<key> arrays: frame.reference (e.g. the KGN demo's stored predictions), one per key.
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ def save_npz(frame: RGBDFrame, path: str | Path, compress: bool = True) -> Path:
         d["seg"] = frame.seg.astype(np.int32)
     if frame.meta:
         d["meta_json"] = np.array(json.dumps(frame.meta))
+    for k, v in (frame.reference or {}).items():
+        d[f"ref_{k}"] = np.asarray(v)
     (np.savez_compressed if compress else np.savez)(path, **d)
     return path
 
@@ -43,15 +46,25 @@ def load_npz(path: str | Path) -> RGBDFrame:
         z = np.load(path, allow_pickle=False)
     except Exception as e:  # zipfile/pickle errors -> one clear message
         raise FrameError(f"{path.name}: not a readable .npz file ({e})") from e
-    with z:
-        missing = [k for k in REQUIRED_KEYS if k not in z.files]
-        if missing:
-            raise FrameError(f"{path.name}: missing key(s) {missing}; an RGB-D .npz needs {list(REQUIRED_KEYS)}")
-        gt = None
+    try:
+        with z:
+            return _frame_from(z, path)
+    except FrameError:
+        raise
+    except Exception as e:  # a corrupt member only fails when it is read (CRC, truncated data, pickled object)
+        raise FrameError(f"{path.name}: corrupt .npz file ({type(e).__name__}: {e})") from e
+
+
+def _frame_from(z, path: Path) -> RGBDFrame:
+    missing = [k for k in REQUIRED_KEYS if k not in z.files]
+    if missing:
+        raise FrameError(f"{path.name}: missing key(s) {missing}; an RGB-D .npz needs {list(REQUIRED_KEYS)}")
+    gt = None
+    try:
         if "gt_poses" in z.files:
             for k in ("gt_widths", "gt_object_ids", "gt_object_types"):
                 if k not in z.files:
-                    raise FrameError(f"{path.name}: has gt_poses but is missing key {k!r}")
+                    raise FrameError(f"has gt_poses but is missing key {k!r}")
             gt = GroundTruth(z["gt_poses"], z["gt_widths"], z["gt_object_ids"], list(z["gt_object_types"]))
         return RGBDFrame(
             rgb=z["rgb"],
@@ -61,4 +74,7 @@ def load_npz(path: str | Path) -> RGBDFrame:
             seg=z["seg"] if "seg" in z.files else None,
             name=str(z["name"]) if "name" in z.files else path.stem,
             meta=json.loads(str(z["meta_json"])) if "meta_json" in z.files else {},
+            reference={k[4:]: z[k] for k in z.files if k.startswith("ref_")} or None,
         )
+    except FrameError as e:  # name the file in validation messages
+        raise FrameError(f"{path.name}: {e}") from None
