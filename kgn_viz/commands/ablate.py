@@ -1,0 +1,105 @@
+"""`kgn-viz ablate`: keypoint type x PnP solver sweep on a test split (network or oracle)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("ablate")
+    def ablate(
+        data: Path = typer.Option(..., "--data", help="Dataset folder written by `kgn-viz generate` (has split.json)."),
+        out: Path = typer.Option(Path("artifacts/ablation"), "--out", help="Folder for the CSV, Markdown and PNG results."),
+        checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Network checkpoint (default assets/kgn.pt). Not used with --oracle."),
+        split: str = typer.Option("test", "--split", help="test | train | all"),
+        oracle: bool = typer.Option(False, "--oracle", help="No network: recover noisy projected ground-truth keypoints with every solver."),
+        noise_px: str = typer.Option("0,0.5,1,2,4", "--noise-px", help="Oracle: comma-separated Gaussian keypoint noise levels (pixels, std per coordinate)."),
+        seed: int = typer.Option(0, "--seed", help="Oracle: noise / subsampling seed."),
+        max_grasps: int = typer.Option(64, "--max-grasps", help="Oracle: GT grasps recovered per view (subsampled; 0 = all)."),
+        max_views: int = typer.Option(0, "--max-views", help="Use only the first N views (0 = all)."),
+        threshold: float = typer.Option(0.3, "--threshold", help="Center heatmap threshold (paper 0.3)."),
+        topk: int = typer.Option(100, "--topk", help="Top-k detections (paper 100)."),
+        depth_refine: bool = typer.Option(False, "--depth-refine/--no-depth-refine", help="Depth scale refinement of t."),
+        rrd: str = typer.Option("", "--rrd", help="rerun recording path, or 'off' (default: OUT/<mode>.rrd)."),
+        name: str = typer.Option("", "--name", help="File stem for the results (default: network | oracle)."),
+        progress: bool = typer.Option(True, "--progress/--no-progress"),
+    ) -> None:
+        """Every valid (keypoint type, solver) pair: GSR/GCR/OSR per tolerance and averaged,
+        pose errors, PnP failures. One network forward per view; every pair decodes the cached outputs."""
+        import time
+
+        from kgn_viz import ablation
+        from kgn_viz.dataset import list_views
+        from kgn_viz.types import DecodeParams
+
+        t_start = time.perf_counter()
+        try:
+            views = list_views(data, split=split)
+        except Exception as e:  # a wrong folder -> one clear line, not a traceback
+            raise typer.BadParameter(f"cannot list {split!r} views in {data}: {e}", param_hint="--data") from e
+        if max_views > 0:
+            views = views[:max_views]
+        if not views:
+            raise typer.BadParameter(f"no {split!r} views in {data}", param_hint="--data")
+        mode = "oracle" if oracle else "network"
+        stem = name or mode
+        out.mkdir(parents=True, exist_ok=True)
+        rec = None
+        if rrd.lower() != "off":
+            rec = ablation.open_recording(Path(rrd) if rrd else out / f"{stem}.rrd")
+
+        if oracle:
+            try:
+                levels = [float(x) for x in noise_px.split(",") if x.strip()]
+            except ValueError as e:
+                raise typer.BadParameter(f"--noise-px must be comma-separated numbers, got {noise_px!r}") from e
+            rows, timing = ablation.run_oracle(views, levels, seed=seed, max_grasps=max_grasps or None, progress=progress)
+            notes = [
+                f"Oracle: {timing['n_views']} views of `{data}` ({split}), up to {max_grasps or 'all'} GT grasps per view "
+                f"(seed {seed}); keypoints projected exactly, Gaussian noise σ per pixel coordinate, recovered by each solver.",
+                "Pose errors: every recovered pose vs the GT grasp its keypoints came from (twin-aware). "
+                "GSR/GCR: against the projected GT grasps of the view. PnP failures count as unrecovered.",
+            ]
+            title = "Oracle ablation: keypoint type x PnP solver vs keypoint noise"
+        else:
+            from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
+
+            ckpt = checkpoint or DEFAULT_CHECKPOINT
+            if not Path(ckpt).exists():
+                raise typer.BadParameter(f"checkpoint {ckpt} does not exist", param_hint="--checkpoint")
+            predictor = Predictor.load(ckpt)
+            params = DecodeParams(threshold=threshold, topk=topk, depth_refine=depth_refine)
+            on_view = (lambda i, sweep: ablation.log_live(rec, i, sweep)) if rec is not None else None
+            rows, timing = ablation.run_network(views, predictor.forward, params, progress=progress, on_view=on_view)
+            notes = [
+                f"Network: checkpoint `{ckpt}`, {timing['n_views']} views of `{data}` ({split}); "
+                f"threshold {threshold}, top-k {topk}, depth refine {'on' if depth_refine else 'off'}; "
+                "one forward per view, every pair decoded from the same outputs.",
+                "Rates pooled over views. Pose errors: predictions matched at the loosest tolerance vs their nearest GT grasp. "
+                "PnP fail: detections PnP rejected / detections that reached PnP.",
+            ]
+            title = "Network ablation: keypoint type x PnP solver"
+        timing["total_s"] = time.perf_counter() - t_start
+        notes.append(
+            "Wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in timing.items() if k.endswith("_s"))
+        )
+        md = ablation.rows_to_markdown(rows, title=title, notes=notes)
+        best = ablation.best_row(rows, "gsr_avg") if not oracle else None
+        if best is not None:
+            md += f"\nBest by GSR avg: **{best.keypoint_type} + {best.solver}** ({100 * best.gsr_avg:.1f} %).\n"
+        csv_path = ablation.write_csv(rows, out / f"{stem}.csv")
+        md_path = out / f"{stem}.md"
+        md_path.write_text(md)
+        png_path = out / f"{stem}.png"
+        img = ablation.plot_rows(rows, png_path, title=title)
+        (out / f"{stem}_timing.json").write_text(json.dumps(timing, indent=2))
+        if rec is not None:
+            ablation.log_rows(rec, rows, md, img)
+            rec.flush()
+            rec.disconnect()
+        typer.echo(md)
+        typer.echo(f"wrote {csv_path}, {md_path}, {png_path}" + ("" if rec is None else f", {rrd or out / (stem + '.rrd')}"))

@@ -1,0 +1,221 @@
+"""Ablation sweep: grid coverage, oracle exactness and noise growth, network mode on GT-encoded outputs.
+
+Fixtures: small fabricated views (random grasp poses 0.55-0.9 m in front of the default
+camera, two objects) saved in our .npz format; network mode uses RawOutputs built from the
+encoded ground truth (targets.encode_targets -> decode.raw_from_targets), so decoding is
+exact up to float32 rounding and the solvers' own behaviour shows.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from kgn_viz import ablation
+from kgn_viz.conventions import DEFAULT_K, make_pose
+from kgn_viz.io_npz import save_npz
+from kgn_viz.keypoints import KEYPOINT_TYPES
+from kgn_viz.pnp import SOLVERS, solver_support
+from kgn_viz.types import DecodeParams, GroundTruth, RGBDFrame
+
+EXACT = {  # DESIGN.md: exact for every set they accept
+    "IPPE": ("box", "tail"),
+    "P3P": KEYPOINT_TYPES,
+    "AP3P": KEYPOINT_TYPES,
+    "ITERATIVE": ("box", "tail"),
+}
+W, H = 320, 240
+K_SMALL = DEFAULT_K.copy()
+K_SMALL[:2] /= 2.0  # 320 x 240 keeps the fixtures cheap
+
+
+def _random_rotations(rng, n):
+    q = rng.standard_normal((n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+def _fake_frame(rng, n=40, name="v") -> RGBDFrame:
+    R = _random_rotations(rng, n)
+    t = np.stack([rng.uniform(-0.08, 0.08, n), rng.uniform(-0.06, 0.06, n), rng.uniform(0.55, 0.9, n)], -1)
+    gt = GroundTruth(make_pose(R, t), rng.uniform(0.02, 0.08, n), rng.integers(0, 2, n), ["cuboid", "sphere"])
+    rgb = rng.integers(0, 255, (H, W, 3), dtype=np.uint8)
+    depth = np.full((H, W), 0.8, np.float32)
+    return RGBDFrame(rgb=rgb, depth=depth, K=K_SMALL, gt=gt, name=name)
+
+
+@pytest.fixture(scope="module")
+def views(tmp_path_factory):
+    rng = np.random.default_rng(1)
+    d = tmp_path_factory.mktemp("split")
+    paths = []
+    for i in range(3):
+        paths.append(save_npz(_fake_frame(rng, name=f"s0_v{i}"), d / f"scene_000/view_{i}.npz"))
+    (d / "split.json").write_text(json.dumps({"train": [], "test": ["scene_000"], "meta": {}}))
+    return d, paths
+
+
+def _valid_pairs():
+    return {(t, s) for t in KEYPOINT_TYPES for s, r in solver_support(t).items() if r is None}
+
+
+def test_grid_covers_every_pair_once_with_reasons():
+    g = ablation.grid()
+    assert len(g) == len(KEYPOINT_TYPES) * len(SOLVERS)
+    assert len({(p.keypoint_type, p.solver) for p in g}) == len(g)
+    assert {(p.keypoint_type, p.solver) for p in g if p.valid} == _valid_pairs()
+    skipped = {(p.keypoint_type, p.solver): p.skipped for p in g if not p.valid}
+    assert ("tetra", "IPPE") in skipped and "coplanar" in skipped[("tetra", "IPPE")]
+    assert ("tail", "IPPE_SQUARE") in skipped
+    assert all(isinstance(r, str) and r for r in skipped.values())
+
+
+def test_oracle_zero_noise_exact_and_errors_grow(views):
+    _, paths = views
+    rows, timing = ablation.run_oracle(paths, noise_px=(0.0, 1.0, 4.0), seed=3, max_grasps=30, progress=False)
+    assert timing["n_views"] == 3
+    run = [r for r in rows if r.skipped is None]
+    # every valid pair once per noise level; invalid pairs once, with their reason
+    assert sorted((r.keypoint_type, r.solver, r.noise_px) for r in run) == sorted(
+        (t, s, n) for t, s in _valid_pairs() for n in (0.0, 1.0, 4.0)
+    )
+    skipped = [r for r in rows if r.skipped is not None]
+    assert {(r.keypoint_type, r.solver) for r in skipped} == {
+        (t, s) for t in KEYPOINT_TYPES for s in SOLVERS
+    } - _valid_pairs()
+    by = {(r.keypoint_type, r.solver, r.noise_px): r for r in run}
+    for solver, types in EXACT.items():
+        for t in types:
+            r = by[(t, solver, 0.0)]
+            assert r.n_inputs == 90 and r.n_gt == 90
+            assert r.pnp_failures <= 1, (t, solver)
+            assert min(r.gsr) >= 0.98 and min(r.gcr) >= 0.98, (t, solver, r.gsr, r.gcr)
+            assert r.osr == [1.0, 1.0, 1.0]
+            assert r.t_err_cm_median < 1e-3 and r.r_err_deg_median < 1e-2, (t, solver)
+    # errors grow with noise, for every pair
+    for t, s in _valid_pairs():
+        e0, e1, e4 = (by[(t, s, n)].t_err_cm_median for n in (0.0, 1.0, 4.0))
+        assert e0 <= e1 < e4, (t, s, e0, e1, e4)
+        r0, r4 = by[(t, s, 0.0)].r_err_deg_median, by[(t, s, 4.0)].r_err_deg_median
+        assert r0 < r4, (t, s)
+    for t in ("box", "tail"):
+        assert by[(t, "IPPE", 4.0)].gsr_avg < by[(t, "IPPE", 0.0)].gsr_avg
+    # EPNP with four points is biased even without noise (DESIGN.md): the oracle must show it
+    assert by[("box", "EPNP", 0.0)].t_err_cm_median > 10 * by[("box", "IPPE", 0.0)].t_err_cm_median
+
+
+def test_oracle_is_deterministic(views):
+    _, paths = views
+    a, _ = ablation.run_oracle(paths[:1], noise_px=(2.0,), seed=7, max_grasps=10, progress=False)
+    b, _ = ablation.run_oracle(paths[:1], noise_px=(2.0,), seed=7, max_grasps=10, progress=False)
+    assert [r.t_err_cm_mean for r in a] == pytest.approx([r.t_err_cm_mean for r in b], nan_ok=True)
+
+
+def _raw_from_gt(frame):
+    from kgn_viz.decode import raw_from_targets
+    from kgn_viz.targets import encode_targets
+
+    t = encode_targets(frame.gt.poses, frame.gt.widths, frame.K, (W // 4, H // 4), stride=4)
+    return raw_from_targets(t, 4.0)
+
+
+def test_ablate_frame_on_gt_encoded_outputs():
+    rng = np.random.default_rng(5)
+    frame = _fake_frame(rng, n=60)
+    raw = _raw_from_gt(frame)
+    rows = ablation.ablate_frame(raw, frame, DecodeParams(threshold=0.5, topk=100))
+    pairs = [(r.keypoint_type, r.solver) for r in rows]
+    assert len(pairs) == len(set(pairs)) == len(KEYPOINT_TYPES) * len(SOLVERS)
+    assert {p for p, r in zip(pairs, rows) if r.skipped is None} == _valid_pairs()
+    for r in rows:
+        if r.skipped is not None:
+            assert r.n_pred == 0 and math.isnan(r.gsr_avg)
+    by = {(r.keypoint_type, r.solver): r for r in rows}
+    n_det = by[("box", "IPPE")].n_inputs
+    assert n_det >= 20  # most of the 60 GT centers survive as peaks
+    for solver, types in EXACT.items():
+        for t in types:
+            r = by[(t, solver)]
+            assert r.n_inputs == n_det  # detections do not depend on the keypoint type
+            # float32 offsets only: exact solvers recover the GT poses
+            assert r.gsr[0] >= 0.95, (t, solver, r.gsr)
+            assert r.t_err_cm_median < 0.1
+            assert r.n_inputs == r.n_pred + r.pnp_failures
+    # one grasp per (pixel, class) and top-k: coverage is partial, success is not
+    assert by[("box", "IPPE")].gcr[0] < by[("box", "IPPE")].gsr[0]
+    md = ablation.rows_to_markdown(rows, title="one frame")
+    assert "| box | IPPE |" in md and "tetra + IPPE:" in md
+
+
+def test_ablate_frame_without_ground_truth_still_counts():
+    rng = np.random.default_rng(6)
+    frame = _fake_frame(rng, n=30)
+    raw = _raw_from_gt(frame)
+    bare = RGBDFrame(rgb=frame.rgb, depth=frame.depth, K=frame.K)
+    rows = ablation.ablate_frame(raw, bare, DecodeParams())
+    r = next(r for r in rows if r.pair == ("box", "IPPE"))
+    assert r.n_pred > 0 and r.n_gt == 0 and math.isnan(r.gsr_avg)
+    assert r.reproj_px_median < 0.05
+
+
+def test_network_sweep_pools_views_and_reports(views, tmp_path):
+    from kgn_viz.io_npz import load_npz
+
+    _, paths = views
+    frames = {str(p): load_npz(p) for p in paths}
+    raws = {f.name: _raw_from_gt(f) for f in frames.values()}
+    calls = []
+
+    def forward(frame):
+        calls.append(frame.name)
+        return raws[frame.name]
+
+    rows, timing = ablation.run_network(paths, forward, DecodeParams(threshold=0.5), progress=False)
+    assert len(calls) == len(paths)  # one forward per view, whatever the grid size
+    by = {r.pair: r for r in rows}
+    single = [ablation.ablate_frame(raws[f.name], f, DecodeParams(threshold=0.5)) for f in frames.values()]
+    # pooling: totals are the sums over views
+    for pair in [("box", "IPPE"), ("tetra", "EPNP")]:
+        per = [next(r for r in s if r.pair == pair) for s in single]
+        assert by[pair].n_pred == sum(r.n_pred for r in per)
+        assert by[pair].n_gt == sum(r.n_gt for r in per)
+        assert by[pair].n_views == 3
+    # outputs: CSV round trip, Markdown, PNG
+    csv_path = ablation.write_csv(rows, tmp_path / "n.csv")
+    back = ablation.read_csv(csv_path)
+    assert [r.pair for r in back] == [r.pair for r in rows]
+    assert back[0].gsr == pytest.approx(rows[0].gsr, nan_ok=True)
+    assert [r.skipped for r in back] == [r.skipped for r in rows]
+    img = ablation.plot_rows(rows, tmp_path / "n.png")
+    assert (tmp_path / "n.png").stat().st_size > 10_000 and img.ndim == 3 and img.shape[2] == 3
+    assert ablation.best_row(rows) is not None
+
+
+def test_oracle_outputs_and_rerun(views, tmp_path):
+    import rerun as rr
+
+    _, paths = views
+    rows, _ = ablation.run_oracle(paths[:2], noise_px=(0.0, 2.0), max_grasps=8, progress=False)
+    md = ablation.rows_to_markdown(rows, title="oracle")
+    assert "Median translation error" in md and "σ=2px" in md
+    img = ablation.plot_rows(rows, tmp_path / "o.png")
+    rec = ablation.open_recording(tmp_path / "o.rrd")
+    ablation.log_rows(rec, rows, md, img)
+    rec.flush()
+    rec.disconnect()
+    # read the recording back with rerun's own reader
+    entities = {c.entity_path for c in rr.chunk.RrdReader(tmp_path / "o.rrd").stream()}
+    assert "/ablation/oracle/table" in entities and "/ablation/oracle/chart" in entities
+    assert "/ablation/oracle/t_err_cm_median/box/IPPE" in entities
+    assert not any("tetra/IPPE" in e for e in entities)  # skipped pairs log nothing
