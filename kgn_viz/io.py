@@ -251,6 +251,34 @@ def _demo_label(p: Path, root: Path) -> str:
     return f"KGN demo frame {m.group(2)}{where}" if m else f"KGN demo: {p.relative_to(root).as_posix()}"
 
 
+def reference_grasps(frame: RGBDFrame, kpt_type: str = "box"):
+    """``frame.reference`` (KGN demo predictions) as :class:`~kgn_viz.types.Grasps`, or None.
+
+    Keypoints, centers and orientation classes are the projections of the stored poses with
+    ``frame.K``; scores are ``center_scores`` and missing per-grasp arrays become NaN.
+    """
+    from .keypoints import orientation_class, project_centers, project_keypoints
+    from .types import Grasps
+
+    ref = frame.reference or {}
+    if "grasp_pose_pred_cam" not in ref:
+        return None
+    poses = np.asarray(ref["grasp_pose_pred_cam"], dtype=np.float64)
+    n = len(poses)
+
+    def col(key):
+        return np.asarray(ref[key], dtype=np.float64).reshape(n) if key in ref else np.full(n, np.nan)
+
+    kpts = project_keypoints(poses, frame.K, kpt_type) if n else np.zeros((0, 4, 2))
+    return Grasps(
+        poses=poses, widths=col("widths"), scores=col("center_scores"),
+        classes=orientation_class(kpts).astype(int) if n else np.zeros(0, int),
+        reproj_errors=col("reproj_errors"), keypoints=kpts,
+        centers=project_centers(poses, frame.K) if n else np.zeros((0, 2)),
+        counts={"shown": n},
+    )
+
+
 def find_demo_dir() -> Path | None:
     env = os.environ.get(DEMO_ENV)
     cands = [Path(env).expanduser()] if env else [REPO_ROOT.parent / "shared" / "data" / "kgn_demo",

@@ -296,6 +296,22 @@ def test_real_demo_frames(i, n):
 
 
 @needs_demo
+def test_real_demo_reference_as_grasps():
+    f = load_frame(DEMO / "color_img_0.png")
+    g = kio.reference_grasps(f)
+    assert len(g) == 69 and g.keypoints.shape == (69, 4, 2) and g.centers.shape == (69, 2)
+    np.testing.assert_array_equal(g.scores, f.reference["center_scores"])
+    np.testing.assert_array_equal(g.reproj_errors, f.reference["reproj_errors"].astype(np.float64))
+    # the stored camera-frame predictions project into the image, onto the measured surface
+    u = np.round(g.centers).astype(int)
+    assert np.all((u[:, 0] >= 0) & (u[:, 0] < 640) & (u[:, 1] >= 0) & (u[:, 1] < 480))
+    dz = g.poses[:, 2, 3] - f.depth[u[:, 1], u[:, 0]]
+    assert abs(np.median(dz)) < 0.03
+    assert np.all((g.classes >= 0) & (g.classes < 9))
+    assert kio.reference_grasps(make_frame()) is None
+
+
+@needs_demo
 def test_real_demo_to_npz_keeps_reference(tmp_path):
     f = load_frame(DEMO / "poses_0.npz")
     g = load_frame(save_frame(f, tmp_path / "demo0.npz"))
