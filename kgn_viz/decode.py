@@ -1,0 +1,149 @@
+"""Decode cached network outputs into 2D detections and 6-DoF grasps (never re-runs the network).
+
+1. 3x3 peak suppression per class channel (CenterNet's max-pool NMS), then top-k over all
+   M channels at once (``np.argpartition``); drop scores below the threshold.
+2. Keypoints = integer center + that class's offsets; center = integer center + ``reg``
+   (output pixels, times ``RawOutputs.scale`` to frame pixels).
+3. Optional orientation-consistency check: drop a detection whose class recomputed from its
+   decoded p1->p2 differs from its channel.
+4. PnP with the chosen solver (``check_solver`` first: an impossible keypoint/solver pair is
+   a ``SolverError`` with a clear message); drop invalid rows.
+5. Optional depth scale refinement t <- t / |t| * D(center); dropped when D = 0 there.
+6. Width from ``w`` of that class at the center; rank by score (descending) or by
+   reprojection error (ascending).
+
+``counts``: above_threshold, after_orientation, valid_pnp, shown.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .keypoints import NUM_CLASSES, orientation_class
+from .types import DecodeParams, Detections, Grasps, RawOutputs, RGBDFrame
+
+
+def peak_mask(hm: np.ndarray) -> np.ndarray:
+    """True where a score is the maximum of its 3x3 neighbourhood in its own channel."""
+    p = np.pad(hm, ((0, 0), (1, 1), (1, 1)), mode="constant", constant_values=-np.inf)
+    H, W = hm.shape[1:]
+    m = p[:, 1 : H + 1, 1 : W + 1].copy()
+    for dy in (0, 1, 2):
+        for dx in (0, 1, 2):
+            if dy == 1 and dx == 1:
+                continue
+            np.maximum(m, p[:, dy : dy + H, dx : dx + W], out=m)
+    return hm >= m
+
+
+def detect(raw: RawOutputs, params: DecodeParams) -> Detections:
+    """Top-k peaks above the threshold -> centers, keypoints, classes, widths (frame pixels)."""
+    hm = raw.hm
+    M, H, W = hm.shape
+    if params.keypoint_type not in raw.kpt:
+        raise ValueError(f"no {params.keypoint_type!r} keypoint head in these outputs (have {sorted(raw.kpt)})")
+    scores = np.where(peak_mask(hm), hm, 0.0).reshape(-1)
+    k = int(min(max(params.topk, 0), scores.size))
+    counts = {"above_threshold": 0, "after_orientation": 0, "valid_pnp": 0, "shown": 0}
+    if k == 0:
+        return _empty_detections(counts)
+    top = np.argpartition(-scores, k - 1)[:k]
+    top = top[np.argsort(-scores[top], kind="stable")]
+    top = top[scores[top] >= params.threshold]
+    counts["above_threshold"] = len(top)
+    if len(top) == 0:
+        return _empty_detections(counts)
+    m, rem = np.divmod(top, H * W)
+    y, x = np.divmod(rem, W)
+    s = raw.scale
+    centers = np.stack([x + raw.reg[0, y, x], y + raw.reg[1, y, x]], -1) * s
+    off = raw.kpt[params.keypoint_type].reshape(M, 4, 2, H, W)[m, :, :, y, x]  # (N, 4, 2)
+    kpts = (off + np.stack([x, y], -1)[:, None, :]) * s
+    det = Detections(
+        centers=centers.astype(np.float64),
+        keypoints=kpts.astype(np.float64),
+        scores=scores[top].astype(np.float64),
+        classes=m.astype(np.int64),
+        widths=raw.w[m, y, x].astype(np.float64),
+        counts=counts,
+    )
+    if params.orientation_check:
+        ok = orientation_class(det.keypoints) == det.classes
+        det = _subset(det, ok)
+    counts["after_orientation"] = len(det)
+    det.counts = counts
+    return det
+
+
+def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams) -> Grasps:
+    """Detections -> PnP -> (depth refinement) -> ranked 6-DoF grasps in the camera frame."""
+    from .pnp import check_solver, solve_batch
+
+    check_solver(params.keypoint_type, params.solver)
+    if params.rank not in ("score", "reproj"):
+        raise ValueError(f"rank must be 'score' or 'reproj', got {params.rank!r}")
+    det = detect(raw, params)
+    counts = dict(det.counts)
+    if len(det) == 0:
+        g = Grasps.empty()
+        g.counts = counts
+        return g
+    res = solve_batch(det.keypoints, frame.K, params.keypoint_type, params.solver)
+    ok = np.asarray(res.valid, bool)
+    counts["valid_pnp"] = int(ok.sum())
+    poses = np.asarray(res.poses)[ok].copy()
+    reproj = np.asarray(res.reproj_errors)[ok]
+    det = _subset(det, ok)
+    if params.depth_refine and len(poses):
+        H, W = frame.depth.shape
+        u = np.clip(np.round(det.centers[:, 0]).astype(int), 0, W - 1)
+        v = np.clip(np.round(det.centers[:, 1]).astype(int), 0, H - 1)
+        D = frame.depth[v, u].astype(np.float64)
+        keep = D > 0
+        t = poses[:, :3, 3]
+        poses[:, :3, 3] = t / np.linalg.norm(t, axis=1, keepdims=True) * D[:, None]
+        poses, reproj, det = poses[keep], reproj[keep], _subset(det, keep)
+    order = np.argsort(-det.scores, kind="stable") if params.rank == "score" else np.argsort(reproj, kind="stable")
+    counts["shown"] = len(order)
+    return Grasps(
+        poses=poses[order],
+        widths=det.widths[order],
+        scores=det.scores[order],
+        classes=det.classes[order],
+        reproj_errors=reproj[order],
+        keypoints=det.keypoints[order],
+        centers=det.centers[order],
+        counts=counts,
+    )
+
+
+def _subset(det: Detections, idx) -> Detections:
+    return Detections(det.centers[idx], det.keypoints[idx], det.scores[idx], det.classes[idx], det.widths[idx], dict(det.counts))
+
+
+def _empty_detections(counts: dict) -> Detections:
+    return Detections(np.zeros((0, 2)), np.zeros((0, 4, 2)), np.zeros(0), np.zeros(0, np.int64), np.zeros(0), dict(counts))
+
+
+def raw_from_targets(t: dict[str, np.ndarray], scale: float) -> RawOutputs:
+    """Ground-truth targets written as network outputs (for tests and label debugging).
+
+    Heatmap = the target heatmap; reg/kpt/w hold the target values at the target pixels.
+    """
+    from .keypoints import KEYPOINT_TYPES
+
+    M, H, W = t["hm"].shape
+    n = int(t["count"])
+    ind, cls = t["ind"][:n], t["cls"][:n]
+    y, x = np.divmod(ind, W)
+    reg = np.zeros((2, H, W), np.float32)
+    reg[:, y, x] = t["reg"][:n].T
+    w = np.zeros((M, H, W), np.float32)
+    w[cls, y, x] = t["wid"][:n]
+    kpt = {}
+    for i, typ in enumerate(KEYPOINT_TYPES):
+        k = np.zeros((M, 8, H, W), np.float32)
+        k[cls, :, y, x] = t["kpt"][:n, i]
+        kpt[typ] = k.reshape(M * 8, H, W)
+    assert M == NUM_CLASSES
+    return RawOutputs(hm=t["hm"].copy(), reg=reg, w=w, kpt=kpt, scale=scale)

@@ -1,0 +1,75 @@
+"""Load a KGN checkpoint and run the network on an RGBDFrame -> RawOutputs (numpy).
+
+The network is the slow step; callers cache the RawOutputs and re-decode them
+(``kgn_viz.decode``) whenever a decode/PnP setting changes.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .keypoints import KEYPOINT_TYPES
+from .model import KGN, OUTPUT_STRIDE, ModelConfig, numpy_outputs, pad_to_multiple, prepare_frame
+from .types import RawOutputs, RGBDFrame
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_CHECKPOINT = REPO_ROOT / "assets" / "kgn.pt"
+
+
+class CheckpointError(FileNotFoundError):
+    """A missing or unreadable checkpoint; the message says what to do."""
+
+
+class Predictor:
+    def __init__(self, model: KGN, meta: dict | None = None, threads: int | None = 2):
+        self.model = model.eval()
+        self.config: ModelConfig = model.config
+        self.meta = meta or {}
+        if threads:
+            torch.set_num_threads(threads)
+
+    @classmethod
+    def load(cls, ckpt_path: str | Path = DEFAULT_CHECKPOINT, threads: int | None = 2) -> "Predictor":
+        path = Path(ckpt_path)
+        if not path.is_file():
+            hint = (
+                "the shipped checkpoint is assets/kgn.pt in the repository; "
+                "train one with `kgn-viz train --data DIR --out runs/X` and pass its ckpt_latest.pt"
+            )
+            raise CheckpointError(f"no KGN checkpoint at {path} ({hint})")
+        try:
+            ck = torch.load(path, map_location="cpu", weights_only=False)
+            model = KGN(ModelConfig(**ck["config"]))
+            model.load_state_dict(ck["model"])
+        except Exception as e:
+            raise CheckpointError(f"{path}: not a readable kgn-viz checkpoint ({e})") from e
+        meta = {k: v for k, v in ck.items() if k not in ("model", "optimizer")}
+        return cls(model, meta, threads)
+
+    def forward(self, frame: RGBDFrame) -> RawOutputs:
+        """Network forward on one frame; outputs in output pixels with u_frame = u_out * scale."""
+        t0 = time.perf_counter()
+        rgb, depth, _, s = prepare_frame(frame.rgb, frame.depth, frame.K, self.config)
+        h, w = depth.shape
+        with torch.inference_mode():
+            x = self.model.normalise(
+                torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1)))[None],
+                torch.from_numpy(depth)[None, None],
+            )
+            x = pad_to_multiple(x, self.config.pad_multiple)
+            oh, ow = -(-h // OUTPUT_STRIDE), -(-w // OUTPUT_STRIDE)
+            out = numpy_outputs(self.model(x), oh, ow)
+        scale = OUTPUT_STRIDE * s
+        # cv2.resize's pixel-center alignment: u_frame = (u_in + 0.5) s - 0.5. Fold the
+        # constant into the offsets so u_frame = (int center + offset) * scale exactly.
+        shift = np.float32((0.5 * s - 0.5) / scale)
+        reg = out["reg"] + shift
+        kpt = {t: out[f"kpt_{t}"] + shift for t in KEYPOINT_TYPES}
+        return RawOutputs(
+            hm=out["hm"], reg=reg, w=out["w"], kpt=kpt, scale=float(scale),
+            forward_ms=(time.perf_counter() - t0) * 1000.0,
+        )
