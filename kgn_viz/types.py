@@ -24,7 +24,11 @@ class GroundTruth:
     object_types: list[str]  # one shape name per object id
 
     def __post_init__(self) -> None:
-        self.poses = np.asarray(self.poses, dtype=np.float64).reshape(-1, 4, 4)
+        self.poses = np.asarray(self.poses, dtype=np.float64)
+        if self.poses.size == 0:
+            self.poses = self.poses.reshape(0, 4, 4)  # an empty list of grasps has no shape to check
+        if self.poses.ndim != 3 or self.poses.shape[1:] != (4, 4):
+            raise FrameError(f"ground-truth poses must be N x 4 x 4, got shape {self.poses.shape}")
         self.widths = np.asarray(self.widths, dtype=np.float64).reshape(-1)
         self.object_ids = np.asarray(self.object_ids, dtype=np.int64).reshape(-1)
         self.object_types = [str(s) for s in self.object_types]
