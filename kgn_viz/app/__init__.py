@@ -1,0 +1,20 @@
+"""The viser browser app (``kgn-viz serve`` / ``python app.py``).
+
+- state.py: AppState, the viser-free logic (cached network outputs, re-decode on change)
+- sources.py: generator and file sources
+- models.py: network / ground-truth oracle forward functions
+- scene_layers.py, colors.py, images.py: 3D layers, colours and legend, 2D overlays
+- panels.py: the GUI handles; server.py: KgnApp, the wiring
+"""
+
+from .state import AppState
+
+__all__ = ["AppState", "KgnApp", "run_app"]
+
+
+def __getattr__(name):  # keep `import kgn_viz.app` free of viser until the server is needed
+    if name in ("KgnApp", "run_app"):
+        from . import server
+
+        return getattr(server, name)
+    raise AttributeError(name)

@@ -1,0 +1,41 @@
+"""Forward functions the app can run: the trained network, or a ground-truth "oracle".
+
+The oracle writes the frame's ground-truth grasps as network outputs (kgn_viz.targets'
+encoder + decode.raw_from_targets), so decode / PnP / metrics can be debugged on labels
+alone, and the app has something to show before a checkpoint exists.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from ..types import FrameError, RawOutputs, RGBDFrame
+
+ORACLE_STRIDE = 4
+
+
+def oracle_forward(frame: RGBDFrame) -> RawOutputs:
+    """RawOutputs encoding the frame's ground truth (deterministic)."""
+    from ..decode import raw_from_targets
+    from ..targets import encode_targets
+
+    if frame.gt is None:
+        raise FrameError(f"{frame.name}: no ground truth, so the oracle has nothing to encode")
+    t0 = time.perf_counter()
+    W, H = frame.size
+    t = encode_targets(frame.gt.poses, frame.gt.widths, frame.K, (W // ORACLE_STRIDE, H // ORACLE_STRIDE),
+                       stride=ORACLE_STRIDE, max_grasps=max(len(frame.gt), 1))
+    raw = raw_from_targets(t, float(ORACLE_STRIDE))
+    raw.forward_ms = (time.perf_counter() - t0) * 1e3
+    return raw
+
+
+def load_network(checkpoint: str | Path | None = None):
+    """Predictor.forward for the checkpoint (kgn_viz.predictor); raises with a clear message."""
+    from ..predictor import DEFAULT_CHECKPOINT, Predictor
+
+    path = Path(checkpoint) if checkpoint else Path(DEFAULT_CHECKPOINT)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    return Predictor.load(path).forward

@@ -1,0 +1,664 @@
+"""The viser app: wires GUI handles -> AppState -> scene layers / panels / rerun recording.
+
+GUI handles and scene nodes live on the server (``server.gui`` / ``server.scene``), so
+every connected tab shows the same state. Callbacks run in viser's thread pool; each one
+takes ``state.lock`` for the whole mutate-and-draw step, so two tabs moving sliders at
+once are serialised and the scene always matches ``state``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import traceback
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..keypoints import project_keypoints
+from ..types import DecodeParams, FrameError, RGBDFrame
+from . import colors as C
+from .images import draw_keypoints, draw_selected, heatmap_channel, heatmap_overlay
+from .panels import NO_FILE, PREDICTION_SOURCES, Panels, build_panels, tolerance_label
+from .scene_layers import SceneLayers
+from .sources import GeneratorSpec, SceneSources, parse_scene_arg
+from .state import AppState, solver_note, tolerances, valid_solvers
+
+
+
+def _fmt_pct(x) -> str:
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return str(x)
+    return "n/a" if not np.isfinite(x) else f"{100 * x:.1f}%"
+
+
+def _fmt(v) -> str:
+    if isinstance(v, (float, np.floating)):
+        return "n/a" if not np.isfinite(v) else (f"{100 * v:.1f}%" if 0.0 <= v <= 1.0 else f"{v:.3g}")
+    return str(v)
+
+
+class KgnApp:
+    """The KGN debugging app. ``start()`` returns once the server listens; ``ready`` is set
+    when the first frame's grasps are drawn."""
+
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        checkpoint: str | Path | None = None,
+        scene: str | None = None,
+        rrd: str | None = "off",
+        forward: Callable | None = None,
+        sources: SceneSources | None = None,
+        verbose: bool = True,
+    ) -> None:
+        self.host, self.port = host, port
+        self.checkpoint = checkpoint
+        self.scene_arg = scene
+        self.rrd = rrd
+        self.verbose = verbose
+        self._network = forward  # injected forward (tests) or loaded Predictor.forward
+        self.sources = sources or SceneSources()
+        self.state = AppState(forward=None)
+        self.ready = threading.Event()
+        self.t_start = time.perf_counter()
+        self.t_first_grasps: float | None = None
+        self.last_update_ms = 0.0
+        self.draw_ms = 0.0
+        self.recorder = None
+        self.record_error: str | None = None
+        self._syncing = False  # set while the app itself assigns handle values
+        self._files: dict[str, Path] = {}
+        self._gen = GeneratorSpec()
+        self._gt_key = None
+        self._hm_key = None
+        self._hm_base = None
+        self.server = None
+        self.panels: Panels | None = None
+        self.layers: SceneLayers | None = None
+        self.model_note = ""
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self, background: bool = True) -> "KgnApp":
+        import viser
+
+        self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+        self.port = self.server.get_port()
+        try:
+            self._files = self.sources.listed()
+        except Exception:  # a broken recordings folder must not stop the app
+            self._files = {}
+        p = self.state.params
+        ok, _ = valid_solvers(p.keypoint_type)
+        self.panels = build_panels(self.server, p, ok, solver_note(p.keypoint_type), tolerances(), list(self._files))
+        self.layers = SceneLayers(self.server, on_pick=self._on_pick)
+        self._bind()
+        self.server.on_client_connect(self._on_connect)
+        if self.verbose:
+            print(f"kgn-viz app: open http://{self.host}:{self.port} in a browser", flush=True)
+        if background:
+            threading.Thread(target=self._boot, name="kgn-boot", daemon=True).start()
+        else:
+            self._boot()
+        return self
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self.port}"
+
+    def stop(self) -> None:
+        if self.recorder is not None:
+            try:
+                self.recorder.close()
+            except Exception:
+                pass
+            self.recorder = None
+        if self.server is not None:
+            self.server.stop()
+
+    def _boot(self) -> None:
+        """Load the model and the first scene in parallel, then draw."""
+        model_box: dict = {}
+
+        def load_model() -> None:
+            if self._network is not None:
+                return
+            try:
+                from .models import load_network
+
+                self._network = load_network(self.checkpoint)
+            except Exception as e:  # no checkpoint yet: fall back to the oracle, say so
+                model_box["error"] = f"{type(e).__name__}: {e}"
+
+        th = threading.Thread(target=load_model, name="kgn-model", daemon=True)
+        th.start()
+        self._set_status("loading scene&hellip;")
+        try:
+            target = parse_scene_arg(self.scene_arg)
+            if isinstance(target, Path):
+                frame, label = self.sources.open_path(target), str(target)
+            else:
+                self._gen = target
+                frame, label = self.sources.generated(target), target.label()
+        except Exception as e:
+            traceback.print_exc()
+            self._set_status(f"could not load the start scene: {e}")
+            th.join()
+            return
+        th.join()
+        with self.state.lock:
+            if "error" in model_box:
+                self.model_note = f"network unavailable ({model_box['error']}); showing the ground-truth oracle"
+                self._syncing = True
+                try:
+                    self.panels.pred_source.value = PREDICTION_SOURCES[1]
+                finally:
+                    self._syncing = False
+            self._sync_generator_widgets()
+            self._apply_forward()
+            self._load(frame, label)
+            if self.rrd not in (None, "off"):
+                self._syncing = True
+                try:
+                    self.panels.record.value = True
+                finally:
+                    self._syncing = False
+                self._set_recording(True)
+        self.t_first_grasps = time.perf_counter() - self.t_start
+        self.ready.set()
+        if self.verbose:
+            print(f"kgn-viz app: first grasps drawn {self.t_first_grasps:.1f} s after start "
+                  f"({len(self.state.grasps)} grasps)", flush=True)
+
+    def _forward_fn(self):
+        if self.panels.pred_source.value == PREDICTION_SOURCES[1]:
+            from .models import oracle_forward
+
+            return oracle_forward
+        return self._network
+
+    def _apply_forward(self) -> None:
+        self.state.forward = self._forward_fn()
+
+    # ------------------------------------------------------------------ callbacks
+    def _guard(self, fn: Callable) -> Callable:
+        """Run a GUI callback under the state lock; report failures to the acting client."""
+
+        def wrapped(event) -> None:
+            # Checked under the lock: only the app's own (same-thread) assignments are skipped.
+            with self.state.lock:
+                if self._syncing:
+                    return
+                t0 = time.perf_counter()
+                try:
+                    fn(event)
+                except Exception as e:
+                    traceback.print_exc()
+                    self._notify(event, "Error", f"{type(e).__name__}: {e}", color="red")
+                self.last_update_ms = (time.perf_counter() - t0) * 1e3
+
+        return wrapped
+
+    def _notify(self, event, title: str, body: str, color: str = "red") -> None:
+        client = getattr(event, "client", None)
+        targets = [client] if client is not None else list(self.server.get_clients().values())
+        for c in targets:
+            c.add_notification(title, body, color=color, auto_close_seconds=12.0, with_close_button=True)
+
+    def _bind(self) -> None:
+        P = self.panels
+        g = self._guard
+
+        def decode_change(**kw_from_event):
+            def cb(_event) -> None:
+                kw = {k: f() for k, f in kw_from_event.items()}
+                notes = self.state.set_params(**kw)
+                if notes:
+                    self._notify(_event, "PnP solver", " ".join(notes), color="yellow")
+                self._render(decode=True)
+
+            return cb
+
+        P.threshold.on_update(g(decode_change(threshold=lambda: float(P.threshold.value))))
+        P.topk.on_update(g(decode_change(topk=lambda: int(P.topk.value))))
+        P.solver.on_update(g(decode_change(solver=lambda: P.solver.value)))
+        P.orientation.on_update(g(decode_change(orientation_check=lambda: bool(P.orientation.value))))
+        P.depth_refine.on_update(g(decode_change(depth_refine=lambda: bool(P.depth_refine.value))))
+        P.rank.on_update(g(decode_change(rank=lambda: P.rank.value)))
+
+        @P.kpt_type.on_update
+        @g
+        def _(event) -> None:
+            notes = self.state.set_params(keypoint_type=P.kpt_type.value)
+            if notes:
+                self._notify(event, "PnP solver", " ".join(notes), color="yellow")
+            self._render(decode=True)
+
+        @P.tolerance.on_update
+        @g
+        def _(event) -> None:
+            labels = [tolerance_label(d, t) for d, t in tolerances()]
+            self.state.set_tolerance(labels.index(P.tolerance.value))
+            self._render(decode=True)
+
+        for h in (P.color_by, P.style, P.gt_max, P.show_gt_kpts):
+            h.on_update(g(lambda _e: self._render(decode=True)))
+        P.heatmap_choice.on_update(g(lambda _e: self._render_images()))
+        for h in (P.show_cloud, P.show_camera, P.show_pred, P.show_gt, P.show_ref):
+            h.on_update(g(lambda _e: self._render_visibility()))
+
+        # --- source panel
+        def gen_change(_event) -> None:
+            self._gen = GeneratorSpec(P.gen_mode.value, int(P.gen_seed.value), int(P.gen_view.value))
+            self._load_generated()
+
+        for h in (P.gen_mode, P.gen_seed, P.gen_view):
+            h.on_update(g(gen_change))
+
+        @P.new_scene.on_click
+        @g
+        def _(event) -> None:
+            self._gen = GeneratorSpec(self._gen.mode, self._gen.seed + 1, 0)
+            self._sync_generator_widgets()
+            self._load_generated()
+
+        @P.file.on_update
+        @g
+        def _(event) -> None:
+            label = P.file.value
+            if label == NO_FILE:
+                return
+            path = self._files.get(label)
+            if path is None:
+                raise FrameError(f"{label}: not in the file list any more (press Refresh)")
+            self._load_or_keep(event, lambda: self.sources.open_path(path), label)
+
+        @P.refresh_files.on_click
+        @g
+        def _(event) -> None:
+            self._refresh_files()
+
+        @P.upload.on_upload
+        @g
+        def _(event) -> None:
+            f = P.upload.value
+            self.open_upload(f.name, f.content, event)
+
+        @P.pred_source.on_update
+        @g
+        def _(event) -> None:
+            self._apply_forward()
+            if self.state.frame is not None:
+                self._load_or_keep(event, lambda: self.state.frame, self.state.source_label)
+
+        @P.clear_selection.on_click
+        @g
+        def _(event) -> None:
+            self.state.select(None)
+            self._render_selection()
+
+        @P.record.on_update
+        @g
+        def _(event) -> None:
+            self._set_recording(bool(P.record.value))
+
+        @P.serve_web.on_update
+        @g
+        def _(event) -> None:
+            if self.recorder is not None or P.record.value:
+                self._set_recording(False)
+                self._set_recording(True)
+
+    def _on_connect(self, client) -> None:
+        cam = self.server.initial_camera
+        client.camera.position = cam.position
+        client.camera.look_at = cam.look_at
+
+    def _on_pick(self, index: int) -> None:
+        with self.state.lock:
+            self.pick(index)
+
+    # ------------------------------------------------------------------ public actions (tests use these)
+    def pick(self, index: int | None) -> None:
+        """Select a predicted grasp (what a click on its gripper does)."""
+        with self.state.lock:
+            self.state.select(index)
+            self._render_selection()
+
+    def open_upload(self, name: str, content: bytes, event=None) -> bool:
+        """Open uploaded bytes; on failure notify and keep the current scene. Returns success."""
+        with self.state.lock:
+            return self._load_or_keep(event, lambda: self.sources.open_bytes(name, content), f"upload {name}")
+
+    def set_value(self, handle, value) -> None:
+        """Assign a GUI value as a browser would (fires the callback synchronously)."""
+        handle.value = value
+
+    # ------------------------------------------------------------------ loading
+    def _load_generated(self) -> None:
+        spec = self._gen
+        self._set_status(f"generating {spec.label()}&hellip;")
+        self._load_or_keep(None, lambda: self.sources.generated(spec), spec.label())
+
+    def _load_or_keep(self, event, get_frame: Callable[[], RGBDFrame], label: str) -> bool:
+        try:
+            frame = get_frame()
+        except Exception as e:  # FrameError and anything a broken file throws
+            msg = str(e) if isinstance(e, FrameError) else f"{type(e).__name__}: {e}"
+            self._notify(event, f"Could not open {label}", msg + " (the current scene is kept)")
+            self._render_status()
+            return False
+        self._load(frame, label)
+        return True
+
+    def _load(self, frame: RGBDFrame, label: str) -> None:
+        prev = (self.state.frame, self.state.raw, self.state.source_label)
+        try:
+            self.state.set_frame(frame, label)
+        except Exception as e:
+            # The model failed on this frame: keep the previous one.
+            if prev[0] is not None:
+                self.state.frame, self.state.raw, self.state.source_label = prev
+                self.state._redecode()
+            raise FrameError(f"{label}: the model failed on this frame ({type(e).__name__}: {e})") from e
+        self._gt_key = self._hm_key = None
+        self._render(frame=True, decode=True)
+        if self.recorder is not None:
+            self._log_frame()
+
+    def _refresh_files(self) -> None:
+        self._files = self.sources.listed()
+        self._syncing = True
+        try:
+            self.panels.file.options = (NO_FILE, *self._files)
+        finally:
+            self._syncing = False
+
+    def _sync_generator_widgets(self) -> None:
+        self._syncing = True
+        try:
+            self.panels.gen_mode.value = self._gen.mode
+            self.panels.gen_seed.value = self._gen.seed
+            self.panels.gen_view.value = self._gen.view
+        finally:
+            self._syncing = False
+
+    # ------------------------------------------------------------------ recording (rerun)
+    def _set_recording(self, on: bool) -> None:
+        P = self.panels
+        if not on:
+            if self.recorder is not None:
+                path = self.recorder.path
+                self.recorder.close()
+                self.recorder = None
+                P.record_path.content = f"stopped; last file: `{path}`"
+            else:
+                P.record_path.content = "not recording"
+            P.web_link.content = ""
+            return
+        if self.recorder is not None:
+            return
+        from ..recording import Recorder
+
+        path = None if self.rrd in (None, "off", "auto") else self.rrd
+        src = self.state.source_label.replace(" ", "_") if self.state.source_label else "app"
+        self.recorder = Recorder(path, source=src, serve_web=bool(P.serve_web.value))
+        P.record_path.content = f"recording to `{self.recorder.path}`"
+        url = getattr(self.recorder, "web_url", None)
+        P.web_link.content = f"[open the live rerun viewer]({url})" if url else ""
+        if self.state.frame is not None:
+            self._log_frame()
+
+    def _log_frame(self) -> None:
+        s = self.state
+        try:
+            self.recorder.log_frame(s.frame, s.raw, frame_index=s.frame_index)
+            self._log_decode()
+        except Exception as e:
+            traceback.print_exc()
+            self.panels.record_path.content = f"recording failed: {e}"
+
+    def _log_decode(self) -> None:
+        s = self.state
+        if self.recorder is None:
+            return
+        try:
+            self.recorder.log_decode(s.frame, s.grasps, s.params, s.metrics, step=s.decode_step)
+        except Exception as e:
+            traceback.print_exc()
+            self.panels.record_path.content = f"recording failed: {e}"
+
+    # ------------------------------------------------------------------ drawing
+    def _set_status(self, text: str) -> None:
+        if self.panels is not None:
+            self.panels.status.content = f"**KGN viewer** &mdash; {text}"
+
+    def _render_status(self) -> None:
+        s = self.state
+        n = len(s.grasps)
+        src = s.source_label or "no scene"
+        extra = f"<br>{self.model_note}" if self.model_note else ""
+        self._set_status(f"{src}: **{n}** grasps shown{extra}")
+
+    def _render(self, frame: bool = False, decode: bool = True) -> None:
+        """Draw everything that depends on the state (under the state lock)."""
+        if self.state.frame is None:
+            return
+        t0 = time.perf_counter()
+        with self.server.atomic():
+            if frame:
+                self.layers.set_frame(self.state.frame)
+                self._render_source_info()
+                self._render_reference()
+            if decode:
+                self._render_grasps()
+                self._render_panels_text()
+                self._render_images()
+                self._render_selection(images=False)
+            self._render_visibility()
+            self._render_status()
+        self.draw_ms = (time.perf_counter() - t0) * 1e3
+        self.panels.timing.content = self._timing_md()
+        if decode and not frame and self.recorder is not None:
+            self._log_decode()
+
+    def _timing_md(self) -> str:
+        st = self.state.stats
+        return (f"network {st.forward_ms:.0f} ms (once per frame, run {st.n_forward}x) &middot; "
+                f"decode+PnP {st.decode_ms:.1f} ms &middot; metrics {st.metrics_ms:.1f} ms &middot; "
+                f"draw {self.draw_ms:.1f} ms")
+
+    def _pred_colors(self) -> np.ndarray:
+        s, g = self.state, self.state.grasps
+        matched = s.metrics.pred_matched if s.metrics is not None else None
+        return C.grasp_colors(self.panels.color_by.value, g.scores, g.classes, matched, lo=s.params.threshold)
+
+    def _gt_subset(self) -> np.ndarray:
+        gt = self.state.frame.gt
+        if gt is None:
+            return np.zeros(0, int)
+        n, cap = len(gt), int(self.panels.gt_max.value)
+        if n <= cap:
+            return np.arange(n)
+        return np.unique(np.linspace(0, n - 1, cap).round().astype(int))
+
+    def _render_grasps(self) -> None:
+        s, P = self.state, self.panels
+        style = P.style.value
+        g = s.grasps
+        self.layers.pred.update(g.poses, g.widths, self._pred_colors(), style)
+        gt = s.frame.gt
+        mode = P.color_by.value
+        key = (s.frame_index, style, int(P.gt_max.value), mode, s.tolerance_index if mode == "match" else None,
+               s.decode_step if mode == "match" else None)
+        if gt is not None and key != self._gt_key:
+            idx = self._gt_subset()
+            col = np.tile(C.GT_COLOR, (len(idx), 1))
+            if mode == "match" and s.metrics is not None:
+                col[np.asarray(s.metrics.gt_matched, bool)[idx]] = C.GT_MATCHED
+            self.layers.gt.update(gt.poses[idx], gt.widths[idx], col, style)
+            self._gt_key = key
+        elif gt is None:
+            self.layers.gt.clear()
+
+    def _render_reference(self) -> None:
+        ref = self.state.frame.reference
+        poses = None if not ref else ref.get("grasp_pose_pred_cam", ref.get("poses"))
+        if poses is None:
+            self.layers.ref.clear()
+            return
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+        widths = np.asarray(ref.get("widths", np.full(len(poses), 0.05)), dtype=np.float64).reshape(-1)
+        self.layers.ref.update(poses, widths, np.tile(C.REF_COLOR, (len(poses), 1)), self.panels.style.value)
+
+    def _render_visibility(self) -> None:
+        P, L = self.panels, self.layers
+        if L.cloud is not None:
+            L.cloud.visible = bool(P.show_cloud.value)
+        if L.frustum is not None:
+            L.frustum.visible = bool(P.show_camera.value)
+        L.pred.visible = bool(P.show_pred.value)
+        L.gt.visible = bool(P.show_gt.value)
+        L.ref.visible = bool(P.show_ref.value)
+
+    def _render_source_info(self) -> None:
+        f = self.state.frame
+        W, H = f.size
+        gt = f"{len(f.gt)} ground-truth grasps on {len(set(f.gt.object_ids.tolist()))} object(s)" if f.gt is not None else "no ground truth"
+        ref = f" &middot; {len(f.reference.get('grasp_pose_pred_cam', []))} reference predictions" if f.reference else ""
+        self.panels.source_info.content = f"**{self.state.source_label}**<br>{W}x{H} &middot; {gt}{ref}"
+
+    def _render_panels_text(self) -> None:
+        s, P = self.state, self.panels
+        p = s.params
+        ok, _ = valid_solvers(p.keypoint_type)
+        self._syncing = True
+        try:
+            if tuple(P.solver.options) != tuple(ok):
+                P.solver.options = ok
+            P.solver.value = p.solver
+            P.kpt_type.value = p.keypoint_type
+        finally:
+            self._syncing = False
+        P.solver_note.content = solver_note(p.keypoint_type)
+        P.legend.content = C.legend_markdown(P.color_by.value, s.frame.gt is not None, p.threshold, s.tolerance)
+        P.metrics.content = self._metrics_md()
+
+    def _metrics_md(self) -> str:
+        s = self.state
+        c = s.counts()
+        counts = (
+            "| pipeline | count |\n|---|---|\n"
+            f"| above threshold (top-{s.params.topk}) | {c.get('above_threshold', 0)} |\n"
+            f"| after orientation check | {c.get('after_orientation', 0)} |\n"
+            f"| valid PnP | {c.get('valid_pnp', 0)} |\n"
+            f"| shown | {c.get('shown', len(s.grasps))} |\n"
+        )
+        m = s.metrics
+        if m is None:
+            why = s.model_error or "this frame has no ground truth"
+            return f"No metrics: {why}.\n\n" + counts
+        d, th = s.tolerance
+        out = [
+            f"**At {d * 100:.0f} cm / {th:.0f} deg** ({m.n_pred} predictions, {m.n_gt} GT grasps, {m.n_objects} objects)\n",
+            "| | GSR | GCR | OSR |\n|---|---|---|---|",
+            f"| all | {_fmt_pct(m.gsr)} | {_fmt_pct(m.gcr)} | {_fmt_pct(m.osr)} |",
+        ]
+        types = s.frame.gt.object_types
+        po = m.per_object or {}
+        if po:
+            keys = [k for k in next(iter(po.values())).keys()]
+            out.append("\n**Per object**\n")
+            out.append("| object | " + " | ".join(keys) + " |")
+            out.append("|---" * (len(keys) + 1) + "|")
+            for oid, row in sorted(po.items()):
+                name = types[oid] if 0 <= int(oid) < len(types) else str(oid)
+                out.append(f"| {oid} {name} | " + " | ".join(_fmt(row[k]) for k in keys) + " |")
+        return "\n".join(out) + "\n\n" + counts
+
+    def _render_images(self) -> None:
+        s, P = self.state, self.panels
+        f = s.frame
+        img = f.rgb.copy()
+        kt = s.params.keypoint_type
+        if P.show_gt_kpts.value and f.gt is not None and len(f.gt):
+            idx = self._gt_subset()
+            gk = project_keypoints(f.gt.poses[idx], f.K, kt)
+            draw_keypoints(img, gk, kt, tuple(int(v) for v in C.GT_COLOR), thickness=1, dots=False)
+        g = s.grasps
+        if len(g):
+            draw_keypoints(img, g.keypoints, kt, self._pred_colors(), thickness=1, dots=len(g) <= 120)
+        if s.selected is not None:
+            draw_selected(img, s.selected.keypoints, s.selected.center, kt)
+        P.keypoint_image.image = img
+        # Heatmap: the blend only changes with the frame or the chosen channel.
+        ch = heatmap_channel(P.heatmap_choice.value)
+        if s.raw is not None:
+            key = (s.frame_index, ch)
+            if key != self._hm_key:
+                self._hm_base = heatmap_overlay(f.rgb, s.raw.hm, ch)
+                self._hm_key = key
+            hm = self._hm_base.copy()
+            import cv2
+
+            for (u, v), c in zip(g.centers, self._pred_colors()):
+                if np.isfinite(u) and np.isfinite(v):
+                    cv2.drawMarker(hm, (int(u), int(v)), tuple(int(x) for x in c), cv2.MARKER_CROSS, 8, 1)
+            P.heatmap_image.image = hm
+
+    def _render_selection(self, images: bool = True) -> None:
+        s, P = self.state, self.panels
+        sel = s.selected
+        if sel is None:
+            P.details.content = "Click a predicted gripper in the 3D view."
+            self.layers.set_selected(None)
+        else:
+            t = sel.pose[:3, 3]
+            R = sel.pose[:3, :3]
+            rows = [
+                f"**Grasp #{sel.index}** (rank {sel.index + 1} of {len(s.grasps)})\n",
+                "| | |\n|---|---|",
+                f"| score | {sel.score:.3f} |",
+                f"| orientation class | {sel.cls} ({-90 + 20 * sel.cls:+d} to {-70 + 20 * sel.cls:+d} deg) |",
+                f"| width | {sel.width * 100:.1f} cm{' (beyond the Panda stroke)' if sel.width > 0.08 else ''} |",
+                f"| reprojection error | {sel.reproj_error:.2f} px |",
+                f"| position (camera) | ({t[0]:+.3f}, {t[1]:+.3f}, {t[2]:+.3f}) m |",
+                f"| approach (x axis) | ({R[0, 0]:+.2f}, {R[1, 0]:+.2f}, {R[2, 0]:+.2f}) |",
+                f"| closing (z axis) | ({R[0, 2]:+.2f}, {R[1, 2]:+.2f}, {R[2, 2]:+.2f}) |",
+            ]
+            if sel.nearest_gt is not None:
+                d, th = s.tolerance
+                verdict = "**matched**" if sel.matched else "not matched"
+                rows += [
+                    f"| nearest GT grasp | #{sel.nearest_gt} |",
+                    f"| translation error | {sel.t_err * 100:.2f} cm |",
+                    f"| rotation error | {sel.r_err_deg:.1f} deg |",
+                    f"| at {d * 100:.0f} cm / {th:.0f} deg | {verdict} |",
+                ]
+            else:
+                rows.append("| nearest GT grasp | no ground truth |")
+            pose_txt = "\n".join("    " + " ".join(f"{v:+.4f}" for v in r) for r in sel.pose)
+            P.details.content = "\n".join(rows) + "\n\npose (camera frame):\n\n" + pose_txt
+            self.layers.set_selected(sel.pose, sel.width, P.style.value)
+        if images:
+            self._render_images()
+
+    # ------------------------------------------------------------------ introspection (tests, bench)
+    def drawn_counts(self) -> dict[str, int]:
+        return {"pred": self.layers.pred.n_drawn, "gt": self.layers.gt.n_drawn, "ref": self.layers.ref.n_drawn}
+
+
+def run_app(host: str = "127.0.0.1", port: int = 8080, checkpoint=None, scene=None, rrd="auto") -> None:
+    """Start the app and serve until interrupted (``kgn-viz serve``)."""
+    app = KgnApp(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd).start(background=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.stop()

@@ -1,0 +1,98 @@
+"""Where frames come from: the primitive-shape generator or an RGB-D file (path or upload)."""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..types import FrameError, RGBDFrame
+
+MODES = ("single", "multi")
+NUM_VIEWS = 5
+
+
+@dataclass(frozen=True)
+class GeneratorSpec:
+    mode: str = "single"
+    seed: int = 0
+    view: int = 0
+
+    def label(self) -> str:
+        return f"generator {self.mode} seed {self.seed} view {self.view}"
+
+
+def parse_scene_arg(s: str | None) -> GeneratorSpec | Path:
+    """``--scene``: a file path, or ``single[:SEED[:VIEW]]`` / ``multi[:SEED[:VIEW]]``."""
+    if s is None or s == "":
+        return GeneratorSpec()
+    head = s.split(":")[0]
+    if head in MODES:
+        parts = s.split(":")
+        try:
+            seed = int(parts[1]) if len(parts) > 1 else 0
+            view = int(parts[2]) if len(parts) > 2 else 0
+        except ValueError as e:
+            raise FrameError(f"--scene {s!r}: expected MODE[:SEED[:VIEW]] with integers") from e
+        if not 0 <= view < NUM_VIEWS:
+            raise FrameError(f"--scene {s!r}: view must be 0..{NUM_VIEWS - 1}")
+        return GeneratorSpec(head, seed, view)
+    p = Path(s)
+    if not p.exists():
+        raise FrameError(f"--scene {s!r}: no such file, and not single[:SEED[:VIEW]] or multi[:SEED[:VIEW]]")
+    return p
+
+
+def _generate_views(mode: str, seed: int) -> list[RGBDFrame]:
+    """All camera views of one generated scene (kgn_viz.dataset's generator)."""
+    from .. import dataset
+
+    return list(dataset.generate_scene_frames(seed=seed, mode=mode))
+
+
+class SceneSources:
+    """Opens frames; generated scenes are cached per (mode, seed) so switching view is instant."""
+
+    def __init__(self, cache_size: int = 4, generate_fn=None) -> None:
+        self._cache: OrderedDict[tuple[str, int], list[RGBDFrame]] = OrderedDict()
+        self._cache_size = cache_size
+        self._lock = threading.Lock()
+        self._generate = generate_fn or _generate_views
+
+    def generated(self, spec: GeneratorSpec) -> RGBDFrame:
+        if spec.mode not in MODES:
+            raise FrameError(f"generator mode must be one of {MODES}, got {spec.mode!r}")
+        key = (spec.mode, int(spec.seed))
+        with self._lock:
+            views = self._cache.get(key)
+            if views is None:
+                views = self._generate(spec.mode, int(spec.seed))
+                self._cache[key] = views
+                while len(self._cache) > self._cache_size:
+                    self._cache.popitem(last=False)
+            self._cache.move_to_end(key)
+        if not 0 <= spec.view < len(views):
+            raise FrameError(f"view {spec.view} out of range: this scene has {len(views)} views")
+        return views[spec.view]
+
+    @staticmethod
+    def open_path(path: str | Path) -> RGBDFrame:
+        from ..io import load_frame
+
+        return load_frame(Path(path))
+
+    @staticmethod
+    def open_bytes(name: str, content: bytes) -> RGBDFrame:
+        from ..io import load_bytes
+
+        if not content:
+            raise FrameError(f"{name}: the uploaded file is empty")
+        return load_bytes(name, content)
+
+    @staticmethod
+    def listed() -> dict[str, Path]:
+        """label -> path of openable files in recordings/ and the demo folder (kgn_viz.io)."""
+        from ..io import list_sources
+
+        return {label: Path(p) for label, p in list_sources()}

@@ -1,0 +1,270 @@
+"""App state and logic, free of viser: one frame, its cached network outputs, decode settings.
+
+The network runs once per frame (``set_frame``); every decode/PnP setting change
+(``set_params``) re-decodes the cached ``RawOutputs``; a tolerance change only recomputes
+metrics; a selection change touches neither. All mutation happens under ``self.lock`` (an
+RLock, because viser fires update callbacks synchronously when the server assigns a
+handle's value, so a callback may re-enter).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..types import DecodeParams, FrameError, Grasps, RawOutputs, RGBDFrame
+
+ForwardFn = Callable[[RGBDFrame], RawOutputs]
+DecodeFn = Callable[[RawOutputs, RGBDFrame, DecodeParams], Grasps]
+
+# Order in which a replacement solver is picked when the current one cannot take a keypoint set.
+SOLVER_PREFERENCE = ("IPPE", "P3P", "AP3P", "SQPNP", "ITERATIVE", "IPPE_SQUARE", "EPNP")
+RANKINGS = ("score", "reproj")
+
+
+def _default_decode() -> DecodeFn:
+    from ..decode import decode
+
+    return decode
+
+
+def _default_metrics():
+    from ..metrics import compute_metrics
+
+    return compute_metrics
+
+
+def tolerances() -> tuple[tuple[float, float], ...]:
+    from ..metrics import TOLERANCES
+
+    return tuple(TOLERANCES)
+
+
+def solver_support(kpt_type: str) -> dict[str, str | None]:
+    """solver -> None if usable with ``kpt_type`` else the reason (kgn_viz.pnp)."""
+    from ..pnp import solver_support as _support
+
+    return dict(_support(kpt_type))
+
+
+def valid_solvers(kpt_type: str) -> tuple[list[str], dict[str, str]]:
+    """(usable solvers in SOLVERS order, {unusable solver: reason})."""
+    sup = solver_support(kpt_type)
+    return [s for s, r in sup.items() if r is None], {s: r for s, r in sup.items() if r is not None}
+
+
+def solver_note(kpt_type: str) -> str:
+    """Markdown line explaining which solvers the keypoint set rules out, and why."""
+    _, bad = valid_solvers(kpt_type)
+    if not bad:
+        return f"All PnP solvers accept **{kpt_type}** keypoints."
+    lines = [f"Not available for **{kpt_type}**:"]
+    lines += [f"- `{s}`: {r}" for s, r in bad.items()]
+    return "\n".join(lines)
+
+
+@dataclass
+class Selection:
+    """Details of one clicked predicted grasp (everything the details panel shows)."""
+
+    index: int
+    score: float
+    cls: int
+    width: float
+    reproj_error: float
+    pose: np.ndarray
+    keypoints: np.ndarray  # (4, 2) px
+    center: np.ndarray  # (2,) px
+    nearest_gt: int | None = None
+    t_err: float | None = None
+    r_err_deg: float | None = None
+    matched: bool | None = None
+
+
+@dataclass
+class Stats:
+    """Counters and timings; tests use the counters to prove caching works."""
+
+    n_forward: int = 0
+    n_decode: int = 0
+    n_metrics: int = 0
+    forward_ms: float = 0.0
+    decode_ms: float = 0.0
+    metrics_ms: float = 0.0
+    history: list[str] = field(default_factory=list)
+
+
+class AppState:
+    """The app's single source of truth. Viser-free so it can be unit-tested."""
+
+    def __init__(
+        self,
+        forward: ForwardFn | None,
+        decode_fn: DecodeFn | None = None,
+        metrics_fn=None,
+        params: DecodeParams | None = None,
+        tolerance_index: int = 0,
+    ) -> None:
+        self.lock = threading.RLock()
+        self.forward = forward
+        self._decode = decode_fn
+        self._metrics = metrics_fn
+        self.params = params or DecodeParams()
+        self.tolerance_index = tolerance_index
+        self.frame: RGBDFrame | None = None
+        self.source_label = ""
+        self.raw: RawOutputs | None = None
+        self.grasps: Grasps = Grasps.empty()
+        self.metrics = None
+        self.selected: Selection | None = None
+        self.stats = Stats()
+        self.version = 0  # bumps on every change of what is drawn
+        self.frame_index = -1  # bumps per frame (rerun's frame timeline)
+        self.decode_step = -1  # bumps per decode (rerun's decode timeline)
+        self.model_error: str | None = None  # why no predictions are shown, if so
+
+    # ---- helpers -------------------------------------------------------------------------
+    @property
+    def decode_fn(self) -> DecodeFn:
+        if self._decode is None:
+            self._decode = _default_decode()
+        return self._decode
+
+    @property
+    def metrics_fn(self):
+        if self._metrics is None:
+            self._metrics = _default_metrics()
+        return self._metrics
+
+    @property
+    def tolerance(self) -> tuple[float, float]:
+        return tolerances()[self.tolerance_index]
+
+    # ---- mutations -----------------------------------------------------------------------
+    def set_frame(self, frame: RGBDFrame, label: str = "") -> None:
+        """New frame: run the network once, cache its outputs, decode."""
+        if not isinstance(frame, RGBDFrame):
+            raise FrameError(f"expected an RGBDFrame, got {type(frame).__name__}")
+        with self.lock:
+            raw = None
+            self.model_error = None
+            if self.forward is None:
+                self.model_error = "no model loaded"
+            else:
+                t0 = time.perf_counter()
+                raw = self.forward(frame)
+                self.stats.forward_ms = (time.perf_counter() - t0) * 1e3
+                self.stats.n_forward += 1
+            self.frame, self.raw, self.source_label = frame, raw, label or frame.name
+            self.frame_index += 1
+            self.selected = None
+            self._redecode()
+
+    def set_forward(self, forward: ForwardFn | None) -> None:
+        """Swap the model (e.g. once the checkpoint has loaded) and re-run it on the frame."""
+        with self.lock:
+            self.forward = forward
+            if self.frame is not None:
+                self.set_frame(self.frame, self.source_label)
+
+    def set_params(self, **changes) -> list[str]:
+        """Change decode settings; re-decode the cached outputs if anything changed.
+
+        Returns human-readable notes (e.g. the solver was switched because the new
+        keypoint set cannot use it). An explicit invalid solver raises SolverError.
+        """
+        from ..pnp import check_solver
+
+        notes: list[str] = []
+        with self.lock:
+            new = self.params.with_(**changes)
+            if "rank" in changes and new.rank not in RANKINGS:
+                raise ValueError(f"ranking must be one of {RANKINGS}, got {new.rank!r}")
+            if "keypoint_type" in changes and "solver" not in changes:
+                ok, bad = valid_solvers(new.keypoint_type)
+                if new.solver not in ok:
+                    repl = next(s for s in SOLVER_PREFERENCE if s in ok)
+                    notes.append(
+                        f"{new.solver} cannot take {new.keypoint_type} keypoints "
+                        f"({bad.get(new.solver, 'unsupported')}); switched to {repl}."
+                    )
+                    new = new.with_(solver=repl)
+            check_solver(new.keypoint_type, new.solver)
+            new = new.with_(topk=int(new.topk), threshold=float(new.threshold))
+            if new != self.params:
+                self.params = new
+                self._redecode()
+            return notes
+
+    def set_tolerance(self, index: int) -> None:
+        with self.lock:
+            index = int(index)
+            if not 0 <= index < len(tolerances()):
+                raise ValueError(f"tolerance index {index} out of range")
+            if index != self.tolerance_index:
+                self.tolerance_index = index
+                self._recompute_metrics()
+                if self.selected is not None:
+                    self.select(self.selected.index)
+                self.version += 1
+
+    def select(self, index: int | None) -> Selection | None:
+        """Select predicted grasp ``index`` (in the current decode), or clear with None."""
+        with self.lock:
+            if index is None or not 0 <= int(index) < len(self.grasps):
+                self.selected = None
+                return None
+            i = int(index)
+            g = self.grasps
+            sel = Selection(
+                index=i,
+                score=float(g.scores[i]),
+                cls=int(g.classes[i]),
+                width=float(g.widths[i]),
+                reproj_error=float(g.reproj_errors[i]),
+                pose=np.array(g.poses[i]),
+                keypoints=np.array(g.keypoints[i]),
+                center=np.array(g.centers[i]),
+            )
+            m = self.metrics
+            if m is not None and len(m.nearest_gt) > i and m.n_gt > 0:
+                sel.nearest_gt = int(m.nearest_gt[i])
+                sel.t_err = float(m.nearest_t_err[i])
+                sel.r_err_deg = float(m.nearest_r_err_deg[i])
+                sel.matched = bool(m.pred_matched[i])
+            self.selected = sel
+            return sel
+
+    # ---- internals -----------------------------------------------------------------------
+    def _redecode(self) -> None:
+        if self.raw is None or self.frame is None:
+            self.grasps = Grasps.empty()
+        else:
+            t0 = time.perf_counter()
+            self.grasps = self.decode_fn(self.raw, self.frame, self.params)
+            self.stats.decode_ms = (time.perf_counter() - t0) * 1e3
+            self.stats.n_decode += 1
+        self.decode_step += 1
+        self._recompute_metrics()
+        self.selected = None  # a re-decode renumbers the grasps
+        self.version += 1
+
+    def _recompute_metrics(self) -> None:
+        if self.frame is None or self.frame.gt is None:
+            self.metrics = None
+            return
+        d, theta = self.tolerance
+        t0 = time.perf_counter()
+        self.metrics = self.metrics_fn(self.grasps.poses, self.frame.gt, d, theta)
+        self.stats.metrics_ms = (time.perf_counter() - t0) * 1e3
+        self.stats.n_metrics += 1
+
+    # ---- read-only views -----------------------------------------------------------------
+    def counts(self) -> dict[str, int]:
+        c = dict(self.grasps.counts)
+        c.setdefault("shown", len(self.grasps))
+        return c

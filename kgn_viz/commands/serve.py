@@ -1,0 +1,24 @@
+"""`kgn-viz serve`: the browser app."""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("serve")
+    def serve(
+        host: str = typer.Option("127.0.0.1", help="Interface to listen on (127.0.0.1 = this machine only)."),
+        port: int = typer.Option(8080, help="HTTP/websocket port."),
+        checkpoint: Optional[str] = typer.Option(None, help="Model checkpoint (default: assets/kgn.pt)."),
+        scene: Optional[str] = typer.Option(
+            None, help="Start scene: an RGB-D file, or single[:SEED[:VIEW]] / multi[:SEED[:VIEW]] (default single:0:0)."
+        ),
+        rrd: str = typer.Option("auto", help="Recording: 'auto' (recordings/<time>_<source>.rrd), 'off', or a path."),
+    ) -> None:
+        """Start the KGN viewer in the browser: live decode, predicted vs ground-truth grippers, metrics."""
+        from kgn_viz.app.server import run_app
+
+        run_app(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd)
