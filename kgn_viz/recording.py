@@ -1,0 +1,528 @@
+"""Rerun recordings of kgn-viz runs (.rrd): frames, heatmaps, keypoints, grasps, metrics.
+
+One :class:`Recorder` owns one ``rerun.RecordingStream`` (never the global one), so the app,
+the CLI commands and the tests can record side by side. The entity tree and the default
+layout live in :mod:`kgn_viz.blueprint`.
+
+    rec = Recorder("recordings/run.rrd", source="generator")      # or recorder_for(opt, src)
+    rec.log_frame(frame, raw, frame_index=0)                       # slow path, once per frame
+    rec.log_decode(frame, grasps, params, metrics, step=None)      # each decode change
+    rec.close()                                                    # finalises the file footer
+
+Depth is logged as float32 metres and RGB as a raw image, so :func:`kgn_viz.io_rrd.load_rrd`
+rebuilds the frame exactly (K also travels as float64 next to the float32 Pinhole).
+"""
+
+from __future__ import annotations
+
+import re
+import socket
+import threading
+import uuid
+from datetime import datetime
+from pathlib import Path
+from urllib.parse import quote
+
+import numpy as np
+
+from . import blueprint as bp
+from .keypoints import project_keypoints
+from .types import DecodeParams, Grasps, RawOutputs, RGBDFrame
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+RECORDINGS_DIR = REPO_ROOT / "recordings"
+APPLICATION_ID = "kgn-viz"
+OFF_VALUES = frozenset({"off", "none", "no", "false", "0", "disable", "disabled"})
+
+# Names of the exact (float64 / integer) side channels logged as AnyValues; io_rrd reads them.
+ANY_K = "kgn_K"
+ANY_GT_POSES = "kgn_gt_poses"
+ANY_GT_WIDTHS = "kgn_gt_widths"
+ANY_GT_OBJECT_IDS = "kgn_gt_object_ids"
+ANY_GT_OBJECT_TYPES = "kgn_gt_object_types"
+ANY_FRAME_NAME = "kgn_frame_name"
+
+# Colours (RGB): predictions by match status, ground truth by coverage.
+PRED_COLOR = (255, 160, 0)  # no metrics available
+PRED_MATCHED = (40, 200, 80)
+PRED_UNMATCHED = (230, 50, 50)
+GT_COLOR = (80, 160, 255)
+GT_UNCOVERED = (150, 150, 150)
+KEYPOINT_COLORS = ((255, 60, 60), (60, 120, 255), (255, 230, 0), (230, 0, 230))  # p1..p4
+KEYPOINT_LABELS = ("p1 left", "p2 right", "p3", "p4")
+
+# The drawn shape of each keypoint set (indices into p1..p4, DESIGN.md table).
+KEYPOINT_CONNECTIONS = {
+    "box": ((0, 1), (0, 2), (1, 3), (2, 3)),  # the planar rectangle
+    "tetra": ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)),  # all six tetrahedron edges
+    "tail": ((0, 1), (0, 2), (1, 2), (2, 3)),  # finger triangle plus the tail
+}
+
+
+# ------------------------------------------------------------------------------ paths / CLI
+def _slug(text: str, limit: int = 40) -> str:
+    s = re.sub(r"[^A-Za-z0-9._-]+", "-", str(text)).strip("-._")
+    return (s or "run")[:limit]
+
+
+def default_rrd_path(source: str, directory: str | Path | None = None, when: datetime | None = None) -> Path:
+    """``recordings/<YYYYmmdd-HHMMSS>_<source>.rrd`` (a numeric suffix keeps names unique)."""
+    d = Path(directory) if directory is not None else RECORDINGS_DIR
+    src = Path(str(source)).stem if ("/" in str(source) or "\\" in str(source)) else str(source)
+    base = f"{(when or datetime.now()).strftime('%Y%m%d-%H%M%S')}_{_slug(src)}"
+    path = d / f"{base}.rrd"
+    i = 1
+    while path.exists():
+        path = d / f"{base}-{i}.rrd"
+        i += 1
+    return path
+
+
+def resolve_rrd_option(rrd_option: str | Path | None, source: str) -> Path | None:
+    """``--rrd`` value -> file path, or None for "off". None/"" /"auto" -> the default path;
+    an existing directory -> a default-named file inside it."""
+    if rrd_option is None:
+        return default_rrd_path(source)
+    opt = str(rrd_option).strip()
+    if opt.lower() in OFF_VALUES:
+        return None
+    if opt == "" or opt.lower() in ("auto", "default", "on"):
+        return default_rrd_path(source)
+    p = Path(opt).expanduser()
+    if p.is_dir() or opt.endswith(("/", "\\")):
+        return default_rrd_path(source, directory=p)
+    if p.suffix.lower() != ".rrd":
+        p = p.with_name(p.name + ".rrd")
+    return p
+
+
+def recorder_for(rrd_option: str | Path | None, source: str, serve_web: bool = False) -> "Recorder | None":
+    """The Recorder a CLI command's ``--rrd PATH|off`` option asks for (None when off)."""
+    path = resolve_rrd_option(rrd_option, source)
+    if path is None:
+        return None
+    return Recorder(path, source=source, serve_web=serve_web)
+
+
+# ----------------------------------------------------------------------------------- helpers
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+_WEB_LOCK = threading.Lock()
+_WEB_PORT: int | None = None  # one bundled web-viewer HTTP server per process serves every Recorder
+
+
+def _ensure_web_viewer(web_port: int | None, connect_to: str) -> int:
+    """Start rerun's bundled web viewer once per process; the ?url= query picks the stream."""
+    import rerun as rr
+
+    global _WEB_PORT
+    with _WEB_LOCK:
+        if _WEB_PORT is None:
+            port = web_port or _free_port()
+            rr.serve_web_viewer(web_port=port, open_browser=False, connect_to=connect_to)
+            _WEB_PORT = port
+        return _WEB_PORT
+
+
+def _rgba_u32(c) -> int:
+    a = c[3] if len(c) > 3 else 255
+    return (int(c[0]) << 24) | (int(c[1]) << 16) | (int(c[2]) << 8) | int(a)
+
+
+_CONTEXT_CACHE: dict[tuple, object] = {}
+
+
+def _annotation_context(role: str, kpt_type: str, capacity: int, color):
+    """AnnotationContext with one class per detection (ids 1..capacity).
+
+    rerun joins keypoints of the same class id within an entity, so each detection needs its
+    own class id for its shape to be drawn; built straight as Arrow (6 ms for 2048 classes,
+    the Python dataclasses take ~0.3 ms per class) and cached.
+    """
+    key = (role, kpt_type, capacity, tuple(color))
+    ctx = _CONTEXT_CACHE.get(key)
+    if ctx is not None:
+        return ctx
+    import pyarrow as pa
+    import rerun as rr
+    from rerun.components.annotation_context import AnnotationContextBatch
+
+    kpa = [{"id": k, "label": KEYPOINT_LABELS[k], "color": _rgba_u32(KEYPOINT_COLORS[k])} for k in range(4)]
+    con = [{"keypoint0": a, "keypoint1": b} for a, b in KEYPOINT_CONNECTIONS[kpt_type]]
+    col = _rgba_u32(color)
+    rows = [
+        {
+            "class_id": i,
+            "class_description": {
+                "info": {"id": i, "label": f"{role} {i - 1} ({kpt_type})", "color": col},
+                "keypoint_annotations": kpa,
+                "keypoint_connections": con,
+            },
+        }
+        for i in range(1, capacity + 1)
+    ]
+    arr = pa.array([rows], type=AnnotationContextBatch._ARROW_DATATYPE)
+    ctx = rr.AnnotationContext.from_fields(context=arr)
+    if len(_CONTEXT_CACHE) > 32:
+        _CONTEXT_CACHE.clear()
+    _CONTEXT_CACHE[key] = ctx
+    return ctx
+
+
+def _capacity(n: int) -> int:
+    """Round class capacity up to a power of two (>= 128) so the context is rarely re-sent."""
+    return max(128, 1 << max(0, int(n) - 1).bit_length())
+
+
+_GRIPPER_AFFINE: tuple[np.ndarray, np.ndarray] | None = None
+
+
+def _gripper_affine() -> tuple[np.ndarray, np.ndarray] | None:
+    """light_gripper_lines(w) == L0 + w * dL when the skeleton is affine in the width (it is:
+    fingers at +-w/2), which lets a whole batch of widths be built in one numpy expression."""
+    global _GRIPPER_AFFINE
+    if _GRIPPER_AFFINE is None:
+        from .gripper import PANDA_MAX_WIDTH, light_gripper_lines
+
+        L0 = light_gripper_lines(0.0)
+        dL = (light_gripper_lines(PANDA_MAX_WIDTH) - L0) / PANDA_MAX_WIDTH
+        ok = np.allclose(light_gripper_lines(0.031), L0 + 0.031 * dL, atol=1e-12)
+        _GRIPPER_AFFINE = (L0, dL) if ok else (L0, None)
+    return _GRIPPER_AFFINE
+
+
+def gripper_segments(poses: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """(N*S, 2, 3) float32 light-gripper line segments of N camera-frame grasps."""
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+    widths = np.asarray(widths, dtype=np.float64).reshape(-1)
+    if len(poses) == 0:
+        return np.zeros((0, 2, 3), np.float32)
+    L0, dL = _gripper_affine()
+    w = np.clip(np.nan_to_num(widths, nan=0.0), 0.0, None)
+    if dL is not None:
+        seg = L0[None] + w[:, None, None, None] * dL[None]  # (N, S, 2, 3)
+    else:  # not affine: fall back to one call per grasp
+        from .gripper import light_gripper_lines
+
+        seg = np.stack([light_gripper_lines(x) for x in w])
+    out = np.einsum("nij,nspj->nspi", poses[:, :3, :3], seg) + poses[:, None, None, :3, 3]
+    return out.reshape(-1, 2, 3).astype(np.float32)
+
+
+_LUT: np.ndarray | None = None
+
+
+def _heat_lut() -> np.ndarray:
+    global _LUT
+    if _LUT is None:
+        from matplotlib import colormaps
+
+        _LUT = (colormaps["inferno"](np.linspace(0.0, 1.0, 256))[:, :3] * 255).round().astype(np.uint8)
+    return _LUT
+
+
+def heatmap_overlay(hm: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Max over classes of a (M, h, w) heatmap -> (H, W, 4) uint8 RGBA at frame size ``(W, H)``.
+
+    Alpha grows with the score so the RGB stays visible where the network sees nothing.
+    """
+    import cv2
+
+    peak = np.clip(np.nan_to_num(np.asarray(hm, dtype=np.float32).max(axis=0)), 0.0, 1.0)
+    q = (peak * 255).round().astype(np.uint8)
+    q = cv2.resize(q, size, interpolation=cv2.INTER_NEAREST)
+    rgba = np.empty(q.shape + (4,), np.uint8)
+    rgba[..., :3] = _heat_lut()[q]
+    rgba[..., 3] = np.clip(np.sqrt(q / 255.0) * 230.0, 0, 230).astype(np.uint8)
+    return rgba
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return "nan" if not np.isfinite(v) else f"{v:.4g}"
+    return str(v)
+
+
+# ------------------------------------------------------------------------------------ Recorder
+class Recorder:
+    """Writes one kgn-viz session to ``path`` (an .rrd file) and optionally streams it live.
+
+    ``path=None`` picks ``recordings/<YYYYmmdd-HHMMSS>_<source>.rrd``. With ``serve_web=True``
+    the same data is also served over gRPC on localhost and rerun's bundled web viewer is
+    started once per process; :attr:`web_url` is the link to open. Thread-safe (viser calls
+    back from worker threads).
+    """
+
+    def __init__(
+        self,
+        path: str | Path | None = None,
+        source: str = "kgn-viz",
+        serve_web: bool = False,
+        *,
+        blueprint: bool = True,
+        web_port: int | None = None,
+        grpc_port: int | None = None,
+        heatmap_stack: bool = True,
+    ) -> None:
+        import rerun as rr
+
+        self.source = str(source)
+        self.path = Path(path) if path is not None else default_rrd_path(self.source)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.heatmap_stack = heatmap_stack
+        self.recording_id = str(uuid.uuid4())
+        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=self.recording_id)
+        self.grpc_url: str | None = None
+        self.web_url: str | None = None
+        sinks = [rr.FileSink(str(self.path))]
+        if serve_web:
+            server = rr.GrpcServerSink(bind_ip="127.0.0.1", port=grpc_port or _free_port())
+            sinks.append(server)
+            self.grpc_url = server.uri
+        self.rec.set_sinks(*sinks)
+        if blueprint:
+            # Sent as data of its own so it lands in the .rrd file and on the live stream.
+            self.rec.send_blueprint(bp.default_blueprint(), make_active=True, make_default=True)
+        if serve_web:
+            port = _ensure_web_viewer(web_port, self.grpc_url)
+            self.web_url = f"http://127.0.0.1:{port}/?url={quote(self.grpc_url, safe='')}"
+        self.rec.send_recording_name(f"{self.source} {datetime.now():%Y-%m-%d %H:%M:%S}")
+        self.rec.log("world", rr.ViewCoordinates.RDF, static=True)  # world = camera frame (OpenCV)
+
+        self._lock = threading.Lock()
+        self._closed = False
+        self._frame_id: int | None = None  # id() of the last logged frame object
+        self._frame_index = -1
+        self._step = -1  # last decode step used
+        self._frame_decode_time = 0
+        self._gt_kpt_type: str | None = None  # keypoint type the current GT keypoints were drawn in
+        self._ctx_sent: dict[str, tuple] = {}  # entity -> (kpt_type, capacity) last sent
+
+    # -------------------------------------------------------------------- context / lifecycle
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    @property
+    def frame_index(self) -> int:
+        return self._frame_index
+
+    @property
+    def step(self) -> int:
+        """The last decode step logged (-1 before the first)."""
+        return self._step
+
+    def flush(self) -> None:
+        if not self._closed:
+            self.rec.flush(timeout_sec=10.0)
+
+    def bytes_written(self) -> int:
+        """Size of the .rrd file so far (flushes first)."""
+        self.flush()
+        return self.path.stat().st_size if self.path.exists() else 0
+
+    def close(self) -> None:
+        """Flush and finalise the file (writes the footer); stops the live stream."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            try:
+                self.rec.flush(timeout_sec=10.0)
+            finally:
+                self.rec.disconnect()
+
+    def _set_time(self, frame_index: int, decode_step: int) -> None:
+        self.rec.set_time(bp.FRAME_TIMELINE, sequence=int(frame_index))
+        self.rec.set_time(bp.DECODE_TIMELINE, sequence=int(decode_step))
+
+    # --------------------------------------------------------------------------------- frames
+    def log_frame(self, frame: RGBDFrame, raw: RawOutputs | None = None, frame_index: int | None = None) -> None:
+        """Log a new frame (camera, RGB, depth, GT grasps and, given ``raw``, the heatmaps).
+
+        ``frame_index`` is the ``frame`` timeline value (default: previous + 1). The frame's data
+        is stamped on the ``decode`` timeline at the next decode step so it shows there too.
+        """
+        with self._lock:
+            if self._closed:
+                return
+            self._log_frame(frame, raw, frame_index)
+
+    def _log_frame(self, frame: RGBDFrame, raw: RawOutputs | None, frame_index: int | None) -> None:
+        import rerun as rr
+
+        fi = self._frame_index + 1 if frame_index is None else int(frame_index)
+        self._frame_index = fi
+        self._frame_id = id(frame)
+        self._frame_decode_time = self._step + 1
+        self._gt_kpt_type = None
+        self._set_time(fi, self._frame_decode_time)
+        rec = self.rec
+        W, H = frame.size
+        T = np.asarray(frame.meta.get("T_world_camera", np.eye(4)), dtype=np.float64).reshape(4, 4)
+        tf = rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3])
+        rec.log(
+            bp.CAMERA,
+            tf,
+            rr.Pinhole(image_from_camera=frame.K, resolution=[W, H], camera_xyz=rr.ViewCoordinates.RDF,
+                       image_plane_distance=0.2),
+            rr.AnyValues(**{ANY_K: frame.K.reshape(-1).astype(np.float64), ANY_FRAME_NAME: [str(frame.name)]}),
+        )
+        rec.log(bp.RGB, rr.Image(frame.rgb, color_model="RGB", draw_order=0.0))
+        rec.log(bp.DEPTH, rr.DepthImage(frame.depth.astype(np.float32, copy=False), meter=1.0))
+        rec.log(bp.GRASPS, tf)
+        # A new frame: the previous frame's predictions no longer apply.
+        for ent in (bp.KPTS_PRED, bp.CENTERS_PRED, bp.GRASPS_PRED, bp.KPTS_GT):
+            rec.log(ent, rr.Clear(recursive=False))
+        gt = frame.gt
+        if gt is not None and len(gt):
+            rec.log(
+                bp.GRASPS_GT,
+                rr.LineStrips3D(gripper_segments(gt.poses, gt.widths), colors=GT_COLOR, radii=0.0008),
+                rr.AnyValues(**{
+                    ANY_GT_POSES: gt.poses.reshape(-1),
+                    ANY_GT_WIDTHS: gt.widths,
+                    ANY_GT_OBJECT_IDS: gt.object_ids,
+                    ANY_GT_OBJECT_TYPES: list(gt.object_types) or [""],
+                }),
+            )
+        else:
+            rec.log(bp.GRASPS_GT, rr.Clear(recursive=False))
+        if raw is not None:
+            rec.log(bp.HEATMAP, rr.Image(heatmap_overlay(raw.hm, (W, H)), color_model="RGBA", draw_order=1.0))
+            if self.heatmap_stack:
+                # float16: hover precision of 1e-3 is plenty and halves the bytes.
+                rec.log(bp.HEATMAP_STACK, rr.Tensor(np.asarray(raw.hm, dtype=np.float16),
+                                                    dim_names=("class", "height", "width")))
+        else:
+            rec.log(bp.HEATMAP, rr.Clear(recursive=False))
+            rec.log(bp.HEATMAP_STACK, rr.Clear(recursive=False))
+
+    # -------------------------------------------------------------------------------- decodes
+    def log_decode(
+        self,
+        frame: RGBDFrame,
+        grasps: Grasps,
+        params: DecodeParams,
+        metrics=None,
+        step: int | None = None,
+        *,
+        tolerance: tuple[float, float] | None = None,
+    ) -> int:
+        """Log one decode result: 2D keypoints, 3D grasps, metrics, counts, parameters.
+
+        ``step`` is the ``decode`` timeline value (default: previous + 1); keep it increasing
+        over the session. A frame not yet logged is logged first (without heatmaps).
+        ``metrics`` is a :class:`kgn_viz.metrics.Metrics` (or None); ``tolerance`` (d, theta)
+        is only written into the parameter text. Returns the step used.
+        """
+        with self._lock:
+            if self._closed:
+                return self._step
+            if self._frame_id != id(frame):
+                self._log_frame(frame, None, None)
+            s = self._step + 1 if step is None else int(step)
+            self._step = max(self._step, s)
+            self._set_time(self._frame_index, s)
+            self._log_decode(frame, grasps, params, metrics, tolerance)
+            return s
+
+    def _send_context(self, entity: str, role: str, kpt_type: str, n: int, color) -> None:
+        cap = _capacity(n)
+        sent = self._ctx_sent.get(entity)
+        if sent is not None and sent[0] == kpt_type and sent[1] >= n:
+            return
+        self.rec.log(entity, _annotation_context(role, kpt_type, cap, color))
+        self._ctx_sent[entity] = (kpt_type, cap)
+
+    def _log_keypoints(self, entity: str, role: str, kpts: np.ndarray, kpt_type: str, color) -> None:
+        import rerun as rr
+
+        kpts = np.asarray(kpts, dtype=np.float32).reshape(-1, 4, 2)
+        n = len(kpts)
+        self._send_context(entity, role, kpt_type, n, color)
+        self.rec.log(
+            entity,
+            rr.Points2D(
+                kpts.reshape(-1, 2),
+                class_ids=np.repeat(np.arange(1, n + 1, dtype=np.uint16), 4),
+                keypoint_ids=np.tile(np.arange(4, dtype=np.uint16), n),
+                radii=2.5,
+                draw_order=3.0,
+            ),
+        )
+
+    def _log_decode(self, frame: RGBDFrame, grasps: Grasps, params: DecodeParams, metrics, tolerance) -> None:
+        import rerun as rr
+
+        rec = self.rec
+        kpt_type = params.keypoint_type
+        n = len(grasps)
+        finite = np.isfinite(grasps.poses.reshape(n, -1)).all(axis=1) if n else np.zeros(0, bool)
+
+        pm = getattr(metrics, "pred_matched", None)
+        if pm is not None and len(pm) == n:
+            pred_cols = np.where(np.asarray(pm, bool)[:, None], PRED_MATCHED, PRED_UNMATCHED).astype(np.uint8)
+        else:
+            pred_cols = np.tile(np.array(PRED_COLOR, np.uint8), (n, 1))
+
+        self._log_keypoints(bp.KPTS_PRED, "pred", grasps.keypoints, kpt_type, PRED_COLOR)
+        rec.log(bp.CENTERS_PRED, rr.Points2D(np.asarray(grasps.centers, np.float32).reshape(-1, 2),
+                                             colors=pred_cols, radii=3.0, draw_order=4.0))
+        seg = gripper_segments(grasps.poses[finite], grasps.widths[finite])
+        S = len(seg) // max(1, int(finite.sum())) if len(seg) else 0
+        rec.log(bp.GRASPS_PRED, rr.LineStrips3D(seg, colors=np.repeat(pred_cols[finite], S, axis=0), radii=0.001))
+
+        gt = frame.gt
+        if gt is not None and len(gt):
+            if self._gt_kpt_type != kpt_type:
+                self._log_keypoints(bp.KPTS_GT, "gt", project_keypoints(gt.poses, frame.K, kpt_type),
+                                    kpt_type, GT_COLOR)
+                self._gt_kpt_type = kpt_type
+            gm = getattr(metrics, "gt_matched", None)
+            if gm is not None and len(gm) == len(gt):
+                # Only the colours change with the decode: a partial update, not the strips.
+                S = len(_gripper_affine()[0])
+                cols = np.where(np.asarray(gm, bool)[:, None], GT_COLOR, GT_UNCOVERED).astype(np.uint8)
+                rec.log(bp.GRASPS_GT, rr.LineStrips3D.from_fields(colors=np.repeat(cols, S, axis=0)))
+
+        if tolerance is None and getattr(metrics, "d", 0.0):
+            tolerance = (float(metrics.d), float(metrics.theta_deg))
+        values: dict[str, float] = {}
+        if metrics is not None:
+            for name in ("gsr", "gcr", "osr"):
+                v = float(getattr(metrics, name))
+                values[name] = v
+                rec.log(f"{bp.METRICS}/{name}", rr.Scalars(v))
+        counts = {k: int(v) for k, v in (grasps.counts or {}).items()}
+        counts.setdefault("shown", n)
+        if gt is not None:
+            counts["n_gt"] = len(gt)
+        for k, v in counts.items():
+            rec.log(f"{bp.COUNTS}/{_slug(k)}", rr.Scalars(float(v)))
+        rec.log(bp.PARAMS, rr.TextDocument(self._params_markdown(frame, params, values, counts, tolerance),
+                                           media_type=rr.MediaType.MARKDOWN))
+
+    def _params_markdown(self, frame, params, values, counts, tolerance) -> str:
+        from dataclasses import asdict
+
+        lines = [f"### {self.source}: frame {self._frame_index} `{frame.name}`, decode step {self._step}", "",
+                 "| parameter | value |", "|---|---|"]
+        lines += [f"| {k} | {_fmt(v)} |" for k, v in asdict(params).items()]
+        if tolerance is not None:
+            lines.append(f"| tolerance | {tolerance[0] * 100:g} cm, {tolerance[1]:g} deg |")
+        if values:
+            lines += ["", "| metric | value |", "|---|---|"] + [f"| {k.upper()} | {_fmt(v)} |" for k, v in values.items()]
+        if counts:
+            lines += ["", "| count | value |", "|---|---|"] + [f"| {k} | {v} |" for k, v in counts.items()]
+        return "\n".join(lines) + "\n"
