@@ -185,5 +185,5 @@ def kgn_loss(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor]) -> tu
     l_kpt = l_kpt / len(KEYPOINT_TYPES)
     w = LOSS_WEIGHTS
     total = w["hm"] * l_hm + w["reg"] * l_reg + w["kpt"] * l_kpt + w["w"] * l_w
-    stats = {"loss": float(total), "hm": float(l_hm), "reg": float(l_reg), "kpt": float(l_kpt), "w": float(l_w)}
+    stats = {k: float(v.detach()) for k, v in (("loss", total), ("hm", l_hm), ("reg", l_reg), ("kpt", l_kpt), ("w", l_w))}
     return total, stats

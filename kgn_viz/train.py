@@ -24,7 +24,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -181,6 +181,7 @@ class TrainConfig:
     data: str = ""
     out: str = "runs/kgn"
     model: str = "compact"
+    input_width: int | None = None  # override the model config's input width (small tests)
     epochs: int = 20
     batch_size: int = 16
     lr: float = 1e-3
@@ -261,6 +262,8 @@ def train(cfg: TrainConfig) -> dict:
                 fh.write(line + "\n")
 
     mcfg = get_config(cfg.model)
+    if cfg.input_width:
+        mcfg = replace(mcfg, input_width=int(cfg.input_width))
     model = KGN(mcfg)
 
     # --- data: cache once (rank 0 writes, the others wait)

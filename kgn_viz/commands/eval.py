@@ -1,0 +1,69 @@
+"""`kgn-viz eval`: GSR / GCR / OSR on a dataset split, printed beside the paper's table."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("eval")
+    def eval_(
+        data: Path = typer.Option(..., "--data", help="Dataset folder written by `kgn-viz generate` (has split.json)."),
+        checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Network checkpoint (default assets/kgn.pt)."),
+        json_out: Optional[Path] = typer.Option(None, "--json", help="Write every number (and per-view rows) here."),
+        split: str = typer.Option("test", "--split", help="test | all | train"),
+        keypoints: str = typer.Option("box", "--keypoints"),
+        solver: str = typer.Option("IPPE", "--solver"),
+        threshold: float = typer.Option(0.3, "--threshold"),
+        topk: int = typer.Option(100, "--topk"),
+        orientation_check: bool = typer.Option(True, "--orientation-check/--no-orientation-check"),
+        depth_refine: bool = typer.Option(False, "--depth-refine/--no-depth-refine"),
+        paper: str = typer.Option("auto", "--paper", help="Paper rows to print beside ours: single | multi | auto (from the data's meta) | none."),
+        max_views: int = typer.Option(0, "--max-views", help="Use only the first N views (0 = all)."),
+        progress: bool = typer.Option(True, "--progress/--no-progress"),
+    ) -> None:
+        """Network + decode + PnP on every view; pooled rates at (1 cm, 20), (2 cm, 30), (3 cm, 45 deg)."""
+        from kgn_viz.dataset import list_views
+        from kgn_viz.evaluate import evaluate, format_table
+        from kgn_viz.pnp import SolverError, check_solver
+        from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
+        from kgn_viz.types import DecodeParams
+
+        try:
+            check_solver(keypoints, solver)
+        except SolverError as e:
+            raise typer.BadParameter(str(e), param_hint="--solver") from e
+        try:
+            views = list_views(data, split=split)
+        except Exception as e:
+            raise typer.BadParameter(f"cannot list {split!r} views in {data}: {e}", param_hint="--data") from e
+        if max_views > 0:
+            views = views[:max_views]
+        if not views:
+            raise typer.BadParameter(f"no {split!r} views in {data}", param_hint="--data")
+        try:
+            pred = Predictor.load(checkpoint or DEFAULT_CHECKPOINT)
+        except CheckpointError as e:
+            raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
+        params = DecodeParams(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
+                              orientation_check=orientation_check, depth_refine=depth_refine)
+        res = evaluate(views, pred, params, progress=progress)
+        res["data"] = str(data)
+        res["split"] = split
+        res["checkpoint"] = str(checkpoint or DEFAULT_CHECKPOINT)
+        if paper == "auto":
+            try:
+                meta = json.loads((data / "split.json").read_text()).get("meta", {})
+            except Exception:
+                meta = {}
+            multi = bool(meta.get("multi")) or "multi" in str(meta.get("mode", "")) or "multi" in data.name
+            paper = "multi" if multi else "single"
+        typer.echo(format_table(res, None if paper == "none" else paper, title=f"{data} ({split})"))
+        if json_out is not None:
+            json_out.parent.mkdir(parents=True, exist_ok=True)
+            json_out.write_text(json.dumps(res, indent=1, default=float))
+            typer.echo(f"wrote {json_out}")

@@ -1,0 +1,86 @@
+"""`kgn-viz predict`: run KGN on any supported RGB-D file and write the grasps as JSON."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def grasps_to_json(grasps, frame, params, raw) -> dict:
+    import numpy as np
+
+    rows = []
+    for i in range(len(grasps)):
+        rows.append(
+            {
+                "pose": grasps.poses[i].tolist(),
+                "width": float(grasps.widths[i]),
+                "score": float(grasps.scores[i]),
+                "orientation_class": int(grasps.classes[i]),
+                "reproj_error_px": float(grasps.reproj_errors[i]),
+                "center_px": grasps.centers[i].tolist(),
+                "keypoints_px": grasps.keypoints[i].tolist(),
+            }
+        )
+    return {
+        "frame": frame.name,
+        "K": np.asarray(frame.K).tolist(),
+        "params": {k: getattr(params, k) for k in params.__dataclass_fields__},
+        "counts": grasps.counts,
+        "forward_ms": raw.forward_ms,
+        "frame_convention": "camera frame, OpenCV (x right, y down, z forward); gripper: +x approach, z closing",
+        "grasps": rows,
+    }
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("predict")
+    def predict(
+        input: Path = typer.Argument(..., help="RGB-D file: our .npz, a KGN demo folder/file, colour+depth PNG, .rrd ..."),
+        json_out: Optional[Path] = typer.Option(None, "--json", help="Write the grasps here (default: print a summary only)."),
+        checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Network checkpoint (default assets/kgn.pt)."),
+        keypoints: str = typer.Option("box", "--keypoints", help="box | tetra | tail"),
+        solver: str = typer.Option("IPPE", "--solver", help="ITERATIVE | EPNP | P3P | AP3P | IPPE | IPPE_SQUARE | SQPNP"),
+        threshold: float = typer.Option(0.3, "--threshold"),
+        topk: int = typer.Option(100, "--topk"),
+        orientation_check: bool = typer.Option(True, "--orientation-check/--no-orientation-check"),
+        depth_refine: bool = typer.Option(False, "--depth-refine/--no-depth-refine"),
+        rank: str = typer.Option("score", "--rank", help="score | reproj"),
+        index: Optional[int] = typer.Option(None, "--index", help="Frame index for a KGN demo folder."),
+    ) -> None:
+        """Grasps with pose (4x4, camera frame), width, score, orientation class, reprojection error."""
+        from kgn_viz.decode import decode
+        from kgn_viz.io import load_frame
+        from kgn_viz.pnp import SolverError, check_solver
+        from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
+        from kgn_viz.types import DecodeParams, FrameError
+
+        params = DecodeParams(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
+                              orientation_check=orientation_check, depth_refine=depth_refine, rank=rank)
+        try:
+            check_solver(keypoints, solver)
+        except SolverError as e:
+            raise typer.BadParameter(str(e), param_hint="--solver") from e
+        try:
+            frame = load_frame(input, index=index) if index is not None else load_frame(input)
+        except FrameError as e:
+            raise typer.BadParameter(str(e), param_hint="INPUT") from e
+        try:
+            pred = Predictor.load(checkpoint or DEFAULT_CHECKPOINT)
+        except CheckpointError as e:
+            raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
+        raw = pred.forward(frame)
+        grasps = decode(raw, frame, params)
+        c = grasps.counts
+        typer.echo(
+            f"{frame.name}: {len(grasps)} grasps ({c.get('above_threshold', 0)} above threshold, "
+            f"{c.get('after_orientation', 0)} orientation-consistent, {c.get('valid_pnp', 0)} valid PnP); "
+            f"forward {raw.forward_ms:.0f} ms"
+        )
+        if json_out is not None:
+            json_out.parent.mkdir(parents=True, exist_ok=True)
+            json_out.write_text(json.dumps(grasps_to_json(grasps, frame, params, raw), indent=1))
+            typer.echo(f"wrote {json_out}")

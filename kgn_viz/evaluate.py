@@ -1,0 +1,180 @@
+"""Evaluate a checkpoint on a dataset split: GSR / GCR / OSR at the paper's tolerances.
+
+Rates are pooled over views (sum of matched / sum of totals over all test views), the same
+way ``kgn_viz.ablation`` pools them, so the two tables agree. Per-view means are kept in
+the JSON too. Per shape: a prediction counts for the object of its nearest ground truth.
+Speed: end-to-end = network forward (incl. resize) + decode + PnP per frame, file loading
+excluded; FPS = 1000 / median end-to-end ms.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .metrics import TOLERANCES, compute_metrics_multi
+from .types import DecodeParams
+
+# DESIGN.md / the paper (DLA-34, GTX 1080): GSR / GCR / OSR % per tolerance.
+PAPER = {
+    "single": [(55.5, 42.9, 97.0), (78.5, 63.3, 99.6), (86.9, 73.2, 99.9)],
+    "multi": [(10.8, 5.48, 28.7), (30.6, 18.7, 51.8), (49.6, 33.8, 62.4)],
+    "small": {"stick": (37.9, 22.2), "ring": (45.7, 36.3)},  # GCR / OSR averaged over tolerances
+    "fps": 9.29,
+}
+SMALL_OBJECTS = ("stick", "ring")
+_KEYS = ("n_pred", "n_pred_matched", "n_gt", "n_gt_matched", "n_objects", "n_objects_success")
+
+
+def _rate(a, b) -> float:
+    return float(a) / b if b else float("nan")
+
+
+class _Pool:
+    def __init__(self, ntol: int):
+        self.c = [{k: 0 for k in _KEYS} for _ in range(ntol)]
+
+    def add(self, i: int, **kw) -> None:
+        for k, v in kw.items():
+            self.c[i][k] += int(v)
+
+    def rates(self) -> list[dict]:
+        return [
+            {
+                "gsr": _rate(c["n_pred_matched"], c["n_pred"]),
+                "gcr": _rate(c["n_gt_matched"], c["n_gt"]),
+                "osr": _rate(c["n_objects_success"], c["n_objects"]),
+                **c,
+            }
+            for c in self.c
+        ]
+
+
+def evaluate(
+    views: Sequence[Path],
+    predictor,
+    params: DecodeParams = DecodeParams(),
+    tolerances=TOLERANCES,
+    progress: bool = True,
+) -> dict:
+    """Run the network + decode on every view and pool the metrics. Returns a JSON-able dict."""
+    from tqdm import tqdm
+
+    from .decode import decode
+    from .io_npz import load_npz
+
+    nt = len(tolerances)
+    overall = _Pool(nt)
+    per_type: dict[str, _Pool] = {}
+    per_view = []
+    fwd_ms, dec_ms, e2e_ms, counts_sum = [], [], [], {}
+    for path in tqdm(views, desc="eval", disable=not progress, mininterval=5):
+        frame = load_npz(path)
+        t0 = time.perf_counter()
+        raw = predictor.forward(frame)
+        t1 = time.perf_counter()
+        g = decode(raw, frame, params)
+        t2 = time.perf_counter()
+        fwd_ms.append((t1 - t0) * 1e3)
+        dec_ms.append((t2 - t1) * 1e3)
+        e2e_ms.append((t2 - t0) * 1e3)
+        for k, v in g.counts.items():
+            counts_sum[k] = counts_sum.get(k, 0) + v
+        ms = compute_metrics_multi(g.poses, frame.gt, tolerances)
+        row = {"view": f"{Path(path).parent.name}/{Path(path).stem}", "n_pred": len(g)}
+        for i, m in enumerate(ms):
+            overall.add(
+                i, n_pred=m.n_pred, n_pred_matched=m.n_pred_matched, n_gt=m.n_gt, n_gt_matched=m.n_gt_matched,
+                n_objects=m.n_objects, n_objects_success=m.n_objects_success,
+            )
+            for typ, s in m.per_type.items():
+                per_type.setdefault(typ, _Pool(nt)).add(i, **{k: s[k] for k in _KEYS})
+            row[f"tol{i}"] = {"gsr": m.gsr, "gcr": m.gcr, "osr": m.osr}
+        per_view.append(row)
+
+    def view_mean(i: int, key: str) -> float:
+        v = np.array([r[f"tol{i}"][key] for r in per_view], float)
+        return float(np.nanmean(v)) if np.any(np.isfinite(v)) else float("nan")
+
+    n = len(views)
+    types = {t: p.rates() for t, p in sorted(per_type.items())}
+    small = {}
+    for t in SMALL_OBJECTS:
+        if t in types:
+            small[t] = {
+                "gcr": float(np.nanmean([r["gcr"] for r in types[t]])),
+                "osr": float(np.nanmean([r["osr"] for r in types[t]])),
+            }
+    med = float(np.median(e2e_ms)) if e2e_ms else float("nan")
+    return {
+        "params": {k: getattr(params, k) for k in params.__dataclass_fields__},
+        "tolerances": [list(t) for t in tolerances],
+        "n_views": n,
+        "overall": overall.rates(),
+        "overall_view_mean": [{k: view_mean(i, k) for k in ("gsr", "gcr", "osr")} for i in range(nt)],
+        "per_type": types,
+        "small_objects": small,
+        "counts_mean": {k: v / max(n, 1) for k, v in counts_sum.items()},
+        "timing_ms": {
+            "forward_median": float(np.median(fwd_ms)) if fwd_ms else float("nan"),
+            "decode_pnp_median": float(np.median(dec_ms)) if dec_ms else float("nan"),
+            "end_to_end_median": med,
+        },
+        "fps": 1000.0 / med if med == med and med > 0 else float("nan"),
+        "per_view": per_view,
+    }
+
+
+def _pct(x: float) -> str:
+    return "  n/a" if not np.isfinite(x) else f"{100 * x:5.1f}"
+
+
+def format_table(res: dict, paper_key: str | None = "single", title: str = "") -> str:
+    """Markdown table: ours beside the paper's numbers, per tolerance, shapes, small objects."""
+    lines = []
+    if title:
+        lines.append(f"### {title}\n")
+    p = res["params"]
+    lines.append(
+        f"{res['n_views']} views; {p['keypoint_type']} + {p['solver']}, threshold {p['threshold']}, "
+        f"top-k {p['topk']}, orientation check {'on' if p['orientation_check'] else 'off'}, "
+        f"depth refinement {'on' if p['depth_refine'] else 'off'}. Rates pooled over views.\n"
+    )
+    lines.append("| tolerance | GSR % | GCR % | OSR % | paper GSR / GCR / OSR % |")
+    lines.append("|---|---|---|---|---|")
+    paper = PAPER.get(paper_key) if paper_key else None
+    for i, (d, th) in enumerate(res["tolerances"]):
+        r = res["overall"][i]
+        ref = " / ".join(f"{v:g}" for v in paper[i]) if paper else "-"
+        lines.append(f"| {d * 100:g} cm, {th:g} deg | {_pct(r['gsr'])} | {_pct(r['gcr'])} | {_pct(r['osr'])} | {ref} |")
+    lines.append("")
+    lines.append("Per shape (GSR / GCR / OSR %, one cell per tolerance):\n")
+    lines.append("| shape | objects | " + " | ".join(f"{d * 100:g} cm, {th:g} deg" for d, th in res["tolerances"]) + " |")
+    lines.append("|---|---|" + "---|" * len(res["tolerances"]))
+    for t, rows in res["per_type"].items():
+        cells = [f"{_pct(r['gsr']).strip()} / {_pct(r['gcr']).strip()} / {_pct(r['osr']).strip()}" for r in rows]
+        lines.append(f"| {t} | {rows[0]['n_objects']} | " + " | ".join(cells) + " |")
+    if res["small_objects"]:
+        lines.append("")
+        lines.append("Small objects (GCR / OSR %, averaged over the three tolerances):\n")
+        lines.append("| object | ours GCR / OSR | paper GCR / OSR |")
+        lines.append("|---|---|---|")
+        for t, s in res["small_objects"].items():
+            ref = PAPER["small"].get(t)
+            lines.append(f"| {t} | {_pct(s['gcr']).strip()} / {_pct(s['osr']).strip()} | {ref[0]} / {ref[1]} |")
+    tm = res["timing_ms"]
+    lines.append("")
+    lines.append(
+        f"Speed: forward {tm['forward_median']:.1f} ms, decode + PnP {tm['decode_pnp_median']:.1f} ms, "
+        f"end-to-end {tm['end_to_end_median']:.1f} ms median -> {res['fps']:.1f} FPS "
+        f"(paper: {PAPER['fps']} FPS on a GTX 1080)."
+    )
+    c = res.get("counts_mean", {})
+    if c:
+        lines.append(
+            "Mean detections per view: " + ", ".join(f"{k} {v:.1f}" for k, v in c.items()) + "."
+        )
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,95 @@
+"""Checkpoint save -> Predictor.load -> forward -> decode; the predict and eval commands."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from kgn_viz.conventions import DEFAULT_K
+from kgn_viz.decode import decode
+from kgn_viz.io_npz import save_npz
+from kgn_viz.keypoints import KEYPOINT_TYPES, NUM_CLASSES
+from kgn_viz.model import build_model
+from kgn_viz.predictor import CheckpointError, Predictor
+from kgn_viz.train import save_checkpoint
+from kgn_viz.types import DecodeParams, RGBDFrame
+
+from test_train import make_dataset, sphere_frame
+
+
+@pytest.fixture(scope="module")
+def ckpt(tmp_path_factory):
+    torch.manual_seed(0)
+    m = build_model("compact")
+    # a confident heatmap so decode has detections to work with
+    torch.nn.init.constant_(m.heads["hm"][-1].bias, 2.0)
+    return save_checkpoint(tmp_path_factory.mktemp("ck") / "kgn.pt", m, step=1)
+
+
+def _frame640():
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 255, (480, 640, 3), dtype=np.uint8)
+    depth = np.full((480, 640), 0.8, np.float32)
+    return RGBDFrame(rgb, depth, DEFAULT_K)
+
+
+def test_checkpoint_loads_and_predicts(ckpt):
+    p = Predictor.load(ckpt)
+    raw = p.forward(_frame640())
+    assert raw.hm.shape == (NUM_CLASSES, 60, 80) and raw.scale == 8.0
+    assert raw.reg.shape == (2, 60, 80) and raw.w.shape == (NUM_CLASSES, 60, 80)
+    assert set(raw.kpt) == set(KEYPOINT_TYPES) and raw.kpt["box"].shape == (NUM_CLASSES * 8, 60, 80)
+    assert np.all((raw.hm >= 0) & (raw.hm <= 1)) and raw.forward_ms > 0
+    g = decode(raw, _frame640(), DecodeParams(threshold=0.3, topk=100))
+    assert g.counts["above_threshold"] == 100
+    assert len(g) == g.counts["shown"] <= 100
+    # same weights -> same outputs (deterministic forward)
+    raw2 = Predictor.load(ckpt).forward(_frame640())
+    assert np.allclose(raw.hm, raw2.hm, atol=1e-6)
+
+
+def test_other_frame_sizes(ckpt):
+    p = Predictor.load(ckpt)
+    f = sphere_frame(np.random.default_rng(1), size=(200, 150))
+    raw = p.forward(f)
+    # resized to 320 wide: 320 x 240 input, 80 x 60 output, 2.5 frame px per output px
+    assert raw.hm.shape == (NUM_CLASSES, 60, 80) and raw.scale == pytest.approx(200 / 80)
+
+
+def test_missing_checkpoint_is_a_clear_error(tmp_path):
+    with pytest.raises(CheckpointError, match="no KGN checkpoint"):
+        Predictor.load(tmp_path / "nope.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="not a readable"):
+        Predictor.load(bad)
+
+
+def test_predict_and_eval_commands(ckpt, tmp_path):
+    from typer.testing import CliRunner
+
+    from kgn_viz.cli import app
+
+    f = sphere_frame(np.random.default_rng(2), size=(640, 480))
+    path = save_npz(f, tmp_path / "view.npz")
+    out = tmp_path / "g.json"
+    r = CliRunner().invoke(app, ["predict", str(path), "--json", str(out), "--checkpoint", str(ckpt), "--topk", "20"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(out.read_text())
+    assert d["params"]["topk"] == 20 and len(d["grasps"]) == d["counts"]["shown"] <= 20
+    g0 = d["grasps"][0]
+    assert set(g0) >= {"pose", "width", "score", "orientation_class", "reproj_error_px"}
+    assert np.asarray(g0["pose"]).shape == (4, 4)
+    r = CliRunner().invoke(app, ["predict", str(path), "--checkpoint", str(ckpt), "--keypoints", "tetra", "--solver", "IPPE"])
+    assert r.exit_code != 0 and "IPPE" in r.output
+
+    root = make_dataset(tmp_path / "data", n_train=1, n_test=2, size=(640, 480))
+    ej = tmp_path / "eval.json"
+    r = CliRunner().invoke(app, ["eval", "--data", str(root), "--checkpoint", str(ckpt), "--json", str(ej), "--no-progress"])
+    assert r.exit_code == 0, r.output
+    res = json.loads(ej.read_text())
+    assert res["n_views"] == 4 and len(res["overall"]) == 3
+    assert "GSR" in r.output and "paper" in r.output and "sphere" in res["per_type"]
+    assert res["fps"] > 0

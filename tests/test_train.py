@@ -1,0 +1,138 @@
+"""Training: a few steps on a handful of small synthetic views lower the loss; resume works."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from kgn_viz.conventions import make_pose, rotation_from_axis_angle
+from kgn_viz.io_npz import save_npz
+from kgn_viz.types import GroundTruth, RGBDFrame
+
+
+def sphere_frame(rng, size=(160, 120), name="frame"):
+    """A small synthetic RGB-D view: a coloured sphere over a flat background, with grasps
+    through its center (approach from many directions, closing axis perpendicular)."""
+    W, H = size
+    K = np.array([[W * 0.96, 0, W / 2 - 0.5], [0, W * 0.96, H / 2 - 0.5], [0, 0, 1.0]])
+    z0 = rng.uniform(0.6, 0.8)
+    c = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.04, 0.04), z0])
+    r = rng.uniform(0.03, 0.05)
+    v, u = np.mgrid[0:H, 0:W]
+    d = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
+    # ray-sphere: |s d - c|^2 = r^2 with s the z-depth (d has z = 1)
+    a = (d * d).sum(-1)
+    b = -2 * (d @ c)
+    cc = c @ c - r * r
+    disc = b * b - 4 * a * cc
+    hit = disc > 0
+    s = np.where(hit, (-b - np.sqrt(np.maximum(disc, 0))) / (2 * a), 0)
+    depth = np.where(hit, s, z0 + 0.15).astype(np.float32)
+    rgb = np.full((H, W, 3), 90, np.uint8)
+    col = rng.integers(120, 255, 3)
+    rgb[hit] = col
+    n = 24
+    approach = rng.normal(size=(n, 3))
+    approach[:, 2] = np.abs(approach[:, 2]) + 0.5  # roughly facing away from the camera
+    x = approach / np.linalg.norm(approach, axis=1, keepdims=True)
+    tmp = np.cross(x, rng.normal(size=(n, 3)))
+    zax = tmp / np.linalg.norm(tmp, axis=1, keepdims=True)
+    yax = np.cross(zax, x)
+    R = np.stack([x, yax, zax], -1)
+    poses = make_pose(R, np.repeat(c[None], n, 0))
+    gt = GroundTruth(poses, np.full(n, 2 * r), np.zeros(n, np.int64), ["sphere"])
+    return RGBDFrame(rgb, depth, K, gt=gt, name=name)
+
+
+def make_dataset(root: Path, n_train=6, n_test=2, size=(160, 120), seed=0) -> Path:
+    rng = np.random.default_rng(seed)
+    names = {"train": [], "test": []}
+    for split, n in (("train", n_train), ("test", n_test)):
+        for i in range(n):
+            name = f"{split}_{i:03d}"
+            for j in range(2):
+                save_npz(sphere_frame(rng, size, name=f"{name}_{j}"), root / name / f"view_{j}.npz")
+            (root / name / "scene.json").write_text("{}")
+            names[split].append(name)
+    (root / "split.json").write_text(json.dumps({**names, "meta": {"fixture": True}}))
+    return root
+
+
+def _cfg(root, out, **kw):
+    from kgn_viz.train import AugConfig, TrainConfig
+
+    base = dict(data=str(root), out=str(out), input_width=128, epochs=100, batch_size=4, lr=2e-3,
+                warmup_steps=5, ckpt_every=10, log_every=5, progress=False,
+                aug=AugConfig(crop=(96, 64), scale=(0.95, 1.05), shift=0.05))
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def _fixed_loss(ckpt: Path, root: Path) -> float:
+    """Loss of a checkpoint on the un-augmented training views (eval-mode BatchNorm)."""
+    from dataclasses import replace
+
+    from kgn_viz.model import KGN, ModelConfig
+    from kgn_viz.train import CachedViews, load_cache
+    from kgn_viz.targets import collate, kgn_loss
+
+    ck = torch.load(ckpt, map_location="cpu", weights_only=False)
+    model = KGN(ModelConfig(**ck["config"]))
+    model.load_state_dict(ck["model"])
+    model.eval()
+    cache = next(root.glob(".cache_train_*.npz"))
+    ds = CachedViews(load_cache(cache), aug=None)
+    batch = collate([ds[i] for i in range(len(ds))])
+    with torch.no_grad():
+        out = model(model.normalise(batch.pop("rgb"), batch.pop("depth")))
+        loss, _ = kgn_loss(out, batch)
+    return float(loss)
+
+
+def test_a_few_steps_lower_the_loss_and_resume(tmp_path):
+    from kgn_viz.train import train
+
+    torch.manual_seed(0)
+    root = make_dataset(tmp_path / "data")
+    out = tmp_path / "run"
+    s0 = train(_cfg(root, out, max_steps=1, lr=1e-6, warmup_steps=1))  # ~untrained reference
+    assert Path(s0["checkpoint"]).is_file()
+    ref = _fixed_loss(out / "ckpt_latest.pt", root)
+    out2 = tmp_path / "run2"
+    s1 = train(_cfg(root, out2, max_steps=40))
+    assert s1["steps"] == 40
+    after = _fixed_loss(out2 / "ckpt_latest.pt", root)
+    assert after < 0.7 * ref, (ref, after)
+    log = (out2 / "train.log").read_text()
+    assert "step 40/" in log and "loss" in log
+    # resume continues from the saved step with the optimizer state
+    ck = torch.load(out2 / "ckpt_latest.pt", map_location="cpu", weights_only=False)
+    assert ck["step"] == 40 and "optimizer" in ck
+    s2 = train(_cfg(root, out2, max_steps=45, resume=str(out2 / "ckpt_latest.pt")))
+    assert s2["steps"] == 45
+    assert "resumed" in (out2 / "train.log").read_text()
+
+
+def test_export_weights_drops_optimizer(tmp_path):
+    from kgn_viz.model import build_model
+    from kgn_viz.train import export_weights, save_checkpoint
+
+    m = build_model("compact")
+    opt = torch.optim.Adam(m.parameters())
+    src = save_checkpoint(tmp_path / "a.pt", m, opt, step=3)
+    dst = export_weights(src, tmp_path / "b.pt")
+    ck = torch.load(dst, map_location="cpu", weights_only=False)
+    assert "optimizer" not in ck and ck["step"] == 3 and ck["config"]["name"] == "compact"
+    assert dst.stat().st_size < src.stat().st_size
+
+
+def test_dla34_config_builds_and_runs():
+    from kgn_viz.model import build_model, count_parameters, head_channels
+
+    m = build_model("dla34").eval()
+    assert count_parameters(m) > 10e6
+    with torch.no_grad():
+        out = m(torch.zeros(1, 4, 64, 96))
+    for k, c in head_channels().items():
+        assert out[k].shape == (1, c, 16, 24)
