@@ -71,22 +71,35 @@ def rotation_from_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
 
 
 def matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) to unit quaternions (..., 4) in wxyz order (viser)."""
+    """Rotation matrices (..., 3, 3) to unit quaternions (..., 4) in wxyz order (viser), w >= 0.
+
+    Shepperd's method, vectorised: per matrix, the largest of |w|, |x|, |y|, |z| comes from
+    the diagonal and the other three from off-diagonal sums/differences. (Taking every
+    magnitude from the diagonal and its sign from the skew part fails for exact
+    180-degree rotations, whose skew part is zero: e.g. 180 degrees about (1, -1, 0).)
+    """
     R = np.asarray(R, dtype=np.float64)
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    # Robust branch-free form (Shepperd-style via the four candidate magnitudes).
-    q = np.stack(
-        [
-            np.sqrt(np.maximum(0.0, 1.0 + m00 + m11 + m22)) / 2.0,
-            np.sqrt(np.maximum(0.0, 1.0 + m00 - m11 - m22)) / 2.0,
-            np.sqrt(np.maximum(0.0, 1.0 - m00 + m11 - m22)) / 2.0,
-            np.sqrt(np.maximum(0.0, 1.0 - m00 - m11 + m22)) / 2.0,
-        ],
-        -1,
+    m00, m01, m02 = R[..., 0, 0], R[..., 0, 1], R[..., 0, 2]
+    m10, m11, m12 = R[..., 1, 0], R[..., 1, 1], R[..., 1, 2]
+    m20, m21, m22 = R[..., 2, 0], R[..., 2, 1], R[..., 2, 2]
+    # 4 q_i^2 for i = w, x, y, z
+    c = np.stack(
+        [1.0 + m00 + m11 + m22, 1.0 + m00 - m11 - m22, 1.0 - m00 + m11 - m22, 1.0 - m00 - m11 + m22], -1
     )
-    q[..., 1] = np.copysign(q[..., 1], R[..., 2, 1] - R[..., 1, 2])
-    q[..., 2] = np.copysign(q[..., 2], R[..., 0, 2] - R[..., 2, 0])
-    q[..., 3] = np.copysign(q[..., 3], R[..., 1, 0] - R[..., 0, 1])
+    k = np.argmax(c, axis=-1)
+    s = 2.0 * np.sqrt(np.maximum(np.take_along_axis(c, k[..., None], -1)[..., 0], 1e-300))  # 4 q_k
+    # Candidate quaternions scaled by 4 q_k, one per choice of k (rows: k; columns: w x y z).
+    cand = np.stack(
+        [
+            np.stack([c[..., 0], m21 - m12, m02 - m20, m10 - m01], -1),
+            np.stack([m21 - m12, c[..., 1], m01 + m10, m02 + m20], -1),
+            np.stack([m02 - m20, m01 + m10, c[..., 2], m12 + m21], -1),
+            np.stack([m10 - m01, m02 + m20, m12 + m21, c[..., 3]], -1),
+        ],
+        -2,
+    )
+    q = np.take_along_axis(cand, k[..., None, None], -2)[..., 0, :] / s[..., None]
+    q = np.where(q[..., :1] < 0, -q, q)
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
