@@ -1,0 +1,150 @@
+"""The six primitive shapes of the generator: random parameters and trimesh meshes.
+
+Every mesh is expressed in its *object frame*: origin at the centre of mass, z the
+symmetry axis (tubes, rings, sticks, bowls open towards +z). The pybullet body uses the
+same vertices with no inertial offset, so the body's base pose *is* the object pose.
+Size ranges follow DESIGN.md (metres).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import trimesh
+
+SHAPES = ("cuboid", "cylinder", "ring", "stick", "sphere", "semi_sphere")
+TUBE_RATIO = 1.15  # r_out / r_in for hollow cylinder and ring; r / r_in for the bowl
+_SECTIONS = 32  # angular resolution of round meshes (TinyRenderer cost grows with faces)
+
+
+@dataclass
+class ShapeParams:
+    """One object's shape: kind plus its dimensions (metres) and an RGB colour in [0, 1]."""
+
+    kind: str
+    dims: dict[str, float]
+    color: tuple[float, float, float] = (0.8, 0.3, 0.2)
+    extra: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    @staticmethod
+    def from_json(d: dict) -> "ShapeParams":
+        return ShapeParams(d["kind"], {k: float(v) for k, v in d["dims"].items()}, tuple(d["color"]), d.get("extra", {}))
+
+
+def sample_shape(kind: str, rng: np.random.Generator) -> ShapeParams:
+    """Random size (DESIGN.md ranges) and a saturated random colour."""
+    u = rng.uniform
+    if kind == "cuboid":
+        dims = {"x": u(0.04, 0.12), "y": u(0.04, 0.12), "z": u(0.04, 0.12)}
+    elif kind == "cylinder":
+        r_in = u(0.03, 0.07)
+        dims = {"r_in": r_in, "r_out": r_in * TUBE_RATIO, "h": u(0.05, 0.10)}
+    elif kind == "ring":
+        r_in = u(0.02, 0.05)
+        dims = {"r_in": r_in, "r_out": r_in * TUBE_RATIO, "h": u(0.008, 0.024)}
+    elif kind == "stick":
+        dims = {"r": u(0.005, 0.01), "h": u(0.05, 0.10)}
+    elif kind == "sphere":
+        dims = {"r": u(0.02, 0.05)}
+    elif kind == "semi_sphere":
+        r = u(0.04, 0.08)
+        dims = {"r": r, "r_in": r / TUBE_RATIO}
+    else:
+        raise ValueError(f"unknown shape {kind!r}; choose one of {SHAPES}")
+    # HSV with high saturation/value so objects stand out from the grey table.
+    h, s, v = u(0, 1), u(0.5, 1.0), u(0.6, 1.0)
+    import colorsys
+
+    color = tuple(float(c) for c in colorsys.hsv_to_rgb(h, s, v))
+    return ShapeParams(kind, {k: float(x) for k, x in dims.items()}, color)
+
+
+def bowl_com_offset(r: float, r_in: float) -> float:
+    """Distance of a hemispherical shell's centre of mass below its rim plane."""
+    return 3.0 / 8.0 * (r**4 - r_in**4) / (r**3 - r_in**3)
+
+
+def make_mesh(shape: ShapeParams) -> trimesh.Trimesh:
+    """Watertight mesh of the shape in its object frame (origin at the centre of mass)."""
+    d = shape.dims
+    k = shape.kind
+    if k == "cuboid":
+        m = trimesh.creation.box(extents=(d["x"], d["y"], d["z"]))
+    elif k in ("cylinder", "ring"):
+        m = trimesh.creation.annulus(d["r_in"], d["r_out"], d["h"], sections=_SECTIONS)
+    elif k == "stick":
+        m = trimesh.creation.cylinder(radius=d["r"], height=d["h"], sections=16)
+    elif k == "sphere":
+        m = trimesh.creation.icosphere(subdivisions=2, radius=d["r"])
+    elif k == "semi_sphere":
+        r, ri = d["r"], d["r_in"]
+        a = np.linspace(-np.pi / 2, 0.0, 10)
+        outer = np.c_[r * np.cos(a), r * np.sin(a)]
+        inner = np.c_[ri * np.cos(a[::-1]), ri * np.sin(a[::-1])]
+        prof = np.vstack([outer, inner, outer[:1]])
+        prof[0, 0] = prof[-1, 0] = prof[len(outer) + len(inner) - 1, 0] = 0.0
+        m = trimesh.creation.revolve(prof, sections=_SECTIONS)
+        # Rim plane at z = +com so the origin is the centre of mass.
+        m.apply_translation((0.0, 0.0, bowl_com_offset(r, ri)))
+    else:
+        raise ValueError(f"unknown shape {k!r}; choose one of {SHAPES}")
+    return m
+
+
+def bounding_radius(shape: ShapeParams) -> float:
+    """Radius of a sphere about the object origin that contains the whole object."""
+    d = shape.dims
+    k = shape.kind
+    if k == "cuboid":
+        return 0.5 * float(np.linalg.norm([d["x"], d["y"], d["z"]]))
+    if k in ("cylinder", "ring"):
+        return float(np.hypot(d["r_out"], d["h"] / 2))
+    if k == "stick":
+        return float(np.hypot(d["r"], d["h"] / 2))
+    if k == "sphere":
+        return d["r"]
+    if k == "semi_sphere":
+        c = bowl_com_offset(d["r"], d["r_in"])
+        return float(max(np.hypot(d["r"], c), d["r"] - c))
+    raise ValueError(k)
+
+
+def _rect_sdf(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Signed distance of points q (N, D) to the axis-aligned box [lo, hi]."""
+    c, h = (lo + hi) / 2, (hi - lo) / 2
+    d = np.abs(q - c) - h
+    return np.linalg.norm(np.maximum(d, 0), axis=-1) + np.minimum(d.max(-1), 0)
+
+
+def surface_distance(shape: ShapeParams, pts: np.ndarray) -> np.ndarray:
+    """Unsigned distance (N,) of object-frame points to the ideal (unfaceted) shape surface."""
+    p = np.asarray(pts, float).reshape(-1, 3)
+    d = shape.dims
+    k = shape.kind
+    rho = np.hypot(p[:, 0], p[:, 1])
+    rz = np.stack([rho, p[:, 2]], -1)
+    if k == "cuboid":
+        h = np.array([d["x"], d["y"], d["z"]]) / 2
+        s = _rect_sdf(p, -h, h)
+    elif k in ("cylinder", "ring"):
+        s = _rect_sdf(rz, np.array([d["r_in"], -d["h"] / 2]), np.array([d["r_out"], d["h"] / 2]))
+    elif k == "stick":
+        s = _rect_sdf(rz, np.array([-d["r"], -d["h"] / 2]), np.array([d["r"], d["h"] / 2]))
+    elif k == "sphere":
+        s = np.linalg.norm(p, axis=-1) - d["r"]
+    elif k == "semi_sphere":
+        r, ri = d["r"], d["r_in"]
+        c = bowl_com_offset(r, ri)
+        q = p - np.array([0, 0, c])  # sphere centre on the rim plane
+        n = np.linalg.norm(q, axis=-1)
+        shell = np.abs(n - (r + ri) / 2) - (r - ri) / 2
+        # Above the rim plane: distance to the rim annulus (rho in [ri, r], z = 0).
+        rim = np.hypot(np.maximum(np.maximum(ri - np.hypot(q[:, 0], q[:, 1]), np.hypot(q[:, 0], q[:, 1]) - r), 0), q[:, 2])
+        s = np.where(q[:, 2] <= 0, np.maximum(shell, q[:, 2]), rim)
+    else:
+        raise ValueError(k)
+    return np.abs(s)
