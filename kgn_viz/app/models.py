@@ -10,7 +10,9 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from ..types import FrameError, RawOutputs, RGBDFrame
+import numpy as np
+
+from ..types import RawOutputs, RGBDFrame
 
 ORACLE_STRIDE = 4
 
@@ -20,12 +22,13 @@ def oracle_forward(frame: RGBDFrame) -> RawOutputs:
     from ..decode import raw_from_targets
     from ..targets import encode_targets
 
-    if frame.gt is None:
-        raise FrameError(f"{frame.name}: no ground truth, so the oracle has nothing to encode")
     t0 = time.perf_counter()
     W, H = frame.size
-    t = encode_targets(frame.gt.poses, frame.gt.widths, frame.K, (W // ORACLE_STRIDE, H // ORACLE_STRIDE),
-                       stride=ORACLE_STRIDE, max_grasps=max(len(frame.gt), 1))
+    # A frame without ground truth gives empty outputs (nothing to show), not an error.
+    poses = frame.gt.poses if frame.gt is not None else np.zeros((0, 4, 4))
+    widths = frame.gt.widths if frame.gt is not None else np.zeros(0)
+    t = encode_targets(poses, widths, frame.K, (W // ORACLE_STRIDE, H // ORACLE_STRIDE),
+                       stride=ORACLE_STRIDE, max_grasps=max(len(poses), 1))
     raw = raw_from_targets(t, float(ORACLE_STRIDE))
     raw.forward_ms = (time.perf_counter() - t0) * 1e3
     return raw

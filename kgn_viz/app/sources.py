@@ -45,10 +45,12 @@ def parse_scene_arg(s: str | None) -> GeneratorSpec | Path:
 
 
 def _generate_views(mode: str, seed: int) -> list[RGBDFrame]:
-    """All camera views of one generated scene (kgn_viz.dataset's generator)."""
-    from .. import dataset
+    """All camera views of one generated scene, with test-density ground truth (10 x 30)."""
+    from ..grasp_families import TEST_DENSITY
+    from ..scene import generate_scene
 
-    return list(dataset.generate_scene_frames(seed=seed, mode=mode))
+    _, frames = generate_scene(seed=int(seed), index=0, mode=mode, density=TEST_DENSITY, name=f"{mode}_seed{seed}")
+    return list(frames)
 
 
 class SceneSources:

@@ -1,0 +1,293 @@
+"""App state logic without a browser: AppState directly, then KgnApp on a real ViserServer
+where assigning a handle's value fires its callback (as a browser edit would)."""
+
+from __future__ import annotations
+
+import socket
+import threading
+
+import numpy as np
+import pytest
+
+from _app_fixtures import synthetic_frame, synthetic_sources
+from kgn_viz.app.colors import grasp_colors, legend_markdown, score_colors
+from kgn_viz.app.images import draw_keypoints, heatmap_channel, heatmap_overlay, HEATMAP_CHOICES
+from kgn_viz.app.models import oracle_forward
+from kgn_viz.app.sources import GeneratorSpec, parse_scene_arg
+from kgn_viz.app.state import AppState
+from kgn_viz.pnp import SolverError
+from kgn_viz.types import FrameError
+
+
+def counting(forward):
+    calls = []
+
+    def f(frame):
+        calls.append(frame.name)
+        return forward(frame)
+
+    f.calls = calls
+    return f
+
+
+@pytest.fixture()
+def state():
+    st = AppState(forward=counting(oracle_forward))
+    st.set_frame(synthetic_frame(40, seed=1), "synthetic")
+    return st
+
+
+# ---------------------------------------------------------------- AppState
+def test_network_runs_once_per_frame_and_decode_changes_redecode(state):
+    assert state.stats.n_forward == 1 and state.stats.n_decode == 1
+    n0 = len(state.grasps)
+    assert n0 > 30  # oracle: nearly every GT grasp comes back
+    state.set_params(topk=5)
+    assert len(state.grasps) == 5
+    state.set_params(threshold=0.5, keypoint_type="tail", solver="SQPNP", orientation_check=False,
+                     depth_refine=True, rank="reproj")
+    state.set_params(topk=5)  # unchanged value: no re-decode
+    assert state.stats.n_forward == 1
+    assert state.stats.n_decode == 3
+    assert len(state.forward.calls) == 1
+
+
+def test_oracle_grasps_match_ground_truth_exactly(state):
+    m = state.metrics
+    assert m is not None and m.gsr == pytest.approx(1.0)
+    assert m.osr == pytest.approx(1.0)
+    sel = state.select(0)
+    assert sel.matched and sel.t_err < 1e-6 and sel.r_err_deg < 1e-3
+    g = state.frame.gt.poses[sel.nearest_gt]
+    twin = g @ np.diag([1.0, -1.0, -1.0, 1.0])
+    assert np.allclose(sel.pose, g, atol=1e-6) or np.allclose(sel.pose, twin, atol=1e-6)
+
+
+def test_tetra_switches_away_from_ippe_with_reason(state):
+    assert state.params.solver == "IPPE"
+    notes = state.set_params(keypoint_type="tetra")
+    assert state.params.solver != "IPPE"
+    assert notes and "IPPE" in notes[0] and "tetra" in notes[0] and "coplanar" in notes[0]
+    assert len(state.grasps) > 0
+    with pytest.raises(SolverError):
+        state.set_params(solver="IPPE")
+    assert state.params.solver != "IPPE"  # a refused change leaves the state as it was
+
+
+def test_tolerance_change_recomputes_metrics_only(state):
+    n_dec, n_met = state.stats.n_decode, state.stats.n_metrics
+    state.set_tolerance(2)
+    assert state.tolerance == (0.03, 45.0)
+    assert state.stats.n_decode == n_dec and state.stats.n_metrics == n_met + 1
+    with pytest.raises(ValueError):
+        state.set_tolerance(7)
+
+
+def test_redecode_clears_selection_and_frame_without_gt(state):
+    state.select(3)
+    assert state.selected is not None and state.selected.index == 3
+    state.set_params(topk=10)
+    assert state.selected is None
+    state.set_frame(synthetic_frame(with_gt=False, seed=2), "no gt")
+    assert state.metrics is None and len(state.grasps) == 0
+    assert state.select(0) is None
+
+
+def test_no_model_shows_nothing_but_keeps_frame():
+    st = AppState(forward=None)
+    st.set_frame(synthetic_frame(10), "x")
+    assert st.model_error and len(st.grasps) == 0 and st.metrics is not None
+    with pytest.raises(FrameError):
+        st.set_frame("not a frame")
+
+
+# ---------------------------------------------------------------- pure helpers
+def test_colours_and_legend():
+    c = score_colors(np.array([0.0, 0.5, 1.0]))
+    assert c.shape == (3, 3) and c.dtype == np.uint8 and not np.array_equal(c[0], c[2])
+    m = grasp_colors("match", [0.9, 0.8], [0, 1], matched=np.array([True, False]))
+    assert tuple(m[0]) != tuple(m[1])
+    assert grasp_colors("class", [0.9, 0.8], [2, 2]).tolist()[0] == grasp_colors("class", [0.1], [2]).tolist()[0]
+    with pytest.raises(ValueError):
+        grasp_colors("rainbow", [1.0], [0])
+    assert "matched" in legend_markdown("match", True, 0.3, (0.01, 20.0))
+    assert "no ground truth" in legend_markdown("match", False, 0.3, (0.01, 20.0))
+
+
+def test_keypoint_drawing_and_heatmap():
+    img = np.zeros((60, 80, 3), np.uint8)
+    k = np.array([[[10.0, 10.0], [50.0, 10.0], [10.0, 40.0], [50.0, 40.0]]])
+    draw_keypoints(img, k, "box", (255, 255, 255), dots=False)
+    assert img[10, 30].sum() > 0 and img[40, 30].sum() > 0  # rectangle edges p1-p2 and p3-p4
+    assert img[25, 30].sum() == 0  # no diagonal / fill
+    draw_keypoints(img, np.full((1, 4, 2), np.nan), "tetra", (255, 0, 0))  # NaN rows skipped
+    hm = np.zeros((9, 15, 20), np.float32)
+    hm[3, 7, 10] = 1.0
+    out = heatmap_overlay(img, hm, None)
+    assert out.shape == img.shape
+    assert heatmap_channel(HEATMAP_CHOICES[0]) is None and heatmap_channel(HEATMAP_CHOICES[4]) == 3
+    with pytest.raises(ValueError):
+        heatmap_overlay(img, hm, 9)
+
+
+def test_parse_scene_arg(tmp_path):
+    assert parse_scene_arg(None) == GeneratorSpec()
+    assert parse_scene_arg("multi:7:3") == GeneratorSpec("multi", 7, 3)
+    with pytest.raises(FrameError, match="view"):
+        parse_scene_arg("single:1:9")
+    with pytest.raises(FrameError, match="no such file"):
+        parse_scene_arg(str(tmp_path / "missing.npz"))
+
+
+# ---------------------------------------------------------------- KgnApp on a real ViserServer
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def app():
+    from kgn_viz.app.server import KgnApp
+
+    a = KgnApp(port=free_port(), forward=counting(oracle_forward), sources=synthetic_sources(), rrd="off",
+               verbose=False).start(background=False)
+    yield a
+    a.stop()
+
+
+def test_app_starts_with_grasps_drawn(app):
+    assert app.ready.is_set()
+    assert app.state.frame is not None and len(app.state.grasps) > 0
+    assert app.drawn_counts()["pred"] == len(app.state.grasps)
+    assert "grasps shown" in app.panels.status.content
+
+
+def test_topk_slider_fires_callback_and_redraws(app):
+    n_fwd = app.state.stats.n_forward
+    app.panels.topk.value = 7
+    assert app.state.params.topk == 7
+    assert app.drawn_counts()["pred"] == 7
+    assert sum(app.layers.pred.instance_counts().values()) == 7
+    app.panels.topk.value = 100
+    assert app.drawn_counts()["pred"] == len(app.state.grasps) > 7
+    assert app.state.stats.n_forward == n_fwd  # decode changes never re-run the network
+
+
+def test_keypoint_type_restricts_solver_dropdown(app):
+    P = app.panels
+    P.kpt_type.value = "tetra"
+    assert "IPPE" not in P.solver.options and "IPPE_SQUARE" not in P.solver.options
+    assert P.solver.value in P.solver.options and app.state.params.solver == P.solver.value
+    assert "IPPE" in P.solver_note.content and "coplanar" in P.solver_note.content
+    P.solver.value = "EPNP"
+    assert app.state.params.solver == "EPNP"
+    P.kpt_type.value = "box"
+    assert "IPPE" in P.solver.options and app.state.params.solver == "EPNP"  # still valid: kept
+    P.solver.value = "IPPE"
+    assert app.state.params.solver == "IPPE"
+
+
+def test_display_controls(app):
+    P = app.panels
+    P.color_by.value = "match"
+    assert "matched" in P.legend.content
+    P.show_gt.value = True
+    assert app.layers.gt.visible and app.drawn_counts()["gt"] == len(app.state.frame.gt)
+    P.gt_max.value = 0
+    assert app.drawn_counts()["gt"] == 0
+    P.gt_max.value = 300
+    P.style.value = "mesh"
+    assert all(s == "mesh" for s, _ in app.layers.pred.handles)
+    P.style.value = "light"
+    P.show_pred.value = False
+    assert not app.layers.pred.visible
+    P.show_pred.value = True
+    P.color_by.value = "score"
+
+
+def test_metrics_panel_and_tolerance(app):
+    P = app.panels
+    assert "GSR" in P.metrics.content and "100.0%" in P.metrics.content
+    assert "above threshold" in P.metrics.content and "valid PnP" in P.metrics.content
+    P.tolerance.value = P.tolerance.options[2]
+    assert app.state.tolerance == (0.03, 45.0) and "3 cm / 45 deg" in P.metrics.content
+    P.tolerance.value = P.tolerance.options[0]
+
+
+def test_pick_shows_details_and_highlights(app):
+    before = app.panels.keypoint_image.image.copy() if hasattr(app.panels.keypoint_image, "image") else None
+    app.pick(0)
+    d = app.panels.details.content
+    assert "Grasp #0" in d and "nearest GT" in d and "matched" in d and "reprojection error" in d
+    assert app.layers.selected is not None and app.layers.selected.visible
+    if before is not None:
+        assert not np.array_equal(before, app.panels.keypoint_image.image)
+    app.panels.clear_selection.value = True  # a button "click" server-side
+    assert app.state.selected is None and not app.layers.selected.visible
+
+
+def test_bad_upload_keeps_scene(app):
+    label, frame = app.state.source_label, app.state.frame
+    assert app.open_upload("broken.npz", b"this is not a zip file") is False
+    assert app.open_upload("empty.npz", b"") is False
+    assert app.state.frame is frame and app.state.source_label == label
+
+
+def test_good_upload_opens(app, tmp_path):
+    from kgn_viz.io_npz import save_npz
+
+    p = save_npz(synthetic_frame(12, seed=5), tmp_path / "up.npz")
+    assert app.open_upload("up.npz", p.read_bytes()) is True
+    assert "up.npz" in app.state.source_label and len(app.state.frame.gt) == 12
+
+
+def test_generator_controls_load_new_frames(app):
+    P = app.panels
+    n_fwd = app.state.stats.n_forward
+    P.gen_seed.value = 3
+    assert app.state.frame.name == "synthetic30"
+    P.gen_view.value = 2
+    assert app.state.frame.name == "synthetic32"
+    P.new_scene.value = True
+    assert P.gen_seed.value == 4 and P.gen_view.value == 0 and app.state.frame.name == "synthetic40"
+    assert app.state.stats.n_forward == n_fwd + 3  # one forward per new frame
+
+
+def test_concurrent_callbacks_stay_consistent(app):
+    """Callbacks from several threads (viser's pool) are serialised by the state lock."""
+    errors = []
+
+    def worker(values):
+        try:
+            for v in values:
+                app.panels.topk.value = v
+        except Exception as e:  # pragma: no cover - reported below
+            errors.append(e)
+
+    ths = [threading.Thread(target=worker, args=(list(range(i + 1, 60, 4)),)) for i in range(4)]
+    for t in ths:
+        t.start()
+    for t in ths:
+        t.join()
+    assert not errors
+    with app.state.lock:
+        assert app.drawn_counts()["pred"] == len(app.state.grasps)
+        assert app.state.params.topk == app.panels.topk.value  # the last callback saw the last value
+
+
+def test_generated_scene_end_to_end():
+    """Real pybullet scene -> oracle outputs -> decode -> PnP -> metrics: every grasp matches."""
+    from kgn_viz.app.server import KgnApp
+
+    a = KgnApp(port=free_port(), forward=oracle_forward, scene="multi:0:1", rrd="off", verbose=False)
+    try:
+        a.start(background=False)
+        s = a.state
+        assert s.frame.meta.get("T_world_cam") is not None and len(s.frame.gt) > 50
+        assert len(s.grasps) == a.drawn_counts()["pred"] > 20
+        assert s.metrics.gsr == pytest.approx(1.0) and s.metrics.osr == pytest.approx(1.0)
+        a.panels.gen_view.value = 3  # same scene, other camera: cached, no new physics
+        assert s.frame.meta["view"] == 3 and s.metrics.gsr == pytest.approx(1.0)
+    finally:
+        a.stop()
