@@ -197,10 +197,12 @@ def load_rrd(path: str | Path) -> RGBDFrame:
     if not cand:
         raise missing("RGB Image")
     img_ent, img_row = max(cand, key=lambda c: (c[0] == bp.RGB, c[1].time, c[1].order))
-    at = img_row.time
+    # Depth and Pinhole are read at the image's time; on wall-clock time only (no sequence
+    # timeline) every log has its own stamp, so the latest one anywhere is taken instead.
+    at = img_row.time if timeline not in (None, "log_time") else None
     rgb = _rgb_from(img_ent, img_row, name)
 
-    dep = _find(rows, "DepthImage:buffer", bp.DEPTH, at)
+    dep = _find(rows, "DepthImage:buffer", bp.DEPTH, at) or _find(rows, "DepthImage:buffer", bp.DEPTH, None)
     if dep is None:
         raise missing("DepthImage")
     dep_ent, dep_row = dep
@@ -228,7 +230,8 @@ def load_rrd(path: str | Path) -> RGBDFrame:
                 pin = (anc, r)
                 break
     if pin is None:
-        pin = _find(rows, "Pinhole:image_from_camera", bp.CAMERA, at)
+        pin = _find(rows, "Pinhole:image_from_camera", bp.CAMERA, at) or _find(
+            rows, "Pinhole:image_from_camera", bp.CAMERA, None)
     if pin is None:
         raise missing("Pinhole (camera intrinsics)")
     pin_ent, pin_row = pin
@@ -265,7 +268,7 @@ def load_rrd(path: str | Path) -> RGBDFrame:
     if fn is not None:
         frame_name = str(fn.values["kgn_frame_name"][0].as_py())
     meta = {"rrd_entities": {"rgb": img_ent, "depth": dep_ent, "pinhole": pin_ent}}
-    if timeline is not None and at != _NEG_INF:
+    if timeline is not None and at is not None and at != _NEG_INF:
         meta["rrd_time"] = {timeline: int(at)}
     return RGBDFrame(rgb=rgb, depth=depth_m, K=K, gt=gt, name=frame_name, meta=meta)
 

@@ -1,0 +1,304 @@
+"""Recorder: what it writes is read back with rerun's own reader and checked against what was computed.
+
+The fixture runs the real pipeline pieces on ground truth (targets -> raw outputs -> decode ->
+PnP -> metrics), so keypoints, grasps and metrics in the file are the ones the app shows.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+from rerun.chunk import RrdReader
+
+from kgn_viz import blueprint as bp
+from kgn_viz.conventions import DEFAULT_K, make_pose, rotation_from_axis_angle
+from kgn_viz.decode import decode, raw_from_targets
+from kgn_viz.keypoints import flip_left_right, project_keypoints
+from kgn_viz.metrics import compute_metrics
+from kgn_viz.recording import (
+    KEYPOINT_CONNECTIONS,
+    RECORDINGS_DIR,
+    Recorder,
+    default_rrd_path,
+    gripper_segments,
+    recorder_for,
+    resolve_rrd_option,
+)
+from kgn_viz.targets import encode_targets
+from kgn_viz.types import DecodeParams, GroundTruth, Grasps, RGBDFrame
+
+W, H, STRIDE = 320, 240, 4
+K = DEFAULT_K * np.array([[0.5], [0.5], [1.0]])  # DEFAULT_K at half resolution
+
+
+def _scene(seed: int = 0, n: int = 40):
+    rng = np.random.default_rng(seed)
+    # Grasps 0.6-0.8 m in front of the camera, facing it loosely (approach roughly +z).
+    axis = rng.normal(size=(n, 3))
+    R = rotation_from_axis_angle(axis, rng.uniform(0, 0.6, n)) @ rotation_from_axis_angle(
+        np.tile([0.0, 1.0, 0.0], (n, 1)), np.full(n, -np.pi / 2))
+    t = np.c_[rng.uniform(-0.12, 0.12, (n, 2)), rng.uniform(0.6, 0.8, n)]
+    poses = flip_left_right(make_pose(R, t), K)
+    widths = rng.uniform(0.02, 0.1, n)
+    gt = GroundTruth(poses, widths, np.repeat([0, 1], n // 2), ["cuboid", "sphere"])
+    v, u = np.mgrid[0:H, 0:W]
+    rgb = np.stack([u * 255 // W, v * 255 // H, np.full_like(u, 90)], -1).astype(np.uint8)
+    depth = (0.7 + 0.0005 * v + 0.01 * rng.random((H, W))).astype(np.float32)
+    depth[:5] = 0.0  # some missing depth
+    frame = RGBDFrame(rgb, depth, K, gt=gt, name=f"scene{seed}")
+    raw = raw_from_targets(encode_targets(poses, widths, K, (W // STRIDE, H // STRIDE), stride=STRIDE), STRIDE)
+    return frame, raw
+
+
+def _read(path: Path):
+    """entity -> rows sorted by (decode, frame, log order); each row {timeline: int, component: arrow cell}."""
+    reader = RrdReader(path)
+    out = defaultdict(list)
+    for ch in reader.stream():
+        rb = ch.to_record_batch()
+        tl = set(ch.timeline_names)
+        cols = {n: (rb.column(n).cast(pa.int64()) if n in tl else rb.column(n))
+                for n in rb.schema.names if n != "rerun.controls.RowId"}
+        rid = rb.column("rerun.controls.RowId").to_pylist()
+        for i in range(rb.num_rows):
+            row = {"_rid": rid[i]}
+            for n, c in cols.items():
+                if n in tl:
+                    row[n] = c[i].as_py()
+                elif c[i].is_valid:
+                    row[n] = c[i].values
+            out[ch.entity_path.lstrip("/")].append(row)
+    for rows in out.values():
+        rows.sort(key=lambda r: (r.get("decode", -1), r.get("frame", -1), r["_rid"]))
+    return out, reader
+
+
+def _rows_with(data, entity, component):
+    return [r for r in data[entity] if component in r]
+
+
+def _record(tmp_path, steps):
+    frame, raw = _scene()
+    path = tmp_path / "run.rrd"
+    computed = []
+    with Recorder(path, source="test") as rec:
+        rec.log_frame(frame, raw, frame_index=0)
+        for params, empty in steps:
+            grasps = decode(raw, frame, params)
+            if empty:  # e.g. a threshold nothing passes: an empty decode must be recorded too
+                grasps = grasps.subset(slice(0, 0))
+            m = compute_metrics(grasps.poses, frame.gt, 0.02, 30.0)
+            s = rec.log_decode(frame, grasps, params, m)
+            computed.append((s, params, grasps, m))
+    return path, frame, raw, computed
+
+
+STEPS = [
+    (DecodeParams(), False),
+    (DecodeParams(topk=10), False),
+    (DecodeParams(keypoint_type="tetra", solver="P3P"), False),
+    (DecodeParams(keypoint_type="tetra", solver="P3P"), True),
+]
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    path, frame, raw, computed = _record(tmp_path_factory.mktemp("rec"), STEPS)
+    data, reader = _read(path)
+    return path, frame, raw, computed, data, reader
+
+
+def test_entity_tree_and_blueprint(recorded):
+    path, frame, raw, computed, data, reader = recorded
+    expected = {bp.CAMERA, bp.RGB, bp.DEPTH, bp.HEATMAP, bp.HEATMAP_STACK, bp.KPTS_PRED, bp.KPTS_GT,
+                bp.CENTERS_PRED, bp.GRASPS, bp.GRASPS_PRED, bp.GRASPS_GT, bp.PARAMS,
+                "metrics/gsr", "metrics/gcr", "metrics/osr", "counts/shown", "counts/valid_pnp", "counts/n_gt"}
+    assert expected <= set(data), sorted(expected - set(data))
+    cam = _rows_with(data, bp.CAMERA, "Pinhole:image_from_camera")[0]
+    # rerun stores Mat3x3 column-major.
+    np.testing.assert_allclose(np.asarray(cam["Pinhole:image_from_camera"][0].as_py()).reshape(3, 3).T, K, rtol=1e-6)
+    assert cam["Pinhole:resolution"][0].as_py() == [W, H]
+    assert reader.recordings()[0].application_id == "kgn-viz"
+    assert len(reader.blueprints()) == 1  # the default layout travels with the recording
+    bp_entities = {ch.entity_path for ch in reader.stream(store=reader.blueprints()[0])}
+    assert "/viewport" in bp_entities and sum(e.startswith("/view/") for e in bp_entities) >= 7
+
+
+def test_frame_images_are_exact(recorded):
+    path, frame, raw, computed, data, reader = recorded
+    img = _rows_with(data, bp.RGB, "Image:buffer")
+    assert len(img) == 1
+    buf = img[0]["Image:buffer"][0].values.to_numpy(zero_copy_only=False)
+    np.testing.assert_array_equal(buf.reshape(H, W, 3), frame.rgb)
+    dep = _rows_with(data, bp.DEPTH, "DepthImage:buffer")[0]
+    d = dep["DepthImage:buffer"][0].values.to_numpy(zero_copy_only=False).view(np.float32).reshape(H, W)
+    assert d.tobytes() == frame.depth.tobytes()
+    assert dep["DepthImage:meter"][0].as_py() == 1.0
+    # Heatmap: overlay at frame size, per-class stack at output size.
+    heat = _rows_with(data, bp.HEATMAP, "Image:buffer")[0]
+    assert heat["Image:format"][0].as_py()["width"] == W
+    assert len(heat["Image:buffer"][0].values) == W * H * 4
+    stack = _rows_with(data, bp.HEATMAP_STACK, "Tensor:data")[0]["Tensor:data"][0].as_py()
+    assert stack["shape"] == list(raw.hm.shape) and stack["names"] == ["class", "height", "width"]
+
+
+def test_keypoints_per_decode_step(recorded):
+    path, frame, raw, computed, data, reader = recorded
+    rows = _rows_with(data, bp.KPTS_PRED, "Points2D:positions")
+    assert [r["decode"] for r in rows] == [s for s, *_ in computed]
+    assert all(r["frame"] == 0 for r in rows)
+    for r, (s, params, grasps, m) in zip(rows, computed):
+        pos = np.asarray(r["Points2D:positions"].to_pylist(), np.float64).reshape(-1, 2)
+        n = len(grasps)
+        assert pos.shape == (4 * n, 2)  # 4 keypoints per detection
+        np.testing.assert_allclose(pos.reshape(n, 4, 2), grasps.keypoints, atol=1e-3)
+        cls = r["Points2D:class_ids"].to_numpy(zero_copy_only=False)
+        kid = r["Points2D:keypoint_ids"].to_numpy(zero_copy_only=False)
+        np.testing.assert_array_equal(kid, np.tile(np.arange(4), n))
+        # one class per detection, so rerun draws each detection's own keypoint shape
+        np.testing.assert_array_equal(cls, np.repeat(np.arange(1, n + 1), 4))
+    assert len(computed[0][2]) > 10 and len(computed[1][2]) == 10 and len(computed[-1][2]) == 0
+
+
+def test_annotation_context_carries_each_keypoint_shape(recorded):
+    path, frame, raw, computed, data, reader = recorded
+    ctx_rows = _rows_with(data, bp.KPTS_PRED, "AnnotationContext:context")
+    # sent once for box and once more when the keypoint type switched to tetra
+    assert len(ctx_rows) == 2
+    for row, typ in zip(ctx_rows, ("box", "tetra")):
+        classes = row["AnnotationContext:context"][0].as_py()
+        assert len(classes) >= max(len(c[2]) for c in computed)
+        cd = classes[0]["class_description"]
+        pairs = {(p["keypoint0"], p["keypoint1"]) for p in cd["keypoint_connections"]}
+        assert pairs == set(KEYPOINT_CONNECTIONS[typ])
+        assert [k["id"] for k in cd["keypoint_annotations"]] == [0, 1, 2, 3]
+    gt_ctx = _rows_with(data, bp.KPTS_GT, "AnnotationContext:context")
+    assert len(gt_ctx[0]["AnnotationContext:context"][0].as_py()) >= len(frame.gt)
+
+
+def test_gt_keypoints_follow_the_keypoint_type(recorded):
+    path, frame, raw, computed, data, reader = recorded
+    rows = _rows_with(data, bp.KPTS_GT, "Points2D:positions")
+    assert len(rows) == 2  # drawn for box, redrawn once for tetra, not on every decode
+    for r, typ in zip(rows, ("box", "tetra")):
+        pos = np.asarray(r["Points2D:positions"].to_pylist(), np.float64)
+        np.testing.assert_allclose(pos.reshape(-1, 4, 2), project_keypoints(frame.gt.poses, K, typ), atol=1e-3)
+
+
+def test_metrics_and_counts_equal_the_computed_ones(recorded):
+    path, frame, raw, computed, data, reader = recorded
+    for name in ("gsr", "gcr", "osr"):
+        rows = _rows_with(data, f"metrics/{name}", "Scalars:scalars")
+        got = [r["Scalars:scalars"].to_pylist()[0] for r in rows]
+        want = [float(getattr(m, name)) for *_, m in computed]
+        assert [r["decode"] for r in rows] == [s for s, *_ in computed]
+        np.testing.assert_array_equal(np.array(got, float), np.array(want, float))  # exact, nan included
+    assert computed[0][3].gsr > 0.9  # decoded ground truth matches itself
+    for key in ("above_threshold", "valid_pnp", "shown"):
+        got = [r["Scalars:scalars"].to_pylist()[0] for r in _rows_with(data, f"counts/{key}", "Scalars:scalars")]
+        assert got == [float(g.counts[key]) for _, _, g, _ in computed]
+    docs = [r["TextDocument:text"].to_pylist()[0] for r in _rows_with(data, bp.PARAMS, "TextDocument:text")]
+    assert len(docs) == len(STEPS)
+    assert "| keypoint_type | tetra |" in docs[2] and "| solver | P3P |" in docs[2]
+    assert "| topk | 10 |" in docs[1] and "2 cm, 30 deg" in docs[0]
+
+
+def test_grasp_strips_and_colours(recorded):
+    path, frame, raw, computed, data, reader = recorded
+    rows = _rows_with(data, bp.GRASPS_PRED, "LineStrips3D:strips")
+    for r, (s, params, grasps, m) in zip(rows, computed):
+        strips = r["LineStrips3D:strips"].to_pylist()
+        assert len(strips) == 4 * len(grasps)
+        np.testing.assert_allclose(np.asarray(strips, np.float64).reshape(-1, 2, 3),
+                                   gripper_segments(grasps.poses, grasps.widths), atol=1e-6)
+        cols = np.asarray(r["LineStrips3D:colors"].to_pylist(), np.uint32)[::4]
+        green = (cols >> 8 & 0xFF) > (cols >> 24)  # matched predictions are drawn green
+        np.testing.assert_array_equal(green, m.pred_matched)
+    # GT strips are sent once; only their colours follow each decode (coverage).
+    gt_rows = _rows_with(data, bp.GRASPS_GT, "LineStrips3D:strips")
+    assert len(gt_rows) == 1 and len(gt_rows[0]["LineStrips3D:strips"]) == 4 * len(frame.gt)
+    col_rows = [r for r in _rows_with(data, bp.GRASPS_GT, "LineStrips3D:colors") if "decode" in r]
+    last = np.asarray(col_rows[-1]["LineStrips3D:colors"].to_pylist(), np.uint32)[::4]
+    assert set(last.tolist()) == {int(0x969696FF)}  # nothing covered by the empty last decode
+
+
+def test_rerun_rrd_verify_passes(recorded):
+    path = recorded[0]
+    exe = Path(sys.executable).with_name("rerun")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "rerun_cli"]
+    res = subprocess.run(cmd + ["rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "verified without error" in res.stdout + res.stderr
+
+
+def test_frames_and_decode_timelines(tmp_path):
+    f0, raw0 = _scene(0)
+    f1, raw1 = _scene(1, n=20)
+    path = tmp_path / "two.rrd"
+    with Recorder(path, source="two", blueprint=False) as rec:
+        rec.log_frame(f0, raw0)  # frame 0
+        for _ in range(3):
+            rec.log_decode(f0, decode(raw0, f0, DecodeParams()), DecodeParams())  # steps 0, 1, 2
+        rec.log_decode(f1, decode(raw1, f1, DecodeParams()), DecodeParams())  # unseen frame: logged first
+        assert rec.frame_index == 1 and rec.step == 3
+    data, reader = _read(path)
+    assert reader.blueprints() == []
+    rgb = _rows_with(data, bp.RGB, "Image:buffer")
+    assert [(r["frame"], r["decode"]) for r in rgb] == [(0, 0), (1, 3)]
+    kp = _rows_with(data, bp.KPTS_PRED, "Points2D:positions")
+    assert [(r["frame"], r["decode"]) for r in kp] == [(0, 0), (0, 1), (0, 2), (1, 3)]
+    # frame 1 came without raw outputs: its heatmap is cleared, not left over from frame 0
+    assert any("Clear:is_recursive" in r and r["frame"] == 1 for r in data[bp.HEATMAP])
+    assert len(_rows_with(data, bp.GRASPS_GT, "LineStrips3D:strips")) == 2
+
+
+def test_frame_without_ground_truth(tmp_path):
+    f, raw = _scene(0)
+    f.gt = None
+    g = Grasps.empty()
+    with Recorder(tmp_path / "nogt.rrd", source="x") as rec:
+        rec.log_frame(f, None, 0)
+        rec.log_decode(f, g, DecodeParams(), None)
+    data, _ = _read(tmp_path / "nogt.rrd")
+    assert bp.KPTS_PRED in data and "metrics/gsr" not in data and "counts/n_gt" not in data
+    assert any("Clear:is_recursive" in r for r in data[bp.GRASPS_GT])
+
+
+def test_closed_recorder_ignores_logs(tmp_path):
+    f, raw = _scene(0)
+    rec = Recorder(tmp_path / "c.rrd", source="x", blueprint=False)
+    rec.log_frame(f, raw, 0)
+    rec.close()
+    size = (tmp_path / "c.rrd").stat().st_size
+    rec.log_frame(f, raw, 1)
+    rec.log_decode(f, Grasps.empty(), DecodeParams())
+    rec.close()
+    assert rec.closed and (tmp_path / "c.rrd").stat().st_size == size
+
+
+def test_rrd_option_and_default_paths(tmp_path):
+    assert resolve_rrd_option("off", "predict") is None
+    assert resolve_rrd_option("OFF", "predict") is None
+    p = resolve_rrd_option(None, "demo/color_img_0.png")
+    assert p.parent == RECORDINGS_DIR and re.fullmatch(r"\d{8}-\d{6}_color_img_0\.rrd", p.name)
+    assert resolve_rrd_option("", "eval").parent == RECORDINGS_DIR
+    assert resolve_rrd_option(str(tmp_path / "x.rrd"), "s") == tmp_path / "x.rrd"
+    assert resolve_rrd_option(str(tmp_path / "x"), "s") == tmp_path / "x.rrd"
+    d = resolve_rrd_option(str(tmp_path), "generator scene 3")
+    assert d.parent == tmp_path and d.name.endswith("_generator-scene-3.rrd")
+    a = default_rrd_path("s", directory=tmp_path)
+    a.write_bytes(b"")
+    assert default_rrd_path("s", directory=tmp_path, when=None) != a  # never overwrites
+    assert recorder_for("off", "s") is None
+    rec = recorder_for(str(tmp_path / "r.rrd"), "s")
+    try:
+        assert isinstance(rec, Recorder) and rec.path == tmp_path / "r.rrd" and rec.web_url is None
+    finally:
+        rec.close()
