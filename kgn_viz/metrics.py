@@ -35,11 +35,20 @@ def _rate(num: int, den: int) -> float:
 
 def _split(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
-    # Contiguous copies: matmul on strided views misses the fast BLAS path (10x slower).
-    t = np.ascontiguousarray(poses[:, :3, 3])
-    x = np.ascontiguousarray(poses[:, :3, 0])  # rotation x columns (the approach axis: kept by the twin)
-    yz = np.ascontiguousarray(poses[:, :3, 1:3].reshape(-1, 6))  # y and z columns (negated by the twin)
+    t = poses[:, :3, 3]
+    x = poses[:, :3, 0]  # rotation x columns (the approach axis: kept by the twin)
+    yz = poses[:, :3, 1:3].reshape(-1, 6)  # y and z columns (negated by the twin)
     return t, x, yz
+
+
+def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(P, k) x (G, k) -> (P, G) for tiny k, as a single-threaded einsum loop over (k, G).
+
+    Why not ``a @ b.T``: multithreaded OpenBLAS on a busy 2-core machine was measured
+    10-100x slower than this (spinning threads), and einsum over a contiguous (k, G)
+    operand costs about 2 ms at 100 x 10,000 either way.
+    """
+    return np.einsum("pk,kg->pg", np.ascontiguousarray(a), np.ascontiguousarray(b.T))
 
 
 def pairwise(pred_poses: np.ndarray, gt_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -51,17 +60,17 @@ def pairwise(pred_poses: np.ndarray, gt_poses: np.ndarray) -> tuple[np.ndarray, 
     """
     tp, xp, yzp = _split(pred_poses)
     tg, xg, yzg = _split(gt_poses)
-    # Center on the GT mean (fewer cancellation digits lost), then one matmul of augmented
+    # Center on the GT mean (fewer cancellation digits lost), then one product of augmented
     # vectors gives |tp|^2 + |tg|^2 - 2 tp.tg.
     c = tg.mean(axis=0) if len(tg) else np.zeros(3)
     tp, tg = tp - c, tg - c
     ap = np.concatenate([tp, (tp * tp).sum(1, keepdims=True), np.ones((len(tp), 1))], axis=1)
     ag = np.concatenate([-2.0 * tg, np.ones((len(tg), 1)), (tg * tg).sum(1, keepdims=True)], axis=1)
-    t2 = ap @ ag.T
+    t2 = _mm(ap, ag)
     np.maximum(t2, 0.0, out=t2)  # rounding can dip below zero for identical points
-    tr = yzp @ yzg.T
+    tr = _mm(yzp, yzg)
     np.abs(tr, out=tr)
-    tr += xp @ xg.T
+    tr += _mm(xp, xg)
     return t2, tr
 
 
