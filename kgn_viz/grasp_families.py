@@ -122,7 +122,7 @@ EZ = np.array([0.0, 0.0, 1.0])
 
 def _rim_depth(h: float) -> float:
     """Depth of a rim pinch below the rim: RIM_DEPTH, less on short tubes (tip clearance)."""
-    return float(np.clip(h - FINGER_TIP_X - TIP_CLEARANCE, 0.0, RIM_DEPTH))
+    return float(np.clip(min(h / 2, h - FINGER_TIP_X - TIP_CLEARANCE), 0.0, RIM_DEPTH))
 
 
 def _rim_pinches(b: _Builder, r_in: float, r_out: float, z_top: float, n_r: int, top: bool, bottom: bool, depth: float):

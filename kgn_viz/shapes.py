@@ -122,6 +122,11 @@ def _rect_sdf(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 def surface_distance(shape: ShapeParams, pts: np.ndarray) -> np.ndarray:
     """Unsigned distance (N,) of object-frame points to the ideal (unfaceted) shape surface."""
+    return np.abs(signed_distance(shape, pts))
+
+
+def signed_distance(shape: ShapeParams, pts: np.ndarray) -> np.ndarray:
+    """Signed distance (N,) of object-frame points to the ideal solid (< 0 inside material)."""
     p = np.asarray(pts, float).reshape(-1, 3)
     d = shape.dims
     k = shape.kind
@@ -147,4 +152,4 @@ def surface_distance(shape: ShapeParams, pts: np.ndarray) -> np.ndarray:
         s = np.where(q[:, 2] <= 0, np.maximum(shell, q[:, 2]), rim)
     else:
         raise ValueError(k)
-    return np.abs(s)
+    return s
