@@ -146,6 +146,10 @@ def collision_boxes(width: float) -> list[tuple[np.ndarray, np.ndarray]]:
     bounding box, widened to keep covering the fingers when ``width`` exceeds what the
     hand spans. The space between the fingers is free, so an object in the closing
     region does not count as a collision.
+
+    Each finger box has the pad's thickness (1.44 cm) over the whole finger length; the
+    Panda finger's rear 2 cm flare out to 2.6 cm, which the box leaves out (a slight
+    under-approximation next to the palm, kept so datasets filtered with it stay valid).
     """
     w = _check_width(width)
     boxes = _finger_boxes(w)

@@ -9,6 +9,17 @@ import trimesh
 from kgn_viz import gripper
 
 
+def _cut_x0(mesh):
+    """Points where the mesh's triangle edges cross the plane x = 0 (a section, in numpy)."""
+    v = np.asarray(mesh.vertices)
+    e = np.asarray(mesh.edges_unique)
+    a, b = v[e[:, 0]], v[e[:, 1]]
+    cross = (a[:, 0] < 0) != (b[:, 0] < 0)
+    a, b = a[cross], b[cross]
+    s = a[:, 0] / (a[:, 0] - b[:, 0])
+    return a + s[:, None] * (b - a)
+
+
 def _inside_box(points, half, T):
     local = (points - T[:3, 3]) @ T[:3, :3]
     return np.all(np.abs(local) <= half + 1e-12, axis=-1)
@@ -18,9 +29,8 @@ def _inside_box(points, half, T):
 def test_mesh_gripper_fingertips_at_plus_minus_half_width(w):
     m = gripper.mesh_gripper(w)
     # Cut the mesh with the plane x = 0 (through the grasp center, normal to the approach).
-    sec = m.section(plane_origin=[0, 0, 0], plane_normal=[1, 0, 0])
-    assert sec is not None, "fingers must cross the plane through the grasp center"
-    pts = np.asarray(sec.vertices)
+    pts = _cut_x0(m)
+    assert len(pts) > 20, "fingers must cross the plane through the grasp center"
     assert np.allclose(pts[:, 0], 0.0, atol=1e-9)
     left, right = pts[pts[:, 2] > 0], pts[pts[:, 2] < 0]
     # Inner faces of the pads at +-w/2 (the Panda finger mesh's pad face lies within 0.5 mm).
@@ -75,8 +85,7 @@ def test_light_gripper_matches_the_mesh_fingers(w):
     lg = gripper.light_gripper(w)
     assert isinstance(lg, trimesh.Trimesh)
     assert len(lg.faces) == 48  # 4 boxes: cheap to batch
-    sec = lg.section(plane_origin=[0, 0, 0], plane_normal=[1, 0, 0])
-    z = np.asarray(sec.vertices)[:, 2]
+    z = _cut_x0(lg)[:, 2]
     assert z[z > 0].min() == pytest.approx(w / 2, abs=1e-9)
     assert z[z < 0].max() == pytest.approx(-w / 2, abs=1e-9)
     assert lg.bounds[1, 0] == pytest.approx(gripper.FINGER_TIP_X, abs=1e-9)
