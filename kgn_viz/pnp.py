@@ -34,11 +34,12 @@ _FLAGS = {name: getattr(cv2, f"SOLVEPNP_{name}") for name in SOLVERS}
 _ZERO_DIST = np.zeros(5)
 
 # Measured on noise-free keypoints, 200 poses per set drawn as in tests/test_pnp.py (uniform
-# rotation, center anywhere in a 640 x 480 view at 0.5-1 m), seeds 0-2, OpenCV 5.1:
-# - EPNP: median translation error 0.8-3.6 cm, 90th percentile 9-19 cm, worst up to
-#   absurd distances on near-degenerate views (planar sets seen almost edge-on); only
-#   5-54 % of poses within 0.1 mm.
-# - SQPNP: 98-100 % of poses exact (< 1e-13 m typically); the rest are wrong minima of
+# rotation, center anywhere in a 640 x 480 view at 0.5-1 m), seeds 0-9, OpenCV 5.1:
+# - EPNP: median translation error up to 1.9 cm (box), 1.1 cm (tail), 3.6 cm (tetra);
+#   90th percentile up to 10 / 10 / 19 cm; worst up to absurd distances on near-degenerate
+#   views (planar sets seen almost edge-on); only 32 / 46 / 5.5 % (at least) of poses
+#   within 0.1 mm.
+# - SQPNP: at least 98-99 % of poses exact (~1e-13 m); the rest are wrong minima of
 #   0.4 cm to 0.8 m, often with a reprojection error below 0.5 px (indistinguishable from
 #   a good solution on noisy keypoints).
 # The bounds below are what the tests hold them to (translation error, metres; "frac_exact"
