@@ -2,8 +2,9 @@
 
 The entity tree (one place, used by :mod:`kgn_viz.recording` and :mod:`kgn_viz.io_rrd`):
 
-``world``                        ViewCoordinates (RDF: the camera frame is the world frame)
-``world/camera``                 Transform3D (identity unless the frame carries a camera pose),
+``world``                        ViewCoordinates: RIGHT_HAND_Z_UP (table frame) when the frame carries
+                                 ``meta["T_world_cam"]`` (generator), else RDF (world = camera frame)
+``world/camera``                 Transform3D (T_world_cam, identity without one),
                                  Pinhole (K, image size, camera_xyz = RDF), exact K as AnyValues
 ``world/camera/rgb``             Image (lossless)
 ``world/camera/depth``           DepthImage float32 metres (meter = 1, lossless)
@@ -78,5 +79,7 @@ def default_blueprint():
             column_shares=[1, 1],
         ),
         rrb.TimePanel(timeline=DECODE_TIMELINE),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
         collapse_panels=False,
     )

@@ -291,7 +291,6 @@ class Recorder:
             port = _ensure_web_viewer(web_port, self.grpc_url)
             self.web_url = f"http://127.0.0.1:{port}/?url={quote(self.grpc_url, safe='')}"
         self.rec.send_recording_name(f"{self.source} {datetime.now():%Y-%m-%d %H:%M:%S}")
-        self.rec.log("world", rr.ViewCoordinates.RDF, static=True)  # world = camera frame (OpenCV)
 
         self._lock = threading.Lock()
         self._closed = False
@@ -342,6 +341,15 @@ class Recorder:
             finally:
                 self.rec.disconnect()
 
+    @staticmethod
+    def _camera_pose(frame: RGBDFrame) -> np.ndarray | None:
+        """T_world_cam from the frame's meta (the generator stores it), or None."""
+        T = frame.meta.get("T_world_cam", frame.meta.get("T_world_camera"))
+        if T is None:
+            return None
+        T = np.asarray(T, dtype=np.float64)
+        return T.reshape(4, 4) if T.size == 16 and np.all(np.isfinite(T)) else None
+
     def _set_time(self, frame_index: int, decode_step: int) -> None:
         self.rec.set_time(bp.FRAME_TIMELINE, sequence=int(frame_index))
         self.rec.set_time(bp.DECODE_TIMELINE, sequence=int(decode_step))
@@ -369,7 +377,11 @@ class Recorder:
         self._set_time(fi, self._frame_decode_time)
         rec = self.rec
         W, H = frame.size
-        T = np.asarray(frame.meta.get("T_world_camera", np.eye(4)), dtype=np.float64).reshape(4, 4)
+        T = self._camera_pose(frame)
+        # With a known camera pose (generator frames) world is the table frame, z up;
+        # otherwise the camera frame itself is the world (OpenCV, y down).
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP if T is not None else rr.ViewCoordinates.RDF)
+        T = np.eye(4) if T is None else T
         tf = rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3])
         rec.log(
             bp.CAMERA,

@@ -302,3 +302,40 @@ def test_rrd_option_and_default_paths(tmp_path):
         assert isinstance(rec, Recorder) and rec.path == tmp_path / "r.rrd" and rec.web_url is None
     finally:
         rec.close()
+
+
+def test_served_web_viewer_loads_the_live_recording(tmp_path):
+    """The bundled web viewer, opened from Recorder.web_url in headless Chromium, starts and
+    connects to the recording being written (its viewer state names our recording id)."""
+    from playwright.sync_api import sync_playwright
+
+    f, raw = _scene(0)
+    rec = Recorder(tmp_path / "live.rrd", source="live", serve_web=True)
+    try:
+        assert rec.web_url.startswith("http://127.0.0.1:") and "url=rerun%2Bhttp" in rec.web_url
+        rec.log_frame(f, raw, 0)
+        rec.log_decode(f, decode(raw, f, DecodeParams()), DecodeParams())
+        rec.flush()
+        with sync_playwright() as p:
+            browser = p.chromium.launch(
+                executable_path="/usr/bin/chromium", headless=True,
+                args=["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                      "--disable-component-update", "--disable-sync", "--no-first-run"],
+            )
+            try:
+                page = browser.new_page(viewport={"width": 1280, "height": 800})
+                page.goto(rec.web_url, wait_until="load", timeout=60_000)
+                page.wait_for_function("() => window._handle !== undefined", timeout=120_000)  # app started
+                assert "visible" in page.evaluate("() => document.getElementById('the_canvas_id').className")
+                # viewer_state() is the viewer's serialized state; it lists the open recordings.
+                page.wait_for_function(
+                    "(rid) => { const s = window._handle.viewer_state();"
+                    " return s && String.fromCharCode(...s).includes(rid); }",
+                    arg=rec.recording_id, timeout=60_000,
+                )
+                assert not page.evaluate("() => window._handle.has_panicked()")
+            finally:
+                browser.close()
+    finally:
+        rec.close()
+    assert (tmp_path / "live.rrd").stat().st_size > 0  # the file sink kept writing alongside
