@@ -18,14 +18,17 @@ from kgn_viz.keypoints import KEYPOINT_TYPES, project_keypoints
 from kgn_viz.types import GroundTruth
 
 
-def median_s(fn, repeats: int) -> float:
+def median_s(fn, repeats: int) -> tuple[float, float]:
+    """(wall, cpu) medians in seconds. CPU time (this process, all threads) is the cost
+    without preemption: on a shared machine the wall time also counts other jobs' slices."""
     fn()  # warm up (caches, lazy imports)
-    ts = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), time.process_time()
         fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - w0)
+    return float(np.median(wall)), float(np.median(cpu))
 
 
 def random_poses(rng, n, spread=0.1):
@@ -42,31 +45,33 @@ def main() -> None:
 
     n = args.detections
     poses = random_poses(rng, n)
-    print(f"PnP: median per detection over batches of {n} (solve_batch, includes validity and reprojection)")
-    print(f"{'solver':<12}" + "".join(f"{kt:>10}" for kt in KEYPOINT_TYPES))
+    print(f"PnP: median us per detection over batches of {n} (solve_batch, includes validity and")
+    print("reprojection), wall / cpu")
+    print(f"{'solver':<12}" + "".join(f"{kt:>16}" for kt in KEYPOINT_TYPES))
     for solver in pnp.SOLVERS:
         row = f"{solver:<12}"
         for kt in KEYPOINT_TYPES:
             if pnp.solver_support(kt)[solver] is not None:
-                row += f"{'n/a':>10}"
+                row += f"{'n/a':>16}"
                 continue
             k2 = project_keypoints(poses, DEFAULT_K, kt)
-            t = median_s(lambda: pnp.solve_batch(k2, DEFAULT_K, kt, solver), args.repeats) / n
-            row += f"{t * 1e6:>8.1f}us"
+            w, c = median_s(lambda: pnp.solve_batch(k2, DEFAULT_K, kt, solver), args.repeats)
+            row += f"{w / n * 1e6:>9.1f} /{c / n * 1e6:>5.1f}"
         print(row)
 
     P, G = 100, 10_000
     pred, gtp = random_poses(rng, P), random_poses(rng, G)
     gt = GroundTruth(gtp, np.full(G, 0.05), rng.integers(0, 6, G), ["cuboid", "cylinder", "ring", "stick", "sphere", "semi_sphere"])
-    print(f"\nMetrics: {P} predictions x {G} ground-truth grasps, median")
+    print(f"\nMetrics: {P} predictions x {G} ground-truth grasps, median ms, wall / cpu")
     for name, fn in [
         ("match_matrix (one tolerance)", lambda: metrics.match_matrix(pred, gtp, 0.02, 30.0)),
         ("compute_metrics (one tolerance)", lambda: metrics.compute_metrics(pred, gt, 0.02, 30.0)),
         ("compute_metrics_multi (3 tolerances)", lambda: metrics.compute_metrics_multi(pred, gt)),
     ]:
-        print(f"  {name:<38}{median_s(fn, args.repeats) * 1e3:8.2f} ms")
+        w, c = median_s(fn, args.repeats)
+        print(f"  {name:<38}{w * 1e3:8.2f} /{c * 1e3:7.2f}")
 
-    print("\nGrippers, median")
+    print("\nGrippers, median ms, wall / cpu")
     widths = iter(np.linspace(0.01, 0.12, 10_000))
     gripper.mesh_gripper(0.05)
     for name, fn in [
@@ -76,7 +81,8 @@ def main() -> None:
         ("light_gripper_lines", lambda: gripper.light_gripper_lines(0.05)),
         ("collision_boxes", lambda: gripper.collision_boxes(0.05)),
     ]:
-        print(f"  {name:<38}{median_s(fn, args.repeats) * 1e3:8.3f} ms")
+        w, c = median_s(fn, args.repeats)
+        print(f"  {name:<38}{w * 1e3:8.3f} /{c * 1e3:7.3f}")
 
 
 if __name__ == "__main__":
