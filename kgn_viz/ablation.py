@@ -195,7 +195,7 @@ class _Accum:
         ms: float = 0.0,
         own_errors: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
-        from .metrics import compute_metrics
+        from .metrics import compute_metrics_multi
 
         tols = _tolerances()
         P = len(pred_poses)
@@ -217,17 +217,16 @@ class _Accum:
         self.n_objects += len(objs)
         if P == 0 or len(gt) == 0:
             return
-        for i, (d, th) in enumerate(tols):
-            m = compute_metrics(pred_poses, gt, d, th)
-            pm = np.asarray(m.pred_matched, dtype=bool)
-            gm = np.asarray(m.gt_matched, dtype=bool)
-            self.pred_matched[i] += int(pm.sum())
-            self.gt_matched[i] += int(gm.sum())
-            # An object has a matched prediction iff one of its GT grasps is matched.
-            self.obj_matched[i] += int(np.isin(objs, gt.object_ids[gm]).sum())
-            if own_errors is None and i == len(tols) - 1 and pm.any():
-                self.t_err.append(np.asarray(m.nearest_t_err, dtype=float)[pm])
-                self.r_err.append(np.asarray(m.nearest_r_err_deg, dtype=float)[pm])
+        ms_ = compute_metrics_multi(pred_poses, gt, tols)  # one pairwise pass for all tolerances
+        for i, m in enumerate(ms_):
+            self.pred_matched[i] += int(m.n_pred_matched)
+            self.gt_matched[i] += int(m.n_gt_matched)
+            self.obj_matched[i] += int(m.n_objects_success)
+        last = ms_[-1]
+        pm = np.asarray(last.pred_matched, dtype=bool)
+        if own_errors is None and pm.any():
+            self.t_err.append(np.asarray(last.nearest_t_err, dtype=float)[pm])
+            self.r_err.append(np.asarray(last.nearest_r_err_deg, dtype=float)[pm])
 
     def rates(self) -> tuple[list[float], list[float], list[float]]:
         def ratio(num, den):
@@ -673,10 +672,12 @@ def _plot_network(fig, rows):
                     ax.text(xi, 0.01, "n/a", rotation=90, ha="center", va="bottom", fontsize=7, color="0.5")
                     continue
                 v = getattr(r, key)
-                ax.bar(xi, 100 * v if np.isfinite(v) else 0, wbar, color=_TYPE_COLORS.get(t), label=t if xi == xs[0] else None)
+                h = 100 * v if np.isfinite(v) else 0.0
+                ax.bar(xi, h, wbar, color=_TYPE_COLORS.get(t))
+                ax.text(xi, h + 1, "-" if not np.isfinite(v) else f"{h:.0f}", rotation=90, ha="center", va="bottom", fontsize=6)
         ax.set_xticks(x, solvers, rotation=35, ha="right", fontsize=8)
         ax.set_title(f"{name} (avg over tolerances)")
-        ax.set_ylim(0, 100)
+        ax.set_ylim(0, 108)
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel("%")
     handles = [matplotlib_patch(_TYPE_COLORS.get(t), t) for t in types]
@@ -723,23 +724,34 @@ def _plot_oracle(fig, rows):
 # --------------------------------------------------------------------------- rerun
 
 
-def open_recording(path: str | Path, application_id: str = "kgn-viz-ablate"):
-    """A rerun RecordingStream saving to ``path`` (own stream, never the global one)."""
-    import uuid
+def open_recording(path: str | Path, source: str = "ablate"):
+    """A ``kgn_viz.recording.Recorder`` writing ``path`` (its own stream, no frame blueprint).
 
-    import rerun as rr
+    The log functions below take the Recorder or a bare ``rerun.RecordingStream``; close
+    with ``close_recording``.
+    """
+    from .recording import Recorder
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
-    rec.save(path)
-    return rec
+    return Recorder(path, source=source, blueprint=False)
+
+
+def _stream(rec):
+    return getattr(rec, "rec", rec)
+
+
+def close_recording(rec) -> None:
+    if hasattr(rec, "close"):
+        rec.close()
+    else:
+        rec.flush()
+        rec.disconnect()
 
 
 def log_live(rec, view_index: int, sweep: NetworkSweep) -> None:
     """Running averages per pair on the ``view`` timeline (they settle as views accumulate)."""
     import rerun as rr
 
+    rec = _stream(rec)
     rec.set_time("view", sequence=view_index)
     for (t, s), (g, c, o) in sweep.current_avgs().items():
         for name, v in (("gsr_avg", g), ("gcr_avg", c), ("osr_avg", o)):
@@ -751,6 +763,7 @@ def log_rows(rec, rows: Sequence[AblationRow], markdown: str | None = None, char
     """Final results: the Markdown table, the chart image, bar charts (network) or curves vs noise (oracle)."""
     import rerun as rr
 
+    rec = _stream(rec)
     rows = list(rows)
     mode = "oracle" if any(r.mode == "oracle" for r in rows) else "network"
     if markdown is not None:

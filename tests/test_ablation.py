@@ -212,8 +212,7 @@ def test_oracle_outputs_and_rerun(views, tmp_path):
     img = ablation.plot_rows(rows, tmp_path / "o.png")
     rec = ablation.open_recording(tmp_path / "o.rrd")
     ablation.log_rows(rec, rows, md, img)
-    rec.flush()
-    rec.disconnect()
+    ablation.close_recording(rec)
     # read the recording back with rerun's own reader
     entities = {c.entity_path for c in rr.chunk.RrdReader(tmp_path / "o.rrd").stream()}
     assert "/ablation/oracle/table" in entities and "/ablation/oracle/chart" in entities

@@ -50,7 +50,7 @@ def register(app: typer.Typer) -> None:
         out.mkdir(parents=True, exist_ok=True)
         rec = None
         if rrd.lower() != "off":
-            rec = ablation.open_recording(Path(rrd) if rrd else out / f"{stem}.rrd")
+            rec = ablation.open_recording(Path(rrd) if rrd else out / f"{stem}.rrd", source=f"ablate-{mode}")
 
         if oracle:
             try:
@@ -99,7 +99,6 @@ def register(app: typer.Typer) -> None:
         (out / f"{stem}_timing.json").write_text(json.dumps(timing, indent=2))
         if rec is not None:
             ablation.log_rows(rec, rows, md, img)
-            rec.flush()
-            rec.disconnect()
+            ablation.close_recording(rec)
         typer.echo(md)
         typer.echo(f"wrote {csv_path}, {md_path}, {png_path}" + ("" if rec is None else f", {rrd or out / (stem + '.rrd')}"))
