@@ -169,17 +169,17 @@ class SceneLayers:
         if self.frustum is not None:
             self.frustum.remove()
         self.frustum = scene.add_camera_frustum(
-            "/scene/camera", fov=float(fov), aspect=W / H, scale=0.08, image=small, color=(230, 230, 230),
+            "/scene/camera", fov=float(fov), aspect=W / H, scale=0.06, image=small, color=(230, 230, 230),
             thickness=0.002, jpeg_quality=70,
         )
-        # Aim at the median of the points, from behind and above the frame's camera.
-        if len(pts):
-            c_cam = np.median(pts, axis=0).astype(np.float64)
-        else:
-            c_cam = np.array([0.0, 0.0, 0.7])
+        # Aim at the median of the points from an oblique viewpoint beside and above the
+        # frame's camera, so the frustum (and its image) does not cover the scene.
+        c_cam = np.median(pts, axis=0).astype(np.float64) if len(pts) else np.array([0.0, 0.0, 0.7])
         look = T[:3, :3] @ c_cam + T[:3, 3]
-        eye_cam = np.array([0.0, -0.1, -0.15])
-        eye = T[:3, :3] @ eye_cam + T[:3, 3]
+        v = T[:3, 3] - look
+        a = np.radians(35.0)
+        Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+        eye = look + 1.1 * (Rz @ v) + np.array([0.0, 0.0, 0.15 * np.linalg.norm(v)])
         self.server.initial_camera.position = eye
         self.server.initial_camera.look_at = look
         for client in self.server.get_clients().values():

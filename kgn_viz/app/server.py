@@ -149,6 +149,12 @@ class KgnApp:
             self._set_status(f"could not load the start scene: {e}")
             th.join()
             return
+        if th.is_alive():
+            # Show the scene (cloud, camera, ground truth) while the network still loads.
+            with self.state.lock:
+                self._sync_generator_widgets()
+                self._load(frame, label)
+                self._set_status(f"{label}: loading the network&hellip;")
         th.join()
         with self.state.lock:
             if "error" in model_box:

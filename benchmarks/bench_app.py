@@ -1,0 +1,106 @@
+"""App latency: server-side time from a slider change to the scene update, and start-up time.
+
+    .venv/bin/python benchmarks/bench_app.py [--reps 30] [--scene multi:0:0] [--skip-startup]
+
+1. A KgnApp on a real ViserServer; the top-k slider is assigned server-side, which runs its
+   callback synchronously (re-decode the cached outputs, PnP, metrics, redraw grippers,
+   images and panels, queue the scene messages). Timed per change, alternating k and k-1 so
+   every assignment is a real change. Uses the shipped checkpoint when it exists, else the
+   ground-truth oracle (say which). Threshold 0.05 so top-k binds.
+2. Start-up: `python app.py --rrd off --port P` as a subprocess, time until it prints that
+   the first grasps are drawn (includes Python/torch imports, model load, scene generation).
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import socket
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def bench_slider(reps: int, scene: str) -> None:
+    from kgn_viz.app.models import load_network, oracle_forward
+    from kgn_viz.app.server import KgnApp
+
+    try:
+        fwd, which = load_network(), "network (assets/kgn.pt)"
+    except Exception as e:
+        fwd, which = oracle_forward, f"ground-truth oracle ({e})"
+    app = KgnApp(port=free_port(), forward=fwd, scene=scene, rrd="off", verbose=False).start(background=False)
+    P = app.panels
+    try:
+        P.threshold.value = 0.05
+        print(f"scene {scene}, predictions from {which}; network forward {app.state.stats.forward_ms:.0f} ms (once)")
+        for style in ("light", "mesh"):
+            P.style.value = style
+            for k in (100, 300):
+                ts, dec, draw = [], [], []
+                for i in range(reps + 2):
+                    v = k if i % 2 == 0 else k - 1
+                    t0 = time.perf_counter()
+                    P.topk.value = v
+                    ts.append((time.perf_counter() - t0) * 1e3)
+                    dec.append(app.state.stats.decode_ms + app.state.stats.metrics_ms)
+                    draw.append(app.draw_ms)
+                ts, dec, draw = ts[2:], dec[2:], draw[2:]  # first two build meshes for new width bins
+                print(
+                    f"top-k {k:3d} style {style:5s}: slider -> scene update median {statistics.median(ts):6.1f} ms "
+                    f"(p90 {sorted(ts)[int(0.9 * len(ts)) - 1]:6.1f}; decode+PnP+metrics {statistics.median(dec):5.1f}, "
+                    f"draw {statistics.median(draw):5.1f}) shown {len(app.state.grasps)}"
+                )
+        P.style.value = "light"
+    finally:
+        app.stop()
+
+
+def bench_startup() -> None:
+    port = free_port()
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, str(ROOT / "app.py"), "--rrd", "off", "--port", str(port)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    url_t = None
+    try:
+        for line in proc.stdout:
+            if "open http://" in line and url_t is None:
+                url_t = time.perf_counter() - t0
+            if "first grasps drawn" in line:
+                total = time.perf_counter() - t0
+                m = re.search(r"\((\d+) grasps\)", line)
+                print(f"start-up: URL printed after {url_t:.1f} s, first grasps drawn after {total:.1f} s "
+                      f"({m.group(1) if m else '?'} grasps; wall clock from process start)")
+                print("  app's own line:", line.strip())
+                return
+            if proc.poll() is not None:
+                break
+        print("start-up: the app exited before drawing grasps")
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--reps", type=int, default=30)
+    ap.add_argument("--scene", default="multi:0:0")
+    ap.add_argument("--skip-startup", action="store_true")
+    a = ap.parse_args()
+    bench_slider(a.reps, a.scene)
+    if not a.skip_startup:
+        bench_startup()
+
+
+if __name__ == "__main__":
+    main()

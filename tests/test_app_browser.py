@@ -1,0 +1,238 @@
+"""End to end in real headless Chromium (Debian's /usr/bin/chromium through Playwright).
+
+One app server and one browser are shared by every test in this module (SwiftShader WebGL
+is slow). The app starts exactly as `kgn-viz serve` does (default scene, shipped
+checkpoint, or the ground-truth oracle when no checkpoint exists), minus recording.
+Screenshots land in artifacts/ for a human to look at.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from pathlib import Path
+
+import pytest
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+        "--disable-sync", "--no-first-run"]
+ARTIFACTS = Path(__file__).resolve().parents[1] / "artifacts"
+
+if not os.path.exists(CHROMIUM):
+    pytest.fail(f"{CHROMIUM} is missing: install Debian's chromium (apt-get install chromium)", pytrace=False)
+
+sync_api = pytest.importorskip("playwright.sync_api")
+
+# Instances drawn in the browser per layer: sum of batched-mesh instance counts under a prefix.
+COUNT_JS = """(prefix) => {
+  if (!window.__viserSceneTree) return -1;
+  const st = window.__viserSceneTree.getState();
+  let n = 0;
+  for (const [k, v] of Object.entries(st)) {
+    if (k.startsWith(prefix) && v.message.type === 'BatchedMeshesMessage')
+      n += v.message.props.batched_positions.byteLength / 12;
+  }
+  return n;
+}"""
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def app():
+    from kgn_viz.app.server import KgnApp
+
+    a = KgnApp(port=free_port(), rrd="off", verbose=False)
+    t0 = time.perf_counter()
+    a.start(background=True)
+    assert a.ready.wait(120), "the app never drew its first grasps"
+    print(f"app ready after {time.perf_counter() - t0:.1f} s ({len(a.state.grasps)} grasps)")
+    yield a
+    a.stop()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    ARTIFACTS.mkdir(exist_ok=True)
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        yield b
+        b.close()
+
+
+def open_page(browser, app):
+    page = browser.new_page(viewport={"width": 1500, "height": 950})
+    page.goto(app.url)
+    page.wait_for_function(f"() => ({COUNT_JS})('/scene/pred/') > 0", timeout=60_000)
+    return page
+
+
+@pytest.fixture(scope="module")
+def page(browser, app):
+    pg = open_page(browser, app)
+    yield pg
+    pg.close()
+
+
+def drawn(page, prefix="/scene/pred/") -> int:
+    return page.evaluate(COUNT_JS, prefix)
+
+
+def wait_drawn(page, n: int, prefix="/scene/pred/", timeout=20_000) -> None:
+    page.wait_for_function(f"(n) => ({COUNT_JS})('{prefix}') === n", arg=n, timeout=timeout)
+
+
+def wait_until(cond, timeout=20.0, what: str = "") -> None:
+    t = time.time()
+    while not cond():
+        if time.time() - t > timeout:
+            raise AssertionError(f"condition not met in {timeout} s {what}")
+        time.sleep(0.05)
+
+
+def slider_input(page, handle):
+    """The number box next to a viser slider (the slider root carries the handle's uuid)."""
+    return page.locator(f'[id="{handle._impl.uuid}"]').locator("xpath=../..").locator("input[type=text]").first
+
+
+def set_slider(page, handle, value) -> None:
+    """Type into the slider's number box like a user (select all, type, Enter).
+
+    (Playwright's fill() can be swallowed by Mantine's NumberInput right after the slider
+    thumb moved by keyboard; real typing is not.)"""
+    box = slider_input(page, handle)
+    box.click(click_count=3)
+    box.press("Control+a")
+    box.press_sequentially(str(value))
+    box.press("Enter")
+
+
+def choose(page, handle, option: str) -> None:
+    page.locator(f'[id="{handle._impl.uuid}"]').click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def dropdown_options(page, handle) -> list[str]:
+    page.locator(f'[id="{handle._impl.uuid}"]').click()
+    opts = page.get_by_role("option")
+    opts.first.wait_for()
+    names = [o.inner_text().strip() for o in opts.all()]
+    page.keyboard.press("Escape")
+    return names
+
+
+def test_page_shows_default_scene_grasps(page, app):
+    n = len(app.state.grasps)
+    assert n > 0 and app.drawn_counts()["pred"] == n
+    wait_drawn(page, n)
+    assert page.get_by_text("grasps shown").count() >= 1
+    page.wait_for_timeout(1500)  # let SwiftShader paint
+    page.screenshot(path=str(ARTIFACTS / "app_default.png"))
+
+
+def test_topk_slider_changes_grippers_drawn(page, app):
+    P = app.panels
+    set_slider(page, P.topk, 1)
+    wait_until(lambda: app.state.params.topk == 1)
+    wait_drawn(page, len(app.state.grasps))
+    one = drawn(page)
+    assert one == 1
+    set_slider(page, P.topk, 300)
+    wait_until(lambda: app.state.params.topk == 300)
+    wait_drawn(page, len(app.state.grasps))
+    assert drawn(page) == app.drawn_counts()["pred"] > one
+    # keyboard on the slider itself, as a user would nudge it
+    thumb = page.locator(f'[id="{P.topk._impl.uuid}"] [role=slider]')
+    thumb.focus()
+    thumb.press("Home")
+    wait_until(lambda: app.state.params.topk == 1)
+    wait_drawn(page, 1)
+    set_slider(page, P.topk, 100)
+    wait_until(lambda: app.state.params.topk == 100, what=f"topk={app.state.params.topk} box={slider_input(page, P.topk).input_value()}")
+    wait_drawn(page, len(app.state.grasps))
+
+
+def test_tetra_removes_and_explains_ippe(page, app):
+    P = app.panels
+    assert "IPPE" in dropdown_options(page, P.solver)
+    choose(page, P.kpt_type, "tetra")
+    wait_until(lambda: app.state.params.keypoint_type == "tetra")
+    page.get_by_text("IPPE needs coplanar object points", exact=False).first.wait_for()
+    opts = dropdown_options(page, P.solver)
+    assert "IPPE" not in opts and "IPPE_SQUARE" not in opts and app.state.params.solver in opts
+    page.get_by_text("switched to", exact=False).first.wait_for()  # the notification
+    wait_drawn(page, len(app.state.grasps))
+    page.screenshot(path=str(ARTIFACTS / "app_tetra.png"))
+    choose(page, P.kpt_type, "box")
+    wait_until(lambda: app.state.params.keypoint_type == "box")
+    choose(page, P.solver, "IPPE")
+    wait_until(lambda: app.state.params.solver == "IPPE")
+
+
+def test_bad_upload_shows_error_and_keeps_scene(page, app):
+    frame, n = app.state.frame, drawn(page)
+    up = page.locator(f'[id="file_upload_{app.panels.upload._impl.uuid}"]')
+    up.set_input_files(files=[{"name": "broken.npz", "mimeType": "application/octet-stream",
+                               "buffer": b"definitely not an npz"}])
+    page.get_by_text("Could not open upload broken.npz").first.wait_for(timeout=20_000)
+    page.get_by_text("current scene is kept", exact=False).first.wait_for()
+    page.screenshot(path=str(ARTIFACTS / "app_bad_upload.png"))
+    assert app.state.frame is frame and drawn(page) == n
+
+
+def test_click_gripper_shows_details(page, app):
+    P = app.panels
+    P.show_camera.value = False  # the frustum image would catch the click
+    set_slider(page, P.topk, 1)
+    wait_until(lambda: app.state.params.topk == 1)
+    wait_drawn(page, 1)
+    page.wait_for_timeout(500)
+    # A point on the gripper's crossbar (KGN frame x = -0.05), projected with the viewer's camera.
+    import numpy as np
+
+    p = app.state.grasps.poses[0] @ np.array([-0.05, 0.0, 0.0, 1.0])
+    xy = page.evaluate(
+        """([x, y, z]) => {
+          const m = window.__viserMutable; const o = m.nodeRefFromName['/scene'];
+          o.updateWorldMatrix(true, false);
+          const v = m.camera.position.clone().set(x, y, z).applyMatrix4(o.matrixWorld).project(m.camera);
+          const r = m.canvas.getBoundingClientRect();
+          return [r.left + (v.x + 1) / 2 * r.width, r.top + (1 - v.y) / 2 * r.height];
+        }""",
+        [float(p[0]), float(p[1]), float(p[2])],
+    )
+    page.mouse.click(xy[0], xy[1])
+    wait_until(lambda: app.state.selected is not None)
+    assert app.state.selected.index == 0
+    page.get_by_role("tab", name="Selected grasp").click()
+    page.get_by_text("Grasp #0").first.wait_for()
+    page.screenshot(path=str(ARTIFACTS / "app_selected.png"))
+    P.show_camera.value = True
+    set_slider(page, P.topk, 100)
+    wait_until(lambda: app.state.params.topk == 100)
+
+
+def test_second_tab_sees_same_state(browser, page, app):
+    P = app.panels
+    set_slider(page, P.topk, 5)
+    wait_until(lambda: app.state.params.topk == 5)
+    second = open_page(browser, app)
+    try:
+        wait_drawn(second, app.drawn_counts()["pred"])
+        assert slider_input(second, P.topk).input_value() == "5"
+        set_slider(second, P.topk, 2)  # the second tab drives, the first follows
+        wait_until(lambda: app.state.params.topk == 2)
+        wait_drawn(page, len(app.state.grasps))
+        assert drawn(page) == drawn(second) == app.drawn_counts()["pred"]
+        page.wait_for_function(f"() => document.querySelector('[id=\"{P.topk._impl.uuid}\"]') !== null")
+        wait_until(lambda: slider_input(page, P.topk).input_value() == "2", timeout=10)
+        second.screenshot(path=str(ARTIFACTS / "app_second_tab.png"))
+    finally:
+        second.close()
+        set_slider(page, P.topk, 100)
