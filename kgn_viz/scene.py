@@ -405,7 +405,10 @@ def build_scene(
         xy = place_xy([bounding_radius(s) for s in params], rng)
     for s, p in zip(params, xy):
         m = make_mesh(s)
-        world.add_object(s, _drop_pose(m, initial_orientation(s.kind, rng), p), dynamic=True)
+        R = initial_orientation(s.kind, rng)
+        if mode == "multi":  # random yaw before the drop (single mode yaws after settling)
+            R = _rot([0, 0, 1], rng.uniform(0, 2 * np.pi)) @ R
+        world.add_object(s, _drop_pose(m, R, p), dynamic=True)
     steps = world.settle()
     objects = []
     for i, s in enumerate(params):
