@@ -62,6 +62,7 @@ def views(tmp_path_factory):
     paths = []
     for i in range(3):
         paths.append(save_npz(_fake_frame(rng, name=f"s0_v{i}"), d / f"scene_000/view_{i}.npz"))
+    (d / "scene_000" / "scene.json").write_text("{}")  # the dataset's completion marker
     (d / "split.json").write_text(json.dumps({"train": [], "test": ["scene_000"], "meta": {}}))
     return d, paths
 
@@ -218,3 +219,37 @@ def test_oracle_outputs_and_rerun(views, tmp_path):
     assert "/ablation/oracle/table" in entities and "/ablation/oracle/chart" in entities
     assert "/ablation/oracle/t_err_cm_median/box/IPPE" in entities
     assert not any("tetra/IPPE" in e for e in entities)  # skipped pairs log nothing
+
+
+def test_cli_oracle_and_network(views, tmp_path):
+    """`kgn-viz ablate` end to end: oracle, then network mode on a random-init checkpoint."""
+    import torch
+    from typer.testing import CliRunner
+
+    from kgn_viz.cli import app
+    from kgn_viz.model import build_model
+    from kgn_viz.train import save_checkpoint
+
+    d, _ = views
+    runner = CliRunner()
+    out = tmp_path / "oracle"
+    res = runner.invoke(app, ["ablate", "--data", str(d), "--oracle", "--noise-px", "0,2", "--max-grasps", "5",
+                              "--out", str(out), "--rrd", "off", "--no-progress"])
+    assert res.exit_code == 0, res.output
+    assert {p.name for p in out.iterdir()} >= {"oracle.csv", "oracle.md", "oracle.png", "oracle_timing.json"}
+    rows = ablation.read_csv(out / "oracle.csv")
+    assert len([r for r in rows if r.skipped is None]) == 2 * len(_valid_pairs())
+
+    torch.manual_seed(0)
+    ckpt = save_checkpoint(tmp_path / "rand.pt", build_model("compact"))
+    out = tmp_path / "net"
+    res = runner.invoke(app, ["ablate", "--data", str(d), "--checkpoint", str(ckpt), "--threshold", "0",
+                              "--out", str(out), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    rows = ablation.read_csv(out / "network.csv")
+    assert {r.pair for r in rows if r.skipped is None} == _valid_pairs()
+    assert all(r.n_views == 3 for r in rows if r.skipped is None)
+    assert (out / "network.rrd").stat().st_size > 1000 and (out / "network.png").exists()
+
+    res = runner.invoke(app, ["ablate", "--data", str(tmp_path / "nope"), "--oracle", "--out", str(out)])
+    assert res.exit_code != 0 and "split.json" in res.output
