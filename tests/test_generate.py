@@ -87,7 +87,8 @@ def test_cli_generate_multi(tmp_path):
     r = CliRunner().invoke(
         app,
         ["generate", "--out", str(out), "--scenes", "1", "--mode", "multi", "--seed", "3", "--workers", "1",
-         "--test-fraction", "1.0", "--views", "1", "--width", "160", "--height", "120", "--no-progress"],
+         "--test-fraction", "1.0", "--views", "1", "--width", "160", "--height", "120", "--no-progress",
+         "--intrinsics", "150,151,90.5,55.25"],
     )
     assert r.exit_code == 0, r.output
     assert "wrote 1 multi scenes" in r.output
@@ -95,5 +96,6 @@ def test_cli_generate_multi(tmp_path):
     f = load_npz(v)
     assert sorted(f.gt.object_types) == sorted(["cuboid", "cylinder", "ring", "stick", "sphere", "semi_sphere"])
     assert f.meta["density"] == [10, 30]
+    assert np.allclose(f.K, [[150, 0, 90.5], [0, 151, 55.25], [0, 0, 1]])
     bad = CliRunner().invoke(app, ["generate", "--out", str(tmp_path / "x"), "--scenes", "1", "--mode", "pile"])
     assert bad.exit_code != 0 and "single or multi" in bad.output

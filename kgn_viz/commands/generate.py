@@ -117,13 +117,21 @@ def register(app: typer.Typer) -> None:
         views: int = typer.Option(5, "--views", help="Cameras per scene."),
         width: int = typer.Option(640, "--width", help="Image width (default intrinsics are scaled)."),
         height: int = typer.Option(480, "--height", help="Image height."),
+        intrinsics: str = typer.Option("", "--intrinsics", help="fx,fy,cx,cy in pixels (default: D435 scaled to the size)."),
         resume: bool = typer.Option(False, "--resume", help="Skip scenes already complete in --out."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
     ) -> None:
         """Generate pybullet primitive-shape RGB-D scenes with dense ground-truth grasps."""
+        K = None
+        if intrinsics:
+            try:
+                fx, fy, cx, cy = (float(x) for x in intrinsics.split(","))
+            except ValueError as e:
+                raise typer.BadParameter(f"--intrinsics must be fx,fy,cx,cy, got {intrinsics!r}") from e
+            K = [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]
         try:
             meta = generate_dataset(out, scenes, mode, seed, workers, test_fraction, views, width, height,
-                                    resume=resume, progress=progress)
+                                    K=K, resume=resume, progress=progress)
         except ValueError as e:
             raise typer.BadParameter(str(e)) from e
         typer.echo(f"wrote {scenes} {mode} scenes to {out} in {meta['wall_s']} s "
