@@ -291,3 +291,22 @@ def test_generated_scene_end_to_end():
         assert s.frame.meta["view"] == 3 and s.metrics.gsr == pytest.approx(1.0)
     finally:
         a.stop()
+
+
+def test_recording_toggle_writes_rrd(app, tmp_path):
+    P = app.panels
+    app.rrd = str(tmp_path / "session.rrd")
+    try:
+        P.record.value = True
+        rec = app.recorder
+        assert rec is not None and str(rec.path) in P.record_path.content
+        step0 = rec.step
+        P.topk.value = 11
+        P.topk.value = 12
+        assert rec.step >= step0 + 2  # one decode step per slider change
+        P.record.value = False
+        assert app.recorder is None and "session.rrd" in P.record_path.content
+        assert (tmp_path / "session.rrd").stat().st_size > 10_000
+    finally:
+        P.record.value = False
+        app.rrd = "off"

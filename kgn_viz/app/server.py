@@ -8,6 +8,7 @@ once are serialised and the scene always matches ``state``.
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 import traceback
@@ -411,7 +412,7 @@ class KgnApp:
         from ..recording import Recorder
 
         path = None if self.rrd in (None, "off", "auto") else self.rrd
-        src = self.state.source_label.replace(" ", "_") if self.state.source_label else "app"
+        src = re.sub(r"[^A-Za-z0-9_.-]+", "_", self.state.source_label or "app").strip("_") or "app"
         self.recorder = Recorder(path, source=src, serve_web=bool(P.serve_web.value))
         P.record_path.content = f"recording to `{self.recorder.path}`"
         url = getattr(self.recorder, "web_url", None)
@@ -433,7 +434,7 @@ class KgnApp:
         if self.recorder is None:
             return
         try:
-            self.recorder.log_decode(s.frame, s.grasps, s.params, s.metrics, step=s.decode_step)
+            self.recorder.log_decode(s.frame, s.grasps, s.params, s.metrics, step=s.decode_step, tolerance=s.tolerance)
         except Exception as e:
             traceback.print_exc()
             self.panels.record_path.content = f"recording failed: {e}"
