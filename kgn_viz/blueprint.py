@@ -19,6 +19,7 @@ The entity tree (one place, used by :mod:`kgn_viz.recording` and :mod:`kgn_viz.i
 ``metrics/{gsr,gcr,osr}``        Scalars
 ``counts/*``                     Scalars: pipeline counts (above_threshold, ..., shown, n_gt)
 ``params``                       TextDocument: decode parameters, source, metrics as markdown
+``notes``                        TextDocument (static): what produced the recording
 
 Timelines: ``frame`` (sequence, one per scene/frame) and ``decode`` (sequence, one per decode
 change), so scrubbing ``decode`` replays how a slider moved the result.
@@ -40,6 +41,7 @@ HEATMAP_STACK = "heatmap/per_class"
 METRICS = "metrics"
 COUNTS = "counts"
 PARAMS = "params"
+NOTES = "notes"
 
 FRAME_TIMELINE = "frame"
 DECODE_TIMELINE = "decode"
@@ -68,12 +70,13 @@ def default_blueprint():
     counts_view = rrb.TimeSeriesView(name="Pipeline counts", origin=COUNTS)
     params_view = rrb.TextDocumentView(name="Decode parameters", origin=PARAMS)
     stack_view = rrb.TensorView(name="Heatmap per class", origin=HEATMAP_STACK)
+    notes_view = rrb.TextDocumentView(name="Notes", origin=NOTES)
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(image_view, heat_view),
             rrb.Vertical(
                 view_3d,
-                rrb.Tabs(metrics_view, counts_view, params_view, stack_view),
+                rrb.Tabs(metrics_view, counts_view, params_view, stack_view, notes_view),
                 row_shares=[3, 2],
             ),
             column_shares=[1, 1],

@@ -350,6 +350,14 @@ class Recorder:
         T = np.asarray(T, dtype=np.float64)
         return T.reshape(4, 4) if T.size == 16 and np.all(np.isfinite(T)) else None
 
+    def log_note(self, text: str) -> None:
+        """A static markdown note about the session (what produced it, how to read it)."""
+        import rerun as rr
+
+        with self._lock:
+            if not self._closed:
+                self.rec.log(bp.NOTES, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+
     def _set_time(self, frame_index: int, decode_step: int) -> None:
         self.rec.set_time(bp.FRAME_TIMELINE, sequence=int(frame_index))
         self.rec.set_time(bp.DECODE_TIMELINE, sequence=int(decode_step))
@@ -393,9 +401,12 @@ class Recorder:
         rec.log(bp.RGB, rr.Image(frame.rgb, color_model="RGB", draw_order=0.0))
         rec.log(bp.DEPTH, rr.DepthImage(frame.depth.astype(np.float32, copy=False), meter=1.0))
         rec.log(bp.GRASPS, tf)
-        # A new frame: the previous frame's predictions no longer apply.
-        for ent in (bp.KPTS_PRED, bp.CENTERS_PRED, bp.GRASPS_PRED, bp.KPTS_GT):
-            rec.log(ent, rr.Clear(recursive=False))
+        # A new frame: the previous frame's predictions no longer apply. Empty batches rather
+        # than Clear, which would also wipe the keypoint entities' AnnotationContexts.
+        no_points = np.zeros((0, 2), np.float32)
+        for ent in (bp.KPTS_PRED, bp.CENTERS_PRED, bp.KPTS_GT):
+            rec.log(ent, rr.Points2D(no_points))
+        rec.log(bp.GRASPS_PRED, rr.LineStrips3D(np.zeros((0, 2, 3), np.float32)))
         gt = frame.gt
         if gt is not None and len(gt):
             rec.log(
@@ -538,3 +549,71 @@ class Recorder:
         if counts:
             lines += ["", "| count | value |", "|---|---|"] + [f"| {k} | {v} |" for k, v in counts.items()]
         return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------- the example
+EXAMPLE_STEPS = (
+    ("paper defaults", {}),
+    ("threshold 0.5", {"threshold": 0.5}),
+    ("threshold 0.1", {"threshold": 0.1}),
+    ("top-k 20", {"topk": 20}),
+    ("EPNP (biased with 4 points)", {"solver": "EPNP"}),
+    ("tetra keypoints, P3P", {"keypoint_type": "tetra", "solver": "P3P"}),
+    ("tail keypoints, IPPE", {"keypoint_type": "tail", "solver": "IPPE"}),
+    ("box, depth refinement", {"depth_refine": True}),
+)
+
+
+def write_example(path: str | Path = RECORDINGS_DIR / "example.rrd", checkpoint=None, views: int = 2,
+                  seed: int = 7) -> Path:
+    """Record the shipped example: generator views, each decoded with the slider moves above.
+
+    Raw outputs come from the network when a checkpoint loads, else from the encoded ground
+    truth (an oracle network); the recording's note says which.
+    """
+    from .decode import decode, raw_from_targets
+    from .metrics import compute_metrics
+    from .scene import generate_scene
+    from .targets import encode_targets
+
+    _, frames = generate_scene(seed=seed, index=0, mode="single", density=(10, 30), n_views=views)
+    forward, kind = None, "oracle (ground truth encoded as network outputs; no checkpoint loaded)"
+    try:
+        from .predictor import DEFAULT_CHECKPOINT, Predictor
+
+        pred = Predictor.load(checkpoint or DEFAULT_CHECKPOINT)
+        forward, kind = pred.forward, f"network ({Path(checkpoint or DEFAULT_CHECKPOINT).name})"
+    except Exception:
+        pass
+    path = Path(path)
+    if path.exists():
+        path.unlink()
+    d, theta = 0.02, 30.0
+    with Recorder(path, source="example") as rec:
+        rec.log_note(
+            "## kgn-viz example recording\n\n"
+            f"Generator scene (seed {seed}, single object), {views} views; raw outputs: {kind}.\n\n"
+            "Scrub the **decode** timeline to replay slider moves: "
+            + "; ".join(f"{i}: {label}" for i, (label, _) in enumerate(EXAMPLE_STEPS))
+            + f". Metrics at ({d * 100:g} cm, {theta:g} deg). Predictions: green = matched, red = not; "
+            "ground truth: blue = covered by a prediction, grey = not.\n"
+        )
+        for i, f in enumerate(frames):
+            if forward is not None:
+                raw = forward(f)
+            else:
+                W, H = f.size
+                raw = raw_from_targets(encode_targets(f.gt.poses, f.gt.widths, f.K, (W // 4, H // 4), stride=4), 4.0)
+            rec.log_frame(f, raw, i)
+            for _, change in EXAMPLE_STEPS:
+                params = DecodeParams(**change)
+                g = decode(raw, f, params)
+                rec.log_decode(f, g, params, compute_metrics(g.poses, f.gt, d, theta))
+    return path
+
+
+if __name__ == "__main__":  # python -m kgn_viz.recording [PATH]: (re)write the example recording
+    import sys
+
+    out = write_example(*(sys.argv[1:2] or []))
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB)")

@@ -151,7 +151,7 @@ def test_frame_images_are_exact(recorded):
 
 def test_keypoints_per_decode_step(recorded):
     path, frame, raw, computed, data, reader = recorded
-    rows = _rows_with(data, bp.KPTS_PRED, "Points2D:positions")
+    rows = _rows_with(data, bp.KPTS_PRED, "Points2D:keypoint_ids")  # (not the empty reset at the frame)
     assert [r["decode"] for r in rows] == [s for s, *_ in computed]
     assert all(r["frame"] == 0 for r in rows)
     for r, (s, params, grasps, m) in zip(rows, computed):
@@ -185,7 +185,7 @@ def test_annotation_context_carries_each_keypoint_shape(recorded):
 
 def test_gt_keypoints_follow_the_keypoint_type(recorded):
     path, frame, raw, computed, data, reader = recorded
-    rows = _rows_with(data, bp.KPTS_GT, "Points2D:positions")
+    rows = _rows_with(data, bp.KPTS_GT, "Points2D:keypoint_ids")
     assert len(rows) == 2  # drawn for box, redrawn once for tetra, not on every decode
     for r, typ in zip(rows, ("box", "tetra")):
         pos = np.asarray(r["Points2D:positions"].to_pylist(), np.float64)
@@ -212,7 +212,7 @@ def test_metrics_and_counts_equal_the_computed_ones(recorded):
 
 def test_grasp_strips_and_colours(recorded):
     path, frame, raw, computed, data, reader = recorded
-    rows = _rows_with(data, bp.GRASPS_PRED, "LineStrips3D:strips")
+    rows = _rows_with(data, bp.GRASPS_PRED, "LineStrips3D:colors")
     for r, (s, params, grasps, m) in zip(rows, computed):
         strips = r["LineStrips3D:strips"].to_pylist()
         assert len(strips) == 4 * len(grasps)
@@ -252,8 +252,14 @@ def test_frames_and_decode_timelines(tmp_path):
     assert reader.blueprints() == []
     rgb = _rows_with(data, bp.RGB, "Image:buffer")
     assert [(r["frame"], r["decode"]) for r in rgb] == [(0, 0), (1, 3)]
-    kp = _rows_with(data, bp.KPTS_PRED, "Points2D:positions")
+    kp = _rows_with(data, bp.KPTS_PRED, "Points2D:keypoint_ids")
     assert [(r["frame"], r["decode"]) for r in kp] == [(0, 0), (0, 1), (0, 2), (1, 3)]
+    # the new frame empties the previous predictions without a Clear, which would also drop
+    # the AnnotationContext that was sent once and still serves frame 1
+    resets = [r for r in _rows_with(data, bp.KPTS_PRED, "Points2D:positions") if "Points2D:keypoint_ids" not in r]
+    assert [(r["frame"], len(r["Points2D:positions"])) for r in resets] == [(0, 0), (1, 0)]
+    assert not any("Clear:is_recursive" in r for r in data[bp.KPTS_PRED])
+    assert len(_rows_with(data, bp.KPTS_PRED, "AnnotationContext:context")) == 1
     # frame 1 came without raw outputs: its heatmap is cleared, not left over from frame 0
     assert any("Clear:is_recursive" in r and r["frame"] == 1 for r in data[bp.HEATMAP])
     assert len(_rows_with(data, bp.GRASPS_GT, "LineStrips3D:strips")) == 2
