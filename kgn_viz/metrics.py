@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from .types import GroundTruth
@@ -41,22 +42,30 @@ def _split(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return t, x, yz
 
 
-def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(P, k) x (G, k) -> (P, G) for tiny k, as a single-threaded einsum loop over (k, G).
+def _gemm(a: np.ndarray, b: np.ndarray, alpha: float = 1.0, c: np.ndarray | None = None) -> np.ndarray:
+    """alpha * a @ b.T (+ c, in place) for (P, k) x (G, k) with tiny k, via cv2.gemm.
 
     Why not ``a @ b.T``: multithreaded OpenBLAS on a busy 2-core machine was measured
-    10-100x slower than this (spinning threads), and einsum over a contiguous (k, G)
-    operand costs about 2 ms at 100 x 10,000 either way.
+    10-100x slower (spinning threads); ``np.einsum`` is robust but ~3x slower than
+    OpenCV's single-threaded gemm, which gives the same float64 result.
     """
-    return np.einsum("pk,kg->pg", np.ascontiguousarray(a), np.ascontiguousarray(b.T))
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    b = np.ascontiguousarray(b, dtype=np.float64)
+    if a.shape[0] == 0 or b.shape[0] == 0:
+        return np.zeros((a.shape[0], b.shape[0])) if c is None else c
+    if c is None:
+        return cv2.gemm(a, b, alpha, None, 0.0, flags=cv2.GEMM_2_T)
+    return cv2.gemm(a, b, alpha, c, 1.0, dst=c, flags=cv2.GEMM_2_T)
 
 
 def pairwise(pred_poses: np.ndarray, gt_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Squared translation distance (P, G) m^2 and twin-aware trace (P, G).
+    """Squared translation distance (P, G) in m^2 and twin-aware cos(angle) (P, G), unclipped.
 
     tr(Rp^T Rg) = xp.xg + (yp.yg + zp.zg). The twin Rg diag(1, -1, -1) negates the y and z
-    columns, so its trace is xp.xg - (yp.yg + zp.zg): the better of the two is
-    A + |B| from two small matrix products, with no second full comparison.
+    columns, so its trace is xp.xg - (yp.yg + zp.zg): the better of the two is A + |B|,
+    from two small matrix products with no second full comparison. cos = (A + |B| - 1) / 2
+    comes straight out of the products ([xp, 1] . [xg, -1] absorbs the -1), so the big
+    (P, G) arrays are touched as few times as possible: they are the whole cost.
     """
     tp, xp, yzp = _split(pred_poses)
     tg, xg, yzg = _split(gt_poses)
@@ -66,29 +75,22 @@ def pairwise(pred_poses: np.ndarray, gt_poses: np.ndarray) -> tuple[np.ndarray, 
     tp, tg = tp - c, tg - c
     ap = np.concatenate([tp, (tp * tp).sum(1, keepdims=True), np.ones((len(tp), 1))], axis=1)
     ag = np.concatenate([-2.0 * tg, np.ones((len(tg), 1)), (tg * tg).sum(1, keepdims=True)], axis=1)
-    t2 = _mm(ap, ag)
-    np.maximum(t2, 0.0, out=t2)  # rounding can dip below zero for identical points
-    tr = _mm(yzp, yzg)
-    np.abs(tr, out=tr)
-    tr += _mm(xp, xg)
-    return t2, tr
+    t2 = _gemm(ap, ag)
+    cos = _gemm(yzp, yzg, 0.5)
+    np.abs(cos, out=cos)
+    ones = np.ones((len(xp), 1))
+    _gemm(np.hstack([xp, ones]), np.hstack([xg, -np.ones((len(xg), 1))]), 0.5, cos)
+    return t2, cos
 
 
-def _trace_to_deg(tr: np.ndarray) -> np.ndarray:
-    """Geodesic angle in degrees from traces, computed in place (``tr`` is overwritten)."""
-    tr -= 1.0
-    tr *= 0.5
-    np.clip(tr, -1.0, 1.0, out=tr)
-    np.arccos(tr, out=tr)
-    tr *= 180.0 / np.pi
-    return tr
+_ONE = 1.0 + 1e-12  # "<= 1" with room for rounding at exact boundaries
 
 
 def match_matrix(pred_poses: np.ndarray, gt_poses: np.ndarray, d: float, theta_deg: float) -> np.ndarray:
     """(P, G) bool: prediction i matches ground truth j under (d, theta), twin counted."""
-    t2, tr = pairwise(pred_poses, gt_poses)
-    # angle <= theta  <=>  trace >= 1 + 2 cos(theta): no arccos needed for the test itself.
-    return (t2 <= d * d) & (tr >= 1.0 + 2.0 * np.cos(np.radians(theta_deg)) - 1e-12)
+    t2, cos = pairwise(pred_poses, gt_poses)
+    # angle <= theta  <=>  cos(angle) >= cos(theta): no arccos needed for the test itself.
+    return (t2 <= d * d * _ONE) & (cos >= np.cos(np.radians(theta_deg)) - 1e-12)
 
 
 @dataclass
@@ -146,31 +148,43 @@ def compute_metrics_multi(
         gt = GroundTruth(np.zeros((0, 4, 4)), np.zeros(0), np.zeros(0, dtype=np.int64), [])
     P, G = len(pred), len(gt)
     finite = np.all(np.isfinite(pred), axis=(1, 2))
-    t2, tr = pairwise(np.where(finite[:, None, None], pred, 0.0), gt.poses)
+    t2, cos = pairwise(np.where(finite[:, None, None], pred, 0.0), gt.poses)
+    # In place and in radians: the (P, G) passes are the whole cost at 100 x 10,000.
+    np.maximum(t2, 0.0, out=t2)  # rounding can dip below zero for identical points
     t_err = np.sqrt(t2, out=t2)
-    r_err = _trace_to_deg(tr)  # in place: the 1M-entry arrays are the cost at 100 x 10,000
+    np.clip(cos, -1.0, 1.0, out=cos)
+    r_err = np.arccos(cos, out=cos)
     t_err[~finite] = np.inf
     r_err[~finite] = np.inf
 
     oids = gt.object_ids
     objects = np.unique(oids)
     obj_index = np.searchsorted(objects, oids)  # (G,) position of each GT's object
+    rows = np.arange(P)
+    score = np.empty((P, G))
     out = []
     for d, theta in tolerances:
         d, theta = float(d), float(theta)
-        score = np.multiply(t_err, 1.0 / d)
-        np.maximum(score, np.multiply(r_err, 1.0 / theta), out=score)
-        match = score <= 1.0 + 1e-12  # <= 1 means a match
-        pred_matched = match.any(axis=1) if G else np.zeros(P, bool)
-        gt_matched = match.any(axis=0) if P else np.zeros(G, bool)
-        if G:
+        if not (d > 0 and theta > 0):
+            raise ValueError(f"tolerance must be positive metres and degrees, got ({d}, {theta})")
+        # score = d * max(t / d, r / theta) in metres: <= d <=> match. A prediction matches
+        # iff its nearest (argmin) does and a GT iff its column minimum does, so no boolean
+        # (P, G) array is needed.
+        np.multiply(r_err, d / np.radians(theta), out=score)
+        np.maximum(score, t_err, out=score)
+        lim = d * _ONE
+        if P and G:
             nearest = np.argmin(score, axis=1)
-            rows = np.arange(P)
-            nt, nr = t_err[rows, nearest].copy(), r_err[rows, nearest].copy()
+            best = score[rows, nearest]
+            pred_matched = best <= lim
+            gt_matched = score.min(axis=0) <= lim
+            nt = t_err[rows, nearest].copy()
+            nr = np.degrees(r_err[rows, nearest])
             nearest[~finite] = -1
             nt[~finite] = np.nan
             nr[~finite] = np.nan
         else:
+            pred_matched, gt_matched = np.zeros(P, bool), np.zeros(G, bool)
             nearest = np.full(P, -1, dtype=np.int64)
             nt = np.full(P, np.nan)
             nr = np.full(P, np.nan)

@@ -207,3 +207,9 @@ def test_multi_equals_single_and_looser_tolerances_never_score_lower():
     assert sum(s["n_gt"] for s in m.per_type.values()) == m.n_gt
     assert sum(s["n_gt_matched"] for s in m.per_type.values()) == m.n_gt_matched
     assert sum(s["n_objects"] for s in m.per_type.values()) == m.n_objects
+
+
+def test_bad_tolerance_raises():
+    gt = gt_of(pose([0, 0, 0.7])[None], [0], ["sphere"])
+    with pytest.raises(ValueError, match="tolerance"):
+        metrics.compute_metrics(pose([0, 0, 0.7])[None], gt, 0.0, 20.0)
