@@ -1,8 +1,12 @@
 """Core benchmarks (not tests): PnP per detection per solver, metrics 100 x 10,000, grippers.
 
 Run: .venv/bin/python benchmarks/bench_core.py [--repeats 15]
-Prints medians. Targets on the 2-core dev machine: IPPE <= 50 us per detection,
-compute_metrics for 100 predictions x 10,000 ground truth <= 20 ms.
+Prints medians, wall and CPU time. Targets on the 2-core dev machine: IPPE <= 50 us per
+detection, compute_metrics for 100 predictions x 10,000 ground truth <= 20 ms.
+
+On a shared, overloaded machine wall time also counts other processes' time slices: calls
+longer than ~1.5 ms (a batch of 100 IPPE solves) get preempted, so wall can read 3x the CPU
+time; ``--detections 40`` keeps batches short and wall then matches CPU.
 """
 
 from __future__ import annotations
