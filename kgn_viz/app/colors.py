@@ -13,7 +13,7 @@ UNMATCHED = np.array([230, 50, 50], dtype=np.uint8)
 NO_GT = np.array([160, 160, 160], dtype=np.uint8)
 GT_COLOR = np.array([70, 130, 255], dtype=np.uint8)
 GT_MATCHED = np.array([120, 200, 255], dtype=np.uint8)
-REF_COLOR = np.array([255, 170, 0], dtype=np.uint8)
+REF_COLOR = np.array([255, 110, 0], dtype=np.uint8)
 SELECTED = np.array([255, 230, 0], dtype=np.uint8)
 
 # Nine well-separated hues for the orientation classes (tab10 minus grey).

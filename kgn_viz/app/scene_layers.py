@@ -177,9 +177,10 @@ class SceneLayers:
         c_cam = np.median(pts, axis=0).astype(np.float64) if len(pts) else np.array([0.0, 0.0, 0.7])
         look = T[:3, :3] @ c_cam + T[:3, 3]
         v = T[:3, 3] - look
-        a = np.radians(35.0)
-        Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
-        eye = look + 1.1 * (Rz @ v) + np.array([0.0, 0.0, 0.15 * np.linalg.norm(v)])
+        dist = float(np.linalg.norm(v)) or 0.7
+        phi = np.arctan2(v[1], v[0]) + np.radians(40.0)  # beside the camera ...
+        el = np.radians(35.0)  # ... and lower than most generator cameras
+        eye = look + 0.9 * dist * np.array([np.cos(el) * np.cos(phi), np.cos(el) * np.sin(phi), np.sin(el)])
         self.server.initial_camera.position = eye
         self.server.initial_camera.look_at = look
         for client in self.server.get_clients().values():

@@ -18,7 +18,7 @@ from typing import Callable
 import numpy as np
 
 from ..keypoints import project_keypoints
-from ..types import DecodeParams, FrameError, RGBDFrame
+from ..types import FrameError, RGBDFrame
 from . import colors as C
 from .images import draw_keypoints, draw_selected, heatmap_channel, heatmap_overlay
 from .panels import NO_FILE, PREDICTION_SOURCES, Panels, build_panels, tolerance_label
@@ -34,12 +34,6 @@ def _fmt_pct(x) -> str:
     except (TypeError, ValueError):
         return str(x)
     return "n/a" if not np.isfinite(x) else f"{100 * x:.1f}%"
-
-
-def _fmt(v) -> str:
-    if isinstance(v, (float, np.floating)):
-        return "n/a" if not np.isfinite(v) else (f"{100 * v:.1f}%" if 0.0 <= v <= 1.0 else f"{v:.3g}")
-    return str(v)
 
 
 class KgnApp:
@@ -341,10 +335,6 @@ class KgnApp:
         with self.state.lock:
             return self._load_or_keep(event, lambda: self.sources.open_bytes(name, content), f"upload {name}")
 
-    def set_value(self, handle, value) -> None:
-        """Assign a GUI value as a browser would (fires the callback synchronously)."""
-        handle.value = value
-
     # ------------------------------------------------------------------ loading
     def _load_generated(self) -> None:
         spec = self._gen
@@ -475,7 +465,7 @@ class KgnApp:
 
     def _timing_md(self) -> str:
         st = self.state.stats
-        return (f"network {st.forward_ms:.0f} ms (once per frame, run {st.n_forward}x) &middot; "
+        return (f"forward {st.forward_ms:.0f} ms (once per frame, {st.n_forward} so far) &middot; "
                 f"decode+PnP {st.decode_ms:.1f} ms &middot; metrics {st.metrics_ms:.1f} ms &middot; "
                 f"draw {self.draw_ms:.1f} ms")
 
@@ -578,13 +568,14 @@ class KgnApp:
         types = s.frame.gt.object_types
         po = m.per_object or {}
         if po:
-            keys = [k for k in next(iter(po.values())).keys()]
             out.append("\n**Per object**\n")
-            out.append("| object | " + " | ".join(keys) + " |")
-            out.append("|---" * (len(keys) + 1) + "|")
+            out.append("| object | GT | GCR | pred | GSR | found |\n|---|---|---|---|---|---|")
             for oid, row in sorted(po.items()):
                 name = types[oid] if 0 <= int(oid) < len(types) else str(oid)
-                out.append(f"| {oid} {name} | " + " | ".join(_fmt(row[k]) for k in keys) + " |")
+                out.append(
+                    f"| {oid} {name} | {row.get('n_gt', '')} | {_fmt_pct(row.get('gcr'))} | {row.get('n_pred', '')} "
+                    f"| {_fmt_pct(row.get('gsr'))} | {'yes' if row.get('success') else 'no'} |"
+                )
         return "\n".join(out) + "\n\n" + counts
 
     def _render_images(self) -> None:

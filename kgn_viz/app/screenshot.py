@@ -1,0 +1,87 @@
+"""Screenshot of the running app in headless Debian chromium (for the README / reviews).
+
+    .venv/bin/python -m kgn_viz.app.screenshot --out docs/screenshot.png --scene multi:0:1
+
+Starts the app in-process (no recording), waits for the first grasps, optionally applies
+settings (``--color-by``, ``--topk``, ``--show-gt``, ``--pick N``, ``--file LABEL``),
+closes viser's "software WebGL" notice and saves a PNG. Never downloads a browser.
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import time
+from pathlib import Path
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+        "--disable-sync", "--no-first-run"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", default="artifacts/app.png")
+    ap.add_argument("--scene", default=None)
+    ap.add_argument("--file", default=None, help="label in the file dropdown (e.g. 'KGN demo frame 0')")
+    ap.add_argument("--checkpoint", default=None)
+    ap.add_argument("--color-by", default=None)
+    ap.add_argument("--topk", type=int, default=None)
+    ap.add_argument("--threshold", type=float, default=None)
+    ap.add_argument("--show-gt", action="store_true")
+    ap.add_argument("--pick", type=int, default=None)
+    ap.add_argument("--tab", default=None, help="right-panel tab to show (Images, Metrics, Selected grasp)")
+    ap.add_argument("--size", default="1600x1000")
+    a = ap.parse_args()
+
+    from playwright.sync_api import sync_playwright
+
+    from .server import KgnApp
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    app = KgnApp(port=port, checkpoint=a.checkpoint, scene=a.scene, rrd="off", verbose=True).start(background=True)
+    try:
+        if not app.ready.wait(180):
+            raise SystemExit("app never became ready")
+        P = app.panels
+        if a.file:
+            P.file.value = a.file
+        if a.threshold is not None:
+            P.threshold.value = a.threshold
+        if a.topk is not None:
+            P.topk.value = a.topk
+        if a.color_by:
+            P.color_by.value = a.color_by
+        if a.show_gt:
+            P.show_gt.value = True
+        if a.pick is not None:
+            app.pick(a.pick)
+        w, h = (int(v) for v in a.size.split("x"))
+        with sync_playwright() as p:
+            b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+            page = b.new_page(viewport={"width": w, "height": h})
+            page.goto(app.url)
+            page.wait_for_function(
+                "() => window.__viserSceneTree && Object.keys(window.__viserSceneTree.getState())"
+                ".some(k => k.startsWith('/scene/pred/') || k.startsWith('/scene/cloud'))",
+                timeout=120_000,
+            )
+            page.wait_for_timeout(2500)
+            notice = page.get_by_text("Software WebGL rendering detected")
+            if notice.count():
+                notice.first.locator("xpath=ancestor::div[contains(@class,'Notification-root')]").locator("button").first.click()
+            if a.tab:
+                page.get_by_role("tab", name=a.tab).click()
+            page.wait_for_timeout(2500)
+            Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+            page.screenshot(path=a.out)
+            b.close()
+        print(f"saved {a.out}; {len(app.state.grasps)} grasps shown, source {app.state.source_label}")
+    finally:
+        app.stop()
+
+
+if __name__ == "__main__":
+    main()
