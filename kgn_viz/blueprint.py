@@ -81,7 +81,7 @@ def default_blueprint():
             ),
             column_shares=[1, 1],
         ),
-        rrb.TimePanel(timeline=DECODE_TIMELINE),
+        rrb.TimePanel(timeline=DECODE_TIMELINE, state="collapsed"),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         collapse_panels=False,
