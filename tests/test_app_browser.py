@@ -70,6 +70,13 @@ def open_page(browser, app):
     page = browser.new_page(viewport={"width": 1500, "height": 950})
     page.goto(app.url)
     page.wait_for_function(f"() => ({COUNT_JS})('/scene/pred/') > 0", timeout=60_000)
+    # viser's "software WebGL" notice sits over the canvas: close it so clicks reach the scene.
+    notice = page.get_by_text("Software WebGL rendering detected")
+    try:
+        notice.first.wait_for(timeout=5_000)
+        notice.first.locator("xpath=ancestor::div[contains(@class,'Notification-root')]").locator("button").first.click()
+    except sync_api.TimeoutError:
+        pass
     return page
 
 
@@ -138,6 +145,8 @@ def test_page_shows_default_scene_grasps(page, app):
 
 def test_topk_slider_changes_grippers_drawn(page, app):
     P = app.panels
+    set_slider(page, P.threshold, 0.05)  # low enough that top-k, not the threshold, binds
+    wait_until(lambda: abs(app.state.params.threshold - 0.05) < 1e-9)
     set_slider(page, P.topk, 1)
     wait_until(lambda: app.state.params.topk == 1)
     wait_drawn(page, len(app.state.grasps))
