@@ -535,14 +535,46 @@ def _network_markdown(run: list[AblationRow]) -> list[str]:
         cells += [b(r, "gsr_avg"), b(r, "gcr_avg"), b(r, "osr_avg")]
         cells += [_num(r.t_err_cm_median), _num(r.r_err_deg_median, "{:.1f}"), str(r.n_pred), f"{r.pnp_failures}/{r.n_inputs}", _num(r.reproj_px_median)]
         out.append("| " + " | ".join(cells) + " |")
+    out += [""] + _ranking_lines(run)
     return out
+
+
+def _ranking_lines(run: list[AblationRow]) -> list[str]:
+    """Best pair per averaged metric and where the paper's pick (box + IPPE) ranks."""
+    lines = []
+    for key, name in (("gsr_avg", "GSR"), ("gcr_avg", "GCR"), ("osr_avg", "OSR")):
+        at = [r for r in run if np.isfinite(getattr(r, key))]
+        if not at:
+            continue
+        best = max(getattr(r, key) for r in at)
+        top = [r.label.replace("+", " + ") for r in at if getattr(r, key) >= best - 1e-12]
+        ref = next((r for r in at if r.pair == ("box", "IPPE")), None)
+        tail = ""
+        if ref is not None:
+            v = getattr(ref, key)
+            rank = 1 + sum(getattr(r, key) > v + 1e-12 for r in at)
+            tail = f"; box + IPPE {_pct(v)} % (rank {rank} of {len(at)})"
+        lines.append(f"- Best {name} avg: **{', '.join(top)}** ({_pct(best)} %){tail}")
+    return lines
 
 
 def _oracle_markdown(run: list[AblationRow]) -> list[str]:
     noise = sorted({r.noise_px for r in run})
     pairs = list(dict.fromkeys(r.pair for r in run))
     by = {(r.pair, r.noise_px): r for r in run}
-    out: list[str] = []
+    out: list[str] = ["### Best pair per noise level (GSR averaged over the tolerances)", "",
+                      "| σ (px) | best | GSR avg | box + IPPE GSR avg | box + IPPE rank |", "|---|---|---|---|---|"]
+    for n in noise:
+        at = sorted((r for r in run if r.noise_px == n and np.isfinite(r.gsr_avg)), key=lambda r: -r.gsr_avg)
+        if not at:
+            continue
+        top = [r for r in at if r.gsr_avg >= at[0].gsr_avg - 1e-12]  # ties share first place
+        names = ", ".join(f"{r.keypoint_type} + {r.solver}" for r in top[:4]) + (" ..." if len(top) > 4 else "")
+        ref = next((r for r in at if r.pair == ("box", "IPPE")), None)
+        ref_cell = "-" if ref is None else _pct(ref.gsr_avg)
+        rank = "-" if ref is None else f"{1 + sum(r.gsr_avg > ref.gsr_avg + 1e-12 for r in at)} of {len(at)}"
+        out.append(f"| {n:g} | {names} | {_pct(at[0].gsr_avg)} | {ref_cell} | {rank} |")
+    out.append("")
     tables = [
         ("Median translation error (cm)", lambda r: _num(r.t_err_cm_median, "{:.3f}")),
         ("90th percentile translation error (cm)", lambda r: _num(r.t_err_cm_p90, "{:.3f}")),

@@ -88,9 +88,6 @@ def register(app: typer.Typer) -> None:
             "Wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in timing.items() if k.endswith("_s"))
         )
         md = ablation.rows_to_markdown(rows, title=title, notes=notes)
-        best = ablation.best_row(rows, "gsr_avg") if not oracle else None
-        if best is not None:
-            md += f"\nBest by GSR avg: **{best.keypoint_type} + {best.solver}** ({100 * best.gsr_avg:.1f} %).\n"
         csv_path = ablation.write_csv(rows, out / f"{stem}.csv")
         md_path = out / f"{stem}.md"
         md_path.write_text(md)
