@@ -28,6 +28,12 @@ _CHANNELS = {1: 1, 2: 3, 3: 4, 4: 3, 5: 4}  # L, RGB, RGBA, BGR, BGRA
 _COLOR_NAMES = {1: "L", 2: "RGB", 3: "RGBA", 4: "BGR", 5: "BGRA"}
 
 _ROW_ID = "rerun.controls.RowId"
+_COMPONENTS = (
+    "Image:buffer", "Image:format", "EncodedImage:blob", "EncodedImage:media_type",
+    "DepthImage:buffer", "DepthImage:format", "DepthImage:meter",
+    "Pinhole:image_from_camera", "Pinhole:resolution", "Clear:is_recursive",
+    "kgn_K", "kgn_frame_name", "kgn_gt_poses", "kgn_gt_widths", "kgn_gt_object_ids", "kgn_gt_object_types",
+)
 _NEG_INF = -(2**63)
 
 
@@ -58,7 +64,9 @@ def _read_store(path: Path) -> tuple[dict[str, list[tuple[dict, bytes, dict]]], 
             if not reader.recordings():
                 raise FrameError(f"{path.name}: the .rrd file holds no recording "
                                  f"(only {len(reader.blueprints())} blueprint(s))")
-            chunks = reader.stream().to_chunks()
+            # Only the columns a frame is rebuilt from: a long session's heatmaps, keypoints and
+            # scalars are never decoded.
+            chunks = reader.stream().filter(components=list(_COMPONENTS)).to_chunks()
     except FrameError:
         raise
     except Exception as e:  # the reader's errors (truncated, not an rrd) -> one clear message
@@ -187,7 +195,8 @@ def load_rrd(path: str | Path) -> RGBDFrame:
     def missing(what: str) -> FrameError:
         return FrameError(
             f"{name}: the recording has no {what}; an RGB-D .rrd needs an RGB Image, a DepthImage "
-            f"and a Pinhole (entities found: {', '.join(sorted(e for e in rows if e and not e.startswith('__'))) or 'none'})"
+            f"and a Pinhole (entities with image or camera data: "
+            f"{', '.join(sorted(e for e in rows if e and not e.startswith('__'))) or 'none'})"
         )
 
     images = {e: r for e, r in rows.items() if e != bp.HEATMAP}  # never our heatmap overlay

@@ -251,7 +251,8 @@ def _fmt(v) -> str:
 class Recorder:
     """Writes one kgn-viz session to ``path`` (an .rrd file) and optionally streams it live.
 
-    ``path=None`` picks ``recordings/<YYYYmmdd-HHMMSS>_<source>.rrd``. With ``serve_web=True``
+    ``path=None`` picks ``recordings/<YYYYmmdd-HHMMSS>_<source>.rrd``. RGB is lossless unless
+    ``rgb_jpeg_quality`` is set; depth is always float32 metres. With ``serve_web=True``
     the same data is also served over gRPC on localhost and rerun's bundled web viewer is
     started once per process; :attr:`web_url` is the link to open. Thread-safe (viser calls
     back from worker threads).
@@ -267,6 +268,7 @@ class Recorder:
         web_port: int | None = None,
         grpc_port: int | None = None,
         heatmap_stack: bool = True,
+        rgb_jpeg_quality: int | None = None,
     ) -> None:
         import rerun as rr
 
@@ -274,6 +276,7 @@ class Recorder:
         self.path = Path(path) if path is not None else default_rrd_path(self.source)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.heatmap_stack = heatmap_stack
+        self.rgb_jpeg_quality = rgb_jpeg_quality  # None: lossless RGB; else JPEG (long sessions)
         self.recording_id = str(uuid.uuid4())
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=self.recording_id)
         self.grpc_url: str | None = None
@@ -398,7 +401,8 @@ class Recorder:
                        image_plane_distance=0.2),
             rr.AnyValues(**{ANY_K: frame.K.reshape(-1).astype(np.float64), ANY_FRAME_NAME: [str(frame.name)]}),
         )
-        rec.log(bp.RGB, rr.Image(frame.rgb, color_model="RGB", draw_order=0.0))
+        img = rr.Image(frame.rgb, color_model="RGB", draw_order=0.0)
+        rec.log(bp.RGB, img if self.rgb_jpeg_quality is None else img.compress(jpeg_quality=int(self.rgb_jpeg_quality)))
         rec.log(bp.DEPTH, rr.DepthImage(frame.depth.astype(np.float32, copy=False), meter=1.0))
         rec.log(bp.GRASPS, tf)
         # A new frame: the previous frame's predictions no longer apply. Empty batches rather

@@ -111,7 +111,7 @@ def test_missing_entities_are_named(tmp_path, missing, word):
     _foreign(tmp_path / "m.rrd", **kw)
     with pytest.raises(FrameError, match=word) as e:
         load_rrd(tmp_path / "m.rrd")
-    assert "m.rrd" in str(e.value) and "entities found" in str(e.value)
+    assert "m.rrd" in str(e.value) and "entities with image or camera data" in str(e.value)
 
 
 @pytest.mark.parametrize("frac", [0.02, 0.5, 0.97])
@@ -144,3 +144,15 @@ def test_mismatched_sizes_are_rejected(tmp_path):
     rec.disconnect()
     with pytest.raises(FrameError, match="depth image"):
         load_rrd(tmp_path / "bad.rrd")
+
+
+def test_jpeg_rgb_option_keeps_depth_exact(tmp_path):
+    f = _frame()
+    v, u = np.mgrid[0:H, 0:W]
+    f.rgb = np.stack([u * 255 // W, v * 255 // H, (u + v) * 255 // (W + H)], -1).astype(np.uint8)
+    with Recorder(tmp_path / "j.rrd", source="j", rgb_jpeg_quality=90, blueprint=False) as rec:
+        rec.log_frame(f, None, 0)
+    g = load_rrd(tmp_path / "j.rrd")
+    assert np.abs(g.rgb.astype(int) - f.rgb.astype(int)).mean() < 3
+    assert g.depth.tobytes() == f.depth.tobytes()
+    assert (tmp_path / "j.rrd").stat().st_size < save_rrd(f, tmp_path / "raw.rrd").stat().st_size

@@ -345,3 +345,25 @@ def test_served_web_viewer_loads_the_live_recording(tmp_path):
     finally:
         rec.close()
     assert (tmp_path / "live.rrd").stat().st_size > 0  # the file sink kept writing alongside
+
+
+def test_concurrent_callers_are_serialised(tmp_path):
+    """viser calls back from worker threads: concurrent log calls must not interleave."""
+    import threading
+
+    f, raw = _scene(0)
+    g = decode(raw, f, DecodeParams(topk=5))
+    path = tmp_path / "threads.rrd"
+    with Recorder(path, source="threads", blueprint=False) as rec:
+        rec.log_frame(f, raw, 0)
+        workers = [threading.Thread(target=lambda: [rec.log_decode(f, g, DecodeParams(topk=5)) for _ in range(15)])
+                   for _ in range(3)]
+        for w in workers:
+            w.start()
+        for w in workers:
+            w.join()
+        assert rec.step == 44
+    data, _ = _read(path)
+    rows = _rows_with(data, bp.KPTS_PRED, "Points2D:keypoint_ids")
+    assert sorted(r["decode"] for r in rows) == list(range(45))  # every step once, none lost
+    assert all(len(r["Points2D:positions"]) == 20 for r in rows)
