@@ -15,7 +15,7 @@ keypoint type is a true ablation on one network.
 Two configurations, selected by name:
 
 - ``compact`` (default): a small encoder-decoder (strided stages to stride 16, upsampling
-  with skip connections back to stride 4), BatchNorm, ~1.4 M parameters. It runs on a
+  with skip connections back to stride 4), BatchNorm, ~0.9 M parameters. It runs on a
   frame resized to 320 x 240 (``input_width``), so the 640 x 480 output grid is 80 x 60 and
   one output pixel is 8 frame pixels.
 - ``dla34``: a DLA-34-style backbone (residual levels 16-32-64-128-256-512 with iterative
@@ -47,7 +47,7 @@ HM_BIAS = -2.19  # CenterNet: sigmoid(-2.19) = 0.1 prior
 class ModelConfig:
     name: str = "compact"
     input_width: int = 320  # frames are resized to this width (aspect kept) before the network
-    head_conv: int = 64  # hidden channels of each head (paper: 256)
+    head_conv: int = 32  # hidden channels of each head (paper: 256)
     pad_multiple: int = 16  # input padded to a multiple of this (the encoder's total stride)
 
     def to_dict(self) -> dict:
@@ -55,7 +55,7 @@ class ModelConfig:
 
 
 CONFIGS = {
-    "compact": ModelConfig("compact", input_width=320, head_conv=64, pad_multiple=16),
+    "compact": ModelConfig("compact", input_width=320, head_conv=32, pad_multiple=16),
     "dla34": ModelConfig("dla34", input_width=640, head_conv=256, pad_multiple=32),
 }
 
@@ -114,18 +114,22 @@ class Up(nn.Module):
 
 
 class CompactBackbone(nn.Module):
-    """Encoder to stride 16, decoder back to stride 4; 64 output channels."""
+    """Encoder to stride 16, decoder back to stride 4 with skips; 48 output channels.
 
-    out_channels = 64
+    Widths are kept small on purpose: the shipped model trains on a shared 2-core CPU
+    and must run the whole pipeline at >= 15 FPS there.
+    """
 
-    def __init__(self):
+    out_channels = 48
+
+    def __init__(self, w=(16, 24, 40, 80, 128)):
         super().__init__()
-        self.stem = nn.Sequential(conv_bn(4, 24, 2), conv_bn(24, 32))  # /2
-        self.s4 = nn.Sequential(Residual(32, 48, 2), Residual(48, 48))  # /4
-        self.s8 = nn.Sequential(Residual(48, 96, 2), Residual(96, 96))  # /8
-        self.s16 = nn.Sequential(Residual(96, 160, 2), Residual(160, 160), Residual(160, 160))  # /16
-        self.up8 = Up(160, 96, 96)
-        self.up4 = Up(96, 48, 64)
+        self.stem = nn.Sequential(conv_bn(4, w[0], 2), conv_bn(w[0], w[1]))  # /2
+        self.s4 = nn.Sequential(Residual(w[1], w[2], 2), Residual(w[2], w[2]))  # /4
+        self.s8 = nn.Sequential(Residual(w[2], w[3], 2), Residual(w[3], w[3]))  # /8
+        self.s16 = nn.Sequential(Residual(w[3], w[4], 2), Residual(w[4], w[4]), Residual(w[4], w[4]))  # /16
+        self.up8 = Up(w[4], w[3], w[3])
+        self.up4 = Up(w[3], w[2], self.out_channels)
 
     def forward(self, x):
         x = self.stem(x)

@@ -90,7 +90,7 @@ def load_cache(path: Path) -> dict[str, np.ndarray]:
 
 @dataclass
 class AugConfig:
-    crop: tuple[int, int] | None = (224, 176)  # (w, h) training crop at input resolution; None = full
+    crop: tuple[int, int] | None = (192, 144)  # (w, h) training crop at input resolution; None = full
     scale: tuple[float, float] = (0.85, 1.15)
     shift: float = 0.12  # crop-center jitter, fraction of the image size
     flip: float = 0.5
@@ -196,15 +196,18 @@ class TrainConfig:
     threads: int = 2
     max_views: int | None = None  # use only the first N training views (smoke tests)
     max_steps: int | None = None  # stop early (smoke tests)
+    time_budget_min: float | None = None  # cosine over wall-clock time; stop when it is spent
     split: str = "train"
     aug: AugConfig = field(default_factory=AugConfig)
     progress: bool = True
 
 
-def lr_at(step: int, total: int, cfg: TrainConfig) -> float:
+def lr_at(step: int, total: int, cfg: TrainConfig, time_frac: float = 0.0) -> float:
+    """Linear warmup, then cosine to lr * min_lr_frac over the steps or the time budget
+    (whichever runs out first: on a shared CPU the step rate is not known in advance)."""
     if step < cfg.warmup_steps:
         return cfg.lr * (step + 1) / cfg.warmup_steps
-    p = min(1.0, (step - cfg.warmup_steps) / max(1, total - cfg.warmup_steps))
+    p = min(1.0, max(time_frac, (step - cfg.warmup_steps) / max(1, total - cfg.warmup_steps)))
     return cfg.lr * (cfg.min_lr_frac + (1 - cfg.min_lr_frac) * 0.5 * (1 + math.cos(math.pi * p)))
 
 
@@ -334,8 +337,9 @@ def train(cfg: TrainConfig) -> dict:
             if not idx:
                 break
             batch = collate([ds[i] for i in idx])
+            tf = (time.time() - t0 + prior_wall) / (60 * cfg.time_budget_min) if cfg.time_budget_min else 0.0
             for g in optimizer.param_groups:
-                g["lr"] = lr_at(step, total_steps, cfg)
+                g["lr"] = lr_at(step, total_steps, cfg, tf)
             x = raw_model.normalise(batch.pop("rgb"), batch.pop("depth"))
             outputs = model(x)
             loss, stats = kgn_loss(outputs, batch)
@@ -363,7 +367,7 @@ def train(cfg: TrainConfig) -> dict:
                 nrun = 0
             if step % cfg.ckpt_every == 0:
                 checkpoint("ckpt_latest.pt", epoch)
-            if step >= total_steps:
+            if step >= total_steps or tf >= 1.0:
                 done = True
                 break
         if ep_n:

@@ -21,13 +21,18 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed"),
         ckpt_every: int = typer.Option(200, "--ckpt-every", help="Write ckpt_latest.pt every N steps (and every epoch)."),
         threads: int = typer.Option(2, "--threads", help="torch CPU threads in total (split over DDP ranks)."),
-        crop: str = typer.Option("224x176", "--crop", help="Training crop WxH at network-input resolution, or 'full'."),
+        crop: str = typer.Option("192x144", "--crop", help="Training crop WxH at network-input resolution, or 'full'."),
         max_views: int = typer.Option(0, "--max-views", help="Use only the first N training views (0 = all)."),
         max_steps: int = typer.Option(0, "--max-steps", help="Stop after N steps (0 = run all epochs)."),
+        time_budget: float = typer.Option(0.0, "--time-budget-min", help="Cosine-decay the lr over this many minutes of wall time and stop then (0 = by steps)."),
         no_aug: bool = typer.Option(False, "--no-aug", help="Disable augmentation."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
     ) -> None:
         """Train with the paper's losses (focal + L1, weights 1/1/1/10), checkpoints and resume."""
+        import os
+
+        # On a shared CPU, spinning OpenMP workers slow every step 2-3x; must be set before torch loads.
+        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
         from kgn_viz.model import CONFIGS
         from kgn_viz.train import AugConfig, TrainConfig, train as run
 
@@ -48,7 +53,8 @@ def register(app: typer.Typer) -> None:
         cfg = TrainConfig(
             data=str(data), out=str(out), model=model, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
             resume=str(resume) if resume else None, ckpt_every=ckpt_every, threads=threads,
-            max_views=max_views or None, max_steps=max_steps or None, aug=aug, progress=progress,
+            max_views=max_views or None, max_steps=max_steps or None,
+            time_budget_min=time_budget or None, aug=aug, progress=progress,
         )
         summary = run(cfg)
         final = summary.get("final") or {}

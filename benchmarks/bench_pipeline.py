@@ -1,0 +1,83 @@
+"""Benchmark the KGN pipeline on one 640 x 480 frame with 100 detections (medians).
+
+    .venv/bin/python benchmarks/bench_pipeline.py [--checkpoint assets/kgn.pt] [--model compact] [--repeats 30]
+
+forward = resize + network (torch.inference_mode, 2 threads); decode = peak suppression,
+top-k, offsets, orientation check (no PnP); PnP = solve_batch on the 100 keypoint sets;
+end-to-end = forward + full decode (incl. PnP). Threshold 0 so exactly top-k = 100
+detections reach PnP (orientation check off for the same reason).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--checkpoint", default=None, help="default: assets/kgn.pt if present, else random weights")
+    ap.add_argument("--model", default="compact", help="random-weight model when no checkpoint: compact | dla34")
+    ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--solver", default="IPPE")
+    ap.add_argument("--keypoints", default="box")
+    a = ap.parse_args()
+
+    import torch
+
+    from kgn_viz.conventions import DEFAULT_K
+    from kgn_viz.decode import decode, detect
+    from kgn_viz.model import build_model, count_parameters
+    from kgn_viz.pnp import solve_batch
+    from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
+    from kgn_viz.types import DecodeParams, RGBDFrame
+
+    ck = Path(a.checkpoint) if a.checkpoint else (DEFAULT_CHECKPOINT if DEFAULT_CHECKPOINT.is_file() else None)
+    pred = Predictor.load(ck, threads=a.threads) if ck else Predictor(build_model(a.model), threads=a.threads)
+    rng = np.random.default_rng(0)
+    frame = RGBDFrame(
+        rng.integers(0, 255, (480, 640, 3), dtype=np.uint8),
+        rng.uniform(0.5, 1.0, (480, 640)).astype(np.float32),
+        DEFAULT_K,
+    )
+    demo = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "kgn_demo"
+    try:  # a real frame if available: more realistic heatmaps
+        from kgn_viz.io import load_frame
+
+        if (demo / "color_img_0.png").is_file():
+            frame = load_frame(demo / "color_img_0.png")
+    except Exception:
+        pass
+    params = DecodeParams(threshold=0.0, topk=100, keypoint_type=a.keypoints, solver=a.solver, orientation_check=False)
+
+    def med(fn, n=a.repeats):
+        for _ in range(3):
+            out = fn()
+        ts = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            out = fn()
+            ts.append(time.perf_counter() - t0)
+        return float(np.median(ts)) * 1e3, out
+
+    f_ms, raw = med(lambda: pred.forward(frame))
+    d_ms, det = med(lambda: detect(raw, params), n=a.repeats * 5)
+    p_ms, res = med(lambda: solve_batch(det.keypoints, frame.K, a.keypoints, a.solver), n=a.repeats * 5)
+    full_ms, g = med(lambda: decode(raw, frame, params), n=a.repeats * 5)
+    e_ms, _ = med(lambda: decode(pred.forward(frame), frame, params))
+    print(f"model {pred.config.name} ({count_parameters(pred.model) / 1e6:.2f} M params), "
+          f"input {pred.config.input_width} px wide, checkpoint {ck or 'random weights'}, {torch.get_num_threads()} threads")
+    print(f"frame {frame.size[0]}x{frame.size[1]} ({frame.name}), detections {len(det)}, valid PnP {int(np.sum(res.valid))}")
+    print(f"forward     median {f_ms:7.2f} ms")
+    print(f"decode      median {d_ms:7.2f} ms  (no PnP)")
+    print(f"PnP         median {p_ms:7.2f} ms  ({a.keypoints} + {a.solver}, {len(det)} sets)")
+    print(f"decode+PnP  median {full_ms:7.2f} ms")
+    print(f"end-to-end  median {e_ms:7.2f} ms  -> {1000.0 / e_ms:.1f} FPS")
+
+
+if __name__ == "__main__":
+    main()
