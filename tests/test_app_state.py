@@ -310,3 +310,23 @@ def test_recording_toggle_writes_rrd(app, tmp_path):
     finally:
         P.record.value = False
         app.rrd = "off"
+
+
+def test_file_dropdown_and_reference_layer(app):
+    P = app.panels
+    label = "recordings/default_scene.npz"  # ships with the repository
+    assert label in P.file.options
+    P.file.value = label
+    assert app.state.source_label == label and app.state.frame.gt is not None
+    assert app.drawn_counts()["pred"] == len(app.state.grasps) > 0
+    P.gen_seed.value = 9  # back to the generator: the file choice resets so it can be picked again
+    assert P.file.value != label
+    # A frame carrying the KGN demo's stored predictions draws them as the reference layer.
+    f = synthetic_frame(10, seed=3)
+    f.reference = {"grasp_pose_pred_cam": f.gt.poses[:6], "widths": f.gt.widths[:6]}
+    with app.state.lock:
+        app._load(f, "with reference")
+    assert app.drawn_counts()["ref"] == 6 and "6 reference predictions" in P.source_info.content
+    P.show_ref.value = False
+    assert not app.layers.ref.visible
+    P.show_ref.value = True

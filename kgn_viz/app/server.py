@@ -286,8 +286,13 @@ class KgnApp:
         @P.upload.on_upload
         @g
         def _(event) -> None:
-            f = P.upload.value
-            self.open_upload(f.name, f.content, event)
+            f = event.target.value
+            if self.open_upload(f.name, f.content, event):
+                self._syncing = True
+                try:
+                    P.file.value = NO_FILE
+                finally:
+                    self._syncing = False
 
         @P.pred_source.on_update
         @g
@@ -339,7 +344,12 @@ class KgnApp:
     def _load_generated(self) -> None:
         spec = self._gen
         self._set_status(f"generating {spec.label()}&hellip;")
-        self._load_or_keep(None, lambda: self.sources.generated(spec), spec.label())
+        if self._load_or_keep(None, lambda: self.sources.generated(spec), spec.label()):
+            self._syncing = True
+            try:  # so choosing the same file again reloads it
+                self.panels.file.value = NO_FILE
+            finally:
+                self._syncing = False
 
     def _load_or_keep(self, event, get_frame: Callable[[], RGBDFrame], label: str) -> bool:
         try:
