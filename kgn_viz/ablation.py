@@ -322,6 +322,28 @@ def ablate_frame(raw: RawOutputs, frame: RGBDFrame, base_params: DecodeParams | 
     return sweep.rows()
 
 
+def gt_forward(stride: int = 8) -> Callable[[RGBDFrame], RawOutputs]:
+    """A stand-in "perfect network": RawOutputs encoding the frame's ground truth.
+
+    ``stride`` is in frame pixels per output pixel (the compact model's is 8: 320-wide input,
+    output stride 4). Decoding these shows the ceiling the decode itself sets (one grasp per
+    (pixel, class), peak suppression, top-k) with exact keypoints.
+    """
+    from .decode import raw_from_targets
+    from .targets import encode_targets
+
+    def forward(frame: RGBDFrame) -> RawOutputs:
+        W, H = frame.size
+        gt = frame.gt
+        poses = gt.poses if gt is not None else np.zeros((0, 4, 4))
+        widths = gt.widths if gt is not None else np.zeros(0)
+        t = encode_targets(poses, widths, frame.K, (W // stride, H // stride), stride=stride,
+                           max_grasps=max(len(poses), 1))
+        return raw_from_targets(t, float(stride))
+
+    return forward
+
+
 def run_network(
     views: Sequence[str | Path],
     forward: Callable[[RGBDFrame], RawOutputs],
@@ -554,7 +576,8 @@ def _ranking_lines(run: list[AblationRow]) -> list[str]:
             v = getattr(ref, key)
             rank = 1 + sum(getattr(r, key) > v + 1e-12 for r in at)
             tail = f"; box + IPPE {_pct(v)} % (rank {rank} of {len(at)})"
-        lines.append(f"- Best {name} avg: **{', '.join(top)}** ({_pct(best)} %){tail}")
+        names = ", ".join(top[:4]) + (f" and {len(top) - 4} more (tied)" if len(top) > 4 else "")
+        lines.append(f"- Best {name} avg: **{names}** ({_pct(best)} %){tail}")
     return lines
 
 

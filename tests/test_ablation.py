@@ -251,5 +251,13 @@ def test_cli_oracle_and_network(views, tmp_path):
     assert all(r.n_views == 3 for r in rows if r.skipped is None)
     assert (out / "network.rrd").stat().st_size > 1000 and (out / "network.png").exists()
 
+    # the decode's own ceiling: GT-encoded outputs, exact solvers recover every detection
+    out = tmp_path / "gt"
+    res = runner.invoke(app, ["ablate", "--data", str(d), "--gt-outputs", "4", "--out", str(out), "--rrd", "off", "--no-progress"])
+    assert res.exit_code == 0, res.output
+    by = {r.pair: r for r in ablation.read_csv(out / "gt_outputs.csv")}
+    assert by[("box", "IPPE")].n_pred > 30 and by[("box", "IPPE")].gsr[0] >= 0.95
+    assert "box + IPPE" in (out / "gt_outputs.md").read_text()
+
     res = runner.invoke(app, ["ablate", "--data", str(tmp_path / "nope"), "--oracle", "--out", str(out)])
     assert res.exit_code != 0 and "split.json" in res.output

@@ -24,6 +24,7 @@ def register(app: typer.Typer) -> None:
         threshold: float = typer.Option(0.3, "--threshold", help="Center heatmap threshold (paper 0.3)."),
         topk: int = typer.Option(100, "--topk", help="Top-k detections (paper 100)."),
         depth_refine: bool = typer.Option(False, "--depth-refine/--no-depth-refine", help="Depth scale refinement of t."),
+        gt_outputs: int = typer.Option(0, "--gt-outputs", help="Network mode without a network: decode GT-encoded outputs at this stride in frame pixels (8 = the compact model's grid); the decode's own ceiling. 0 = off."),
         rrd: str = typer.Option("", "--rrd", help="rerun recording path, or 'off' (default: OUT/<mode>.rrd)."),
         name: str = typer.Option("", "--name", help="File stem for the results (default: network | oracle)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
@@ -46,7 +47,7 @@ def register(app: typer.Typer) -> None:
         if not views:
             raise typer.BadParameter(f"no {split!r} views in {data}", param_hint="--data")
         mode = "oracle" if oracle else "network"
-        stem = name or mode
+        stem = name or ("gt_outputs" if (gt_outputs > 0 and not oracle) else mode)
         out.mkdir(parents=True, exist_ok=True)
         rec = None
         if rrd.lower() != "off":
@@ -66,15 +67,18 @@ def register(app: typer.Typer) -> None:
             ]
             title = "Oracle ablation: keypoint type x PnP solver vs keypoint noise"
         else:
-            from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
+            if gt_outputs > 0:
+                forward, ckpt = ablation.gt_forward(gt_outputs), f"none: GT-encoded outputs, stride {gt_outputs} px"
+            else:
+                from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
 
-            ckpt = checkpoint or DEFAULT_CHECKPOINT
-            if not Path(ckpt).exists():
-                raise typer.BadParameter(f"checkpoint {ckpt} does not exist", param_hint="--checkpoint")
-            predictor = Predictor.load(ckpt)
+                ckpt = checkpoint or DEFAULT_CHECKPOINT
+                if not Path(ckpt).exists():
+                    raise typer.BadParameter(f"checkpoint {ckpt} does not exist", param_hint="--checkpoint")
+                forward = Predictor.load(ckpt).forward
             params = DecodeParams(threshold=threshold, topk=topk, depth_refine=depth_refine)
             on_view = (lambda i, sweep: ablation.log_live(rec, i, sweep)) if rec is not None else None
-            rows, timing = ablation.run_network(views, predictor.forward, params, progress=progress, on_view=on_view)
+            rows, timing = ablation.run_network(views, forward, params, progress=progress, on_view=on_view)
             notes = [
                 f"Network: checkpoint `{ckpt}`, {timing['n_views']} views of `{data}` ({split}); "
                 f"threshold {threshold}, top-k {topk}, depth refine {'on' if depth_refine else 'off'}; "
