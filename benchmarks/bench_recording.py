@@ -1,6 +1,7 @@
 """Bytes and time per frame and per decode step of a kgn-viz rerun recording (medians).
 
     .venv/bin/python benchmarks/bench_recording.py [--frames 5] [--steps 40] [--checkpoint assets/kgn.pt]
+    .venv/bin/python benchmarks/bench_recording.py --source demo --random-net   # real RealSense frames
 
 Frames are generator views (640 x 480, multi-object scene, test-density ground truth). Raw
 outputs come from the network when a checkpoint loads, else from the encoded ground truth
@@ -25,6 +26,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=40)
     ap.add_argument("--checkpoint", default=None)
     ap.add_argument("--mode", default="multi", help="generator scene mode: single | multi")
+    ap.add_argument("--source", default="generator", help="generator | demo (the real KGN demo frames, no GT)")
+    ap.add_argument("--random-net", action="store_true", help="random-weight network outputs (noisy heatmaps)")
     a = ap.parse_args()
 
     import numpy as np
@@ -37,19 +40,30 @@ def main() -> None:
     from kgn_viz.types import DecodeParams
 
     t0 = time.perf_counter()
-    _, frames = generate_scene(seed=0, index=0, mode=a.mode, density=(10, 30), n_views=a.frames)
-    print(f"generated {len(frames)} views in {time.perf_counter() - t0:.1f} s; "
-          f"{len(frames[0].gt)} GT grasps in view 0")
+    if a.source == "demo":
+        from kgn_viz.io import load_frame
+
+        demo = Path(__file__).resolve().parents[2] / "shared" / "data" / "kgn_demo"
+        frames = [load_frame(demo / f"color_img_{i}.png") for i in range(2)]
+        print(f"real KGN demo frames: {len(frames)} (no ground truth)")
+    else:
+        _, frames = generate_scene(seed=0, index=0, mode=a.mode, density=(10, 30), n_views=a.frames)
+        print(f"generated {len(frames)} views in {time.perf_counter() - t0:.1f} s; "
+              f"{len(frames[0].gt)} GT grasps in view 0")
 
     forward = None
     try:
+        from kgn_viz.model import build_model
         from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
 
-        pred = Predictor.load(a.checkpoint or DEFAULT_CHECKPOINT)
-        forward = pred.forward
-        kind = "network"
+        if a.random_net:
+            forward, kind = Predictor(build_model("compact")).forward, "random-weight network"
+        else:
+            forward, kind = Predictor.load(a.checkpoint or DEFAULT_CHECKPOINT).forward, "network"
     except Exception as e:  # no checkpoint yet: oracle outputs keep the benchmark usable
         kind = f"oracle ({type(e).__name__})"
+    if forward is None and frames[0].gt is None:
+        raise SystemExit("the demo frames have no ground truth for oracle outputs: pass --random-net or a checkpoint")
 
     def raw_for(f):
         if forward is not None:
@@ -76,7 +90,7 @@ def main() -> None:
                 topk = 100 - 10 * (k % 5)
                 params = DecodeParams(threshold=0.0, topk=topk, orientation_check=False)
                 g = decode(raw, f, params)
-                m = compute_metrics(g.poses, f.gt, 0.02, 30.0)
+                m = compute_metrics(g.poses, f.gt, 0.02, 30.0) if f.gt is not None else None
                 s = rec.bytes_written()
                 t = time.perf_counter()
                 rec.log_decode(f, g, params, m, step)
@@ -91,7 +105,7 @@ def main() -> None:
             params = DecodeParams(threshold=0.0, topk=100, orientation_check=False, keypoint_type="tail")
             g = decode(raw, f, params)
             s = rec.bytes_written()
-            rec.log_decode(f, g, params, compute_metrics(g.poses, f.gt, 0.02, 30.0), step)
+            rec.log_decode(f, g, params, compute_metrics(g.poses, f.gt, 0.02, 30.0) if f.gt is not None else None, step)
             switch_bytes.append(rec.bytes_written() - s)
             step += 1
         rec.close()
