@@ -182,8 +182,12 @@ def _pinhole_K(row: _Row) -> np.ndarray:
     return np.asarray(row.values["Pinhole:image_from_camera"][0].as_py(), dtype=np.float64).reshape(3, 3).T
 
 
-def load_rrd(path: str | Path) -> RGBDFrame:
-    """Rebuild the latest RGB-D frame of a recording (RGB Image + DepthImage + Pinhole)."""
+def load_rrd(path: str | Path, frame_index: int | None = None) -> RGBDFrame:
+    """Rebuild the latest RGB-D frame of a recording (RGB Image + DepthImage + Pinhole).
+
+    ``frame_index`` picks the frame at that value of the recording's timeline (``frame`` for
+    ours) instead of the latest; the image logged at or before it is taken.
+    """
     path = Path(path)
     name = path.name
     if not path.is_file():
@@ -200,11 +204,14 @@ def load_rrd(path: str | Path) -> RGBDFrame:
         )
 
     images = {e: r for e, r in rows.items() if e != bp.HEATMAP}  # never our heatmap overlay
-    img = _find(images, "Image:buffer", bp.RGB, None)
-    enc = _find(images, "EncodedImage:blob", bp.RGB, None)
+    if frame_index is not None and timeline in (None, "log_time"):
+        raise FrameError(f"{name}: frame_index={frame_index} given, but the recording has no sequence timeline")
+    pick = None if frame_index is None else int(frame_index)
+    img = _find(images, "Image:buffer", bp.RGB, pick)
+    enc = _find(images, "EncodedImage:blob", bp.RGB, pick)
     cand = [c for c in (img, enc) if c is not None]
     if not cand:
-        raise missing("RGB Image")
+        raise missing("RGB Image" if pick is None else f"RGB Image at {timeline} <= {pick}")
     img_ent, img_row = max(cand, key=lambda c: (c[0] == bp.RGB, c[1].time, c[1].order))
     # Depth and Pinhole are read at the image's time; on wall-clock time only (no sequence
     # timeline) every log has its own stamp, so the latest one anywhere is taken instead.

@@ -65,6 +65,11 @@ def test_latest_frame_of_a_session(tmp_path):
     assert g.name == "f2" and g.meta["rrd_time"] == {"frame": 2}
     assert g.rgb.tobytes() == frames[2].rgb.tobytes() and g.depth.tobytes() == frames[2].depth.tobytes()
     assert g.gt is None  # frame 1's ground truth was cleared when frame 2 came without any
+    g1 = load_rrd(tmp_path / "s.rrd", frame_index=1)
+    assert g1.name == "f1" and g1.depth.tobytes() == frames[1].depth.tobytes()
+    np.testing.assert_array_equal(g1.gt.poses, frames[1].gt.poses)
+    with pytest.raises(FrameError, match="frame <= -1"):
+        load_rrd(tmp_path / "s.rrd", frame_index=-1)
 
 
 def _foreign(path, *, depth=True, pinhole=True, image="raw"):
