@@ -686,15 +686,16 @@ def plot_rows(rows: Sequence[AblationRow], path: str | Path | None = None, title
 
     rows = list(rows)
     oracle = any(r.mode == "oracle" and r.skipped is None for r in rows)
-    fig = Figure(figsize=(13, 7.5) if oracle else (13, 4.2), dpi=100)
+    fig = Figure(figsize=(13, 7.5) if oracle else (13, 4.6), dpi=100)
     FigureCanvasAgg(fig)
     if oracle:
         _plot_oracle(fig, rows)
     else:
         _plot_network(fig, rows)
     if title:
-        fig.suptitle(title)
-    fig.tight_layout()
+        fig.suptitle(title, x=0.02, ha="left")
+    # leave the top band for the title and the figure-level legend
+    fig.tight_layout(rect=(0, 0, 1, 0.95 if oracle else 0.92))
     if path is not None:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -736,7 +737,7 @@ def _plot_network(fig, rows):
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel("%")
     handles = [matplotlib_patch(_TYPE_COLORS.get(t), t) for t in types]
-    axes[-1].legend(handles=handles, title="keypoints", fontsize=8, loc="upper right")
+    fig.legend(handles=handles, title="keypoints", fontsize=8, title_fontsize=8, loc="upper right", ncol=3, frameon=False)
 
 
 def matplotlib_patch(color, label):
