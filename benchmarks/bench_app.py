@@ -1,6 +1,6 @@
 """App latency: server-side time from a slider change to the scene update, and start-up time.
 
-    .venv/bin/python benchmarks/bench_app.py [--reps 30] [--scene multi:0:0] [--skip-startup]
+    .venv/bin/python benchmarks/bench_app.py [--reps 30] [--scene multi:0:0] [--checkpoint P] [--skip-startup]
 
 1. A KgnApp on a real ViserServer; the top-k slider is assigned server-side, which runs its
    callback synchronously (re-decode the cached outputs, PnP, metrics, redraw grippers,
@@ -31,12 +31,12 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def bench_slider(reps: int, scene: str) -> None:
+def bench_slider(reps: int, scene: str, checkpoint: str | None) -> None:
     from kgn_viz.app.models import load_network, oracle_forward
     from kgn_viz.app.server import KgnApp
 
     try:
-        fwd, which = load_network(), "network (assets/kgn.pt)"
+        fwd, which = load_network(checkpoint), f"network ({checkpoint or 'assets/kgn.pt'})"
     except Exception as e:
         fwd, which = oracle_forward, f"ground-truth oracle ({e})"
     app = KgnApp(port=free_port(), forward=fwd, scene=scene, rrd="off", verbose=False).start(background=False)
@@ -66,10 +66,11 @@ def bench_slider(reps: int, scene: str) -> None:
         app.stop()
 
 
-def bench_startup() -> None:
+def bench_startup(checkpoint: str | None) -> None:
     port = free_port()
+    extra = ["--checkpoint", checkpoint] if checkpoint else []
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, str(ROOT / "app.py"), "--rrd", "off", "--port", str(port)],
+    proc = subprocess.Popen([sys.executable, str(ROOT / "app.py"), "--rrd", "off", "--port", str(port), *extra],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     url_t = None
     try:
@@ -95,11 +96,14 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--reps", type=int, default=30)
     ap.add_argument("--scene", default="multi:0:0")
+    ap.add_argument("--checkpoint", default=None, help="default: assets/kgn.pt")
     ap.add_argument("--skip-startup", action="store_true")
+    ap.add_argument("--skip-slider", action="store_true")
     a = ap.parse_args()
-    bench_slider(a.reps, a.scene)
+    if not a.skip_slider:
+        bench_slider(a.reps, a.scene, a.checkpoint)
     if not a.skip_startup:
-        bench_startup()
+        bench_startup(a.checkpoint)
 
 
 if __name__ == "__main__":

@@ -34,11 +34,23 @@ def oracle_forward(frame: RGBDFrame) -> RawOutputs:
     return raw
 
 
-def load_network(checkpoint: str | Path | None = None):
-    """Predictor.forward for the checkpoint (kgn_viz.predictor); raises with a clear message."""
+def load_network(checkpoint: str | Path | None = None, warmup: bool = True):
+    """Predictor.forward for the checkpoint (kgn_viz.predictor); raises with a clear message.
+
+    ``warmup`` runs one forward on a blank 640 x 480 frame: torch's first call costs
+    seconds (kernel selection), which would otherwise land on the first real frame. The
+    app does this while the start scene is being generated.
+    """
+    from ..conventions import DEFAULT_K, DEFAULT_SIZE
     from ..predictor import DEFAULT_CHECKPOINT, Predictor
 
     path = Path(checkpoint) if checkpoint else Path(DEFAULT_CHECKPOINT)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
-    return Predictor.load(path).forward
+    pred = Predictor.load(path)
+    if warmup:
+        W, H = DEFAULT_SIZE
+        blank = RGBDFrame(np.zeros((H, W, 3), np.uint8), np.full((H, W), 0.7, np.float32), DEFAULT_K.copy(),
+                          name="warmup")
+        pred.forward(blank)
+    return pred.forward
