@@ -15,6 +15,7 @@ The entity tree (one place, used by :mod:`kgn_viz.recording` and :mod:`kgn_viz.i
 ``world/camera/centers/pred``    Points2D grasp centers
 ``world/grasps``                 Transform3D (the camera pose again: grasps are camera-frame)
 ``world/grasps/pred``|``gt``     LineStrips3D light gripper skeletons (4 segments per grasp)
+``world/grasps/reference``       the KGN demo's stored predictions, when the frame has them
 ``heatmap/per_class``            Tensor (class, height, width) of the center heatmap
 ``metrics/{gsr,gcr,osr}``        Scalars
 ``counts/*``                     Scalars: pipeline counts (above_threshold, ..., shown, n_gt)
@@ -37,6 +38,7 @@ CENTERS_PRED = f"{CAMERA}/centers/pred"
 GRASPS = "world/grasps"
 GRASPS_PRED = f"{GRASPS}/pred"
 GRASPS_GT = f"{GRASPS}/gt"
+GRASPS_REF = f"{GRASPS}/reference"
 HEATMAP_STACK = "heatmap/per_class"
 METRICS = "metrics"
 COUNTS = "counts"

@@ -48,6 +48,7 @@ PRED_MATCHED = (40, 200, 80)
 PRED_UNMATCHED = (230, 50, 50)
 GT_COLOR = (80, 160, 255)
 GT_UNCOVERED = (150, 150, 150)
+REF_COLOR = (190, 90, 255)  # the KGN demo's stored predictions (reference layer)
 KEYPOINT_COLORS = ((255, 60, 60), (60, 120, 255), (255, 230, 0), (230, 0, 230))  # p1..p4
 KEYPOINT_LABELS = ("p1 left", "p2 right", "p3", "p4")
 
@@ -425,6 +426,16 @@ class Recorder:
             )
         else:
             rec.log(bp.GRASPS_GT, rr.Clear(recursive=False))
+        ref = None
+        if frame.reference:
+            from .io import reference_grasps  # the KGN demo's own stored predictions
+
+            ref = reference_grasps(frame)
+        if ref is not None and len(ref):
+            rec.log(bp.GRASPS_REF, rr.LineStrips3D(gripper_segments(ref.poses, np.nan_to_num(ref.widths, nan=0.08)),
+                                                   colors=REF_COLOR, radii=0.001))
+        else:
+            rec.log(bp.GRASPS_REF, rr.Clear(recursive=False))
         if raw is not None:
             rec.log(bp.HEATMAP, rr.Image(heatmap_overlay(raw.hm, (W, H)), color_model="RGBA", draw_order=1.0))
             if self.heatmap_stack:

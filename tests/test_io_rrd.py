@@ -7,7 +7,7 @@ import pytest
 import rerun as rr
 
 from kgn_viz.conventions import DEFAULT_K
-from kgn_viz.io import load_frame
+from kgn_viz.io import find_demo_dir, load_frame
 from kgn_viz.io_rrd import load_rrd, save_rrd
 from kgn_viz.recording import Recorder
 from kgn_viz.types import DecodeParams, FrameError, GroundTruth, Grasps, RawOutputs, RGBDFrame
@@ -161,3 +161,22 @@ def test_jpeg_rgb_option_keeps_depth_exact(tmp_path):
     assert np.abs(g.rgb.astype(int) - f.rgb.astype(int)).mean() < 3
     assert g.depth.tobytes() == f.depth.tobytes()
     assert (tmp_path / "j.rrd").stat().st_size < save_rrd(f, tmp_path / "raw.rrd").stat().st_size
+
+
+@pytest.mark.skipif(find_demo_dir() is None, reason="KGN demo frames not found (set KGN_VIZ_DEMO_DIR)")
+def test_kgn_demo_frame_records_its_reference_grasps(tmp_path):
+    from kgn_viz.io import reference_grasps
+    from kgn_viz.recording import gripper_segments
+    from rerun.chunk import RrdReader
+
+    f = load_frame(find_demo_dir() / "color_img_0.png")
+    ref = reference_grasps(f)
+    p = save_rrd(f, tmp_path / "demo.rrd")
+    strips = [ch.to_record_batch().column("LineStrips3D:strips")[0].as_py()
+              for ch in RrdReader(p).stream() if ch.entity_path == "/world/grasps/reference"
+              and "LineStrips3D:strips" in ch.to_record_batch().schema.names]
+    assert len(strips) == 1 and len(strips[0]) == 4 * len(ref) > 0
+    np.testing.assert_allclose(np.asarray(strips[0]).reshape(-1, 2, 3), gripper_segments(ref.poses, ref.widths), atol=1e-6)
+    g = load_rrd(p)  # the real frame round-trips exactly too
+    assert g.depth.tobytes() == f.depth.tobytes() and g.rgb.tobytes() == f.rgb.tobytes()
+    np.testing.assert_array_equal(g.K, f.K)
