@@ -151,6 +151,19 @@ class KgnApp:
                 self._load(frame, label)
                 self._set_status(f"{label}: loading the network&hellip;")
         th.join()
+        try:
+            self._finish_boot(frame, label, model_box)
+        except Exception as e:  # keep the server up and say what went wrong
+            traceback.print_exc()
+            self._set_status(f"start-up failed on {label}: {type(e).__name__}: {e}")
+            return
+        self.t_first_grasps = time.perf_counter() - self.t_start
+        self.ready.set()
+        if self.verbose:
+            print(f"kgn-viz app: first grasps drawn {self.t_first_grasps:.1f} s after start "
+                  f"({len(self.state.grasps)} grasps)", flush=True)
+
+    def _finish_boot(self, frame: RGBDFrame, label: str, model_box: dict) -> None:
         with self.state.lock:
             if "error" in model_box:
                 self.model_note = f"network unavailable ({model_box['error']}); showing the ground-truth oracle"
@@ -166,14 +179,13 @@ class KgnApp:
                 self._syncing = True
                 try:
                     self.panels.record.value = True
+                    self._set_recording(True)
+                except Exception as e:  # a recording problem must not stop the app
+                    traceback.print_exc()
+                    self.panels.record.value = False
+                    self.panels.record_path.content = f"recording failed: {type(e).__name__}: {e}"
                 finally:
                     self._syncing = False
-                self._set_recording(True)
-        self.t_first_grasps = time.perf_counter() - self.t_start
-        self.ready.set()
-        if self.verbose:
-            print(f"kgn-viz app: first grasps drawn {self.t_first_grasps:.1f} s after start "
-                  f"({len(self.state.grasps)} grasps)", flush=True)
 
     def _forward_fn(self):
         if self.panels.pred_source.value == PREDICTION_SOURCES[1]:
