@@ -298,7 +298,7 @@ class Recorder:
 
         self._lock = threading.Lock()
         self._closed = False
-        self._frame_id: int | None = None  # id() of the last logged frame object
+        self._frame: RGBDFrame | None = None  # the last logged frame (identity, not equality)
         self._frame_index = -1
         self._step = -1  # last decode step used
         self._frame_decode_time = 0
@@ -383,7 +383,7 @@ class Recorder:
 
         fi = self._frame_index + 1 if frame_index is None else int(frame_index)
         self._frame_index = fi
-        self._frame_id = id(frame)
+        self._frame = frame
         self._frame_decode_time = self._step + 1
         self._gt_kpt_type = None
         self._set_time(fi, self._frame_decode_time)
@@ -467,7 +467,7 @@ class Recorder:
         with self._lock:
             if self._closed:
                 return self._step
-            if self._frame_id != id(frame):
+            if self._frame is not frame:
                 self._log_frame(frame, None, None)
             s = self._step + 1 if step is None else int(step)
             self._step = max(self._step, s)
