@@ -86,7 +86,8 @@ def register(app: typer.Typer) -> None:
                 "Rates pooled over views. Pose errors: predictions matched at the loosest tolerance vs their nearest GT grasp. "
                 "PnP fail: detections PnP rejected / detections that reached PnP.",
             ]
-            title = "Network ablation: keypoint type x PnP solver"
+            title = ("Decode ceiling (GT-encoded outputs): keypoint type x PnP solver" if gt_outputs > 0
+                     else "Network ablation: keypoint type x PnP solver")
         timing["total_s"] = time.perf_counter() - t_start
         notes.append(
             "Wall time: " + ", ".join(f"{k} {v:.1f} s" for k, v in timing.items() if k.endswith("_s"))
