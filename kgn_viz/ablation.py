@@ -30,6 +30,7 @@ from .keypoints import KEYPOINT_TYPES, project_keypoints
 from .types import DecodeParams, GroundTruth, RawOutputs, RGBDFrame
 
 DEFAULT_NOISE_PX = (0.0, 0.5, 1.0, 2.0, 4.0)
+PAPER_SOLVERS = ("P3P", "EPNP", "IPPE")  # the solvers of the paper's ablation figure
 ORACLE_MAX_GRASPS = 64  # GT grasps recovered per view in oracle mode (subsampled, fixed seed)
 
 _NAN = float("nan")
@@ -578,6 +579,12 @@ def _ranking_lines(run: list[AblationRow]) -> list[str]:
             tail = f"; box + IPPE {_pct(v)} % (rank {rank} of {len(at)})"
         names = ", ".join(top[:4]) + (f" and {len(top) - 4} more (tied)" if len(top) > 4 else "")
         lines.append(f"- Best {name} avg: **{names}** ({_pct(best)} %){tail}")
+        paper = [r for r in at if r.solver in PAPER_SOLVERS]
+        if paper:
+            pbest = max(getattr(r, key) for r in paper)
+            ptop = [r.label.replace("+", " + ") for r in paper if getattr(r, key) >= pbest - 1e-12]
+            pn = ", ".join(ptop[:4]) + (f" and {len(ptop) - 4} more (tied)" if len(ptop) > 4 else "")
+            lines.append(f"  - within the paper's grid (P3P, EPNP, IPPE): {pn} ({_pct(pbest)} %)")
     return lines
 
 
@@ -586,7 +593,8 @@ def _oracle_markdown(run: list[AblationRow]) -> list[str]:
     pairs = list(dict.fromkeys(r.pair for r in run))
     by = {(r.pair, r.noise_px): r for r in run}
     out: list[str] = ["### Best pair per noise level (GSR averaged over the tolerances)", "",
-                      "| σ (px) | best | GSR avg | box + IPPE GSR avg | box + IPPE rank |", "|---|---|---|---|---|"]
+                      "| σ (px) | best | GSR avg | box + IPPE GSR avg | box + IPPE rank | best of the paper's grid (P3P, EPNP, IPPE) |",
+                      "|---|---|---|---|---|---|"]
     for n in noise:
         at = sorted((r for r in run if r.noise_px == n and np.isfinite(r.gsr_avg)), key=lambda r: -r.gsr_avg)
         if not at:
@@ -596,7 +604,12 @@ def _oracle_markdown(run: list[AblationRow]) -> list[str]:
         ref = next((r for r in at if r.pair == ("box", "IPPE")), None)
         ref_cell = "-" if ref is None else _pct(ref.gsr_avg)
         rank = "-" if ref is None else f"{1 + sum(r.gsr_avg > ref.gsr_avg + 1e-12 for r in at)} of {len(at)}"
-        out.append(f"| {n:g} | {names} | {_pct(at[0].gsr_avg)} | {ref_cell} | {rank} |")
+        paper = [r for r in at if r.solver in PAPER_SOLVERS]
+        paper_cell = "-"
+        if paper:
+            ptop = [r for r in paper if r.gsr_avg >= paper[0].gsr_avg - 1e-12]
+            paper_cell = ", ".join(f"{r.keypoint_type} + {r.solver}" for r in ptop[:3]) + f" ({_pct(paper[0].gsr_avg)})"
+        out.append(f"| {n:g} | {names} | {_pct(at[0].gsr_avg)} | {ref_cell} | {rank} | {paper_cell} |")
     out.append("")
     tables = [
         ("Median translation error (cm)", lambda r: _num(r.t_err_cm_median, "{:.3f}")),
