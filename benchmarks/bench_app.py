@@ -66,6 +66,48 @@ def bench_slider(reps: int, scene: str, checkpoint: str | None) -> None:
         app.stop()
 
 
+def bench_browser(reps: int, scene: str, checkpoint: str | None) -> None:
+    """Optional: slider change (server side) until a headless chromium tab holds the new scene."""
+    from playwright.sync_api import sync_playwright
+
+    from kgn_viz.app.models import load_network, oracle_forward
+    from kgn_viz.app.server import KgnApp
+
+    try:
+        fwd = load_network(checkpoint)
+    except Exception:
+        fwd = oracle_forward
+    app = KgnApp(port=free_port(), forward=fwd, scene=scene, rrd="off", verbose=False).start(background=False)
+    count = """() => { const st = window.__viserSceneTree ? window.__viserSceneTree.getState() : {}; let n = 0;
+      for (const [k, v] of Object.entries(st)) if (k === '/scene/pred/left' && v.message.type === 'BatchedMeshesMessage')
+        n += v.message.props.batched_positions.byteLength / 12; return n; }"""
+    P = app.panels
+    P.threshold.value = 0.05
+    try:
+        with sync_playwright() as p:
+            b = p.chromium.launch(executable_path="/usr/bin/chromium", args=["--no-sandbox", "--disable-gpu"])
+            page = b.new_page(viewport={"width": 1280, "height": 800})
+            page.goto(app.url)
+            page.wait_for_function(f"() => ({count})() > 0", timeout=120_000)
+            page.wait_for_timeout(3000)  # let the first SwiftShader frames (shader compiles) pass
+            for k in (100, 300):
+                ts = []
+                for i in range(reps):
+                    v = k if i % 2 == 0 else k // 2  # alternate so the drawn count really changes
+                    t0 = time.perf_counter()
+                    P.topk.value = v
+                    n = len(app.state.grasps)
+                    page.wait_for_function(f"() => ({count})() === {n}", timeout=30_000, polling=5)
+                    if i % 2 == 0:
+                        ts.append((time.perf_counter() - t0) * 1e3)
+                print(f"top-k {k // 2} -> {k}: slider -> new grippers in the chromium tab's scene tree median "
+                      f"{statistics.median(ts):.0f} ms over {len(ts)} (shown {len(app.state.grasps)}; SwiftShader "
+                      "renders on the CPU, so this is mostly its frame time)")
+            b.close()
+    finally:
+        app.stop()
+
+
 def bench_startup(checkpoint: str | None) -> None:
     port = free_port()
     extra = ["--checkpoint", checkpoint] if checkpoint else []
@@ -99,9 +141,12 @@ def main() -> None:
     ap.add_argument("--checkpoint", default=None, help="default: assets/kgn.pt")
     ap.add_argument("--skip-startup", action="store_true")
     ap.add_argument("--skip-slider", action="store_true")
+    ap.add_argument("--browser", action="store_true", help="also time the update reaching a chromium tab")
     a = ap.parse_args()
     if not a.skip_slider:
         bench_slider(a.reps, a.scene, a.checkpoint)
+    if a.browser:
+        bench_browser(max(6, a.reps // 3), a.scene, a.checkpoint)
     if not a.skip_startup:
         bench_startup(a.checkpoint)
 

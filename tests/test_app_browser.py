@@ -25,13 +25,13 @@ if not os.path.exists(CHROMIUM):
 
 sync_api = pytest.importorskip("playwright.sync_api")
 
-# Instances drawn in the browser per layer: sum of batched-mesh instance counts under a prefix.
+# Grippers drawn in the browser per layer: instances of the layer's left-finger batched mesh.
 COUNT_JS = """(prefix) => {
   if (!window.__viserSceneTree) return -1;
   const st = window.__viserSceneTree.getState();
   let n = 0;
   for (const [k, v] of Object.entries(st)) {
-    if (k.startsWith(prefix) && v.message.type === 'BatchedMeshesMessage')
+    if (k.startsWith(prefix) && k.endsWith('/left') && v.message.type === 'BatchedMeshesMessage')
       n += v.message.props.batched_positions.byteLength / 12;
   }
   return n;

@@ -130,6 +130,31 @@ def test_keypoint_drawing_and_heatmap():
         heatmap_overlay(img, hm, 9)
 
 
+@pytest.mark.parametrize("style", ["light", "mesh"])
+def test_gripper_parts_rebuild_the_model_at_any_width(style):
+    """Batched parts (slid fingers, stretched crossbar) give exactly kgn_viz.gripper's mesh."""
+    from kgn_viz.app.scene_layers import _mesh_for, _part_transforms, gripper_parts
+    from scipy.spatial import cKDTree
+
+    from kgn_viz.conventions import quat_wxyz_to_matrix
+
+    pose = np.eye(4)
+    pose[:3, :3] = quat_wxyz_to_matrix(np.array([0.8, 0.2, -0.3, 0.45]))
+    pose[:3, 3] = (0.1, -0.05, 0.7)
+    for w in (0.0, 0.037, 0.12):
+        pts = []
+        for part in gripper_parts(style):
+            q, t, sc = _part_transforms(part, pose[None], np.array([w]))
+            R = quat_wxyz_to_matrix(q[0].astype(np.float64))
+            pts.append((part.vertices * sc[0]) @ R.T + t[0])
+        ours = np.concatenate(pts)
+        ref = np.asarray(_mesh_for(style, w).vertices) @ pose[:3, :3].T + pose[:3, 3]
+        assert len(ours) == len(ref)
+        d1, _ = cKDTree(ref).query(ours)
+        d2, _ = cKDTree(ours).query(ref)
+        assert max(d1.max(), d2.max()) < 1e-5, (style, w, d1.max(), d2.max())
+
+
 def test_parse_scene_arg(tmp_path):
     assert parse_scene_arg(None) == GeneratorSpec()
     assert parse_scene_arg("multi:7:3") == GeneratorSpec("multi", 7, 3)
@@ -168,7 +193,7 @@ def test_topk_slider_fires_callback_and_redraws(app):
     app.panels.topk.value = 7
     assert app.state.params.topk == 7
     assert app.drawn_counts()["pred"] == 7
-    assert sum(app.layers.pred.instance_counts().values()) == 7
+    assert {len(h.batched_positions) for h in app.layers.pred.handles.values()} == {7}  # every part
     app.panels.topk.value = 100
     assert app.drawn_counts()["pred"] == len(app.state.grasps) > 7
     assert app.state.stats.n_forward == n_fwd  # decode changes never re-run the network
@@ -198,7 +223,7 @@ def test_display_controls(app):
     assert app.drawn_counts()["gt"] == 0
     P.gt_max.value = 300
     P.style.value = "mesh"
-    assert all(s == "mesh" for s, _ in app.layers.pred.handles)
+    assert app.layers.pred.style == "mesh" and "left" in app.layers.pred.handles
     P.style.value = "light"
     P.show_pred.value = False
     assert not app.layers.pred.visible

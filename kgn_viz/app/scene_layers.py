@@ -2,13 +2,15 @@
 
 Everything is drawn in the camera frame (OpenCV) under one root node ``/scene`` whose
 transform puts the camera into a z-up world (the generator's camera pose when the frame
-carries one). Each gripper layer is a handful of batched meshes: grasps are grouped by
-open width (quantised into bins, one batched mesh per bin) because one mesh cannot
-change width per instance; colours are per instance. Handles are updated in place.
+carries one). Each gripper layer is a few batched meshes, one per rigid part of the
+gripper model, so every grasp gets its exact open width (fingers slide, the crossbar
+stretches) with per-instance colours. Handles are updated in place.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from functools import lru_cache
 from typing import Callable
 
 import numpy as np
@@ -17,8 +19,8 @@ from ..conventions import depth_to_points, invert_pose, matrix_to_quat_wxyz
 from ..types import RGBDFrame
 
 STYLES = ("light", "mesh")
-BIN_M = {"light": 0.002, "mesh": 0.005}  # width quantisation per style (metres)
 MAX_WIDTH_DRAWN = 0.25
+_PROBE_W = 0.02  # second width used to find which vertices move with the opening
 
 # Camera frame (x right, y down, z forward) -> a z-up world looking along +y.
 _R_WORLD_FROM_CAM_DEFAULT = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
@@ -46,18 +48,87 @@ def world_from_camera(frame: RGBDFrame) -> np.ndarray:
 def _mesh_for(style: str, width: float):
     from ..gripper import light_gripper, mesh_gripper
 
-    return light_gripper(width) if style == "light" else mesh_gripper(width)
+    return light_gripper(width) if style == "light" else mesh_gripper(width, mark_over_stroke=False)
+
+
+@dataclass(frozen=True)
+class Part:
+    """One rigid piece of a gripper model, drawn as one batched mesh for all grasps.
+
+    kind: "fixed" (moves with the grasp), "left"/"right" (slides +-w/2 along the closing
+    axis z), or "stretch" (scaled along z so its half extent is ``pad + w/2``).
+    """
+
+    name: str
+    vertices: np.ndarray  # at width 0, KGN gripper frame
+    faces: np.ndarray
+    kind: str
+    pad: float = 0.0
+
+
+@lru_cache(maxsize=2)
+def gripper_parts(style: str) -> tuple[Part, ...]:
+    """Split the gripper model (kgn_viz.gripper) into rigid parts, using only its public
+    width-parameterised meshes: vertices that move by +-dw/2 between two widths are the
+    fingers, unmoved ones the hand; a connected piece whose ends move apart (the light
+    glyph's crossbar) stretches. Lets one batched mesh per part draw every width exactly."""
+    import trimesh
+
+    m0, m1 = _mesh_for(style, 0.0), _mesh_for(style, _PROBE_W)
+    v0, f = np.asarray(m0.vertices), np.asarray(m0.faces)
+    dz = np.asarray(m1.vertices)[:, 2] - v0[:, 2]
+    assert np.allclose(np.asarray(m1.vertices)[:, :2], v0[:, :2]), "gripper vertices move off the closing axis"
+    sign = np.where(dz > _PROBE_W / 4, 1, np.where(dz < -_PROBE_W / 4, -1, 0))
+    labels = trimesh.graph.connected_component_labels(trimesh.graph.face_adjacency(f), node_count=len(f))
+    groups: dict[str, list[int]] = {"fixed": [], "left": [], "right": [], "stretch": []}
+    for c in np.unique(labels):
+        fc = np.nonzero(labels == c)[0]
+        sg = np.unique(sign[f[fc]])
+        if len(sg) == 1:
+            groups[{0: "fixed", 1: "left", -1: "right"}[int(sg[0])]].extend(fc.tolist())
+        else:
+            groups["stretch"].extend(fc.tolist())
+    parts = []
+    for kind, fl in groups.items():
+        if not fl:
+            continue
+        fl = np.asarray(fl)
+        used, inv = np.unique(f[fl].reshape(-1), return_inverse=True)
+        verts = v0[used]
+        pad = float(np.abs(verts[:, 2]).max()) if kind == "stretch" else 0.0
+        parts.append(Part(kind, verts.astype(np.float32), inv.reshape(-1, 3).astype(np.uint32), kind, pad))
+    return tuple(parts)
+
+
+def _part_transforms(part: Part, poses: np.ndarray, widths: np.ndarray):
+    """Per-instance (wxyz, position, scales) of one part for grasps (N, 4, 4) / widths (N,)."""
+    R = poses[:, :3, :3]
+    t = poses[:, :3, 3]
+    wxyz = matrix_to_quat_wxyz(R).astype(np.float32)
+    scales = np.ones((len(poses), 3), np.float32)
+    if part.kind in ("left", "right"):
+        s = 0.5 if part.kind == "left" else -0.5
+        t = t + R[:, :, 2] * (s * widths)[:, None]  # slide along the closing axis (gripper z)
+    elif part.kind == "stretch":
+        scales[:, 2] = (part.pad + widths / 2.0) / max(part.pad, 1e-6)
+    return wxyz, t.astype(np.float32), scales
 
 
 class GripperLayer:
-    """One toggleable set of grippers (predicted, ground truth or reference)."""
+    """One toggleable set of grippers (predicted, ground truth or reference).
+
+    One batched mesh per rigid part of the gripper model (hand, left finger, right finger,
+    crossbar); instance i of every part is grasp i, so a click's instance index is the
+    grasp index. The node set only changes with the style: slider moves update in place.
+    """
 
     def __init__(self, scene, name: str, on_pick: Callable[[int], None] | None = None) -> None:
         self.scene = scene
         self.name = name
         self.root = scene.add_frame(name, show_axes=False)
-        self.handles: dict[tuple[str, int], object] = {}
-        self.index_map: dict[tuple[str, int], np.ndarray] = {}
+        self.style: str | None = None
+        self.handles: dict[str, object] = {}
+        self.index_map = np.zeros(0, int)  # instance -> index into the caller's arrays
         self.on_pick = on_pick
         self.n_drawn = 0
 
@@ -70,66 +141,51 @@ class GripperLayer:
         self.root.visible = bool(v)
 
     def update(self, poses: np.ndarray, widths: np.ndarray, colors: np.ndarray, style: str) -> None:
-        """Draw grasps (camera frame) with per-grasp colours; in-place where bins persist."""
+        """Draw grasps (camera frame) with per-grasp colours (N, 3) uint8."""
         if style not in STYLES:
             raise ValueError(f"unknown gripper style {style!r}; choose one of {STYLES}")
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
         widths = np.asarray(widths, dtype=np.float64).reshape(-1)
         colors = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
         ok = np.all(np.isfinite(poses.reshape(len(poses), 16)), axis=1) & np.isfinite(widths)
-        idx_all = np.nonzero(ok)[0]
-        step = BIN_M[style]
-        bins = np.round(np.clip(widths[idx_all], 0.0, MAX_WIDTH_DRAWN) / step).astype(int)
-        wxyz = matrix_to_quat_wxyz(poses[idx_all, :3, :3]).astype(np.float32)
-        pos = poses[idx_all, :3, 3].astype(np.float32)
-        keep: set[tuple[str, int]] = set()
-        for b in np.unique(bins):
-            sel = bins == b
-            key = (style, int(b))
-            keep.add(key)
-            self.index_map[key] = idx_all[sel]
-            h = self.handles.get(key)
+        idx = np.nonzero(ok)[0]
+        P, W, C = poses[idx], np.clip(widths[idx], 0.0, MAX_WIDTH_DRAWN), colors[idx]
+        if style != self.style:
+            for h in self.handles.values():
+                h.remove()
+            self.handles = {}
+            self.style = style
+        for part in gripper_parts(style):
+            wxyz, pos, sc = _part_transforms(part, P, W)
+            h = self.handles.get(part.name)
             if h is None:
-                m = _mesh_for(style, b * step)
                 h = self.scene.add_batched_meshes_simple(
-                    f"{self.name}/{style}_{int(round(b * step * 1000)):03d}mm",
-                    np.asarray(m.vertices, dtype=np.float32),
-                    np.asarray(m.faces, dtype=np.uint32),
-                    batched_wxyzs=wxyz[sel],
-                    batched_positions=pos[sel],
-                    batched_colors=colors[idx_all[sel]],
-                    lod="off" if style == "light" else "auto",
-                    cast_shadow=False,
-                    receive_shadow=False,
+                    f"{self.name}/{part.name}", part.vertices, part.faces,
+                    batched_wxyzs=wxyz, batched_positions=pos, batched_scales=sc, batched_colors=C,
+                    lod="off" if style == "light" else "auto", cast_shadow=False, receive_shadow=False,
                 )
                 if self.on_pick is not None:
-                    self._bind_click(h, key)
-                self.handles[key] = h
+                    self._bind_click(h)
+                self.handles[part.name] = h
             else:
-                h.batched_wxyzs = wxyz[sel]
-                h.batched_positions = pos[sel]
-                h.batched_colors = colors[idx_all[sel]]
-        for key in list(self.handles):
-            if key not in keep:
-                self.handles.pop(key).remove()
-                self.index_map.pop(key, None)
-        self.n_drawn = int(len(idx_all))
+                h.batched_wxyzs = wxyz
+                h.batched_positions = pos
+                h.batched_scales = sc
+                h.batched_colors = C
+        self.index_map = idx
+        self.n_drawn = int(len(idx))
 
-    def _bind_click(self, handle, key) -> None:
+    def _bind_click(self, handle) -> None:
         @handle.on_click
         def _(event) -> None:
             ii = event.instance_index
-            idx = self.index_map.get(key)
-            if ii is None or idx is None or not 0 <= ii < len(idx):
+            idx = self.index_map
+            if ii is None or not 0 <= ii < len(idx):
                 return
             self.on_pick(int(idx[ii]))
 
     def clear(self) -> None:
-        self.update(np.zeros((0, 4, 4)), np.zeros(0), np.zeros((0, 3)), "light")
-
-    def instance_counts(self) -> dict[str, int]:
-        """Scene node name -> instances drawn (what tests compare with the browser)."""
-        return {f"{self.name}/{s}_{int(round(b * BIN_M[s] * 1000)):03d}mm": len(i) for (s, b), i in self.index_map.items()}
+        self.update(np.zeros((0, 4, 4)), np.zeros(0), np.zeros((0, 3)), self.style or "light")
 
 
 class SceneLayers:
