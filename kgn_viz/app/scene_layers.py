@@ -203,6 +203,7 @@ class SceneLayers:
         self.ref = GripperLayer(scene, "/scene/ref")
         self.selected = None
         self._sel_key = None
+        self._scene_key = None
 
     def set_frame(self, frame: RGBDFrame, stride: int = 2, point_size: float = 0.002) -> None:
         """Point cloud and camera frustum of a new frame; re-aims clients' cameras."""
@@ -239,9 +240,14 @@ class SceneLayers:
         eye = look + 0.9 * dist * np.array([np.cos(el) * np.cos(phi), np.cos(el) * np.sin(phi), np.sin(el)])
         self.server.initial_camera.position = eye
         self.server.initial_camera.look_at = look
-        for client in self.server.get_clients().values():
-            client.camera.position = eye
-            client.camera.look_at = look
+        # Another camera of the same generated scene shares its world (table) frame: keep
+        # the users' viewpoints. A different scene or file re-aims every tab.
+        scene_key = frame.meta.get("scene") if frame.meta and "T_world_cam" in frame.meta else id(frame)
+        if scene_key != self._scene_key:
+            for client in self.server.get_clients().values():
+                client.camera.position = eye
+                client.camera.look_at = look
+        self._scene_key = scene_key
 
     def set_selected(self, pose: np.ndarray | None, width: float = 0.0, style: str = "light") -> None:
         """Highlight one grasp (drawn slightly larger, in the selection colour)."""
