@@ -6,7 +6,7 @@
    callback synchronously (re-decode the cached outputs, PnP, metrics, redraw grippers,
    images and panels, queue the scene messages). Timed per change, alternating k and k-1 so
    every assignment is a real change. Uses the shipped checkpoint when it exists, else the
-   ground-truth oracle (say which). Threshold 0.05 so top-k binds.
+   ground-truth oracle (say which). Threshold 0.01 and no orientation check so top-k binds.
 2. Start-up: `python app.py --rrd off --port P` as a subprocess, time until it prints that
    the first grasps are drawn (includes Python/torch imports, model load, scene generation).
 """
@@ -42,8 +42,12 @@ def bench_slider(reps: int, scene: str, checkpoint: str | None) -> None:
     app = KgnApp(port=free_port(), forward=fwd, scene=scene, rrd="off", verbose=False).start(background=False)
     P = app.panels
     try:
-        P.threshold.value = 0.05
-        print(f"scene {scene}, predictions from {which}; network forward {app.state.stats.forward_ms:.0f} ms (once)")
+        # Worst case: threshold 0.01 and no orientation check, so top-k alone sets how many
+        # grasps go through PnP, metrics and drawing.
+        P.threshold.value = 0.01
+        P.orientation.value = False
+        print(f"scene {scene}, predictions from {which}; network forward {app.state.stats.forward_ms:.0f} ms (once); "
+              f"threshold 0.01, orientation check off")
         for style in ("light", "mesh"):
             P.style.value = style
             for k in (100, 300):
