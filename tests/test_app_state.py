@@ -355,3 +355,19 @@ def test_file_dropdown_and_reference_layer(app):
     P.show_ref.value = False
     assert not app.layers.ref.visible
     P.show_ref.value = True
+
+
+def test_over_stroke_widths_get_dark_fingers(app):
+    from kgn_viz.app.colors import OVER_STROKE
+
+    f = app.state.frame
+    poses = np.stack([np.eye(4), np.eye(4)])
+    poses[:, 2, 3] = 0.6
+    with app.state.lock:
+        app.layers.ref.update(poses, np.array([0.05, 0.11]), np.array([[10, 20, 30], [10, 20, 30]]), "light")
+        h = app.layers.ref.handles
+        assert h["left"].batched_colors[0].tolist() == [10, 20, 30]
+        assert h["left"].batched_colors[1].tolist() == OVER_STROKE.tolist()
+        assert h["fixed"].batched_colors[1].tolist() == [10, 20, 30]  # the rest keeps the colour mode
+        app._render_reference()
+    assert f is app.state.frame

@@ -15,6 +15,7 @@ GT_COLOR = np.array([70, 130, 255], dtype=np.uint8)
 GT_MATCHED = np.array([120, 200, 255], dtype=np.uint8)
 REF_COLOR = np.array([255, 110, 0], dtype=np.uint8)
 SELECTED = np.array([255, 230, 0], dtype=np.uint8)
+OVER_STROKE = np.array([35, 35, 35], dtype=np.uint8)  # fingers of grasps wider than the Panda's 8 cm
 
 # Nine well-separated hues for the orientation classes (tab10 minus grey).
 CLASS_COLORS = np.array(
@@ -87,5 +88,5 @@ def legend_markdown(mode: str, has_gt: bool, threshold: float, tolerance: tuple[
             body = _swatch(NO_GT, "no ground truth in this frame")
     extra = _swatch(GT_COLOR, "ground truth") + " &nbsp; " + _swatch(REF_COLOR, "reference") + " &nbsp; " + _swatch(
         SELECTED, "selected"
-    )
+    ) + "<br>" + _swatch(OVER_STROKE, "fingers: width beyond the Panda's 8 cm stroke")
     return body + "<br>" + extra

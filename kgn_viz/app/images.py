@@ -95,9 +95,13 @@ def heatmap_overlay(rgb: np.ndarray, hm: np.ndarray, channel: int | None = None,
         m = hm[channel]
     m = cv2.resize(np.clip(m, 0, 1).astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR)
     col = cv2.applyColorMap((m * 255).astype(np.uint8), cv2.COLORMAP_INFERNO)[..., ::-1]
-    a = (alpha * np.sqrt(m))[..., None]
+    a = (alpha * np.power(m, 0.35))[..., None]  # low scores stay visible, the scale stays absolute
     dim = rgb.astype(np.float32) * 0.55
-    return (dim * (1 - a) + col.astype(np.float32) * a).astype(np.uint8)
+    out = (dim * (1 - a) + col.astype(np.float32) * a).astype(np.uint8)
+    label = f"{'max over classes' if channel is None else f'class {channel}'}: peak {float(m.max()):.2f}"
+    cv2.putText(out, label, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(out, label, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
+    return out
 
 
 HEATMAP_CHOICES = ("max over classes",) + tuple(f"class {c} ({-90 + 20 * c:+d} deg)" for c in range(NUM_CLASSES))

@@ -155,13 +155,19 @@ class GripperLayer:
                 h.remove()
             self.handles = {}
             self.style = style
+        from ..gripper import over_stroke
+        from .colors import OVER_STROKE
+
+        # Widths beyond the Panda's stroke are drawn anyway, with dark fingers to mark them.
+        C_fingers = np.where(np.asarray(over_stroke(W), bool).reshape(-1, 1), OVER_STROKE, C).astype(np.uint8)
         for part in gripper_parts(style):
             wxyz, pos, sc = _part_transforms(part, P, W)
+            col = C_fingers if part.kind in ("left", "right") else C
             h = self.handles.get(part.name)
             if h is None:
                 h = self.scene.add_batched_meshes_simple(
                     f"{self.name}/{part.name}", part.vertices, part.faces,
-                    batched_wxyzs=wxyz, batched_positions=pos, batched_scales=sc, batched_colors=C,
+                    batched_wxyzs=wxyz, batched_positions=pos, batched_scales=sc, batched_colors=col,
                     lod="off" if style == "light" else "auto", cast_shadow=False, receive_shadow=False,
                 )
                 if self.on_pick is not None:
@@ -171,7 +177,7 @@ class GripperLayer:
                 h.batched_wxyzs = wxyz
                 h.batched_positions = pos
                 h.batched_scales = sc
-                h.batched_colors = C
+                h.batched_colors = col
         self.index_map = idx
         self.n_drawn = int(len(idx))
 
