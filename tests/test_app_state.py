@@ -366,8 +366,11 @@ def test_over_stroke_widths_get_dark_fingers(app):
     with app.state.lock:
         app.layers.ref.update(poses, np.array([0.05, 0.11]), np.array([[10, 20, 30], [10, 20, 30]]), "light")
         h = app.layers.ref.handles
-        assert h["left"].batched_colors[0].tolist() == [10, 20, 30]
-        assert h["left"].batched_colors[1].tolist() == OVER_STROKE.tolist()
-        assert h["fixed"].batched_colors[1].tolist() == [10, 20, 30]  # the rest keeps the colour mode
+        from kgn_viz.app.scene_layers import shade_for_3d
+
+        c = shade_for_3d(np.array([10, 20, 30])).tolist()
+        assert h["left"].batched_colors[0].tolist() == c
+        assert h["left"].batched_colors[1].tolist() == shade_for_3d(OVER_STROKE).tolist()
+        assert h["fixed"].batched_colors[1].tolist() == c  # the rest keeps the colour mode
         app._render_reference()
     assert f is app.state.frame

@@ -45,6 +45,13 @@ def world_from_camera(frame: RGBDFrame) -> np.ndarray:
     return T
 
 
+def shade_for_3d(colors: np.ndarray) -> np.ndarray:
+    """Darken (gamma 2) colours for viser's lit standard material, which washes flat colours
+    out toward white; the lit result then reads like the legend's swatch."""
+    c = np.asarray(colors, dtype=np.float64) / 255.0
+    return np.round(255.0 * c**2.0).astype(np.uint8)
+
+
 def _mesh_for(style: str, width: float):
     from ..gripper import light_gripper, mesh_gripper
 
@@ -149,7 +156,7 @@ class GripperLayer:
         colors = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
         ok = np.all(np.isfinite(poses.reshape(len(poses), 16)), axis=1) & np.isfinite(widths)
         idx = np.nonzero(ok)[0]
-        P, W, C = poses[idx], np.clip(widths[idx], 0.0, MAX_WIDTH_DRAWN), colors[idx]
+        P, W, C = poses[idx], np.clip(widths[idx], 0.0, MAX_WIDTH_DRAWN), shade_for_3d(colors[idx])
         if style != self.style:
             for h in self.handles.values():
                 h.remove()
@@ -159,7 +166,7 @@ class GripperLayer:
         from .colors import OVER_STROKE
 
         # Widths beyond the Panda's stroke are drawn anyway, with dark fingers to mark them.
-        C_fingers = np.where(np.asarray(over_stroke(W), bool).reshape(-1, 1), OVER_STROKE, C).astype(np.uint8)
+        C_fingers = np.where(np.asarray(over_stroke(W), bool).reshape(-1, 1), shade_for_3d(OVER_STROKE), C).astype(np.uint8)
         for part in gripper_parts(style):
             wxyz, pos, sc = _part_transforms(part, P, W)
             col = C_fingers if part.kind in ("left", "right") else C
@@ -270,7 +277,7 @@ class SceneLayers:
             m = _mesh_for(style, float(np.clip(width, 0, MAX_WIDTH_DRAWN)))
             self.selected = self.server.scene.add_mesh_simple(
                 "/scene/selected", np.asarray(m.vertices, np.float32), np.asarray(m.faces, np.uint32),
-                color=tuple(int(c) for c in SELECTED), scale=1.15, cast_shadow=False, receive_shadow=False,
+                color=tuple(int(c) for c in shade_for_3d(SELECTED)), scale=1.15, cast_shadow=False, receive_shadow=False,
             )
             self._sel_key = key
         self.selected.wxyz = matrix_to_quat_wxyz(pose[:3, :3])
