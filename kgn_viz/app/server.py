@@ -212,6 +212,11 @@ class KgnApp:
                 except Exception as e:
                     traceback.print_exc()
                     self._notify(event, "Error", f"{type(e).__name__}: {e}", color="red")
+                    if self.state.frame is not None:  # show the state that actually holds
+                        try:
+                            self._render_panels_text()
+                        except Exception:
+                            traceback.print_exc()
                 self.last_update_ms = (time.perf_counter() - t0) * 1e3
 
         return wrapped
