@@ -184,6 +184,15 @@ def test_tetra_removes_and_explains_ippe(page, app):
     wait_until(lambda: app.state.params.solver == "IPPE")
 
 
+def test_colour_by_match_shows_its_legend(page, app):
+    P = app.panels
+    choose(page, P.color_by, "match")
+    wait_until(lambda: "matched" in P.legend.content)
+    page.get_by_text("unmatched", exact=False).first.wait_for()
+    choose(page, P.color_by, "score")
+    wait_until(lambda: "score:" in P.legend.content)
+
+
 def test_bad_upload_shows_error_and_keeps_scene(page, app):
     frame, n = app.state.frame, drawn(page)
     up = page.locator(f'[id="file_upload_{app.panels.upload._impl.uuid}"]')

@@ -466,6 +466,8 @@ class KgnApp:
         n = len(s.grasps)
         src = s.source_label or "no scene"
         extra = f"<br>{self.model_note}" if self.model_note else ""
+        if self.panels.pred_source.value == PREDICTION_SOURCES[1] and s.frame is not None and s.frame.gt is None:
+            extra += "<br>the oracle needs ground truth, which this frame does not have"
         self._set_status(f"{src}: **{n}** grasps shown{extra}")
 
     def _render(self, frame: bool = False, decode: bool = True) -> None:
