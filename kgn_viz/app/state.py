@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -95,7 +95,6 @@ class Stats:
     forward_ms: float = 0.0
     decode_ms: float = 0.0
     metrics_ms: float = 0.0
-    history: list[str] = field(default_factory=list)
 
 
 class AppState:
@@ -163,13 +162,6 @@ class AppState:
             self.frame_index += 1
             self.selected = None
             self._redecode()
-
-    def set_forward(self, forward: ForwardFn | None) -> None:
-        """Swap the model (e.g. once the checkpoint has loaded) and re-run it on the frame."""
-        with self.lock:
-            self.forward = forward
-            if self.frame is not None:
-                self.set_frame(self.frame, self.source_label)
 
     def set_params(self, **changes) -> list[str]:
         """Change decode settings; re-decode the cached outputs if anything changed.
