@@ -226,15 +226,19 @@ def _heat_lut() -> np.ndarray:
     return _LUT
 
 
-def heatmap_overlay(hm: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+def heatmap_overlay(hm: np.ndarray, size: tuple[int, int], normalize: bool = True) -> np.ndarray:
     """Max over classes of a (M, h, w) heatmap -> (H, W, 4) uint8 RGBA at frame size ``(W, H)``.
 
-    Alpha grows with the score so the RGB stays visible where the network sees nothing.
+    Alpha grows with the score so the RGB stays visible where the network sees nothing. With
+    ``normalize`` the colours span [0, peak] (peak >= 0.05) so a weak network's structure still
+    shows; the absolute scores stay in the per-class Tensor and the peak in the parameter text.
     """
     import cv2
 
     peak = np.clip(np.nan_to_num(np.asarray(hm, dtype=np.float32).max(axis=0)), 0.0, 1.0)
-    q = (peak * 255).round().astype(np.uint8)
+    if normalize:
+        peak = peak / max(float(peak.max()), 0.05)
+    q = (np.clip(peak, 0.0, 1.0) * 255).round().astype(np.uint8)
     q = cv2.resize(q, size, interpolation=cv2.INTER_NEAREST)
     rgba = np.empty(q.shape + (4,), np.uint8)
     rgba[..., :3] = _heat_lut()[q]
@@ -303,6 +307,7 @@ class Recorder:
         self._step = -1  # last decode step used
         self._frame_decode_time = 0
         self._gt_kpt_type: str | None = None  # keypoint type the current GT keypoints were drawn in
+        self._heat_peak: float | None = None  # the current frame's heatmap maximum
         self._ctx_sent: dict[str, tuple] = {}  # entity -> (kpt_type, capacity) last sent
 
     # -------------------------------------------------------------------- context / lifecycle
@@ -436,6 +441,7 @@ class Recorder:
                                                    colors=REF_COLOR, radii=0.001))
         else:
             rec.log(bp.GRASPS_REF, rr.Clear(recursive=False))
+        self._heat_peak = float(np.nanmax(raw.hm)) if raw is not None and np.size(raw.hm) else None
         if raw is not None:
             rec.log(bp.HEATMAP, rr.Image(heatmap_overlay(raw.hm, (W, H)), color_model="RGBA", draw_order=1.0))
             if self.heatmap_stack:
@@ -559,6 +565,8 @@ class Recorder:
         lines += [f"| {k} | {_fmt(v)} |" for k, v in asdict(params).items()]
         if tolerance is not None:
             lines.append(f"| tolerance | {tolerance[0] * 100:g} cm, {tolerance[1]:g} deg |")
+        if self._heat_peak is not None:
+            lines.append(f"| heatmap peak | {self._heat_peak:.3f} (overlay colours span 0..peak) |")
         if values:
             lines += ["", "| metric | value |", "|---|---|"] + [f"| {k.upper()} | {_fmt(v)} |" for k, v in values.items()]
         if counts:

@@ -367,3 +367,18 @@ def test_concurrent_callers_are_serialised(tmp_path):
     rows = _rows_with(data, bp.KPTS_PRED, "Points2D:keypoint_ids")
     assert sorted(r["decode"] for r in rows) == list(range(45))  # every step once, none lost
     assert all(len(r["Points2D:positions"]) == 20 for r in rows)
+
+
+def test_heatmap_overlay_colours_and_alpha():
+    from kgn_viz.recording import _heat_lut, heatmap_overlay
+
+    hm = np.zeros((9, 6, 8), np.float32)
+    hm[3, 2, 5] = 0.2  # a weak peak in one class
+    hm[7, 4, 1] = 0.1
+    over = heatmap_overlay(hm, (32, 24))  # 4x nearest upsampling to the frame
+    assert over.shape == (24, 32, 4) and over.dtype == np.uint8
+    assert over[0, 0, 3] == 0  # no score: fully transparent
+    np.testing.assert_array_equal(over[8:12, 20:24, :3], np.broadcast_to(_heat_lut()[255], (4, 4, 3)))  # peak
+    assert over[9, 21, 3] == 230 and 0 < over[17, 5, 3] < 230
+    raw = heatmap_overlay(hm, (32, 24), normalize=False)
+    np.testing.assert_array_equal(raw[9, 21, :3], _heat_lut()[51])  # 0.2 * 255
