@@ -635,8 +635,9 @@ def write_example(path: str | Path = RECORDINGS_DIR / "example.rrd", checkpoint=
     return path
 
 
-if __name__ == "__main__":  # python -m kgn_viz.recording [PATH]: (re)write the example recording
+if __name__ == "__main__":  # python -m kgn_viz.recording [PATH [CHECKPOINT]]: (re)write the example
     import sys
 
-    out = write_example(*(sys.argv[1:2] or []))
+    out = write_example(*(sys.argv[1:2] or [RECORDINGS_DIR / "example.rrd"]),
+                        checkpoint=sys.argv[2] if len(sys.argv) > 2 else None)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB)")
