@@ -816,16 +816,38 @@ def close_recording(rec) -> None:
         rec.disconnect()
 
 
-def log_live(rec, view_index: int, sweep: NetworkSweep) -> None:
-    """Running averages per pair on the ``view`` timeline (they settle as views accumulate)."""
-    import rerun as rr
+class RunningHistory:
+    """Running GSR/GCR/OSR averages per pair after each view (``run_network``'s ``on_view``).
 
-    rec = _stream(rec)
-    rec.set_time("view", sequence=view_index)
-    for (t, s), (g, c, o) in sweep.current_avgs().items():
-        for name, v in (("gsr_avg", g), ("gcr_avg", c), ("osr_avg", o)):
-            if np.isfinite(v):
-                rec.log(f"ablation/network/{name}/{t}/{s}", rr.Scalars([100.0 * v]))
+    ``send(rec)`` logs them as one column per entity on the ``view`` timeline: one
+    ``send_columns`` call per curve instead of a row per view keeps the recording small.
+    """
+
+    def __init__(self) -> None:
+        self.views: list[int] = []
+        self.values: dict[tuple[str, str], list[tuple[float, float, float]]] = {}
+
+    def __call__(self, view_index: int, sweep: NetworkSweep) -> None:
+        self.views.append(int(view_index))
+        for k, v in sweep.current_avgs().items():
+            self.values.setdefault(k, []).append(v)
+
+    def send(self, rec) -> None:
+        import rerun as rr
+
+        rec = _stream(rec)
+        idx = np.asarray(self.views, dtype=np.int64)
+        for (t, s), vals in self.values.items():
+            arr = 100.0 * np.asarray(vals, dtype=np.float64)  # (V, 3)
+            for j, name in enumerate(("gsr_avg", "gcr_avg", "osr_avg")):
+                col = arr[:, j]
+                ok = np.isfinite(col)
+                if ok.any():
+                    rec.send_columns(
+                        f"ablation/network/{name}/{t}/{s}",
+                        indexes=[rr.TimeColumn("view", sequence=idx[ok])],
+                        columns=rr.Scalars.columns(scalars=col[ok]),
+                    )
 
 
 def log_rows(rec, rows: Sequence[AblationRow], markdown: str | None = None, chart: np.ndarray | None = None) -> None:
@@ -838,7 +860,14 @@ def log_rows(rec, rows: Sequence[AblationRow], markdown: str | None = None, char
     if markdown is not None:
         rec.log(f"ablation/{mode}/table", rr.TextDocument(markdown, media_type="text/markdown"), static=True)
     if chart is not None:
-        rec.log(f"ablation/{mode}/chart", rr.Image(chart), static=True)
+        import cv2
+
+        # PNG-encoded: the raw RGB chart would be ~2 MB of the recording
+        ok, png = cv2.imencode(".png", np.ascontiguousarray(chart[..., ::-1]))
+        if ok:
+            rec.log(f"ablation/{mode}/chart", rr.EncodedImage(contents=png.tobytes(), media_type="image/png"), static=True)
+        else:
+            rec.log(f"ablation/{mode}/chart", rr.Image(chart), static=True)
     run = [r for r in rows if r.skipped is None]
     if mode == "network":
         labels = "\n".join(f"{i}: {r.label}" for i, r in enumerate(run))

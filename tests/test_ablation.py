@@ -249,7 +249,15 @@ def test_cli_oracle_and_network(views, tmp_path):
     rows = ablation.read_csv(out / "network.csv")
     assert {r.pair for r in rows if r.skipped is None} == _valid_pairs()
     assert all(r.n_views == 3 for r in rows if r.skipped is None)
-    assert (out / "network.rrd").stat().st_size > 1000 and (out / "network.png").exists()
+    assert (out / "network.png").exists()
+    import rerun as rr
+
+    chunks = list(rr.chunk.RrdReader(out / "network.rrd").stream())
+    entities = {c.entity_path for c in chunks}
+    assert {"/ablation/network/table", "/ablation/network/chart", "/ablation/network/bars/gsr_avg"} <= entities
+    # running averages, one row per view on the `view` timeline (OSR is defined from view 1 on)
+    curve = [c for c in chunks if c.entity_path == "/ablation/network/osr_avg/box/IPPE"]
+    assert sum(c.num_rows for c in curve) == 3 and curve[0].timeline_names == ["view"]
 
     # the decode's own ceiling: GT-encoded outputs, exact solvers recover every detection
     out = tmp_path / "gt"

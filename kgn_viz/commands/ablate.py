@@ -77,8 +77,10 @@ def register(app: typer.Typer) -> None:
                     raise typer.BadParameter(f"checkpoint {ckpt} does not exist", param_hint="--checkpoint")
                 forward = Predictor.load(ckpt).forward
             params = DecodeParams(threshold=threshold, topk=topk, depth_refine=depth_refine)
-            on_view = (lambda i, sweep: ablation.log_live(rec, i, sweep)) if rec is not None else None
-            rows, timing = ablation.run_network(views, forward, params, progress=progress, on_view=on_view)
+            history = ablation.RunningHistory() if rec is not None else None
+            rows, timing = ablation.run_network(views, forward, params, progress=progress, on_view=history)
+            if history is not None:
+                history.send(rec)
             notes = [
                 f"Network: checkpoint `{ckpt}`, {timing['n_views']} views of `{data}` ({split}); "
                 f"threshold {threshold}, top-k {topk}, depth refine {'on' if depth_refine else 'off'}; "
