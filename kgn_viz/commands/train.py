@@ -57,6 +57,8 @@ def register(app: typer.Typer) -> None:
             time_budget_min=time_budget or None, aug=aug, progress=progress,
         )
         summary = run(cfg)
+        if int(os.environ.get("RANK", "0")) != 0:
+            return  # under torchrun only rank 0 reports
         final = summary.get("final") or {}
         typer.echo(
             f"trained {summary['steps']} steps / {summary['epochs']} epochs in {summary['wall_s'] / 60:.1f} min; "
