@@ -544,7 +544,7 @@ def _network_markdown(run: list[AblationRow]) -> list[str]:
     head = (
         ["keypoints", "solver"]
         + [f"GSR {t}" for t in tl] + [f"GCR {t}" for t in tl] + [f"OSR {t}" for t in tl]
-        + ["GSR avg", "GCR avg", "OSR avg", "t err med (cm)", "R err med (°)", "preds", "PnP fail", "reproj med (px)"]
+        + ["GSR avg", "GCR avg", "OSR avg", "t err med (cm)", "R err med (°)", "preds", "matched preds (avg)", "PnP fail", "reproj med (px)"]
     )
     best = {k: max((getattr(r, k) for r in run if np.isfinite(getattr(r, k))), default=None) for k in ("gsr_avg", "gcr_avg", "osr_avg")}
 
@@ -556,7 +556,9 @@ def _network_markdown(run: list[AblationRow]) -> list[str]:
     for r in run:
         cells = [r.keypoint_type, r.solver] + [_pct(x) for x in r.gsr] + [_pct(x) for x in r.gcr] + [_pct(x) for x in r.osr]
         cells += [b(r, "gsr_avg"), b(r, "gcr_avg"), b(r, "osr_avg")]
-        cells += [_num(r.t_err_cm_median), _num(r.r_err_deg_median, "{:.1f}"), str(r.n_pred), f"{r.pnp_failures}/{r.n_inputs}", _num(r.reproj_px_median)]
+        matched = "-" if not np.isfinite(r.gsr_avg) else f"{r.gsr_avg * r.n_pred:.0f}"  # GSR x preds: not hidden by rejections
+        cells += [_num(r.t_err_cm_median), _num(r.r_err_deg_median, "{:.1f}"), str(r.n_pred), matched,
+                  f"{r.pnp_failures}/{r.n_inputs}", _num(r.reproj_px_median)]
         out.append("| " + " | ".join(cells) + " |")
     out += [""] + _ranking_lines(run)
     return out
@@ -585,6 +587,14 @@ def _ranking_lines(run: list[AblationRow]) -> list[str]:
             ptop = [r.label.replace("+", " + ") for r in paper if getattr(r, key) >= pbest - 1e-12]
             pn = ", ".join(ptop[:4]) + (f" and {len(ptop) - 4} more (tied)" if len(ptop) > 4 else "")
             lines.append(f"  - within the paper's grid (P3P, EPNP, IPPE): {pn} ({_pct(pbest)} %)")
+    # GSR rewards rejecting detections; the matched count does not (PnP failures are not "wrong").
+    at = [r for r in run if np.isfinite(r.gsr_avg)]
+    if at:
+        m = {r.pair: r.gsr_avg * r.n_pred for r in at}
+        best = max(at, key=lambda r: m[r.pair])
+        ref = m.get(("box", "IPPE"))
+        tail = "" if ref is None else f"; box + IPPE {ref:.0f} (rank {1 + sum(v > ref + 1e-9 for v in m.values())} of {len(at)})"
+        lines.append(f"- Most matched predictions (GSR avg x preds): **{best.keypoint_type} + {best.solver}** ({m[best.pair]:.0f}){tail}")
     return lines
 
 
