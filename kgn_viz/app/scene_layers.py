@@ -250,7 +250,7 @@ class SceneLayers:
         dist = float(np.linalg.norm(v)) or 0.7
         phi = np.arctan2(v[1], v[0]) + np.radians(40.0)  # beside the camera ...
         el = np.radians(35.0)  # ... and lower than most generator cameras
-        eye = look + 0.9 * dist * np.array([np.cos(el) * np.cos(phi), np.cos(el) * np.sin(phi), np.sin(el)])
+        eye = look + 0.65 * dist * np.array([np.cos(el) * np.cos(phi), np.cos(el) * np.sin(phi), np.sin(el)])
         self.server.initial_camera.position = eye
         self.server.initial_camera.look_at = look
         # Another camera of the same generated scene shares its world (table) frame: keep

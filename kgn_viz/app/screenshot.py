@@ -29,6 +29,7 @@ def main() -> None:
     ap.add_argument("--topk", type=int, default=None)
     ap.add_argument("--threshold", type=float, default=None)
     ap.add_argument("--show-gt", action="store_true")
+    ap.add_argument("--tolerance", type=int, default=None, help="index into metrics.TOLERANCES")
     ap.add_argument("--pick", type=int, default=None)
     ap.add_argument("--tab", default=None, help="right-panel tab to show (Images, Metrics, Selected grasp)")
     ap.add_argument("--size", default="1600x1000")
@@ -56,6 +57,8 @@ def main() -> None:
             P.color_by.value = a.color_by
         if a.show_gt:
             P.show_gt.value = True
+        if a.tolerance is not None:
+            P.tolerance.value = P.tolerance.options[a.tolerance]
         if a.pick is not None:
             app.pick(a.pick)
         w, h = (int(v) for v in a.size.split("x"))
