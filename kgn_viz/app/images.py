@@ -99,8 +99,8 @@ def heatmap_overlay(rgb: np.ndarray, hm: np.ndarray, channel: int | None = None,
     dim = rgb.astype(np.float32) * 0.55
     out = (dim * (1 - a) + col.astype(np.float32) * a).astype(np.uint8)
     label = f"{'max over classes' if channel is None else f'class {channel}'}: peak {float(m.max()):.2f}"
-    cv2.putText(out, label, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
-    cv2.putText(out, label, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
+    cv2.putText(out, label, (10, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.9, (0, 0, 0), 4, cv2.LINE_AA)
+    cv2.putText(out, label, (10, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.9, (255, 255, 255), 2, cv2.LINE_AA)
     return out
 
 
