@@ -20,5 +20,11 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Start the KGN viewer in the browser: live decode, predicted vs ground-truth grippers, metrics."""
         from kgn_viz.app.server import run_app
+        from kgn_viz.app.sources import parse_scene_arg
+        from kgn_viz.types import FrameError
 
+        try:
+            parse_scene_arg(scene)  # fail before the server starts, with the reason
+        except FrameError as e:
+            raise typer.BadParameter(str(e), param_hint="--scene") from None
         run_app(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd)
