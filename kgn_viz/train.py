@@ -197,6 +197,7 @@ class TrainConfig:
     max_views: int | None = None  # use only the first N training views (smoke tests)
     max_steps: int | None = None  # stop early (smoke tests)
     time_budget_min: float | None = None  # cosine over wall-clock time; stop when it is spent
+    restart_schedule: bool = False  # on resume: warmup + cosine again over the new run (a warm restart)
     split: str = "train"
     aug: AugConfig = field(default_factory=AugConfig)
     progress: bool = True
@@ -317,6 +318,8 @@ def train(cfg: TrainConfig) -> dict:
 
     t0 = time.time()
     prior_wall = float(ck.get("wall_s", 0.0)) if cfg.resume else 0.0
+    step0 = step if cfg.restart_schedule else 0  # schedule origin
+    budget_wall = 0.0 if cfg.restart_schedule else prior_wall
     model.train()
     run = {"loss": 0.0, "hm": 0.0, "reg": 0.0, "kpt": 0.0, "w": 0.0}
     nrun = 0
@@ -337,9 +340,9 @@ def train(cfg: TrainConfig) -> dict:
             if not idx:
                 break
             batch = collate([ds[i] for i in idx])
-            tf = (time.time() - t0 + prior_wall) / (60 * cfg.time_budget_min) if cfg.time_budget_min else 0.0
+            tf = (time.time() - t0 + budget_wall) / (60 * cfg.time_budget_min) if cfg.time_budget_min else 0.0
             for g in optimizer.param_groups:
-                g["lr"] = lr_at(step, total_steps, cfg, tf)
+                g["lr"] = lr_at(step - step0, total_steps - step0, cfg, tf)
             x = raw_model.normalise(batch.pop("rgb"), batch.pop("depth"))
             outputs = model(x)
             loss, stats = kgn_loss(outputs, batch)
