@@ -86,7 +86,8 @@ def bench_browser(reps: int, scene: str, checkpoint: str | None) -> None:
       for (const [k, v] of Object.entries(st)) if (k === '/scene/pred/left' && v.message.type === 'BatchedMeshesMessage')
         n += v.message.props.batched_positions.byteLength / 12; return n; }"""
     P = app.panels
-    P.threshold.value = 0.05
+    P.threshold.value = 0.01
+    P.orientation.value = False
     try:
         with sync_playwright() as p:
             b = p.chromium.launch(executable_path="/usr/bin/chromium", args=["--no-sandbox", "--disable-gpu"])
@@ -98,12 +99,16 @@ def bench_browser(reps: int, scene: str, checkpoint: str | None) -> None:
                 ts = []
                 for i in range(reps):
                     v = k if i % 2 == 0 else k // 2  # alternate so the drawn count really changes
+                    before = len(app.state.grasps)
                     t0 = time.perf_counter()
                     P.topk.value = v
                     n = len(app.state.grasps)
                     page.wait_for_function(f"() => ({count})() === {n}", timeout=30_000, polling=5)
-                    if i % 2 == 0:
+                    if i % 2 == 0 and n != before:  # only changes the tab can observe
                         ts.append((time.perf_counter() - t0) * 1e3)
+                if not ts:
+                    print(f"top-k {k // 2} -> {k}: the drawn count did not change; nothing to time")
+                    continue
                 print(f"top-k {k // 2} -> {k}: slider -> new grippers in the chromium tab's scene tree median "
                       f"{statistics.median(ts):.0f} ms over {len(ts)} (shown {len(app.state.grasps)}; SwiftShader "
                       "renders on the CPU, so this is mostly its frame time)")
