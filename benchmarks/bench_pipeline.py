@@ -27,6 +27,9 @@ def main() -> None:
     ap.add_argument("--keypoints", default="box")
     a = ap.parse_args()
 
+    import os
+
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as kgn_viz.model does; see README
     import torch
 
     from kgn_viz.conventions import DEFAULT_K

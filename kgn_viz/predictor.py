@@ -9,8 +9,14 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import numpy as np
-import torch
+import os
+
+# On a shared CPU spinning OpenMP workers make every forward several times slower
+# (measured here: 330 ms vs 42 ms per frame under load). Only effective before torch loads.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
 
 from .keypoints import KEYPOINT_TYPES
 from .model import KGN, OUTPUT_STRIDE, ModelConfig, numpy_outputs, pad_to_multiple, prepare_frame
