@@ -134,9 +134,11 @@ def test_keypoint_drawing_and_heatmap():
 def test_gripper_parts_rebuild_the_model_at_any_width(style):
     """Batched parts (slid fingers, stretched crossbar) give exactly kgn_viz.gripper's mesh."""
     from kgn_viz.app.scene_layers import _mesh_for, _part_transforms, gripper_parts
-    from scipy.spatial import cKDTree
-
     from kgn_viz.conventions import quat_wxyz_to_matrix
+
+    def nearest(a, b):  # distance from each point of a to its nearest point of b (chunked numpy)
+        return np.concatenate([np.sqrt(((a[i:i + 256, None] - b[None]) ** 2).sum(-1)).min(1)
+                               for i in range(0, len(a), 256)])
 
     pose = np.eye(4)
     pose[:3, :3] = quat_wxyz_to_matrix(np.array([0.8, 0.2, -0.3, 0.45]))
@@ -150,8 +152,7 @@ def test_gripper_parts_rebuild_the_model_at_any_width(style):
         ours = np.concatenate(pts)
         ref = np.asarray(_mesh_for(style, w).vertices) @ pose[:3, :3].T + pose[:3, 3]
         assert len(ours) == len(ref)
-        d1, _ = cKDTree(ref).query(ours)
-        d2, _ = cKDTree(ours).query(ref)
+        d1, d2 = nearest(ours, ref), nearest(ref, ours)
         assert max(d1.max(), d2.max()) < 1e-5, (style, w, d1.max(), d2.max())
 
 

@@ -73,20 +73,34 @@ class Part:
     pad: float = 0.0
 
 
+def _face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Connected-component label per face (faces sharing a vertex are connected).
+
+    Min-label propagation in numpy (no scipy/networkx at run time); runs once per style."""
+    lab = np.arange(n_vertices)
+    while True:
+        m = lab[faces].min(axis=1)
+        new = lab.copy()
+        for k in range(faces.shape[1]):
+            np.minimum.at(new, faces[:, k], m)
+        new = new[new]  # pointer jumping speeds up long chains
+        if np.array_equal(new, lab):
+            return lab[faces[:, 0]]
+        lab = new
+
+
 @lru_cache(maxsize=2)
 def gripper_parts(style: str) -> tuple[Part, ...]:
     """Split the gripper model (kgn_viz.gripper) into rigid parts, using only its public
     width-parameterised meshes: vertices that move by +-dw/2 between two widths are the
     fingers, unmoved ones the hand; a connected piece whose ends move apart (the light
     glyph's crossbar) stretches. Lets one batched mesh per part draw every width exactly."""
-    import trimesh
-
     m0, m1 = _mesh_for(style, 0.0), _mesh_for(style, _PROBE_W)
     v0, f = np.asarray(m0.vertices), np.asarray(m0.faces)
     dz = np.asarray(m1.vertices)[:, 2] - v0[:, 2]
     assert np.allclose(np.asarray(m1.vertices)[:, :2], v0[:, :2]), "gripper vertices move off the closing axis"
     sign = np.where(dz > _PROBE_W / 4, 1, np.where(dz < -_PROBE_W / 4, -1, 0))
-    labels = trimesh.graph.connected_component_labels(trimesh.graph.face_adjacency(f), node_count=len(f))
+    labels = _face_components(f, len(v0))
     groups: dict[str, list[int]] = {"fixed": [], "left": [], "right": [], "stretch": []}
     for c in np.unique(labels):
         fc = np.nonzero(labels == c)[0]
