@@ -3,12 +3,12 @@ where assigning a handle's value fires its callback (as a browser edit would).""
 
 from __future__ import annotations
 
-import socket
 import threading
 
 import numpy as np
 import pytest
 
+from kgn_viz.ports import free_port
 from _app_fixtures import synthetic_frame, synthetic_sources
 from kgn_viz.app.colors import grasp_colors, legend_markdown, score_colors
 from kgn_viz.app.images import draw_keypoints, heatmap_channel, heatmap_overlay, HEATMAP_CHOICES
@@ -166,12 +166,6 @@ def test_parse_scene_arg(tmp_path):
 
 
 # ---------------------------------------------------------------- KgnApp on a real ViserServer
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def app():
     from kgn_viz.app.server import KgnApp

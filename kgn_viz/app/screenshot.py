@@ -10,7 +10,6 @@ closes viser's "software WebGL" notice and saves a PNG. Never downloads a browse
 from __future__ import annotations
 
 import argparse
-import socket
 import time
 from pathlib import Path
 
@@ -37,12 +36,10 @@ def main() -> None:
 
     from playwright.sync_api import sync_playwright
 
+    from ..ports import free_port
     from .server import KgnApp
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    app = KgnApp(port=port, checkpoint=a.checkpoint, scene=a.scene, rrd="off", verbose=True).start(background=True)
+    app = KgnApp(port=free_port(), checkpoint=a.checkpoint, scene=a.scene, rrd="off", verbose=True).start(background=True)
     try:
         if not app.ready.wait(180):
             raise SystemExit("app never became ready")
