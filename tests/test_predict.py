@@ -25,6 +25,12 @@ def ckpt(tmp_path_factory):
     m = build_model("compact")
     # a confident heatmap so decode has detections to work with
     torch.nn.init.constant_(m.heads["hm"][-1].bias, 2.0)
+    # box offsets of a plausible grasp (an 80 px square seen face-on, p1 left of p2) in every
+    # class, so PnP has valid inputs to work on
+    last = m.heads["kpt_box"][-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.copy_(torch.tensor([-5.0, 0, 5, 0, -5, -10, 5, -10]).repeat(NUM_CLASSES))
     return save_checkpoint(tmp_path_factory.mktemp("ck") / "kgn.pt", m, step=1)
 
 
@@ -75,10 +81,11 @@ def test_predict_and_eval_commands(ckpt, tmp_path):
     f = sphere_frame(np.random.default_rng(2), size=(640, 480))
     path = save_npz(f, tmp_path / "view.npz")
     out = tmp_path / "g.json"
-    r = CliRunner().invoke(app, ["predict", str(path), "--json", str(out), "--checkpoint", str(ckpt), "--topk", "20"])
+    r = CliRunner().invoke(app, ["predict", str(path), "--json", str(out), "--checkpoint", str(ckpt), "--topk", "20",
+                                 "--no-orientation-check"])
     assert r.exit_code == 0, r.output
     d = json.loads(out.read_text())
-    assert d["params"]["topk"] == 20 and len(d["grasps"]) == d["counts"]["shown"] <= 20
+    assert d["params"]["topk"] == 20 and 0 < len(d["grasps"]) == d["counts"]["shown"] <= 20
     g0 = d["grasps"][0]
     assert set(g0) >= {"pose", "width", "score", "orientation_class", "reproj_error_px"}
     assert np.asarray(g0["pose"]).shape == (4, 4)
