@@ -59,8 +59,13 @@ def evaluate(
     params: DecodeParams = DecodeParams(),
     tolerances=TOLERANCES,
     progress: bool = True,
+    recorder=None,
 ) -> dict:
-    """Run the network + decode on every view and pool the metrics. Returns a JSON-able dict."""
+    """Run the network + decode on every view and pool the metrics. Returns a JSON-able dict.
+
+    ``recorder`` (a :class:`kgn_viz.recording.Recorder`, optional) logs every view as one frame
+    with its decode and the metrics at the middle tolerance.
+    """
     from tqdm import tqdm
 
     from .decode import decode
@@ -84,6 +89,9 @@ def evaluate(
         for k, v in g.counts.items():
             counts_sum[k] = counts_sum.get(k, 0) + v
         ms = compute_metrics_multi(g.poses, frame.gt, tolerances)
+        if recorder is not None:
+            recorder.log_frame(frame, raw, frame_index=len(per_view))
+            recorder.log_decode(frame, g, params, ms[len(ms) // 2] if ms else None)
         row = {"view": f"{Path(path).parent.name}/{Path(path).stem}", "n_pred": len(g)}
         for i, m in enumerate(ms):
             overall.add(

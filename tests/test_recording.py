@@ -382,3 +382,44 @@ def test_heatmap_overlay_colours_and_alpha():
     assert over[9, 21, 3] == 230 and 0 < over[17, 5, 3] < 230
     raw = heatmap_overlay(hm, (32, 24), normalize=False)
     np.testing.assert_array_equal(raw[9, 21, :3], _heat_lut()[51])  # 0.2 * 255
+
+
+def test_predict_and_eval_commands_write_recordings(tmp_path):
+    """`kgn-viz predict --rrd PATH` records the frame and its decode; `--rrd off` writes nothing;
+    `kgn-viz eval --rrd PATH` records every view."""
+    import json as _json
+
+    from typer.testing import CliRunner
+
+    from kgn_viz.cli import app
+    from kgn_viz.io_npz import save_npz
+    from kgn_viz.predictor import DEFAULT_CHECKPOINT
+
+    f, _ = _scene(0)
+    npz = save_npz(f, tmp_path / "scene" / "view_0.npz")
+    out = tmp_path / "pred.rrd"
+    r = CliRunner().invoke(app, ["predict", str(npz), "--checkpoint", str(DEFAULT_CHECKPOINT), "--threshold", "0.05",
+                                 "--rrd", str(out)])
+    assert r.exit_code == 0, r.output
+    assert f"wrote {out}" in r.output
+    data, reader = _read(out)
+    kp = _rows_with(data, bp.KPTS_PRED, "Points2D:keypoint_ids")
+    n = int(re.search(r"(\d+) grasps", r.output).group(1))
+    assert len(kp) == 1 and len(kp[0]["Points2D:positions"]) == 4 * n
+    assert len(_rows_with(data, "metrics/gsr", "Scalars:scalars")) == 1  # the frame has ground truth
+    assert _rows_with(data, bp.HEATMAP_STACK, "Tensor:data")  # network outputs were recorded
+    r = CliRunner().invoke(app, ["predict", str(npz), "--checkpoint", str(DEFAULT_CHECKPOINT), "--rrd", "off"])
+    assert r.exit_code == 0 and "wrote" not in r.output
+
+    data_dir = tmp_path / "data"
+    for name, seed in (("scene_a", 1), ("scene_b", 2)):
+        save_npz(_scene(seed, n=20)[0], data_dir / name / "view_0.npz")
+        (data_dir / name / "scene.json").write_text("{}")  # marks the scene complete
+    (data_dir / "split.json").write_text(_json.dumps({"train": [], "test": ["scene_a", "scene_b"], "meta": {}}))
+    ev = tmp_path / "eval.rrd"
+    r = CliRunner().invoke(app, ["eval", "--data", str(data_dir), "--checkpoint", str(DEFAULT_CHECKPOINT),
+                                 "--no-progress", "--paper", "none", "--rrd", str(ev)])
+    assert r.exit_code == 0, r.output
+    data, _ = _read(ev)
+    assert [r["frame"] for r in _rows_with(data, bp.RGB, "Image:buffer")] == [0, 1]
+    assert len(_rows_with(data, "metrics/gcr", "Scalars:scalars")) == 2

@@ -25,6 +25,7 @@ def register(app: typer.Typer) -> None:
         paper: str = typer.Option("auto", "--paper", help="Paper rows to print beside ours: single | multi | auto (from the data's meta) | none."),
         max_views: int = typer.Option(0, "--max-views", help="Use only the first N views (0 = all)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
+        rrd: str = typer.Option("off", "--rrd", help="rerun recording of every view: 'auto' (recordings/<time>_eval_<data>.rrd), a path, or 'off' (default: a full eval is hundreds of frames)."),
     ) -> None:
         """Network + decode + PnP on every view; pooled rates at (1 cm, 20), (2 cm, 30), (3 cm, 45 deg)."""
         from kgn_viz.dataset import list_views
@@ -51,7 +52,15 @@ def register(app: typer.Typer) -> None:
             raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
         params = DecodeParams(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
                               orientation_check=orientation_check, depth_refine=depth_refine)
-        res = evaluate(views, pred, params, progress=progress)
+        from kgn_viz.recording import recorder_for
+
+        rec = recorder_for(rrd, source=f"eval_{data.name}")
+        try:
+            res = evaluate(views, pred, params, progress=progress, recorder=rec)
+        finally:
+            if rec is not None:
+                rec.close()
+                typer.echo(f"wrote {rec.path}")
         res["data"] = str(data)
         res["split"] = split
         res["checkpoint"] = str(checkpoint or DEFAULT_CHECKPOINT)

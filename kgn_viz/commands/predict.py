@@ -50,6 +50,7 @@ def register(app: typer.Typer) -> None:
         depth_refine: bool = typer.Option(False, "--depth-refine/--no-depth-refine"),
         rank: str = typer.Option("score", "--rank", help="score | reproj"),
         index: Optional[int] = typer.Option(None, "--index", help="Frame index for a KGN demo folder."),
+        rrd: str = typer.Option("auto", "--rrd", help="rerun recording: 'auto' (recordings/<time>_<input>.rrd), a path, or 'off'."),
     ) -> None:
         """Grasps with pose (4x4, camera frame), width, score, orientation class, reprojection error."""
         from kgn_viz.decode import decode
@@ -84,3 +85,22 @@ def register(app: typer.Typer) -> None:
             json_out.parent.mkdir(parents=True, exist_ok=True)
             json_out.write_text(json.dumps(grasps_to_json(grasps, frame, params, raw), indent=1))
             typer.echo(f"wrote {json_out}")
+        _record(rrd, input, frame, raw, grasps, params)
+
+
+def _record(rrd: str, input: Path, frame, raw, grasps, params) -> None:
+    """--rrd: the frame, heatmaps, keypoints, grasps (and metrics at 2 cm / 30 deg with GT) to rerun."""
+    from kgn_viz.recording import recorder_for
+
+    rec = recorder_for(rrd, source=f"predict_{Path(input).stem}")
+    if rec is None:
+        return
+    with rec:
+        rec.log_frame(frame, raw, frame_index=0)
+        metrics = None
+        if frame.gt is not None:
+            from kgn_viz.metrics import compute_metrics
+
+            metrics = compute_metrics(grasps.poses, frame.gt, 0.02, 30.0)
+        rec.log_decode(frame, grasps, params, metrics)
+    typer.echo(f"wrote {rec.path}")
