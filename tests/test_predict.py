@@ -82,7 +82,7 @@ def test_predict_and_eval_commands(ckpt, tmp_path):
     path = save_npz(f, tmp_path / "view.npz")
     out = tmp_path / "g.json"
     r = CliRunner().invoke(app, ["predict", str(path), "--json", str(out), "--checkpoint", str(ckpt), "--topk", "20",
-                                 "--no-orientation-check"])
+                                 "--no-orientation-check", "--rrd", str(tmp_path / "predict.rrd")])
     assert r.exit_code == 0, r.output
     d = json.loads(out.read_text())
     assert d["params"]["topk"] == 20 and 0 < len(d["grasps"]) == d["counts"]["shown"] <= 20
