@@ -16,7 +16,6 @@ rebuilds the frame exactly (K also travels as float64 next to the float32 Pinhol
 from __future__ import annotations
 
 import re
-import socket
 import threading
 import uuid
 from datetime import datetime
@@ -25,6 +24,7 @@ from urllib.parse import quote
 
 import numpy as np
 
+from .ports import free_port
 from . import blueprint as bp
 from .keypoints import project_keypoints
 from .types import DecodeParams, Grasps, RawOutputs, RGBDFrame
@@ -106,12 +106,6 @@ def recorder_for(rrd_option: str | Path | None, source: str, serve_web: bool = F
 
 
 # ----------------------------------------------------------------------------------- helpers
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 _WEB_LOCK = threading.Lock()
 _WEB_PORT: int | None = None  # one bundled web-viewer HTTP server per process serves every Recorder
 
@@ -123,7 +117,7 @@ def _ensure_web_viewer(web_port: int | None, connect_to: str) -> int:
     global _WEB_PORT
     with _WEB_LOCK:
         if _WEB_PORT is None:
-            port = web_port or _free_port()
+            port = web_port or free_port()
             rr.serve_web_viewer(web_port=port, open_browser=False, connect_to=connect_to)
             _WEB_PORT = port
         return _WEB_PORT
@@ -288,7 +282,7 @@ class Recorder:
         self.web_url: str | None = None
         sinks = [rr.FileSink(str(self.path))]
         if serve_web:
-            server = rr.GrpcServerSink(bind_ip="127.0.0.1", port=grpc_port or _free_port())
+            server = rr.GrpcServerSink(bind_ip="127.0.0.1", port=grpc_port or free_port())
             sinks.append(server)
             self.grpc_url = server.uri
         self.rec.set_sinks(*sinks)
