@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_pipeline.py [--checkpoint assets/kgn.pt] [--model compact] [--repeats 30]
 
-forward = resize + network (torch.inference_mode, 2 threads); decode = peak suppression,
+forward = resize + network (torch.inference_mode, 1 thread as the Predictor); decode = peak suppression,
 top-k, offsets, orientation check (no PnP); PnP = solve_batch on the 100 keypoint sets;
 end-to-end = forward + full decode (incl. PnP). Threshold 0 so exactly top-k = 100
 detections reach PnP (orientation check off for the same reason).
@@ -22,14 +22,11 @@ def main() -> None:
     ap.add_argument("--checkpoint", default=None, help="default: assets/kgn.pt if present, else random weights")
     ap.add_argument("--model", default="compact", help="random-weight model when no checkpoint: compact | dla34")
     ap.add_argument("--repeats", type=int, default=30)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (Predictor default: 1)")
     ap.add_argument("--solver", default="IPPE")
     ap.add_argument("--keypoints", default="box")
     a = ap.parse_args()
 
-    import os
-
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as kgn_viz.model does; see README
     import torch
 
     from kgn_viz.conventions import DEFAULT_K

@@ -27,14 +27,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-import os
-
-# On a shared CPU spinning OpenMP workers make every forward several times slower
-# (measured here: 330 ms vs 42 ms per frame under load). Only effective before torch loads.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
+import numpy as np
+import torch
 import torch.nn as nn
 import torch.nn.functional as F
 

@@ -9,14 +9,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import os
-
-# On a shared CPU spinning OpenMP workers make every forward several times slower
-# (measured here: 330 ms vs 42 ms per frame under load). Only effective before torch loads.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
+import numpy as np
+import torch
 
 from .keypoints import KEYPOINT_TYPES
 from .model import KGN, OUTPUT_STRIDE, ModelConfig, numpy_outputs, pad_to_multiple, prepare_frame
@@ -31,7 +25,10 @@ class CheckpointError(FileNotFoundError):
 
 
 class Predictor:
-    def __init__(self, model: KGN, meta: dict | None = None, threads: int | None = 2):
+    # One intra-op thread: on this 2-core machine a 2-thread forward is faster only when the
+    # CPU is idle (26 vs 37 ms) and several times slower when other processes compete for it
+    # (OpenMP workers spin or sleep at every op); one thread stays at >= 15 FPS either way.
+    def __init__(self, model: KGN, meta: dict | None = None, threads: int | None = 1):
         self.model = model.eval()
         self.config: ModelConfig = model.config
         self.meta = meta or {}
@@ -39,7 +36,7 @@ class Predictor:
             torch.set_num_threads(threads)
 
     @classmethod
-    def load(cls, ckpt_path: str | Path = DEFAULT_CHECKPOINT, threads: int | None = 2) -> "Predictor":
+    def load(cls, ckpt_path: str | Path = DEFAULT_CHECKPOINT, threads: int | None = 1) -> "Predictor":
         path = Path(ckpt_path)
         if not path.is_file():
             hint = (
