@@ -100,3 +100,23 @@ def test_predict_and_eval_commands(ckpt, tmp_path):
     assert res["n_views"] == 4 and len(res["overall"]) == 3
     assert "GSR" in r.output and "paper" in r.output and "sphere" in res["per_type"]
     assert res["fps"] > 0
+
+
+DEMO = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "kgn_demo"
+
+
+@pytest.mark.skipif(not (DEMO / "color_img_0.png").exists(), reason="KGN demo frames (../shared/data/kgn_demo) not present")
+def test_predict_report_on_real_demo_frame(tmp_path):
+    """--report on a real frame: counts where grasps land and compares with the stored reference."""
+    from typer.testing import CliRunner
+
+    from kgn_viz.cli import app
+
+    out = tmp_path / "demo.json"
+    r = CliRunner().invoke(app, ["predict", str(DEMO / "color_img_0.png"), "--report", "--rrd", "off", "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    rep = json.loads(out.read_text())["report"]
+    assert rep["n_reference"] == 69  # the original implementation's stored predictions on frame 0
+    assert 0 <= rep["on_object"] <= rep["n_grasps"] and 0 <= rep["on_surface"] <= rep["n_grasps"]
+    if rep["n_grasps"]:
+        assert 0.0 <= rep["frac_pred_matching_ref"] <= 1.0 and rep["nearest_ref_t_median_m"] >= 0.0

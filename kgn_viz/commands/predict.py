@@ -51,6 +51,7 @@ def register(app: typer.Typer) -> None:
         rank: str = typer.Option("score", "--rank", help="score | reproj"),
         index: Optional[int] = typer.Option(None, "--index", help="Frame index for a KGN demo folder."),
         rrd: str = typer.Option("auto", "--rrd", help="rerun recording: 'auto' (recordings/<time>_<input>.rrd), a path, or 'off'."),
+        report: bool = typer.Option(False, "--report", help="Also say where the grasps land (on the observed surface / on objects) and how close they are to the file's stored reference predictions (KGN demo frames)."),
     ) -> None:
         """Grasps with pose (4x4, camera frame), width, score, orientation class, reprojection error."""
         from kgn_viz.decode import decode
@@ -81,9 +82,15 @@ def register(app: typer.Typer) -> None:
             f"{c.get('after_orientation', 0)} orientation-consistent, {c.get('valid_pnp', 0)} valid PnP); "
             f"forward {raw.forward_ms:.0f} ms"
         )
+        out = grasps_to_json(grasps, frame, params, raw)
+        if report:
+            from kgn_viz.evaluate import real_frame_report
+
+            out["report"] = real_frame_report(frame, grasps)
+            typer.echo(json.dumps(out["report"], indent=1))
         if json_out is not None:
             json_out.parent.mkdir(parents=True, exist_ok=True)
-            json_out.write_text(json.dumps(grasps_to_json(grasps, frame, params, raw), indent=1))
+            json_out.write_text(json.dumps(out, indent=1))
             typer.echo(f"wrote {json_out}")
         _record(rrd, input, frame, raw, grasps, params)
 
