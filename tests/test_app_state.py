@@ -369,3 +369,24 @@ def test_over_stroke_widths_get_dark_fingers(app):
         assert h["fixed"].batched_colors[1].tolist() == c  # the rest keeps the colour mode
         app._render_reference()
     assert f is app.state.frame
+
+
+
+def test_ablation_panel_runs_every_pair_and_jumps(app):
+    """The Ablation tab: one row per pair (invalid ones named with a reason), cached outputs only,
+    and 'Use this pair' applies the chosen keypoint type and solver."""
+    from kgn_viz.ablation import grid
+
+    n_fwd = app.state.stats.n_forward
+    app.panels.ablate_run.value = True  # a button "click" server-side
+    rows = app.ablation_rows
+    assert app.state.stats.n_forward == n_fwd
+    assert len({r.pair for r in rows}) == len(rows) == len(grid())
+    assert {("tetra", "IPPE"), ("tetra", "ITERATIVE")} <= {r.pair for r in rows if r.skipped}
+    valid = [r for r in rows if r.skipped is None]
+    assert len(app.panels.ablate_pair.options) == len(valid)
+    assert "box + IPPE" in app.panels.ablate_table.content and "Skipped" in app.panels.ablate_table.content
+    app.panels.ablate_pair.value = "tetra + P3P"
+    app.panels.ablate_apply.value = True
+    assert (app.state.params.keypoint_type, app.state.params.solver) == ("tetra", "P3P")
+    assert app.panels.kpt_type.value == "tetra" and app.panels.solver.value == "P3P"

@@ -71,6 +71,12 @@ class Panels:
     record_path: object
     serve_web: object
     web_link: object
+    # ablation (every keypoint type x solver pair on the current frame)
+    ablate_run: object
+    ablate_table: object
+    ablate_chart: object
+    ablate_pair: object
+    ablate_apply: object
 
 
 def build_panels(server, params: DecodeParams, solvers: list[str], note: str, tolerances, files: list[str],
@@ -130,6 +136,12 @@ def build_panels(server, params: DecodeParams, solvers: list[str], note: str, to
     with side.add_tab("Selected grasp"):
         details = gui.add_markdown("Click a predicted gripper in the 3D view.")
         clear_selection = gui.add_button("Clear selection")
+    with side.add_tab("Ablation"):
+        ablate_run = gui.add_button("Run every keypoint x solver pair on this frame")
+        ablate_table = gui.add_markdown("Decodes the cached network outputs once per valid pair.")
+        ablate_chart = gui.add_image(blank, label="GSR / GCR / OSR per pair (averaged over tolerances)", format="png")
+        ablate_pair = gui.add_dropdown("Jump to pair", ("(run the ablation first)",))
+        ablate_apply = gui.add_button("Use this pair")
     side.dock_right()
     side.set_width(420)
     server.gui.main_panel.dock_left()
@@ -146,4 +158,5 @@ def build_panels(server, params: DecodeParams, solvers: list[str], note: str, to
         show_cloud, show_camera, show_pred, show_gt, show_ref, color_by, style, gt_max, legend,
         tolerance, metrics, show_gt_kpts, keypoint_image, heatmap_choice, heatmap_image,
         details, clear_selection, record, record_path, serve_web, web_link,
+        ablate_run, ablate_table, ablate_chart, ablate_pair, ablate_apply,
     )

@@ -28,6 +28,18 @@ from .state import AppState, solver_note, tolerances, valid_solvers
 
 
 
+def ablation_markdown(rows, has_gt: bool) -> str:
+    """Compact table for the side panel (averages over the tolerances), best GSR first."""
+    run = sorted((r for r in rows if r.skipped is None), key=lambda r: -np.nan_to_num(r.gsr_avg, nan=-1.0))
+    lines = ["| pair | GSR | GCR | OSR | grasps | PnP fail |", "|---|---|---|---|---|---|"]
+    for r in run:
+        lines.append(f"| {r.keypoint_type} + {r.solver} | {_fmt_pct(r.gsr_avg)} | {_fmt_pct(r.gcr_avg)} | "
+                     f"{_fmt_pct(r.osr_avg)} | {r.n_pred} | {r.pnp_failures}/{r.n_inputs} |")
+    skipped = [f"- {r.keypoint_type} + {r.solver}: {r.skipped}" for r in rows if r.skipped is not None]
+    head = "" if has_gt else "*No ground truth in this frame: rates are undefined; counts still shown.*\n\n"
+    return head + "\n".join(lines) + ("\n\n**Skipped**\n" + "\n".join(skipped) if skipped else "")
+
+
 def _fmt_pct(x) -> str:
     try:
         x = float(x)
@@ -68,6 +80,8 @@ class KgnApp:
         self.record_error: str | None = None
         self._syncing = False  # set while the app itself assigns handle values
         self._files: dict[str, Path] = {}
+        self._ablation_pairs: dict[str, tuple[str, str]] = {}  # dropdown label -> (keypoint type, solver)
+        self.ablation_rows: list = []
         self._gen = GeneratorSpec()
         self._gt_key = None
         self._hm_key = None
@@ -318,6 +332,20 @@ class KgnApp:
             if self.state.frame is not None:
                 self._load_or_keep(event, lambda: self.state.frame, self.state.source_label)
 
+        @P.ablate_run.on_click
+        @g
+        def _(event) -> None:
+            self.run_ablation()
+
+        @P.ablate_apply.on_click
+        @g
+        def _(event) -> None:
+            pair = self._ablation_pairs.get(P.ablate_pair.value)
+            if pair is None:
+                raise ValueError("run the ablation first, then pick a pair")
+            self.state.set_params(keypoint_type=pair[0], solver=pair[1])
+            self._render(decode=True)
+
         @P.clear_selection.on_click
         @g
         def _(event) -> None:
@@ -335,6 +363,23 @@ class KgnApp:
             if self.recorder is not None or P.record.value:
                 self._set_recording(False)
                 self._set_recording(True)
+
+    def run_ablation(self) -> list:
+        """Every valid keypoint type x solver pair on the current frame's cached outputs."""
+        from ..ablation import ablate_frame, plot_rows
+
+        s, P = self.state, self.panels
+        if s.raw is None or s.frame is None:
+            raise ValueError("no frame with network outputs loaded")
+        rows = ablate_frame(s.raw, s.frame, s.params)
+        P.ablate_table.content = ablation_markdown(rows, s.frame.gt is not None)
+        run = [r for r in rows if r.skipped is None]
+        P.ablate_chart.image = plot_rows(rows)
+        self._ablation_pairs = {f"{r.keypoint_type} + {r.solver}": r.pair for r in run}
+        order = sorted(run, key=lambda r: -np.nan_to_num(r.gsr_avg, nan=-1.0))
+        P.ablate_pair.options = tuple(f"{r.keypoint_type} + {r.solver}" for r in order)
+        self.ablation_rows = rows
+        return rows
 
     def _on_connect(self, client) -> None:
         cam = self.server.initial_camera
