@@ -30,7 +30,8 @@ def main() -> None:
     ap.add_argument("--show-gt", action="store_true")
     ap.add_argument("--tolerance", type=int, default=None, help="index into metrics.TOLERANCES")
     ap.add_argument("--pick", type=int, default=None)
-    ap.add_argument("--tab", default=None, help="right-panel tab to show (Images, Metrics, Selected grasp)")
+    ap.add_argument("--tab", default=None, help="right-panel tab to show (Images, Metrics, Selected grasp, Ablation)")
+    ap.add_argument("--ablate", action="store_true", help="run the Ablation tab's sweep first")
     ap.add_argument("--size", default="1600x1000")
     a = ap.parse_args()
 
@@ -58,6 +59,9 @@ def main() -> None:
             P.tolerance.value = P.tolerance.options[a.tolerance]
         if a.pick is not None:
             app.pick(a.pick)
+        if a.ablate:
+            with app.state.lock:
+                app.run_ablation()
         w, h = (int(v) for v in a.size.split("x"))
         with sync_playwright() as p:
             b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
