@@ -21,6 +21,7 @@ import sys
 import time
 from pathlib import Path
 
+from kgn_viz.browser import launch_chromium
 from kgn_viz.ports import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -85,7 +86,7 @@ def bench_browser(reps: int, scene: str, checkpoint: str | None) -> None:
     P.orientation.value = False
     try:
         with sync_playwright() as p:
-            b = p.chromium.launch(executable_path="/usr/bin/chromium", args=["--no-sandbox", "--disable-gpu"])
+            b = launch_chromium(p)
             page = b.new_page(viewport={"width": 1280, "height": 800})
             page.goto(app.url)
             page.wait_for_function(f"() => ({count})() > 0", timeout=120_000)

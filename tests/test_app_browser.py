@@ -14,11 +14,9 @@ from pathlib import Path
 
 import pytest
 
+from kgn_viz.browser import CHROMIUM, launch_chromium
 from kgn_viz.ports import free_port
 
-CHROMIUM = "/usr/bin/chromium"
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-        "--disable-sync", "--no-first-run"]
 ARTIFACTS = Path(__file__).resolve().parents[1] / "artifacts"
 
 if not os.path.exists(CHROMIUM):
@@ -56,7 +54,7 @@ def app():
 def browser():
     ARTIFACTS.mkdir(exist_ok=True)
     with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        b = launch_chromium(p)
         yield b
         b.close()
 

@@ -315,6 +315,8 @@ def test_served_web_viewer_loads_the_live_recording(tmp_path):
     connects to the recording being written (its viewer state names our recording id)."""
     from playwright.sync_api import sync_playwright
 
+    from kgn_viz.browser import launch_chromium
+
     f, raw = _scene(0)
     rec = Recorder(tmp_path / "live.rrd", source="live", serve_web=True)
     try:
@@ -323,11 +325,7 @@ def test_served_web_viewer_loads_the_live_recording(tmp_path):
         rec.log_decode(f, decode(raw, f, DecodeParams()), DecodeParams())
         rec.flush()
         with sync_playwright() as p:
-            browser = p.chromium.launch(
-                executable_path="/usr/bin/chromium", headless=True,
-                args=["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                      "--disable-component-update", "--disable-sync", "--no-first-run"],
-            )
+            browser = launch_chromium(p)
             try:
                 page = browser.new_page(viewport={"width": 1280, "height": 800})
                 page.goto(rec.web_url, wait_until="load", timeout=60_000)

@@ -13,10 +13,6 @@ import argparse
 import time
 from pathlib import Path
 
-CHROMIUM = "/usr/bin/chromium"
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-        "--disable-sync", "--no-first-run"]
-
 
 def main() -> None:
     ap = argparse.ArgumentParser()
@@ -37,6 +33,7 @@ def main() -> None:
 
     from playwright.sync_api import sync_playwright
 
+    from ..browser import launch_chromium
     from ..ports import free_port
     from .server import KgnApp
 
@@ -64,7 +61,7 @@ def main() -> None:
                 app.run_ablation()
         w, h = (int(v) for v in a.size.split("x"))
         with sync_playwright() as p:
-            b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+            b = launch_chromium(p)
             page = b.new_page(viewport={"width": w, "height": h})
             page.goto(app.url)
             page.wait_for_function(
