@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .conventions import DEFAULT_K, DEFAULT_SIZE, OPENGL_FROM_OPENCV, invert_pose, make_pose
+from .conventions import DEFAULT_K, DEFAULT_SIZE, OPENGL_FROM_OPENCV, invert_pose, make_pose, project_points
 from .grasp_families import TRAIN_DENSITY, GraspSet, grasp_families
 from .shapes import SHAPES, ShapeParams, bounding_radius, make_mesh, sample_shape
 from .types import GroundTruth, RGBDFrame
@@ -540,8 +540,7 @@ def camera_ground_truth(
         t = poses[:, :3, 3]
         z = t[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            u = camera.K[0, 0] * t[:, 0] / z + camera.K[0, 2]
-            v = camera.K[1, 1] * t[:, 1] / z + camera.K[1, 2]
+            u, v = project_points(t, camera.K).T
         keep = (z > 0) & (u >= -0.5) & (u < camera.width - 0.5) & (v >= -0.5) & (v < camera.height - 0.5)
         poses, widths, ids = poses[keep], widths[keep], ids[keep]
     return GroundTruth(poses, widths, ids, list(object_types))

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .conventions import transform_points
+from .conventions import project_points, transform_points
 from .keypoints import KEYPOINT_TYPES, NUM_CLASSES, flip_left_right, keypoints_3d, orientation_class
 
 MAX_GRASPS = 384  # padded target rows per image (a multi-object training view has ~300)
@@ -102,9 +102,8 @@ def encode_targets(
     cam = transform_points(poses, pts)  # (N, 13, 3)
     z = cam[..., 2]
     front = np.all(z > 1e-3, axis=1)
-    uv = cam[..., :2] / np.where(z > 1e-3, z, 1.0)[..., None]
-    uv = uv * np.array([K[0, 0], K[1, 1]]) + np.array([K[0, 2], K[1, 2]])
-    uv = uv / stride
+    # grasps behind the camera are dropped below (front); keep their division finite
+    uv = project_points(np.concatenate([cam[..., :2], np.where(z > 1e-3, z, 1.0)[..., None]], -1), K) / stride
     c = uv[:, 0]
     kp = uv[:, 1:].reshape(-1, T, 4, 2)
     ci = np.floor(c).astype(np.int64)
