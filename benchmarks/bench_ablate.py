@@ -25,9 +25,8 @@ def main() -> None:
     import numpy as np
 
     from kgn_viz import ablation
-    from kgn_viz.decode import raw_from_targets
+    from kgn_viz.decode import oracle_outputs
     from kgn_viz.io_npz import load_npz
-    from kgn_viz.targets import encode_targets
     from kgn_viz.types import DecodeParams
 
     if (args.data / "split.json").exists():
@@ -48,9 +47,7 @@ def main() -> None:
     grid_ms, n_det, oracle_ms = [], [], []
     params = DecodeParams()
     for f in frames:
-        W, H = f.size
-        t = encode_targets(f.gt.poses, f.gt.widths, f.K, (W // 4, H // 4), stride=4)
-        raw = raw_from_targets(t, 4.0)
+        raw = oracle_outputs(f, 4)
         t0 = time.perf_counter()
         rows = ablation.ablate_frame(raw, f, params)
         grid_ms.append((time.perf_counter() - t0) * 1e3)

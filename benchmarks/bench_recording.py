@@ -32,11 +32,10 @@ def main() -> None:
 
     import numpy as np
 
-    from kgn_viz.decode import decode, raw_from_targets
+    from kgn_viz.decode import decode, oracle_outputs
     from kgn_viz.metrics import compute_metrics
     from kgn_viz.recording import Recorder
     from kgn_viz.scene import generate_scene
-    from kgn_viz.targets import encode_targets
     from kgn_viz.types import DecodeParams
 
     t0 = time.perf_counter()
@@ -68,8 +67,7 @@ def main() -> None:
     def raw_for(f):
         if forward is not None:
             return forward(f)
-        W, H = f.size
-        return raw_from_targets(encode_targets(f.gt.poses, f.gt.widths, f.K, (W // 4, H // 4), stride=4), 4.0)
+        return oracle_outputs(f, 4)
 
     raws = [raw_for(f) for f in frames]
     print(f"raw outputs: {kind}, heatmap {raws[0].hm.shape}")

@@ -324,25 +324,10 @@ def ablate_frame(raw: RawOutputs, frame: RGBDFrame, base_params: DecodeParams | 
 
 
 def gt_forward(stride: int = 8) -> Callable[[RGBDFrame], RawOutputs]:
-    """A stand-in "perfect network": RawOutputs encoding the frame's ground truth.
+    """``decode.oracle_outputs`` at ``stride`` frame px per output px, as a forward function."""
+    from .decode import oracle_outputs
 
-    ``stride`` is in frame pixels per output pixel (the compact model's is 8: 320-wide input,
-    output stride 4). Decoding these shows the ceiling the decode itself sets (one grasp per
-    (pixel, class), peak suppression, top-k) with exact keypoints.
-    """
-    from .decode import raw_from_targets
-    from .targets import encode_targets
-
-    def forward(frame: RGBDFrame) -> RawOutputs:
-        W, H = frame.size
-        gt = frame.gt
-        poses = gt.poses if gt is not None else np.zeros((0, 4, 4))
-        widths = gt.widths if gt is not None else np.zeros(0)
-        t = encode_targets(poses, widths, frame.K, (W // stride, H // stride), stride=stride,
-                           max_grasps=max(len(poses), 1))
-        return raw_from_targets(t, float(stride))
-
-    return forward
+    return lambda frame: oracle_outputs(frame, stride)
 
 
 def run_network(

@@ -8,7 +8,9 @@
    decoded p1->p2 differs from its channel.
 4. PnP with the chosen solver (``check_solver`` first: an impossible keypoint/solver pair is
    a ``SolverError`` with a clear message); drop invalid rows.
-5. Optional depth scale refinement t <- t / |t| * D(center); dropped when D = 0 there.
+5. Optional depth scale refinement (``kgn_viz.refine``): "surface" puts the center on the
+   observed depth D(center) (the paper), "learned" at D(center) + the ``dz`` head; the
+   translation moves along its camera ray; dropped when there is no valid depth there.
 6. Width from ``w`` of that class at the center; rank by score (descending) or by
    reprojection error (ascending).
 
@@ -20,6 +22,8 @@ from __future__ import annotations
 import numpy as np
 
 from .keypoints import NUM_CLASSES, orientation_class
+from .conventions import OUTPUT_STRIDE
+from .refine import WINDOW_INPUT_PX, refine_translations, surface_depth
 from .types import DecodeParams, Detections, Grasps, RawOutputs, RGBDFrame
 
 
@@ -66,6 +70,7 @@ def detect(raw: RawOutputs, params: DecodeParams) -> Detections:
         classes=m.astype(np.int64),
         widths=raw.w[m, y, x].astype(np.float64),
         counts=counts,
+        dz=None if raw.dz is None else raw.dz[m, y, x].astype(np.float64),
     )
     if params.orientation_check:
         ok = orientation_class(det.keypoints) == det.classes
@@ -94,14 +99,9 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams) -> Grasps:
     poses = np.asarray(res.poses)[ok].copy()
     reproj = np.asarray(res.reproj_errors)[ok]
     det = _subset(det, ok)
-    if params.depth_refine and len(poses):
-        H, W = frame.depth.shape
-        u = np.clip(np.round(det.centers[:, 0]).astype(int), 0, W - 1)
-        v = np.clip(np.round(det.centers[:, 1]).astype(int), 0, H - 1)
-        D = frame.depth[v, u].astype(np.float64)
-        keep = D > 0
-        t = poses[:, :3, 3]
-        poses[:, :3, 3] = t / np.linalg.norm(t, axis=1, keepdims=True) * D[:, None]
+    if params.depth_refine != "off" and len(poses):
+        D = surface_depth(frame.depth, det.centers, refine_radius(raw.scale))
+        poses[:, :3, 3], keep = refine_translations(poses[:, :3, 3], D, det.dz, params.depth_refine)
         poses, reproj, det = poses[keep], reproj[keep], _subset(det, keep)
     order = np.argsort(-det.scores, kind="stable") if params.rank == "score" else np.argsort(reproj, kind="stable")
     counts["shown"] = len(order)
@@ -118,11 +118,37 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams) -> Grasps:
 
 
 def _subset(det: Detections, idx) -> Detections:
-    return Detections(det.centers[idx], det.keypoints[idx], det.scores[idx], det.classes[idx], det.widths[idx], dict(det.counts))
+    return Detections(det.centers[idx], det.keypoints[idx], det.scores[idx], det.classes[idx], det.widths[idx],
+                      dict(det.counts), None if det.dz is None else det.dz[idx])
 
 
 def _empty_detections(counts: dict) -> Detections:
     return Detections(np.zeros((0, 2)), np.zeros((0, 4, 2)), np.zeros(0), np.zeros(0, np.int64), np.zeros(0), dict(counts))
+
+
+def refine_radius(scale: float) -> int:
+    """Depth window radius in frame pixels for outputs at ``scale`` frame px per output px:
+    WINDOW_INPUT_PX network-input pixels, the window the dz targets were read with."""
+    return int(round(WINDOW_INPUT_PX * scale / OUTPUT_STRIDE))
+
+
+def oracle_outputs(frame: RGBDFrame, stride: int = 8) -> RawOutputs:
+    """A stand-in "perfect network": RawOutputs encoding the frame's ground truth.
+
+    ``stride`` is in frame pixels per output pixel (the compact model's is 8: 320-wide input,
+    output stride 4). Decoding these shows the ceiling the decode itself sets (one grasp per
+    (pixel, class), peak suppression, top-k) with exact keypoints; ``dz`` comes from the
+    frame's depth. A frame without ground truth gives empty outputs, not an error.
+    """
+    from .targets import encode_targets
+
+    W, H = frame.size
+    gt = frame.gt
+    poses = gt.poses if gt is not None else np.zeros((0, 4, 4))
+    widths = gt.widths if gt is not None else np.zeros(0)
+    t = encode_targets(poses, widths, frame.K, (W // stride, H // stride), stride=stride,
+                       max_grasps=max(len(poses), 1), depth=frame.depth, depth_radius=refine_radius(stride))
+    return raw_from_targets(t, float(stride))
 
 
 def raw_from_targets(t: dict[str, np.ndarray], scale: float) -> RawOutputs:
@@ -140,10 +166,14 @@ def raw_from_targets(t: dict[str, np.ndarray], scale: float) -> RawOutputs:
     reg[:, y, x] = t["reg"][:n].T
     w = np.zeros((M, H, W), np.float32)
     w[cls, y, x] = t["wid"][:n]
+    dz = None
+    if "dz_mask" in t and t["dz_mask"][:n].any():  # targets encoded with depth
+        dz = np.zeros((M, H, W), np.float32)
+        dz[cls, y, x] = t["dz"][:n]
     kpt = {}
     for i, typ in enumerate(KEYPOINT_TYPES):
         k = np.zeros((M, 8, H, W), np.float32)
         k[cls, :, y, x] = t["kpt"][:n, i]
         kpt[typ] = k.reshape(M * 8, H, W)
     assert M == NUM_CLASSES
-    return RawOutputs(hm=t["hm"].copy(), reg=reg, w=w, kpt=kpt, scale=scale)
+    return RawOutputs(hm=t["hm"].copy(), reg=reg, w=w, kpt=kpt, scale=scale, dz=dz)

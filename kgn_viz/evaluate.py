@@ -149,7 +149,7 @@ def format_table(res: dict, paper_key: str | None = "single", title: str = "") -
     lines.append(
         f"{res['n_views']} views; {p['keypoint_type']} + {p['solver']}, threshold {p['threshold']}, "
         f"top-k {p['topk']}, orientation check {'on' if p['orientation_check'] else 'off'}, "
-        f"depth refinement {'on' if p['depth_refine'] else 'off'}. Rates pooled over views.\n"
+        f"depth refinement {p['depth_refine']}. Rates pooled over views.\n"
     )
     lines.append("| tolerance | GSR % | GCR % | OSR % | paper GSR / GCR / OSR % |")
     lines.append("|---|---|---|---|---|")

@@ -6,6 +6,8 @@ standardised), the output is at stride 4 of the network input. Heads (DESIGN.md)
 - ``hm``  (M = 9): center heatmap per orientation class, sigmoid (bias init -2.19 as CenterNet)
 - ``reg`` (2): subpixel center offset, output pixels
 - ``w``   (M): open width per class, metres
+- ``dz``  (M): depth of the grasp center behind the observed surface at its pixel, metres,
+  per class (``kgn_viz.refine``'s learned scale refinement; configs with ``dz_head``)
 - ``kpt_<type>`` (8 * M) for box, tetra, tail: center-to-keypoint offsets per class, output
   pixels, channel ``m * 8 + 2 * j + {0: x, 1: y}`` for class m and keypoint j.
 
@@ -32,6 +34,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from .conventions import OUTPUT_STRIDE  # re-exported: the stride lives with the conventions
 from .keypoints import KEYPOINT_TYPES, NUM_CLASSES
 
 # Input normalisation (fixed constants so a checkpoint is self-contained).
@@ -39,7 +42,6 @@ RGB_MEAN = (0.485, 0.456, 0.406)
 RGB_STD = (0.229, 0.224, 0.225)
 DEPTH_MEAN = 0.8  # metres; the generator's cameras are 0.6-1.0 m from the table
 DEPTH_STD = 0.3
-OUTPUT_STRIDE = 4
 HM_BIAS = -2.19  # CenterNet: sigmoid(-2.19) = 0.1 prior
 
 
@@ -49,14 +51,15 @@ class ModelConfig:
     input_width: int = 320  # frames are resized to this width (aspect kept) before the network
     head_conv: int = 32  # hidden channels of each head (paper: 256)
     pad_multiple: int = 16  # input padded to a multiple of this (the encoder's total stride)
+    dz_head: bool = False  # checkpoints saved before the dz head have configs without it
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
 CONFIGS = {
-    "compact": ModelConfig("compact", input_width=320, head_conv=32, pad_multiple=16),
-    "dla34": ModelConfig("dla34", input_width=640, head_conv=256, pad_multiple=32),
+    "compact": ModelConfig("compact", input_width=320, head_conv=32, pad_multiple=16, dz_head=True),
+    "dla34": ModelConfig("dla34", input_width=640, head_conv=256, pad_multiple=32, dz_head=True),
 }
 
 
@@ -66,9 +69,11 @@ def get_config(name: str) -> ModelConfig:
     return CONFIGS[name]
 
 
-def head_channels() -> dict[str, int]:
+def head_channels(dz_head: bool = True) -> dict[str, int]:
     """Output channels of each head."""
     out = {"hm": NUM_CLASSES, "reg": 2, "w": NUM_CLASSES}
+    if dz_head:
+        out["dz"] = NUM_CLASSES
     for t in KEYPOINT_TYPES:
         out[f"kpt_{t}"] = NUM_CLASSES * 8
     return out
@@ -192,7 +197,7 @@ class KGN(nn.Module):
         self.backbone = CompactBackbone() if self.config.name == "compact" else DLA34Backbone()
         c, hc = self.backbone.out_channels, self.config.head_conv
         self.heads = nn.ModuleDict()
-        for name, cout in head_channels().items():
+        for name, cout in head_channels(self.config.dz_head).items():
             head = nn.Sequential(nn.Conv2d(c, hc, 3, 1, 1), nn.ReLU(inplace=True), nn.Conv2d(hc, cout, 1))
             if name == "hm":
                 nn.init.constant_(head[-1].bias, HM_BIAS)

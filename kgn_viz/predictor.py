@@ -53,6 +53,13 @@ class Predictor:
         meta = {k: v for k, v in ck.items() if k not in ("model", "optimizer")}
         return cls(model, meta, threads)
 
+    def check_params(self, params) -> None:
+        """ValueError when this network cannot serve the decode parameters (learned refinement
+        needs the dz head, which checkpoints trained before it lack)."""
+        if params.depth_refine == "learned" and not self.config.dz_head:
+            raise ValueError("learned depth refinement needs a checkpoint with a dz head; this one has none "
+                             "(use --depth-refine surface or off, or a checkpoint trained by this version)")
+
     def forward(self, frame: RGBDFrame) -> RawOutputs:
         """Network forward on one frame; outputs in output pixels with u_frame = u_out * scale."""
         t0 = time.perf_counter()
@@ -74,5 +81,5 @@ class Predictor:
         kpt = {t: out[f"kpt_{t}"] + shift for t in KEYPOINT_TYPES}
         return RawOutputs(
             hm=out["hm"], reg=reg, w=out["w"], kpt=kpt, scale=float(scale),
-            forward_ms=(time.perf_counter() - t0) * 1000.0,
+            forward_ms=(time.perf_counter() - t0) * 1000.0, dz=out.get("dz"),
         )

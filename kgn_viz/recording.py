@@ -577,7 +577,8 @@ EXAMPLE_STEPS = (
     ("EPNP (biased with 4 points)", {"solver": "EPNP"}),
     ("tetra keypoints, P3P", {"keypoint_type": "tetra", "solver": "P3P"}),
     ("tail keypoints, IPPE", {"keypoint_type": "tail", "solver": "IPPE"}),
-    ("box, depth refinement", {"depth_refine": True}),
+    ("box, depth refinement (paper, surface)", {"depth_refine": "surface"}),
+    ("box, learned depth refinement", {"depth_refine": "learned"}),
 )
 
 
@@ -588,10 +589,9 @@ def write_example(path: str | Path = RECORDINGS_DIR / "example.rrd", checkpoint=
     Raw outputs come from the network when a checkpoint loads, else from the encoded ground
     truth (an oracle network); the recording's note says which.
     """
-    from .decode import decode, raw_from_targets
+    from .decode import decode, oracle_outputs
     from .metrics import compute_metrics
     from .scene import generate_scene
-    from .targets import encode_targets
 
     _, frames = generate_scene(seed=seed, index=0, mode="single", density=(10, 30), n_views=views)
     forward, kind = None, "oracle (ground truth encoded as network outputs; no checkpoint loaded)"
@@ -616,11 +616,7 @@ def write_example(path: str | Path = RECORDINGS_DIR / "example.rrd", checkpoint=
             "ground truth: blue = covered by a prediction, grey = not.\n"
         )
         for i, f in enumerate(frames):
-            if forward is not None:
-                raw = forward(f)
-            else:
-                W, H = f.size
-                raw = raw_from_targets(encode_targets(f.gt.poses, f.gt.widths, f.K, (W // 4, H // 4), stride=4), 4.0)
+            raw = forward(f) if forward is not None else oracle_outputs(f, 4)
             rec.log_frame(f, raw, i)
             for _, change in EXAMPLE_STEPS:
                 params = DecodeParams(**change)

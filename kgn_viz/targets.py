@@ -7,8 +7,9 @@ intrinsics, divided by the output stride -> orientation class from p1->p2
 -> keep grasps whose center falls in the output grid and whose keypoints are in front
 of the camera -> one grasp per (pixel, class) -> gaussian peaks on the class heatmap
 (CenterNet radius from the keypoints' box), subpixel ``reg``, keypoint offsets
-relative to the integer center (output pixels), widths; ``ind``/``cls``/``mask`` for the
-L1 losses at ground-truth centers.
+relative to the integer center (output pixels), widths, and (given the depth image) the
+grasp center's depth behind the observed surface ``dz`` with its own mask (no valid depth
+there, no dz loss); ``ind``/``cls``/``mask`` for the L1 losses at ground-truth centers.
 
 Coordinates: OpenCV pixel-index convention everywhere (a pixel's center is an integer).
 Output pixel (x, y) stands for network-input pixel (4x, 4y).
@@ -22,9 +23,10 @@ import torch.nn.functional as F
 
 from .conventions import project_points, transform_points
 from .keypoints import KEYPOINT_TYPES, NUM_CLASSES, flip_left_right, keypoints_3d, orientation_class
+from .refine import WINDOW_INPUT_PX, surface_depth
 
 MAX_GRASPS = 384  # padded target rows per image (a multi-object training view has ~300)
-LOSS_WEIGHTS = {"hm": 1.0, "reg": 1.0, "kpt": 1.0, "w": 10.0}  # paper
+LOSS_WEIGHTS = {"hm": 1.0, "reg": 1.0, "kpt": 1.0, "w": 10.0, "dz": 10.0}  # paper (+ dz, metres like w)
 
 
 def gaussian_radius(h: np.ndarray, w: np.ndarray, min_overlap: float = 0.7) -> np.ndarray:
@@ -68,16 +70,20 @@ def encode_targets(
     stride: int = 4,
     max_grasps: int = MAX_GRASPS,
     rng: np.random.Generator | None = None,
+    depth: np.ndarray | None = None,
+    depth_radius: int = WINDOW_INPUT_PX,
 ) -> dict[str, np.ndarray]:
     """Targets for one image.
 
     poses (N,4,4) camera frame, widths (N,), K the intrinsics of the image the network
     sees (network-input pixels), out_size (w, h) of the output grid. ``rng`` shuffles which
     grasp survives at a (pixel, class) collision and which rows are kept beyond
-    ``max_grasps``; without it the first one wins.
+    ``max_grasps``; without it the first one wins. ``depth`` (the image K belongs to, metres)
+    gives the ``dz`` targets, read with a window of ``depth_radius`` pixels as decoding does.
 
     Returns hm (M,h,w) float32, ind (G,) int64 flat y*w+x, cls (G,), mask (G,) float32,
-    reg (G,2), kpt (G,T,8) offsets for KEYPOINT_TYPES order, wid (G,), and ``count``.
+    reg (G,2), kpt (G,T,8) offsets for KEYPOINT_TYPES order, wid (G,), dz (G,) and dz_mask
+    (G,) (zero without depth), and ``count``.
     """
     ow, oh = out_size
     G = max_grasps
@@ -90,6 +96,8 @@ def encode_targets(
         "reg": np.zeros((G, 2), np.float32),
         "kpt": np.zeros((G, T, 8), np.float32),
         "wid": np.zeros(G, np.float32),
+        "dz": np.zeros(G, np.float32),
+        "dz_mask": np.zeros(G, np.float32),
     }
     poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
     widths = np.asarray(widths, np.float64).reshape(-1)
@@ -129,6 +137,10 @@ def encode_targets(
     out["reg"][:n] = c_k - ci_k
     out["kpt"][:n] = (kp_k - ci_k[:, None, None, :]).reshape(n, T, 8)
     out["wid"][:n] = widths[idx]
+    if depth is not None and n:
+        D = surface_depth(depth, c_k * stride, depth_radius)
+        out["dz"][:n] = np.where(D > 0, z[idx, 0] - D, 0.0)
+        out["dz_mask"][:n] = (D > 0).astype(np.float32)
     out["count"] = np.int64(n)
     return out
 
@@ -184,5 +196,10 @@ def kgn_loss(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor]) -> tu
     l_kpt = l_kpt / len(KEYPOINT_TYPES)
     w = LOSS_WEIGHTS
     total = w["hm"] * l_hm + w["reg"] * l_reg + w["kpt"] * l_kpt + w["w"] * l_w
-    stats = {k: float(v.detach()) for k, v in (("loss", total), ("hm", l_hm), ("reg", l_reg), ("kpt", l_kpt), ("w", l_w))}
+    parts = [("hm", l_hm), ("reg", l_reg), ("kpt", l_kpt), ("w", l_w)]
+    if "dz" in out and "dz" in batch:
+        l_dz = _masked_l1(_gather_class(out["dz"], ind, cls, 1).squeeze(-1), batch["dz"], mask * batch["dz_mask"])
+        total = total + w["dz"] * l_dz
+        parts.append(("dz", l_dz))
+    stats = {k: float(v.detach()) for k, v in [("loss", total)] + parts}
     return total, stats

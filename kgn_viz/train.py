@@ -167,7 +167,8 @@ class CachedViews(torch.utils.data.Dataset):
         widths = self.c["widths"][o[i] : o[i + 1]]
         rgb, depth, K, poses = augment(self.c["rgb"][i], self.c["depth"][i], self.c["K"][i], poses, self.aug, rng)
         h, w = depth.shape
-        t = encode_targets(poses, widths, K, (w // OUTPUT_STRIDE, h // OUTPUT_STRIDE), OUTPUT_STRIDE, MAX_GRASPS, rng)
+        t = encode_targets(poses, widths, K, (w // OUTPUT_STRIDE, h // OUTPUT_STRIDE), OUTPUT_STRIDE, MAX_GRASPS, rng,
+                           depth=depth)
         t["rgb"] = np.ascontiguousarray(rgb.transpose(2, 0, 1))
         t["depth"] = depth[None].astype(np.float32)
         return t
@@ -191,6 +192,7 @@ class TrainConfig:
     grad_clip: float = 10.0
     seed: int = 0
     resume: str | None = None
+    init: str | None = None  # start from these weights (heads it lacks, e.g. dz, start fresh); new schedule
     ckpt_every: int = 200  # steps
     log_every: int = 20
     threads: int = 2
@@ -300,6 +302,13 @@ def train(cfg: TrainConfig) -> dict:
             optimizer.load_state_dict(ck["optimizer"])
         step, epoch0, history = ck.get("step", 0), ck.get("epoch", 0), ck.get("history", [])
         log(f"resumed {cfg.resume} at step {step} epoch {epoch0}")
+    if cfg.init and not cfg.resume:
+        ck0 = torch.load(cfg.init, map_location="cpu", weights_only=False)
+        if ck0["config"].get("name") != mcfg.name:
+            raise ValueError(f"--init {cfg.init} is a {ck0['config'].get('name')!r} model, not {mcfg.name!r}")
+        missing, unexpected = model.load_state_dict(ck0["model"], strict=False)
+        log(f"initialised from {cfg.init}; fresh: {sorted({k.split('.')[1] for k in missing}) or 'none'}"
+            + (f"; ignored: {len(unexpected)} tensors" if unexpected else ""))
     raw_model = model
     if ddp:
         model = torch.nn.parallel.DistributedDataParallel(model)
@@ -321,7 +330,7 @@ def train(cfg: TrainConfig) -> dict:
     step0 = step if cfg.restart_schedule else 0  # schedule origin
     budget_wall = 0.0 if cfg.restart_schedule else prior_wall
     model.train()
-    run = {"loss": 0.0, "hm": 0.0, "reg": 0.0, "kpt": 0.0, "w": 0.0}
+    run: dict[str, float] = {}
     nrun = 0
     done = step >= total_steps
     epoch = epoch0
@@ -334,7 +343,7 @@ def train(cfg: TrainConfig) -> dict:
         else:
             order = np.random.default_rng((cfg.seed, epoch)).permutation(len(ds)).tolist()
         skip = step - epoch * steps_per_epoch  # batches of this epoch already done (resume)
-        ep_stats, ep_n = {k: 0.0 for k in run}, 0
+        ep_stats, ep_n = {}, 0
         for b in range(max(0, skip), steps_per_epoch):
             idx = order[b * per_rank_bs : (b + 1) * per_rank_bs]
             if not idx:
@@ -352,9 +361,9 @@ def train(cfg: TrainConfig) -> dict:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
             optimizer.step()
             step += 1
-            for k in run:
-                run[k] += stats[k]
-                ep_stats[k] += stats[k]
+            for k, v in stats.items():
+                run[k] = run.get(k, 0.0) + v
+                ep_stats[k] = ep_stats.get(k, 0.0) + v
             nrun += 1
             ep_n += 1
             bar.update(1)
@@ -362,11 +371,11 @@ def train(cfg: TrainConfig) -> dict:
                 avg = {k: v / nrun for k, v in run.items()}
                 bar.set_postfix(loss=f"{avg['loss']:.3f}")
                 log(
-                    f"step {step}/{total_steps} ep {epoch} lr {g['lr']:.2e} loss {avg['loss']:.4f} "
-                    f"hm {avg['hm']:.4f} reg {avg['reg']:.4f} kpt {avg['kpt']:.4f} w {avg['w']:.4f} "
-                    f"({(time.time() - t0) / 60:.1f} min)"
+                    f"step {step}/{total_steps} ep {epoch} lr {g['lr']:.2e} "
+                    + " ".join(f"{k} {v:.4f}" for k, v in avg.items())
+                    + f" ({(time.time() - t0) / 60:.1f} min)"
                 )
-                run = {k: 0.0 for k in run}
+                run = {}
                 nrun = 0
             if step % cfg.ckpt_every == 0:
                 checkpoint("ckpt_latest.pt", epoch)

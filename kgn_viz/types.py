@@ -106,8 +106,13 @@ class DecodeParams:
     keypoint_type: str = "box"
     solver: str = "IPPE"
     orientation_check: bool = True
-    depth_refine: bool = False
+    depth_refine: str = "off"  # "off", "surface" (paper) or "learned" (surface + dz head); see refine.py
     rank: str = "score"  # "score" or "reproj" (reprojection error, ascending)
+
+    def __post_init__(self):
+        from .refine import check_mode
+
+        object.__setattr__(self, "depth_refine", check_mode(self.depth_refine))  # True -> "surface"
 
     def with_(self, **kw) -> "DecodeParams":
         return replace(self, **kw)
@@ -127,6 +132,7 @@ class RawOutputs:
     kpt: dict[str, np.ndarray]  # type -> (M*8, h, w) center-to-keypoint offsets, output pixels
     scale: float  # frame pixels per output pixel
     forward_ms: float = 0.0
+    dz: np.ndarray | None = None  # (M, h, w) grasp center behind the observed surface, metres (dz head)
 
 
 @dataclass
@@ -139,6 +145,7 @@ class Detections:
     classes: np.ndarray  # (N,) orientation class (heatmap channel)
     widths: np.ndarray  # (N,) metres
     counts: dict[str, int] = field(default_factory=dict)  # pipeline counts
+    dz: np.ndarray | None = None  # (N,) metres, when the network has a dz head
 
     def __len__(self) -> int:
         return len(self.scores)

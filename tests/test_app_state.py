@@ -63,6 +63,16 @@ def test_oracle_grasps_match_ground_truth_exactly(state):
     assert np.allclose(sel.pose, g, atol=1e-6) or np.allclose(sel.pose, twin, atol=1e-6)
 
 
+def test_learned_refinement_refused_without_a_dz_head(state):
+    state.set_params(depth_refine="learned")  # the oracle's outputs carry dz from the depth image
+    assert state.params.depth_refine == "learned" and len(state.grasps) > 0
+    state.set_params(depth_refine="off")
+    state.raw.dz = None  # as from a checkpoint trained before the dz head
+    with pytest.raises(ValueError, match="dz head"):
+        state.set_params(depth_refine="learned")
+    assert state.params.depth_refine == "off" and len(state.grasps) > 0  # nothing lost
+
+
 def test_tetra_switches_away_from_ippe_with_reason(state):
     assert state.params.solver == "IPPE"
     notes = state.set_params(keypoint_type="tetra")

@@ -4,11 +4,12 @@ import numpy as np
 import pytest
 
 from kgn_viz.conventions import DEFAULT_K, geodesic_angle, twin
-from kgn_viz.decode import decode, detect, peak_mask, raw_from_targets
+from kgn_viz.decode import decode, detect, oracle_outputs, peak_mask, raw_from_targets, refine_radius
 from kgn_viz.keypoints import KEYPOINT_TYPES, flip_left_right, project_keypoints
 from kgn_viz.pnp import SolverError
 from kgn_viz.targets import encode_targets
-from kgn_viz.types import DecodeParams, RGBDFrame
+from kgn_viz.refine import refine_translations, surface_depth
+from kgn_viz.types import DecodeParams, GroundTruth, RGBDFrame
 
 from test_targets import random_grasps
 
@@ -83,15 +84,61 @@ def test_orientation_check_drops_inconsistent_channels():
     assert on.counts["after_orientation"] <= n
 
 
-def test_depth_refinement_sets_range_and_drops_missing_depth():
+def test_surface_refinement_sets_planar_depth_along_the_ray_and_drops_missing_depth():
     poses, widths, t, raw = _roundtrip(3)
     f = _frame(depth=0.7)
     f.depth[:, :320] = 0.0  # left half missing
-    g = decode(raw, f, DecodeParams(topk=500, depth_refine=True))
-    assert len(g) > 0 and np.all(g.centers[:, 0] >= 319.5 - 1)
-    assert np.allclose(np.linalg.norm(g.poses[:, :3, 3], axis=1), 0.7)
-    g0 = decode(raw, f, DecodeParams(topk=500, depth_refine=False))
+    g = decode(raw, f, DecodeParams(topk=500, depth_refine="surface"))
+    r = refine_radius(raw.scale)
+    assert len(g) > 0 and np.all(g.centers[:, 0] >= 319.5 - r - 1)
+    assert np.allclose(g.poses[:, 2, 3], 0.7)  # planar depth: z = D, not |t| = D
+    g0 = decode(raw, f, DecodeParams(topk=500, depth_refine="off"))
     assert len(g0) > len(g)
+    # the translation only moves along its camera ray
+    same = np.isin(g0.centers[:, 0], g.centers[:, 0])
+    ray0 = g0.poses[same, :3, 3] / np.linalg.norm(g0.poses[same, :3, 3], axis=1, keepdims=True)
+    ray = g.poses[:, :3, 3] / np.linalg.norm(g.poses[:, :3, 3], axis=1, keepdims=True)
+    assert np.allclose(np.sort(ray0, 0), np.sort(ray, 0), atol=1e-9)
+
+
+def test_learned_refinement_recovers_centers_behind_the_surface():
+    """dz targets from the depth image + D(center) put each grasp back at its true depth,
+    while the paper's surface refinement leaves it on the surface, dz in front."""
+    rng = np.random.default_rng(6)
+    poses, widths = random_grasps(40, rng)
+    f = _frame()
+    f.depth[:] = np.clip(poses[:, 2, 3].min() - 0.03, 0.2, None)  # a wall in front of every center
+    f.gt = GroundTruth(poses, widths, np.zeros(len(poses), int), ["cuboid"])
+    raw = oracle_outputs(f, 8)
+    assert raw.dz is not None
+    for mode in ("learned", "surface"):
+        g = decode(raw, f, DecodeParams(topk=500, depth_refine=mode))
+        dt, _ = _match(g.poses, poses)
+        if mode == "learned":
+            assert len(g) > 0 and dt.max() < 2e-3
+        else:
+            assert np.allclose(g.poses[:, 2, 3], f.depth[0, 0]) and np.median(dt) > 0.02
+
+
+def test_learned_refinement_needs_a_dz_head():
+    _, _, _, raw = _roundtrip(7)
+    raw.dz = None
+    with pytest.raises(ValueError, match="dz head"):
+        decode(raw, _frame(), DecodeParams(topk=500, depth_refine="learned"))
+    with pytest.raises(ValueError, match="depth refinement must be one of"):
+        DecodeParams(depth_refine="sideways")
+    assert DecodeParams(depth_refine=True).depth_refine == "surface"  # the old boolean
+
+
+def test_refine_translations_and_surface_depth():
+    t = np.array([[0.1, -0.05, 0.8], [0.0, 0.0, 0.5]])
+    out, keep = refine_translations(t * 1.05, np.array([0.78, 0.0]), np.array([0.02, 0.0]), "learned")
+    assert keep.tolist() == [True, False] and np.allclose(out[0], t[0])
+    depth = np.zeros((20, 20), np.float32)
+    depth[5:15, 5:15] = np.arange(100, dtype=np.float32).reshape(10, 10) / 100 + 0.5
+    D = surface_depth(depth, np.array([[9.6, 9.4], [0.0, 0.0], [4.0, 4.0]]), 1)
+    assert np.isclose(D[0], np.median(depth[8:11, 9:12])) and D[1] == 0.0
+    assert np.isclose(D[2], 0.5)  # only the valid pixel of its window counts
 
 
 def test_invalid_solver_is_a_clear_error():

@@ -47,6 +47,7 @@ def test_checkpoint_loads_and_predicts(ckpt):
     assert raw.hm.shape == (NUM_CLASSES, 60, 80) and raw.scale == 8.0
     assert raw.reg.shape == (2, 60, 80) and raw.w.shape == (NUM_CLASSES, 60, 80)
     assert set(raw.kpt) == set(KEYPOINT_TYPES) and raw.kpt["box"].shape == (NUM_CLASSES * 8, 60, 80)
+    assert raw.dz is not None and raw.dz.shape == (NUM_CLASSES, 60, 80)  # the learned-refinement head
     assert np.all((raw.hm >= 0) & (raw.hm <= 1)) and raw.forward_ms > 0
     g = decode(raw, _frame640(), DecodeParams(threshold=0.3, topk=100))
     assert g.counts["above_threshold"] == 100

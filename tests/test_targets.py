@@ -137,3 +137,21 @@ def test_augment_geometry_matches_pixels():
             continue  # cropped away
         assert abs(xs.mean() - c2[0]) < 1.5 and abs(ys.mean() - c2[1]) < 1.5
         assert r2.shape == (176, 224, 3) and d2.shape == (176, 224)
+
+
+def test_dz_targets_are_center_depth_behind_the_observed_surface():
+    rng = np.random.default_rng(3)
+    poses, widths = random_grasps(30, rng)
+    depth = np.full((480, 640), 0.5, np.float32)
+    depth[:, 320:] = 0.0  # right half missing: no dz target there
+    t = encode_targets(poses, widths, DEFAULT_K, (80, 60), stride=8, depth=depth, depth_radius=1)
+    n = int(t["count"])
+    x = t["ind"][:n] % 80 + t["reg"][:n, 0]  # output px
+    has = t["dz_mask"][:n] > 0
+    assert has.any() and (~has).any()
+    assert np.all(x[has] * 8 < 321) and np.all(x[~has] * 8 > 318)
+    z = np.sort(poses[:, 2, 3].astype(np.float32))
+    got = np.sort(t["dz"][:n][has] + 0.5)
+    assert np.all(np.isin(np.round(got, 5), np.round(z, 5)))
+    t0 = encode_targets(poses, widths, DEFAULT_K, (80, 60), stride=8)  # no depth: no dz loss
+    assert not t0["dz_mask"].any()

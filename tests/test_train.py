@@ -4,6 +4,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from kgn_viz.conventions import make_pose, rotation_from_axis_angle
@@ -136,3 +137,27 @@ def test_dla34_config_builds_and_runs():
         out = m(torch.zeros(1, 4, 64, 96))
     for k, c in head_channels().items():
         assert out[k].shape == (1, c, 16, 24)
+
+
+def test_init_adds_a_dz_head_to_an_older_checkpoint(tmp_path):
+    """A checkpoint saved before the dz head loads for prediction and seeds a new run."""
+    from dataclasses import replace
+
+    from kgn_viz.model import KGN, get_config
+    from kgn_viz.predictor import Predictor
+    from kgn_viz.train import save_checkpoint, train
+    from kgn_viz.types import DecodeParams
+
+    old = KGN(replace(get_config("compact"), dz_head=False))
+    assert "dz" not in old.heads
+    src = save_checkpoint(tmp_path / "old.pt", old)
+    p = Predictor.load(src)
+    assert not p.config.dz_head and p.forward(sphere_frame(np.random.default_rng(0))).dz is None
+    with pytest.raises(ValueError, match="dz head"):
+        p.check_params(DecodeParams(depth_refine="learned"))
+    p.check_params(DecodeParams(depth_refine="surface"))
+    root = make_dataset(tmp_path / "data")
+    s = train(_cfg(root, tmp_path / "run", max_steps=2, init=str(src)))
+    assert "fresh: ['dz']" in (tmp_path / "run" / "train.log").read_text()
+    ck = torch.load(s["checkpoint"], map_location="cpu", weights_only=False)
+    assert ck["config"]["dz_head"] and "heads.dz.2.weight" in ck["model"]

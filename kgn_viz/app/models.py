@@ -1,7 +1,7 @@
 """Forward functions the app can run: the trained network, or a ground-truth "oracle".
 
 The oracle writes the frame's ground-truth grasps as network outputs (kgn_viz.targets'
-encoder + decode.raw_from_targets), so decode / PnP / metrics can be debugged on labels
+encoder, decode.oracle_outputs), so decode / PnP / metrics can be debugged on labels
 alone, and the app has something to show before a checkpoint exists.
 """
 
@@ -18,18 +18,11 @@ ORACLE_STRIDE = 4
 
 
 def oracle_forward(frame: RGBDFrame) -> RawOutputs:
-    """RawOutputs encoding the frame's ground truth (deterministic)."""
-    from ..decode import raw_from_targets
-    from ..targets import encode_targets
+    """RawOutputs encoding the frame's ground truth (deterministic; ``decode.oracle_outputs``)."""
+    from ..decode import oracle_outputs
 
     t0 = time.perf_counter()
-    W, H = frame.size
-    # A frame without ground truth gives empty outputs (nothing to show), not an error.
-    poses = frame.gt.poses if frame.gt is not None else np.zeros((0, 4, 4))
-    widths = frame.gt.widths if frame.gt is not None else np.zeros(0)
-    t = encode_targets(poses, widths, frame.K, (W // ORACLE_STRIDE, H // ORACLE_STRIDE),
-                       stride=ORACLE_STRIDE, max_grasps=max(len(poses), 1))
-    raw = raw_from_targets(t, float(ORACLE_STRIDE))
+    raw = oracle_outputs(frame, ORACLE_STRIDE)
     raw.forward_ms = (time.perf_counter() - t0) * 1e3
     return raw
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..keypoints import KEYPOINT_TYPES
+from ..refine import REFINE_MODES
 from ..types import DecodeParams
 from .colors import COLOR_MODES
 from .images import HEATMAP_CHOICES
@@ -107,7 +108,7 @@ def build_panels(server, params: DecodeParams, solvers: list[str], note: str, to
         solver = gui.add_dropdown("PnP solver", tuple(solvers), initial_value=params.solver)
         solver_note = gui.add_markdown(note)
         orientation = gui.add_checkbox("Orientation check", initial_value=params.orientation_check)
-        depth_refine = gui.add_checkbox("Depth scale refinement", initial_value=params.depth_refine)
+        depth_refine = gui.add_dropdown("Depth refinement", REFINE_MODES, initial_value=params.depth_refine)
         rank = gui.add_dropdown("Ranking", RANKINGS, initial_value=params.rank)
         timing = gui.add_markdown("")
 

@@ -259,7 +259,7 @@ class KgnApp:
         P.topk.on_update(g(decode_change(topk=lambda: int(P.topk.value))))
         P.solver.on_update(g(decode_change(solver=lambda: P.solver.value)))
         P.orientation.on_update(g(decode_change(orientation_check=lambda: bool(P.orientation.value))))
-        P.depth_refine.on_update(g(decode_change(depth_refine=lambda: bool(P.depth_refine.value))))
+        P.depth_refine.on_update(g(decode_change(depth_refine=lambda: P.depth_refine.value)))
         P.rank.on_update(g(decode_change(rank=lambda: P.rank.value)))
 
         @P.kpt_type.on_update
@@ -613,6 +613,7 @@ class KgnApp:
                 P.solver.options = ok
             P.solver.value = p.solver
             P.kpt_type.value = p.keypoint_type
+            P.depth_refine.value = p.depth_refine
         finally:
             self._syncing = False
         P.solver_note.content = solver_note(p.keypoint_type)

@@ -186,6 +186,9 @@ class AppState:
                     )
                     new = new.with_(solver=repl)
             check_solver(new.keypoint_type, new.solver)
+            if new.depth_refine == "learned" and self.raw is not None and self.raw.dz is None:
+                raise ValueError("learned depth refinement needs a network with a dz head; "
+                                 "these outputs have none (choose surface or off)")
             new = new.with_(topk=int(new.topk), threshold=float(new.threshold))
             if new != self.params:
                 self.params = new
@@ -236,6 +239,9 @@ class AppState:
         if self.raw is None or self.frame is None:
             self.grasps = Grasps.empty()
         else:
+            if self.params.depth_refine == "learned" and self.raw.dz is None:
+                # new outputs (another checkpoint) without a dz head: the paper's refinement instead
+                self.params = self.params.with_(depth_refine="surface")
             t0 = time.perf_counter()
             self.grasps = self.decode_fn(self.raw, self.frame, self.params)
             self.stats.decode_ms = (time.perf_counter() - t0) * 1e3

@@ -8,6 +8,8 @@ from typing import Optional
 
 import typer
 
+from kgn_viz.commands import check_network, refine_option
+
 
 def register(app: typer.Typer) -> None:
     @app.command("ablate")
@@ -23,7 +25,7 @@ def register(app: typer.Typer) -> None:
         max_views: int = typer.Option(0, "--max-views", help="Use only the first N views (0 = all)."),
         threshold: float = typer.Option(0.3, "--threshold", help="Center heatmap threshold (paper 0.3)."),
         topk: int = typer.Option(100, "--topk", help="Top-k detections (paper 100)."),
-        depth_refine: bool = typer.Option(False, "--depth-refine/--no-depth-refine", help="Depth scale refinement of t."),
+        depth_refine: str = refine_option(),
         gt_outputs: int = typer.Option(0, "--gt-outputs", help="Network mode without a network: decode GT-encoded outputs at this stride in frame pixels (8 = the compact model's grid); the decode's own ceiling. 0 = off."),
         rrd: str = typer.Option("", "--rrd", help="rerun recording path, or 'off' (default: OUT/<mode>.rrd)."),
         name: str = typer.Option("", "--name", help="File stem for the results (default: network | oracle)."),
@@ -75,15 +77,18 @@ def register(app: typer.Typer) -> None:
                 ckpt = checkpoint or DEFAULT_CHECKPOINT
                 if not Path(ckpt).exists():
                     raise typer.BadParameter(f"checkpoint {ckpt} does not exist", param_hint="--checkpoint")
-                forward = Predictor.load(ckpt).forward
+                predictor = Predictor.load(ckpt)
+                forward = predictor.forward
             params = DecodeParams(threshold=threshold, topk=topk, depth_refine=depth_refine)
+            if gt_outputs <= 0:
+                check_network(predictor, params)
             history = ablation.RunningHistory() if rec is not None else None
             rows, timing = ablation.run_network(views, forward, params, progress=progress, on_view=history)
             if history is not None:
                 history.send(rec)
             notes = [
                 f"Network: checkpoint `{ckpt}`, {timing['n_views']} views of `{data}` ({split}); "
-                f"threshold {threshold}, top-k {topk}, depth refine {'on' if depth_refine else 'off'}; "
+                f"threshold {threshold}, top-k {topk}, depth refinement {depth_refine}; "
                 "one forward per view, every pair decoded from the same outputs.",
                 "Rates pooled over views. Pose errors: predictions matched at the loosest tolerance vs their nearest GT grasp. "
                 "PnP fail: detections PnP rejected / detections that reached PnP.",

@@ -8,6 +8,8 @@ from typing import Optional
 
 import typer
 
+from kgn_viz.commands import check_network, refine_option
+
 
 def register(app: typer.Typer) -> None:
     @app.command("eval")
@@ -21,7 +23,7 @@ def register(app: typer.Typer) -> None:
         threshold: float = typer.Option(0.3, "--threshold"),
         topk: int = typer.Option(100, "--topk"),
         orientation_check: bool = typer.Option(True, "--orientation-check/--no-orientation-check"),
-        depth_refine: bool = typer.Option(False, "--depth-refine/--no-depth-refine"),
+        depth_refine: str = refine_option(),
         paper: str = typer.Option("auto", "--paper", help="Paper rows to print beside ours: single | multi | auto (from the data's meta) | none."),
         max_views: int = typer.Option(0, "--max-views", help="Use only the first N views (0 = all)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
@@ -52,6 +54,7 @@ def register(app: typer.Typer) -> None:
             raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
         params = DecodeParams(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
                               orientation_check=orientation_check, depth_refine=depth_refine)
+        check_network(pred, params)
         from kgn_viz.recording import recorder_for
 
         rec = recorder_for(rrd, source=f"eval_{data.name}")

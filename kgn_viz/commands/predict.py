@@ -8,6 +8,8 @@ from typing import Optional
 
 import typer
 
+from kgn_viz.commands import check_network, refine_option
+
 
 def grasps_to_json(grasps, frame, params, raw) -> dict:
     import numpy as np
@@ -47,7 +49,7 @@ def register(app: typer.Typer) -> None:
         threshold: float = typer.Option(0.3, "--threshold"),
         topk: int = typer.Option(100, "--topk"),
         orientation_check: bool = typer.Option(True, "--orientation-check/--no-orientation-check"),
-        depth_refine: bool = typer.Option(False, "--depth-refine/--no-depth-refine"),
+        depth_refine: str = refine_option(),
         rank: str = typer.Option("score", "--rank", help="score | reproj"),
         index: Optional[int] = typer.Option(None, "--index", help="Frame index for a KGN demo folder."),
         rrd: str = typer.Option("auto", "--rrd", help="rerun recording: 'auto' (recordings/<time>_<input>.rrd), a path, or 'off'."),
@@ -74,6 +76,7 @@ def register(app: typer.Typer) -> None:
             pred = Predictor.load(checkpoint or DEFAULT_CHECKPOINT)
         except CheckpointError as e:
             raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
+        check_network(pred, params)
         raw = pred.forward(frame)
         grasps = decode(raw, frame, params)
         c = grasps.counts

@@ -25,11 +25,12 @@ def register(app: typer.Typer) -> None:
         max_views: int = typer.Option(0, "--max-views", help="Use only the first N training views (0 = all)."),
         max_steps: int = typer.Option(0, "--max-steps", help="Stop after N steps (0 = run all epochs)."),
         time_budget: float = typer.Option(0.0, "--time-budget-min", help="Cosine-decay the lr over this many minutes of wall time and stop then (0 = by steps)."),
+        init: Optional[Path] = typer.Option(None, "--init", help="Start from a checkpoint's weights (heads it lacks start fresh; new optimizer and schedule)."),
         restart_schedule: bool = typer.Option(False, "--restart-schedule", help="With --resume: warmup + cosine again from the resumed step (warm restart), over --epochs / --time-budget-min."),
         no_aug: bool = typer.Option(False, "--no-aug", help="Disable augmentation."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
     ) -> None:
-        """Train with the paper's losses (focal + L1, weights 1/1/1/10), checkpoints and resume."""
+        """Train with the paper's losses (focal + L1, weights 1/1/1/10, + dz 10), checkpoints and resume."""
         import os
 
         # On a shared CPU, spinning OpenMP workers slow every step 2-3x; must be set before torch loads.
@@ -53,7 +54,7 @@ def register(app: typer.Typer) -> None:
                 aug = AugConfig(crop=(w, h))
         cfg = TrainConfig(
             data=str(data), out=str(out), model=model, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed,
-            resume=str(resume) if resume else None, ckpt_every=ckpt_every, threads=threads,
+            resume=str(resume) if resume else None, init=str(init) if init else None, ckpt_every=ckpt_every, threads=threads,
             max_views=max_views or None, max_steps=max_steps or None,
             time_budget_min=time_budget or None, restart_schedule=restart_schedule, aug=aug, progress=progress,
         )

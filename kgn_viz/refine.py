@@ -1,0 +1,70 @@
+"""Depth scale refinement: fix a grasp's range along its camera ray from the depth image.
+
+PnP on four image points gets the grasp's direction well but its range (scale) poorly: a
+2 % error in the keypoints' spread is a 2 % error in range, 1.6 cm at 0.8 m. The depth
+image measures range directly, but at the *visible surface* under the grasp center, while
+the center of most grasps lies inside the object (a cuboid's face grasp sits a finger
+depth behind the face, a sphere's grasp at the sphere's center).
+
+Modes (``DecodeParams.depth_refine``):
+
+- ``"off"``: keep the PnP translation.
+- ``"surface"``: the paper's refinement, the center is put on the observed surface,
+  z = D(center). The paper writes it for range depth (t / |t| * D); our depth images are
+  planar (z) depth, so t is scaled to t * D / t_z, which keeps the ray and sets z = D.
+- ``"learned"``: z = D(center) + dz, where dz (the ``dz`` head, metres) is the network's
+  estimate of how far the grasp center lies behind that surface. Trained from ground truth
+  with the same depth lookup (``surface_depth``) so training and decoding agree.
+
+D is a median over a small window of valid pixels (robust to noise and holes); a grasp
+with no valid depth in its window is dropped by the refining modes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+REFINE_MODES = ("off", "surface", "learned")
+WINDOW_INPUT_PX = 2  # window radius in network-input pixels (5 x 5 there)
+
+
+def check_mode(mode) -> str:
+    """Normalise a refinement mode (bools from older code: True -> "surface")."""
+    if mode is True:
+        return "surface"
+    if mode is False or mode is None:
+        return "off"
+    if mode not in REFINE_MODES:
+        raise ValueError(f"depth refinement must be one of {', '.join(REFINE_MODES)}, got {mode!r}")
+    return mode
+
+
+def surface_depth(depth: np.ndarray, uv: np.ndarray, radius: int) -> np.ndarray:
+    """Median valid (> 0) depth in a (2r+1)^2 window around each pixel uv (N, 2); 0 if none."""
+    uv = np.asarray(uv, np.float64).reshape(-1, 2)
+    if len(uv) == 0:
+        return np.zeros(0)
+    H, W = depth.shape
+    d = np.arange(-radius, radius + 1)
+    u = np.clip(np.round(uv[:, 0]).astype(np.int64)[:, None] + d[None], 0, W - 1)  # (N, S)
+    v = np.clip(np.round(uv[:, 1]).astype(np.int64)[:, None] + d[None], 0, H - 1)
+    win = depth[v[:, :, None], u[:, None, :]].reshape(len(uv), -1).astype(np.float64)  # (N, S*S)
+    win = np.where(win > 0, win, np.nan)
+    out = np.zeros(len(uv))
+    ok = ~np.all(np.isnan(win), axis=1)
+    out[ok] = np.nanmedian(win[ok], axis=1)
+    return out
+
+
+def refine_translations(t: np.ndarray, D: np.ndarray, dz: np.ndarray | None, mode: str) -> tuple[np.ndarray, np.ndarray]:
+    """Translations (N, 3) rescaled along their rays to z = D (+ dz); returns (t', keep)."""
+    mode = check_mode(mode)
+    t = np.asarray(t, np.float64)
+    if mode == "off":
+        return t.copy(), np.ones(len(t), bool)
+    if mode == "learned" and dz is None:
+        raise ValueError("learned depth refinement needs a checkpoint with a dz head (this one has none)")
+    z = np.asarray(D, np.float64) + (np.asarray(dz, np.float64) if mode == "learned" else 0.0)
+    keep = (np.asarray(D) > 0) & (z > 0) & (t[:, 2] > 0)
+    scale = np.where(keep, z / np.where(t[:, 2] > 0, t[:, 2], 1.0), 1.0)
+    return t * scale[:, None], keep
