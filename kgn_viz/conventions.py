@@ -138,6 +138,14 @@ def project_points(points_cam: np.ndarray, K: np.ndarray) -> np.ndarray:
     return uv * np.array([K[0, 0], K[1, 1]]) + np.array([K[0, 2], K[1, 2]])
 
 
+def pixels_to_points(uv: np.ndarray, z, K: np.ndarray) -> np.ndarray:
+    """Inverse of ``project_points``: pixels (..., 2) at planar depth z (...) -> points (..., 3)."""
+    uv = np.asarray(uv, dtype=np.float64)
+    z = np.broadcast_to(np.asarray(z, dtype=np.float64), uv.shape[:-1])
+    xy = (uv - np.array([K[0, 2], K[1, 2]])) / np.array([K[0, 0], K[1, 1]])
+    return np.concatenate([xy * z[..., None], z[..., None]], axis=-1)
+
+
 def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply poses T (..., 4, 4) to points (..., P, 3) -> (..., P, 3)."""
     return np.einsum("...ij,...pj->...pi", T[..., :3, :3], points) + T[..., None, :3, 3]
@@ -155,10 +163,7 @@ def depth_to_points(
     H, W = depth.shape
     v, u = np.mgrid[0:H:stride, 0:W:stride]
     valid = np.isfinite(d) & (d > 0)
-    z = d[valid].astype(np.float32)
-    x = (u[valid] - K[0, 2]) / K[0, 0] * z
-    y = (v[valid] - K[1, 2]) / K[1, 1] * z
-    pts = np.stack([x, y, z], axis=-1).astype(np.float32)
+    pts = pixels_to_points(np.stack([u[valid], v[valid]], -1), d[valid], K).astype(np.float32)
     cols = None if rgb is None else rgb[::stride, ::stride][valid].astype(np.uint8)
     return pts, cols
 

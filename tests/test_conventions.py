@@ -94,6 +94,11 @@ def test_project_points_pinhole():
     assert np.allclose(C.project_points(np.array([0, 0, 1.0]), K), [310.259, 236.6])
     uv = C.project_points(np.array([[0.1, -0.05, 0.5]]), K)
     assert np.allclose(uv, [[310.259 + 616.365 * 0.2, 236.6 - 616.203 * 0.1]])
+    # pixels_to_points inverts it, at a given planar depth
+    pts = np.random.default_rng(2).uniform([-0.3, -0.2, 0.4], [0.3, 0.2, 1.2], (5, 7, 3))
+    back = C.pixels_to_points(C.project_points(pts, K), pts[..., 2], K)
+    assert back.shape == (5, 7, 3) and np.allclose(back, pts)
+    assert np.allclose(C.pixels_to_points(np.array([310.259, 236.6]), 2.0, K), [0, 0, 2.0])
 
 
 def test_depth_to_points_back_projects_and_skips_missing():

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from kgn_viz import pnp
-from kgn_viz.conventions import DEFAULT_K, geodesic_angle, make_pose, quat_wxyz_to_matrix, twin
+from kgn_viz.conventions import DEFAULT_K, geodesic_angle, make_pose, pixels_to_points, quat_wxyz_to_matrix, twin
 from kgn_viz.keypoints import KEYPOINT_TYPES, keypoints_3d, project_keypoints
 
 T_TOL = 1e-4  # metres
@@ -21,7 +21,7 @@ def random_poses(rng, n, K=DEFAULT_K, size=(640, 480)):
     R = quat_wxyz_to_matrix(rng.normal(size=(n, 4)))
     dist = rng.uniform(0.5, 1.0, n)
     uv = rng.uniform([80, 60], [size[0] - 80, size[1] - 60], size=(n, 2))
-    ray = np.c_[(uv[:, 0] - K[0, 2]) / K[0, 0], (uv[:, 1] - K[1, 2]) / K[1, 1], np.ones(n)]
+    ray = pixels_to_points(uv, 1.0, K)
     ray /= np.linalg.norm(ray, axis=1, keepdims=True)
     return make_pose(R, ray * dist[:, None])
 

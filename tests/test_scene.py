@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial import ConvexHull
 
 from kgn_viz import scene as S
-from kgn_viz.conventions import invert_pose, make_pose, transform_points
+from kgn_viz.conventions import invert_pose, make_pose, pixels_to_points, transform_points
 from kgn_viz.gripper import collision_boxes
 from kgn_viz.grasp_families import TEST_DENSITY, TRAIN_DENSITY
 from kgn_viz.shapes import SHAPES, ShapeParams, make_mesh, signed_distance, surface_distance
@@ -36,7 +36,7 @@ def multi_scene():
 def _obj_points(frame, desc, cam, obj):
     v, u = np.nonzero(frame.seg == obj)
     z = frame.depth[v, u]
-    pts = np.stack([(u - frame.K[0, 2]) / frame.K[0, 0] * z, (v - frame.K[1, 2]) / frame.K[1, 1] * z, z], -1)
+    pts = pixels_to_points(np.stack([u, v], -1), z, frame.K)
     T_obj_cam = invert_pose(desc.objects[obj].pose) @ cam.T_world_cam
     return transform_points(T_obj_cam, pts[None])[0]
 
@@ -78,7 +78,7 @@ def test_table_pixels_back_project_to_the_table_plane(single_scenes):
     f, cam = frames[0], desc.cameras[0]
     v, u = np.nonzero((f.seg == -1) & (f.depth > 0))
     z = f.depth[v, u]
-    pts = np.stack([(u - f.K[0, 2]) / f.K[0, 0] * z, (v - f.K[1, 2]) / f.K[1, 1] * z, z], -1)
+    pts = pixels_to_points(np.stack([u, v], -1), z, f.K)
     world = transform_points(cam.T_world_cam, pts[None])[0]
     assert np.abs(world[:, 2]).max() < 0.002
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from kgn_viz.conventions import DEFAULT_K, geodesic_angle, make_pose, rotation_from_axis_angle, twin
+from kgn_viz.conventions import DEFAULT_K, geodesic_angle, make_pose, pixels_to_points, rotation_from_axis_angle, twin
 from kgn_viz.keypoints import KEYPOINT_TYPES, NUM_CLASSES, flip_left_right, orientation_class, project_keypoints
 from kgn_viz.targets import encode_targets, gaussian_radius
 from kgn_viz.train import augment, mirror_K, mirror_poses, AugConfig
@@ -14,7 +14,7 @@ def random_grasps(n, rng, K=DEFAULT_K, size=(640, 480)):
     z = rng.uniform(0.6, 1.0, n)
     u = rng.uniform(40, size[0] - 40, n)
     v = rng.uniform(40, size[1] - 40, n)
-    t = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], -1)
+    t = pixels_to_points(np.stack([u, v], -1), z, K)
     axis = rng.normal(size=(n, 3))
     R = rotation_from_axis_angle(axis, rng.uniform(0, np.pi, n))
     return make_pose(R, t), rng.uniform(0.02, 0.12, n)

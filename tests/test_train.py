@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from kgn_viz.conventions import make_pose, rotation_from_axis_angle
+from kgn_viz.conventions import make_pose, pixels_to_points, rotation_from_axis_angle
 from kgn_viz.io_npz import save_npz
 from kgn_viz.types import GroundTruth, RGBDFrame
 
@@ -21,7 +21,7 @@ def sphere_frame(rng, size=(160, 120), name="frame"):
     c = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.04, 0.04), z0])
     r = rng.uniform(0.03, 0.05)
     v, u = np.mgrid[0:H, 0:W]
-    d = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
+    d = pixels_to_points(np.stack([u, v], -1), 1.0, K)
     # ray-sphere: |s d - c|^2 = r^2 with s the z-depth (d has z = 1)
     a = (d * d).sum(-1)
     b = -2 * (d @ c)
