@@ -310,7 +310,10 @@ def test_generated_scene_end_to_end():
     """Real pybullet scene -> oracle outputs -> decode -> PnP -> metrics: every grasp matches."""
     from kgn_viz.app.server import KgnApp
 
-    a = KgnApp(port=free_port(), forward=oracle_forward, scene="multi:0:1", rrd="off", verbose=False)
+    # refinement off: this checks that decode, PnP and metrics are exact on labels (the depth
+    # window of learned refinement can shift by a pixel at an object edge)
+    a = KgnApp(port=free_port(), forward=oracle_forward, scene="multi:0:1", rrd="off", verbose=False,
+               depth_refine="off")
     try:
         a.start(background=False)
         s = a.state

@@ -18,7 +18,7 @@ from typing import Callable
 import numpy as np
 
 from ..keypoints import project_keypoints
-from ..types import FrameError, RGBDFrame
+from ..types import DecodeParams, FrameError, RGBDFrame
 from . import colors as C
 from .images import draw_keypoints, draw_selected, heatmap_channel, heatmap_overlay
 from .panels import NO_FILE, PREDICTION_SOURCES, Panels, build_panels, tolerance_label
@@ -62,6 +62,7 @@ class KgnApp:
         forward: Callable | None = None,
         sources: SceneSources | None = None,
         verbose: bool = True,
+        depth_refine: str = "learned",
     ) -> None:
         self.host, self.port = host, port
         self.checkpoint = checkpoint
@@ -70,7 +71,8 @@ class KgnApp:
         self.verbose = verbose
         self._network = forward  # injected forward (tests) or loaded Predictor.forward
         self.sources = sources or SceneSources()
-        self.state = AppState(forward=None)
+        # learned refinement is the most accurate; outputs without a dz head fall back to surface
+        self.state = AppState(forward=None, params=DecodeParams(depth_refine=depth_refine))
         self.ready = threading.Event()
         self.t_start = time.perf_counter()
         self.t_first_grasps: float | None = None
@@ -725,9 +727,11 @@ class KgnApp:
         return {"pred": self.layers.pred.n_drawn, "gt": self.layers.gt.n_drawn, "ref": self.layers.ref.n_drawn}
 
 
-def run_app(host: str = "127.0.0.1", port: int = 8080, checkpoint=None, scene=None, rrd="auto") -> None:
+def run_app(host: str = "127.0.0.1", port: int = 8080, checkpoint=None, scene=None, rrd="auto",
+            depth_refine: str = "learned") -> None:
     """Start the app and serve until interrupted (``kgn-viz serve``)."""
-    app = KgnApp(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd).start(background=True)
+    app = KgnApp(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd,
+                 depth_refine=depth_refine).start(background=True)
     try:
         while True:
             time.sleep(3600)

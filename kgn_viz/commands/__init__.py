@@ -7,10 +7,10 @@ import typer
 from kgn_viz.refine import check_mode
 
 
-def refine_option():
-    """``--depth-refine off|surface|learned`` (predict, eval, ablate)."""
+def refine_option(default: str = "off"):
+    """``--depth-refine off|surface|learned`` (serve, predict, eval, ablate)."""
     return typer.Option(
-        "off", "--depth-refine",
+        default, "--depth-refine",
         help="Depth scale refinement: off | surface (the paper: center on the observed depth) | "
         "learned (observed depth + the network's dz offset).",
         callback=_check_refine,

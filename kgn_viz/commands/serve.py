@@ -6,6 +6,8 @@ from typing import Optional
 
 import typer
 
+from kgn_viz.commands import refine_option
+
 
 def register(app: typer.Typer) -> None:
     @app.command("serve")
@@ -17,6 +19,7 @@ def register(app: typer.Typer) -> None:
             None, help="Start scene: an RGB-D file, or single[:SEED[:VIEW]] / multi[:SEED[:VIEW]] (default single:0:0)."
         ),
         rrd: str = typer.Option("auto", help="Recording: 'auto' (recordings/<time>_<source>.rrd), 'off', or a path."),
+        depth_refine: str = refine_option("learned"),
     ) -> None:
         """Start the KGN viewer in the browser: live decode, predicted vs ground-truth grippers, metrics."""
         from kgn_viz.app.server import run_app
@@ -27,4 +30,4 @@ def register(app: typer.Typer) -> None:
             parse_scene_arg(scene)  # fail before the server starts, with the reason
         except FrameError as e:
             raise typer.BadParameter(str(e), param_hint="--scene") from None
-        run_app(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd)
+        run_app(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd, depth_refine=depth_refine)
