@@ -4,7 +4,7 @@
 
 forward = resize + network (torch.inference_mode, 1 thread as the Predictor); decode = peak suppression,
 top-k, offsets, orientation check (no PnP); PnP = solve_batch on the 100 keypoint sets;
-end-to-end = forward + full decode (incl. PnP). Threshold 0 so exactly top-k = 100
+end-to-end = forward + full decode (incl. PnP and the depth refinement, learned by default). Threshold 0 so exactly top-k = 100
 detections reach PnP (orientation check off for the same reason).
 """
 
@@ -25,6 +25,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="torch threads (Predictor default: 1)")
     ap.add_argument("--solver", default="IPPE")
     ap.add_argument("--keypoints", default="box")
+    ap.add_argument("--depth-refine", default="learned", help="off | surface | learned (the app's default)")
     a = ap.parse_args()
 
     import torch
@@ -52,7 +53,9 @@ def main() -> None:
             frame = load_frame(demo / "color_img_0.png")
     except Exception:
         pass
-    params = DecodeParams(threshold=0.0, topk=100, keypoint_type=a.keypoints, solver=a.solver, orientation_check=False)
+    refine = a.depth_refine if (a.depth_refine != "learned" or pred.config.dz_head) else "surface"
+    params = DecodeParams(threshold=0.0, topk=100, keypoint_type=a.keypoints, solver=a.solver, orientation_check=False,
+                          depth_refine=refine)
 
     def med(fn, n=a.repeats):
         for _ in range(3):
@@ -75,7 +78,7 @@ def main() -> None:
     print(f"forward     median {f_ms:7.2f} ms")
     print(f"decode      median {d_ms:7.2f} ms  (no PnP)")
     print(f"PnP         median {p_ms:7.2f} ms  ({a.keypoints} + {a.solver}, {len(det)} sets)")
-    print(f"decode+PnP  median {full_ms:7.2f} ms")
+    print(f"decode+PnP  median {full_ms:7.2f} ms  (incl. depth refinement: {params.depth_refine})")
     print(f"end-to-end  median {e_ms:7.2f} ms  -> {1000.0 / e_ms:.1f} FPS")
 
 
