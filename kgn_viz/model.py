@@ -17,7 +17,7 @@ keypoint type is a true ablation on one network.
 Two configurations, selected by name:
 
 - ``compact`` (default): a small encoder-decoder (strided stages to stride 16, upsampling
-  with skip connections back to stride 4), BatchNorm, ~0.9 M parameters. It runs on a
+  with skip connections back to stride 4), BatchNorm, 1.31 M parameters. It runs on a
   frame resized to 320 x 240 (``input_width``), so the 640 x 480 output grid is 80 x 60 and
   one output pixel is 8 frame pixels.
 - ``dla34``: a DLA-34-style backbone (residual levels 16-32-64-128-256-512 with iterative
