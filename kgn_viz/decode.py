@@ -22,8 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from .keypoints import NUM_CLASSES, orientation_class
-from .conventions import OUTPUT_STRIDE
-from .refine import WINDOW_INPUT_PX, refine_translations, surface_depth
+from .refine import refine_translations, surface_depth, window_radius
 from .types import DecodeParams, Detections, Grasps, RawOutputs, RGBDFrame
 
 
@@ -100,7 +99,7 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams) -> Grasps:
     reproj = np.asarray(res.reproj_errors)[ok]
     det = _subset(det, ok)
     if params.depth_refine != "off" and len(poses):
-        D = surface_depth(frame.depth, det.centers, refine_radius(raw.scale))
+        D = surface_depth(frame.depth, det.centers, window_radius(raw.scale))
         poses[:, :3, 3], keep = refine_translations(poses[:, :3, 3], D, det.dz, params.depth_refine)
         poses, reproj, det = poses[keep], reproj[keep], _subset(det, keep)
     order = np.argsort(-det.scores, kind="stable") if params.rank == "score" else np.argsort(reproj, kind="stable")
@@ -126,12 +125,6 @@ def _empty_detections(counts: dict) -> Detections:
     return Detections(np.zeros((0, 2)), np.zeros((0, 4, 2)), np.zeros(0), np.zeros(0, np.int64), np.zeros(0), dict(counts))
 
 
-def refine_radius(scale: float) -> int:
-    """Depth window radius in frame pixels for outputs at ``scale`` frame px per output px:
-    WINDOW_INPUT_PX network-input pixels, the window the dz targets were read with."""
-    return int(round(WINDOW_INPUT_PX * scale / OUTPUT_STRIDE))
-
-
 def oracle_outputs(frame: RGBDFrame, stride: int = 8) -> RawOutputs:
     """A stand-in "perfect network": RawOutputs encoding the frame's ground truth.
 
@@ -147,8 +140,11 @@ def oracle_outputs(frame: RGBDFrame, stride: int = 8) -> RawOutputs:
     poses = gt.poses if gt is not None else np.zeros((0, 4, 4))
     widths = gt.widths if gt is not None else np.zeros(0)
     t = encode_targets(poses, widths, frame.K, (W // stride, H // stride), stride=stride,
-                       max_grasps=max(len(poses), 1), depth=frame.depth, depth_radius=refine_radius(stride))
-    return raw_from_targets(t, float(stride))
+                       max_grasps=max(len(poses), 1), depth=frame.depth, depth_radius=window_radius(stride))
+    raw = raw_from_targets(t, float(stride))
+    if raw.dz is None:  # no grasp with depth (e.g. no ground truth): still a dz head, so any mode decodes
+        raw.dz = np.zeros_like(raw.w)
+    return raw
 
 
 def raw_from_targets(t: dict[str, np.ndarray], scale: float) -> RawOutputs:

@@ -54,11 +54,10 @@ class Predictor:
         return cls(model, meta, threads)
 
     def check_params(self, params) -> None:
-        """ValueError when this network cannot serve the decode parameters (learned refinement
-        needs the dz head, which checkpoints trained before it lack)."""
-        if params.depth_refine == "learned" and not self.config.dz_head:
-            raise ValueError("learned depth refinement needs a checkpoint with a dz head; this one has none "
-                             "(use --depth-refine surface or off, or a checkpoint trained by this version)")
+        """ValueError when this network cannot serve the decode parameters (``refine.require_dz``)."""
+        from .refine import require_dz
+
+        require_dz(params.depth_refine, self.config.dz_head)
 
     def forward(self, frame: RGBDFrame) -> RawOutputs:
         """Network forward on one frame; outputs in output pixels with u_frame = u_out * scale."""

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .conventions import OUTPUT_STRIDE
+
 REFINE_MODES = ("off", "surface", "learned")
 WINDOW_INPUT_PX = 2  # window radius in network-input pixels (5 x 5 there)
 
@@ -37,6 +39,20 @@ def check_mode(mode) -> str:
     if mode not in REFINE_MODES:
         raise ValueError(f"depth refinement must be one of {', '.join(REFINE_MODES)}, got {mode!r}")
     return mode
+
+
+def require_dz(mode: str, has_dz: bool) -> None:
+    """ValueError when ``learned`` refinement is asked of a network (or outputs) without a dz
+    head, e.g. a checkpoint trained before it. The one check the CLI, the app and decode share."""
+    if check_mode(mode) == "learned" and not has_dz:
+        raise ValueError("learned depth refinement needs a network with a dz head; this one has none "
+                         "(choose surface or off, or a checkpoint trained with the dz head)")
+
+
+def window_radius(scale: float) -> int:
+    """Depth window radius in frame pixels for outputs at ``scale`` frame px per output px:
+    WINDOW_INPUT_PX network-input pixels, the window the dz targets are read with."""
+    return int(round(WINDOW_INPUT_PX * scale / OUTPUT_STRIDE))
 
 
 def surface_depth(depth: np.ndarray, uv: np.ndarray, radius: int) -> np.ndarray:
@@ -62,8 +78,7 @@ def refine_translations(t: np.ndarray, D: np.ndarray, dz: np.ndarray | None, mod
     t = np.asarray(t, np.float64)
     if mode == "off":
         return t.copy(), np.ones(len(t), bool)
-    if mode == "learned" and dz is None:
-        raise ValueError("learned depth refinement needs a checkpoint with a dz head (this one has none)")
+    require_dz(mode, dz is not None)
     z = np.asarray(D, np.float64) + (np.asarray(dz, np.float64) if mode == "learned" else 0.0)
     keep = (np.asarray(D) > 0) & (z > 0) & (t[:, 2] > 0)
     scale = np.where(keep, z / np.where(t[:, 2] > 0, t[:, 2], 1.0), 1.0)

@@ -9,6 +9,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .refine import check_mode
+
 
 class FrameError(ValueError):
     """Bad RGB-D input; the message names the problem."""
@@ -110,8 +112,6 @@ class DecodeParams:
     rank: str = "score"  # "score" or "reproj" (reprojection error, ascending)
 
     def __post_init__(self):
-        from .refine import check_mode
-
         object.__setattr__(self, "depth_refine", check_mode(self.depth_refine))  # True -> "surface"
 
     def with_(self, **kw) -> "DecodeParams":

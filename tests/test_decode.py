@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from kgn_viz.conventions import DEFAULT_K, geodesic_angle, twin
-from kgn_viz.decode import decode, detect, oracle_outputs, peak_mask, raw_from_targets, refine_radius
+from kgn_viz.decode import decode, detect, oracle_outputs, peak_mask, raw_from_targets
 from kgn_viz.keypoints import KEYPOINT_TYPES, flip_left_right, project_keypoints
 from kgn_viz.pnp import SolverError
 from kgn_viz.targets import encode_targets
-from kgn_viz.refine import refine_translations, surface_depth
+from kgn_viz.refine import refine_translations, surface_depth, window_radius
 from kgn_viz.types import DecodeParams, GroundTruth, RGBDFrame
 
 from test_targets import random_grasps
@@ -89,7 +89,7 @@ def test_surface_refinement_sets_planar_depth_along_the_ray_and_drops_missing_de
     f = _frame(depth=0.7)
     f.depth[:, :320] = 0.0  # left half missing
     g = decode(raw, f, DecodeParams(topk=500, depth_refine="surface"))
-    r = refine_radius(raw.scale)
+    r = window_radius(raw.scale)
     assert len(g) > 0 and np.all(g.centers[:, 0] >= 319.5 - r - 1)
     assert np.allclose(g.poses[:, 2, 3], 0.7)  # planar depth: z = D, not |t| = D
     g0 = decode(raw, f, DecodeParams(topk=500, depth_refine="off"))

@@ -170,6 +170,7 @@ class AppState:
         keypoint set cannot use it). An explicit invalid solver raises SolverError.
         """
         from ..pnp import check_solver
+        from ..refine import require_dz
 
         notes: list[str] = []
         with self.lock:
@@ -186,9 +187,8 @@ class AppState:
                     )
                     new = new.with_(solver=repl)
             check_solver(new.keypoint_type, new.solver)
-            if new.depth_refine == "learned" and self.raw is not None and self.raw.dz is None:
-                raise ValueError("learned depth refinement needs a network with a dz head; "
-                                 "these outputs have none (choose surface or off)")
+            if self.raw is not None:
+                require_dz(new.depth_refine, self.raw.dz is not None)  # before anything changes
             new = new.with_(topk=int(new.topk), threshold=float(new.threshold))
             if new != self.params:
                 self.params = new
