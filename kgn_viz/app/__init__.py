@@ -4,7 +4,8 @@
 - sources.py: generator and file sources
 - models.py: network / ground-truth oracle forward functions
 - scene_layers.py, colors.py, images.py: 3D layers, colours and legend, 2D overlays
-- panels.py: the GUI handles; server.py: KgnApp, the wiring
+- panels.py: the GUI handles, one typed builder per folder / tab; text.py: the panels' markdown
+- server.py: KgnApp, the wiring
 """
 
 from .state import AppState

@@ -12,40 +12,23 @@ import re
 import threading
 import time
 import traceback
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
+import cv2
 import numpy as np
+import viser
 
 from ..keypoints import project_keypoints
 from ..types import DecodeParams, FrameError, RGBDFrame
 from . import colors as C
+from . import text
 from .images import draw_keypoints, draw_selected, heatmap_channel, heatmap_overlay
-from .panels import NO_FILE, PREDICTION_SOURCES, Panels, build_panels, tolerance_label
+from .panels import NO_FILE, PREDICTION_SOURCES, Panels, build_panels
 from .scene_layers import SceneLayers
 from .sources import GeneratorSpec, SceneSources, parse_scene_arg
 from .state import AppState, solver_note, tolerances, valid_solvers
-
-
-
-def ablation_markdown(rows, has_gt: bool) -> str:
-    """Compact table for the side panel (averages over the tolerances), best GSR first."""
-    run = sorted((r for r in rows if r.skipped is None), key=lambda r: -np.nan_to_num(r.gsr_avg, nan=-1.0))
-    lines = ["| pair | GSR | GCR | OSR | grasps | PnP fail |", "|---|---|---|---|---|---|"]
-    for r in run:
-        lines.append(f"| {r.keypoint_type} + {r.solver} | {_fmt_pct(r.gsr_avg)} | {_fmt_pct(r.gcr_avg)} | "
-                     f"{_fmt_pct(r.osr_avg)} | {r.n_pred} | {r.pnp_failures}/{r.n_inputs} |")
-    skipped = [f"- {r.keypoint_type} + {r.solver}: {r.skipped}" for r in rows if r.skipped is not None]
-    head = "" if has_gt else "*No ground truth in this frame: rates are undefined; counts still shown.*\n\n"
-    return head + "\n".join(lines) + ("\n\n**Skipped**\n" + "\n".join(skipped) if skipped else "")
-
-
-def _fmt_pct(x) -> str:
-    try:
-        x = float(x)
-    except (TypeError, ValueError):
-        return str(x)
-    return "n/a" if not np.isfinite(x) else f"{100 * x:.1f}%"
 
 
 class KgnApp:
@@ -80,7 +63,7 @@ class KgnApp:
         self.draw_ms = 0.0
         self.recorder = None
         self.record_error: str | None = None
-        self._syncing = False  # set while the app itself assigns handle values
+        self._syncing = False  # set while the app itself assigns handle values (see _programmatic)
         self._files: dict[str, Path] = {}
         self._ablation_pairs: dict[str, tuple[str, str]] = {}  # dropdown label -> (keypoint type, solver)
         self.ablation_rows: list = []
@@ -95,8 +78,6 @@ class KgnApp:
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, background: bool = True) -> "KgnApp":
-        import viser
-
         self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
         self.port = self.server.get_port()
         try:
@@ -183,28 +164,24 @@ class KgnApp:
         with self.state.lock:
             if "error" in model_box:
                 self.model_note = f"network unavailable ({model_box['error']}); showing the ground-truth oracle"
-                self._syncing = True
-                try:
-                    self.panels.pred_source.value = PREDICTION_SOURCES[1]
-                finally:
-                    self._syncing = False
+                with self._programmatic():
+                    self.panels.kgn.pred_source.value = PREDICTION_SOURCES[1]
             self._sync_generator_widgets()
             self._apply_forward()
             self._load(frame, label)
             if self.rrd not in (None, "off"):
-                self._syncing = True
-                try:
-                    self.panels.record.value = True
-                    self._set_recording(True)
-                except Exception as e:  # a recording problem must not stop the app
-                    traceback.print_exc()
-                    self.panels.record.value = False
-                    self.panels.record_path.content = f"recording failed: {type(e).__name__}: {e}"
-                finally:
-                    self._syncing = False
+                R = self.panels.recording
+                with self._programmatic():
+                    try:
+                        R.record.value = True
+                        self._set_recording(True)
+                    except Exception as e:  # a recording problem must not stop the app
+                        traceback.print_exc()
+                        R.record.value = False
+                        R.record_path.content = f"recording failed: {type(e).__name__}: {e}"
 
     def _forward_fn(self):
-        if self.panels.pred_source.value == PREDICTION_SOURCES[1]:
+        if self.panels.kgn.pred_source.value == PREDICTION_SOURCES[1]:
             from .models import oracle_forward
 
             return oracle_forward
@@ -214,6 +191,17 @@ class KgnApp:
         self.state.forward = self._forward_fn()
 
     # ------------------------------------------------------------------ callbacks
+    @contextmanager
+    def _programmatic(self) -> Iterator[None]:
+        """The app itself assigns widget values: viser fires their on_update callbacks
+        synchronously in this thread, and ``_guard`` skips them while this is active."""
+        outer = self._syncing
+        self._syncing = True
+        try:
+            yield
+        finally:
+            self._syncing = outer
+
     def _guard(self, fn: Callable) -> Callable:
         """Run a GUI callback under the state lock; report failures to the acting client."""
 
@@ -244,66 +232,77 @@ class KgnApp:
             c.add_notification(title, body, color=color, auto_close_seconds=12.0, with_close_button=True)
 
     def _bind(self) -> None:
-        P = self.panels
-        g = self._guard
+        self._bind_kgn(self.panels.kgn)
+        self._bind_view(self.panels)
+        self._bind_source(self.panels.source)
+        self._bind_side(self.panels)
+        self._bind_recording(self.panels.recording)
 
-        def decode_change(**kw_from_event):
-            def cb(_event) -> None:
-                kw = {k: f() for k, f in kw_from_event.items()}
-                notes = self.state.set_params(**kw)
-                if notes:
-                    self._notify(_event, "PnP solver", " ".join(notes), color="yellow")
-                self._render(decode=True)
+    def _decode_change(self, **kw_from_event: Callable[[], object]) -> Callable:
+        """Callback that applies decode settings read from the widgets, then redraws."""
 
-            return cb
-
-        P.threshold.on_update(g(decode_change(threshold=lambda: float(P.threshold.value))))
-        P.topk.on_update(g(decode_change(topk=lambda: int(P.topk.value))))
-        P.solver.on_update(g(decode_change(solver=lambda: P.solver.value)))
-        P.orientation.on_update(g(decode_change(orientation_check=lambda: bool(P.orientation.value))))
-        P.depth_refine.on_update(g(decode_change(depth_refine=lambda: P.depth_refine.value)))
-        P.rank.on_update(g(decode_change(rank=lambda: P.rank.value)))
-
-        @P.kpt_type.on_update
-        @g
-        def _(event) -> None:
-            notes = self.state.set_params(keypoint_type=P.kpt_type.value)
+        def cb(event) -> None:
+            notes = self.state.set_params(**{k: f() for k, f in kw_from_event.items()})
             if notes:
                 self._notify(event, "PnP solver", " ".join(notes), color="yellow")
             self._render(decode=True)
 
-        @P.tolerance.on_update
+        return cb
+
+    def _bind_kgn(self, K) -> None:
+        g, change = self._guard, self._decode_change
+        K.threshold.on_update(g(change(threshold=lambda: float(K.threshold.value))))
+        K.topk.on_update(g(change(topk=lambda: int(K.topk.value))))
+        K.solver.on_update(g(change(solver=lambda: K.solver.value)))
+        K.orientation.on_update(g(change(orientation_check=lambda: bool(K.orientation.value))))
+        K.depth_refine.on_update(g(change(depth_refine=lambda: K.depth_refine.value)))
+        K.rank.on_update(g(change(rank=lambda: K.rank.value)))
+        K.kpt_type.on_update(g(change(keypoint_type=lambda: K.kpt_type.value)))
+
+        @K.pred_source.on_update
         @g
         def _(event) -> None:
-            labels = [tolerance_label(d, t) for d, t in tolerances()]
-            self.state.set_tolerance(labels.index(P.tolerance.value))
+            self._apply_forward()
+            if self.state.frame is not None:
+                self._load_or_keep(event, lambda: self.state.frame, self.state.source_label)
+
+    def _bind_view(self, P: Panels) -> None:
+        g, D = self._guard, self.panels.display
+
+        @P.metrics_tab.tolerance.on_update
+        @g
+        def _(event) -> None:
+            labels = [text.tolerance_label(d, t) for d, t in tolerances()]
+            self.state.set_tolerance(labels.index(P.metrics_tab.tolerance.value))
             self._render(decode=True)
 
-        for h in (P.color_by, P.style, P.gt_max, P.show_gt_kpts):
+        for h in (D.color_by, D.style, D.gt_max, P.images_tab.show_gt_kpts):
             h.on_update(g(lambda _e: self._render(decode=True)))
-        P.heatmap_choice.on_update(g(lambda _e: self._render_images()))
-        for h in (P.show_cloud, P.show_camera, P.show_pred, P.show_gt, P.show_ref):
+        P.images_tab.heatmap_choice.on_update(g(lambda _e: self._render_images()))
+        for h in (D.show_cloud, D.show_camera, D.show_pred, D.show_gt, D.show_ref):
             h.on_update(g(lambda _e: self._render_visibility()))
 
-        # --- source panel
+    def _bind_source(self, S) -> None:
+        g = self._guard
+
         def gen_change(_event) -> None:
-            self._gen = GeneratorSpec(P.gen_mode.value, int(P.gen_seed.value), int(P.gen_view.value))
+            self._gen = GeneratorSpec(S.gen_mode.value, int(S.gen_seed.value), int(S.gen_view.value))
             self._load_generated()
 
-        for h in (P.gen_mode, P.gen_seed, P.gen_view):
+        for h in (S.gen_mode, S.gen_seed, S.gen_view):
             h.on_update(g(gen_change))
 
-        @P.new_scene.on_click
+        @S.new_scene.on_click
         @g
         def _(event) -> None:
             self._gen = GeneratorSpec(self._gen.mode, self._gen.seed + 1, 0)
             self._sync_generator_widgets()
             self._load_generated()
 
-        @P.file.on_update
+        @S.file.on_update
         @g
         def _(event) -> None:
-            label = P.file.value
+            label = S.file.value
             if label == NO_FILE:
                 return
             path = self._files.get(label)
@@ -311,58 +310,54 @@ class KgnApp:
                 raise FrameError(f"{label}: not in the file list any more (press Refresh)")
             self._load_or_keep(event, lambda: self.sources.open_path(path), label)
 
-        @P.refresh_files.on_click
+        @S.refresh_files.on_click
         @g
         def _(event) -> None:
             self._refresh_files()
 
-        @P.upload.on_upload
+        @S.upload.on_upload
         @g
         def _(event) -> None:
             f = event.target.value
             if self.open_upload(f.name, f.content, event):
-                self._syncing = True
-                try:
-                    P.file.value = NO_FILE
-                finally:
-                    self._syncing = False
+                with self._programmatic():
+                    S.file.value = NO_FILE
 
-        @P.pred_source.on_update
-        @g
-        def _(event) -> None:
-            self._apply_forward()
-            if self.state.frame is not None:
-                self._load_or_keep(event, lambda: self.state.frame, self.state.source_label)
+    def _bind_side(self, P: Panels) -> None:
+        g, A = self._guard, P.ablation_tab
 
-        @P.ablate_run.on_click
-        @g
-        def _(event) -> None:
-            self.run_ablation()
-
-        @P.ablate_apply.on_click
-        @g
-        def _(event) -> None:
-            pair = self._ablation_pairs.get(P.ablate_pair.value)
-            if pair is None:
-                raise ValueError("run the ablation first, then pick a pair")
-            self.state.set_params(keypoint_type=pair[0], solver=pair[1])
-            self._render(decode=True)
-
-        @P.clear_selection.on_click
+        @P.selection_tab.clear_selection.on_click
         @g
         def _(event) -> None:
             self.state.select(None)
             self._render_selection()
 
-        @P.record.on_update
+        @A.ablate_run.on_click
         @g
         def _(event) -> None:
-            self._set_recording(bool(P.record.value))
+            self.run_ablation()
 
-        @P.serve_web.on_update
+        @A.ablate_apply.on_click
         @g
         def _(event) -> None:
-            if self.recorder is not None or P.record.value:
+            pair = self._ablation_pairs.get(A.ablate_pair.value)
+            if pair is None:
+                raise ValueError("run the ablation first, then pick a pair")
+            self.state.set_params(keypoint_type=pair[0], solver=pair[1])
+            self._render(decode=True)
+
+    def _bind_recording(self, R) -> None:
+        g = self._guard
+
+        @R.record.on_update
+        @g
+        def _(event) -> None:
+            self._set_recording(bool(R.record.value))
+
+        @R.serve_web.on_update
+        @g
+        def _(event) -> None:
+            if self.recorder is not None or R.record.value:
                 self._set_recording(False)
                 self._set_recording(True)
 
@@ -370,16 +365,16 @@ class KgnApp:
         """Every valid keypoint type x solver pair on the current frame's cached outputs."""
         from ..ablation import ablate_frame, plot_rows
 
-        s, P = self.state, self.panels
+        s, A = self.state, self.panels.ablation_tab
         if s.raw is None or s.frame is None:
             raise ValueError("no frame with network outputs loaded")
         rows = ablate_frame(s.raw, s.frame, s.params)
-        P.ablate_table.content = ablation_markdown(rows, s.frame.gt is not None)
+        A.ablate_table.content = text.ablation_markdown(rows, s.frame.gt is not None)
         run = [r for r in rows if r.skipped is None]
-        P.ablate_chart.image = plot_rows(rows)
+        A.ablate_chart.image = plot_rows(rows)
         self._ablation_pairs = {f"{r.keypoint_type} + {r.solver}": r.pair for r in run}
         order = sorted(run, key=lambda r: -np.nan_to_num(r.gsr_avg, nan=-1.0))
-        P.ablate_pair.options = tuple(f"{r.keypoint_type} + {r.solver}" for r in order)
+        A.ablate_pair.options = tuple(f"{r.keypoint_type} + {r.solver}" for r in order)
         self.ablation_rows = rows
         return rows
 
@@ -409,11 +404,8 @@ class KgnApp:
         spec = self._gen
         self._set_status(f"generating {spec.label()}&hellip;")
         if self._load_or_keep(None, lambda: self.sources.generated(spec), spec.label()):
-            self._syncing = True
-            try:  # so choosing the same file again reloads it
-                self.panels.file.value = NO_FILE
-            finally:
-                self._syncing = False
+            with self._programmatic():  # so choosing the same file again reloads it
+                self.panels.source.file.value = NO_FILE
 
     def _load_or_keep(self, event, get_frame: Callable[[], RGBDFrame], label: str) -> bool:
         try:
@@ -427,15 +419,7 @@ class KgnApp:
         return True
 
     def _load(self, frame: RGBDFrame, label: str) -> None:
-        prev = (self.state.frame, self.state.raw, self.state.source_label)
-        try:
-            self.state.set_frame(frame, label)
-        except Exception as e:
-            # The model failed on this frame: keep the previous one.
-            if prev[0] is not None:
-                self.state.frame, self.state.raw, self.state.source_label = prev
-                self.state._redecode()
-            raise FrameError(f"{label}: the model failed on this frame ({type(e).__name__}: {e})") from e
+        self.state.set_frame(frame, label)  # on a model failure the state keeps the previous frame
         self._gt_key = self._hm_key = None
         self._render(frame=True, decode=True)
         if self.recorder is not None:
@@ -443,24 +427,19 @@ class KgnApp:
 
     def _refresh_files(self) -> None:
         self._files = self.sources.listed()
-        self._syncing = True
-        try:
-            self.panels.file.options = (NO_FILE, *self._files)
-        finally:
-            self._syncing = False
+        with self._programmatic():
+            self.panels.source.file.options = (NO_FILE, *self._files)
 
     def _sync_generator_widgets(self) -> None:
-        self._syncing = True
-        try:
-            self.panels.gen_mode.value = self._gen.mode
-            self.panels.gen_seed.value = self._gen.seed
-            self.panels.gen_view.value = self._gen.view
-        finally:
-            self._syncing = False
+        S = self.panels.source
+        with self._programmatic():
+            S.gen_mode.value = self._gen.mode
+            S.gen_seed.value = self._gen.seed
+            S.gen_view.value = self._gen.view
 
     # ------------------------------------------------------------------ recording (rerun)
     def _set_recording(self, on: bool) -> None:
-        P = self.panels
+        P = self.panels.recording
         if not on:
             if self.recorder is not None:
                 path = self.recorder.path
@@ -491,7 +470,7 @@ class KgnApp:
             self._log_decode()
         except Exception as e:
             traceback.print_exc()
-            self.panels.record_path.content = f"recording failed: {e}"
+            self.panels.recording.record_path.content = f"recording failed: {e}"
 
     def _log_decode(self) -> None:
         s = self.state
@@ -501,7 +480,7 @@ class KgnApp:
             self.recorder.log_decode(s.frame, s.grasps, s.params, s.metrics, step=s.decode_step, tolerance=s.tolerance)
         except Exception as e:
             traceback.print_exc()
-            self.panels.record_path.content = f"recording failed: {e}"
+            self.panels.recording.record_path.content = f"recording failed: {e}"
 
     # ------------------------------------------------------------------ drawing
     def _set_status(self, text: str) -> None:
@@ -513,7 +492,7 @@ class KgnApp:
         n = len(s.grasps)
         src = s.source_label or "no scene"
         extra = f"<br>{self.model_note}" if self.model_note else ""
-        if self.panels.pred_source.value == PREDICTION_SOURCES[1] and s.frame is not None and s.frame.gt is None:
+        if self.panels.kgn.pred_source.value == PREDICTION_SOURCES[1] and s.frame is not None and s.frame.gt is None:
             extra += "<br>the oracle needs ground truth, which this frame does not have"
         self._set_status(f"{src}: **{n}** grasps shown{extra}")
 
@@ -535,38 +514,32 @@ class KgnApp:
             self._render_visibility()
             self._render_status()
         self.draw_ms = (time.perf_counter() - t0) * 1e3
-        self.panels.timing.content = self._timing_md()
+        self.panels.kgn.timing.content = text.timing_markdown(self.state.stats, self.draw_ms)
         if decode and not frame and self.recorder is not None:
             self._log_decode()
-
-    def _timing_md(self) -> str:
-        st = self.state.stats
-        return (f"forward {st.forward_ms:.0f} ms (once per frame, {st.n_forward} so far) &middot; "
-                f"decode+PnP {st.decode_ms:.1f} ms &middot; metrics {st.metrics_ms:.1f} ms &middot; "
-                f"draw {self.draw_ms:.1f} ms")
 
     def _pred_colors(self) -> np.ndarray:
         s, g = self.state, self.state.grasps
         matched = s.metrics.pred_matched if s.metrics is not None else None
-        return C.grasp_colors(self.panels.color_by.value, g.scores, g.classes, matched, lo=s.params.threshold)
+        return C.grasp_colors(self.panels.display.color_by.value, g.scores, g.classes, matched, lo=s.params.threshold)
 
     def _gt_subset(self) -> np.ndarray:
         gt = self.state.frame.gt
         if gt is None:
             return np.zeros(0, int)
-        n, cap = len(gt), int(self.panels.gt_max.value)
+        n, cap = len(gt), int(self.panels.display.gt_max.value)
         if n <= cap:
             return np.arange(n)
         return np.unique(np.linspace(0, n - 1, cap).round().astype(int))
 
     def _render_grasps(self) -> None:
-        s, P = self.state, self.panels
-        style = P.style.value
+        s, D = self.state, self.panels.display
+        style = D.style.value
         g = s.grasps
         self.layers.pred.update(g.poses, g.widths, self._pred_colors(), style)
         gt = s.frame.gt
-        mode = P.color_by.value
-        key = (s.frame_index, style, int(P.gt_max.value), mode, s.tolerance_index if mode == "match" else None,
+        mode = D.color_by.value
+        key = (s.frame_index, style, int(D.gt_max.value), mode, s.tolerance_index if mode == "match" else None,
                s.decode_step if mode == "match" else None)
         if gt is not None and key != self._gt_key:
             idx = self._gt_subset()
@@ -586,10 +559,10 @@ class KgnApp:
             return
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
         widths = np.asarray(ref.get("widths", np.full(len(poses), 0.05)), dtype=np.float64).reshape(-1)
-        self.layers.ref.update(poses, widths, np.tile(C.REF_COLOR, (len(poses), 1)), self.panels.style.value)
+        self.layers.ref.update(poses, widths, np.tile(C.REF_COLOR, (len(poses), 1)), self.panels.display.style.value)
 
     def _render_visibility(self) -> None:
-        P, L = self.panels, self.layers
+        P, L = self.panels.display, self.layers
         if L.cloud is not None:
             L.cloud.visible = bool(P.show_cloud.value)
         if L.frustum is not None:
@@ -599,64 +572,24 @@ class KgnApp:
         L.ref.visible = bool(P.show_ref.value)
 
     def _render_source_info(self) -> None:
-        f = self.state.frame
-        W, H = f.size
-        gt = f"{len(f.gt)} ground-truth grasps on {len(set(f.gt.object_ids.tolist()))} object(s)" if f.gt is not None else "no ground truth"
-        ref = f" &middot; {len(f.reference.get('grasp_pose_pred_cam', []))} reference predictions" if f.reference else ""
-        self.panels.source_info.content = f"**{self.state.source_label}**<br>{W}x{H} &middot; {gt}{ref}"
+        self.panels.source.source_info.content = text.source_info_markdown(self.state.frame, self.state.source_label)
 
     def _render_panels_text(self) -> None:
-        s, P = self.state, self.panels
+        s, K, D = self.state, self.panels.kgn, self.panels.display
         p = s.params
         ok, _ = valid_solvers(p.keypoint_type)
-        self._syncing = True
-        try:
-            if tuple(P.solver.options) != tuple(ok):
-                P.solver.options = ok
-            P.solver.value = p.solver
-            P.kpt_type.value = p.keypoint_type
-            P.depth_refine.value = p.depth_refine
-        finally:
-            self._syncing = False
-        P.solver_note.content = solver_note(p.keypoint_type)
-        P.legend.content = C.legend_markdown(P.color_by.value, s.frame.gt is not None, p.threshold, s.tolerance)
-        P.metrics.content = self._metrics_md()
-
-    def _metrics_md(self) -> str:
-        s = self.state
-        c = s.counts()
-        counts = (
-            "| pipeline | count |\n|---|---|\n"
-            f"| above threshold (top-{s.params.topk}) | {c.get('above_threshold', 0)} |\n"
-            f"| after orientation check | {c.get('after_orientation', 0)} |\n"
-            f"| valid PnP | {c.get('valid_pnp', 0)} |\n"
-            f"| shown | {c.get('shown', len(s.grasps))} |\n"
-        )
-        m = s.metrics
-        if m is None:
-            why = s.model_error or "this frame has no ground truth"
-            return f"No metrics: {why}.\n\n" + counts
-        d, th = s.tolerance
-        out = [
-            f"**At {d * 100:.0f} cm / {th:.0f} deg** ({m.n_pred} predictions, {m.n_gt} GT grasps, {m.n_objects} objects)\n",
-            "| | GSR | GCR | OSR |\n|---|---|---|---|",
-            f"| all | {_fmt_pct(m.gsr)} | {_fmt_pct(m.gcr)} | {_fmt_pct(m.osr)} |",
-        ]
-        types = s.frame.gt.object_types
-        po = m.per_object or {}
-        if po:
-            out.append("\n**Per object**\n")
-            out.append("| object | GT | GCR | pred | GSR | found |\n|---|---|---|---|---|---|")
-            for oid, row in sorted(po.items()):
-                name = types[oid] if 0 <= int(oid) < len(types) else str(oid)
-                out.append(
-                    f"| {oid} {name} | {row.get('n_gt', '')} | {_fmt_pct(row.get('gcr'))} | {row.get('n_pred', '')} "
-                    f"| {_fmt_pct(row.get('gsr'))} | {'yes' if row.get('success') else 'no'} |"
-                )
-        return "\n".join(out) + "\n\n" + counts
+        with self._programmatic():
+            if tuple(K.solver.options) != tuple(ok):
+                K.solver.options = ok
+            K.solver.value = p.solver
+            K.kpt_type.value = p.keypoint_type
+            K.depth_refine.value = p.depth_refine
+        K.solver_note.content = solver_note(p.keypoint_type)
+        D.legend.content = C.legend_markdown(D.color_by.value, s.frame.gt is not None, p.threshold, s.tolerance)
+        self.panels.metrics_tab.metrics.content = text.metrics_markdown(s)
 
     def _render_images(self) -> None:
-        s, P = self.state, self.panels
+        s, P = self.state, self.panels.images_tab
         f = s.frame
         img = f.rgb.copy()
         kt = s.params.keypoint_type
@@ -678,47 +611,20 @@ class KgnApp:
                 self._hm_base = heatmap_overlay(f.rgb, s.raw.hm, ch)
                 self._hm_key = key
             hm = self._hm_base.copy()
-            import cv2
-
             for (u, v), c in zip(g.centers, self._pred_colors()):
                 if np.isfinite(u) and np.isfinite(v):
                     cv2.drawMarker(hm, (int(u), int(v)), tuple(int(x) for x in c), cv2.MARKER_CROSS, 8, 1)
             P.heatmap_image.image = hm
 
     def _render_selection(self, images: bool = True) -> None:
-        s, P = self.state, self.panels
+        s, T = self.state, self.panels.selection_tab
         sel = s.selected
         if sel is None:
-            P.details.content = "Click a predicted gripper in the 3D view."
+            T.details.content = text.NO_SELECTION
             self.layers.set_selected(None)
         else:
-            t = sel.pose[:3, 3]
-            R = sel.pose[:3, :3]
-            rows = [
-                f"**Grasp #{sel.index}** (rank {sel.index + 1} of {len(s.grasps)})\n",
-                "| | |\n|---|---|",
-                f"| score | {sel.score:.3f} |",
-                f"| orientation class | {sel.cls} ({-90 + 20 * sel.cls:+d} to {-70 + 20 * sel.cls:+d} deg) |",
-                f"| width | {sel.width * 100:.1f} cm{' (beyond the Panda stroke)' if sel.width > 0.08 else ''} |",
-                f"| reprojection error | {sel.reproj_error:.2f} px |",
-                f"| position (camera) | ({t[0]:+.3f}, {t[1]:+.3f}, {t[2]:+.3f}) m |",
-                f"| approach (x axis) | ({R[0, 0]:+.2f}, {R[1, 0]:+.2f}, {R[2, 0]:+.2f}) |",
-                f"| closing (z axis) | ({R[0, 2]:+.2f}, {R[1, 2]:+.2f}, {R[2, 2]:+.2f}) |",
-            ]
-            if sel.nearest_gt is not None:
-                d, th = s.tolerance
-                verdict = "**matched**" if sel.matched else "not matched"
-                rows += [
-                    f"| nearest GT grasp | #{sel.nearest_gt} |",
-                    f"| translation error | {sel.t_err * 100:.2f} cm |",
-                    f"| rotation error | {sel.r_err_deg:.1f} deg |",
-                    f"| at {d * 100:.0f} cm / {th:.0f} deg | {verdict} |",
-                ]
-            else:
-                rows.append("| nearest GT grasp | no ground truth |")
-            pose_txt = "\n".join("    " + " ".join(f"{v:+.4f}" for v in r) for r in sel.pose)
-            P.details.content = "\n".join(rows) + "\n\npose (camera frame):\n\n" + pose_txt
-            self.layers.set_selected(sel.pose, sel.width, P.style.value)
+            T.details.content = text.selection_markdown(sel, len(s.grasps), s.tolerance)
+            self.layers.set_selected(sel.pose, sel.width, self.panels.display.style.value)
         if images:
             self._render_images()
 

@@ -145,7 +145,10 @@ class AppState:
 
     # ---- mutations -----------------------------------------------------------------------
     def set_frame(self, frame: RGBDFrame, label: str = "") -> None:
-        """New frame: run the network once, cache its outputs, decode."""
+        """New frame: run the network once, cache its outputs, decode.
+
+        If the network fails on ``frame`` the previous frame stays (re-decoded) and FrameError says why.
+        """
         if not isinstance(frame, RGBDFrame):
             raise FrameError(f"expected an RGBDFrame, got {type(frame).__name__}")
         with self.lock:
@@ -155,7 +158,14 @@ class AppState:
                 self.model_error = "no model loaded"
             else:
                 t0 = time.perf_counter()
-                raw = self.forward(frame)
+                try:
+                    raw = self.forward(frame)
+                except Exception as e:
+                    # The model failed on this frame: keep (and redraw) the previous one.
+                    if self.frame is not None:
+                        self._redecode()
+                    raise FrameError(f"{label or frame.name}: the model failed on this frame "
+                                     f"({type(e).__name__}: {e})") from e
                 self.stats.forward_ms = (time.perf_counter() - t0) * 1e3
                 self.stats.n_forward += 1
             self.frame, self.raw, self.source_label = frame, raw, label or frame.name

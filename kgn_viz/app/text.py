@@ -1,0 +1,112 @@
+"""Markdown for the app's panels: pure functions of the state, no viser."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..types import RGBDFrame
+
+
+def tolerance_label(d: float, theta: float) -> str:
+    return f"{d * 100:.0f} cm / {theta:.0f} deg"
+
+
+def fmt_pct(x) -> str:
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return str(x)
+    return "n/a" if not np.isfinite(x) else f"{100 * x:.1f}%"
+
+
+def ablation_markdown(rows, has_gt: bool) -> str:
+    """Compact table for the side panel (averages over the tolerances), best GSR first."""
+    run = sorted((r for r in rows if r.skipped is None), key=lambda r: -np.nan_to_num(r.gsr_avg, nan=-1.0))
+    lines = ["| pair | GSR | GCR | OSR | grasps | PnP fail |", "|---|---|---|---|---|---|"]
+    for r in run:
+        lines.append(f"| {r.keypoint_type} + {r.solver} | {fmt_pct(r.gsr_avg)} | {fmt_pct(r.gcr_avg)} | "
+                     f"{fmt_pct(r.osr_avg)} | {r.n_pred} | {r.pnp_failures}/{r.n_inputs} |")
+    skipped = [f"- {r.keypoint_type} + {r.solver}: {r.skipped}" for r in rows if r.skipped is not None]
+    head = "" if has_gt else "*No ground truth in this frame: rates are undefined; counts still shown.*\n\n"
+    return head + "\n".join(lines) + ("\n\n**Skipped**\n" + "\n".join(skipped) if skipped else "")
+
+
+def timing_markdown(stats, draw_ms: float) -> str:
+    st = stats
+    return (f"forward {st.forward_ms:.0f} ms (once per frame, {st.n_forward} so far) &middot; "
+            f"decode+PnP {st.decode_ms:.1f} ms &middot; metrics {st.metrics_ms:.1f} ms &middot; "
+            f"draw {draw_ms:.1f} ms")
+
+
+def source_info_markdown(f: RGBDFrame, label: str) -> str:
+    W, H = f.size
+    gt = f"{len(f.gt)} ground-truth grasps on {len(set(f.gt.object_ids.tolist()))} object(s)" if f.gt is not None else "no ground truth"
+    ref = f" &middot; {len(f.reference.get('grasp_pose_pred_cam', []))} reference predictions" if f.reference else ""
+    return f"**{label}**<br>{W}x{H} &middot; {gt}{ref}"
+
+
+def metrics_markdown(s) -> str:
+    """Metrics tab of AppState ``s``: rates at the chosen tolerance, per object, pipeline counts."""
+    c = s.counts()
+    counts = (
+        "| pipeline | count |\n|---|---|\n"
+        f"| above threshold (top-{s.params.topk}) | {c.get('above_threshold', 0)} |\n"
+        f"| after orientation check | {c.get('after_orientation', 0)} |\n"
+        f"| valid PnP | {c.get('valid_pnp', 0)} |\n"
+        f"| shown | {c.get('shown', len(s.grasps))} |\n"
+    )
+    m = s.metrics
+    if m is None:
+        why = s.model_error or "this frame has no ground truth"
+        return f"No metrics: {why}.\n\n" + counts
+    d, th = s.tolerance
+    out = [
+        f"**At {d * 100:.0f} cm / {th:.0f} deg** ({m.n_pred} predictions, {m.n_gt} GT grasps, {m.n_objects} objects)\n",
+        "| | GSR | GCR | OSR |\n|---|---|---|---|",
+        f"| all | {fmt_pct(m.gsr)} | {fmt_pct(m.gcr)} | {fmt_pct(m.osr)} |",
+    ]
+    types = s.frame.gt.object_types
+    po = m.per_object or {}
+    if po:
+        out.append("\n**Per object**\n")
+        out.append("| object | GT | GCR | pred | GSR | found |\n|---|---|---|---|---|---|")
+        for oid, row in sorted(po.items()):
+            name = types[oid] if 0 <= int(oid) < len(types) else str(oid)
+            out.append(
+                f"| {oid} {name} | {row.get('n_gt', '')} | {fmt_pct(row.get('gcr'))} | {row.get('n_pred', '')} "
+                f"| {fmt_pct(row.get('gsr'))} | {'yes' if row.get('success') else 'no'} |"
+            )
+    return "\n".join(out) + "\n\n" + counts
+
+
+NO_SELECTION = "Click a predicted gripper in the 3D view."
+
+
+def selection_markdown(sel, n_grasps: int, tolerance: tuple[float, float]) -> str:
+    """Selected-grasp tab for a state ``Selection``."""
+    t = sel.pose[:3, 3]
+    R = sel.pose[:3, :3]
+    rows = [
+        f"**Grasp #{sel.index}** (rank {sel.index + 1} of {n_grasps})\n",
+        "| | |\n|---|---|",
+        f"| score | {sel.score:.3f} |",
+        f"| orientation class | {sel.cls} ({-90 + 20 * sel.cls:+d} to {-70 + 20 * sel.cls:+d} deg) |",
+        f"| width | {sel.width * 100:.1f} cm{' (beyond the Panda stroke)' if sel.width > 0.08 else ''} |",
+        f"| reprojection error | {sel.reproj_error:.2f} px |",
+        f"| position (camera) | ({t[0]:+.3f}, {t[1]:+.3f}, {t[2]:+.3f}) m |",
+        f"| approach (x axis) | ({R[0, 0]:+.2f}, {R[1, 0]:+.2f}, {R[2, 0]:+.2f}) |",
+        f"| closing (z axis) | ({R[0, 2]:+.2f}, {R[1, 2]:+.2f}, {R[2, 2]:+.2f}) |",
+    ]
+    if sel.nearest_gt is not None:
+        d, th = tolerance
+        verdict = "**matched**" if sel.matched else "not matched"
+        rows += [
+            f"| nearest GT grasp | #{sel.nearest_gt} |",
+            f"| translation error | {sel.t_err * 100:.2f} cm |",
+            f"| rotation error | {sel.r_err_deg:.1f} deg |",
+            f"| at {d * 100:.0f} cm / {th:.0f} deg | {verdict} |",
+        ]
+    else:
+        rows.append("| nearest GT grasp | no ground truth |")
+    pose_txt = "\n".join("    " + " ".join(f"{v:+.4f}" for v in r) for r in sel.pose)
+    return "\n".join(rows) + "\n\npose (camera frame):\n\n" + pose_txt
