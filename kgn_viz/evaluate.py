@@ -16,6 +16,7 @@ from typing import Sequence
 import numpy as np
 
 from .metrics import TOLERANCES, compute_metrics_multi
+from .rates import COUNT_KEYS, Pool, pct, tolerance_label
 from .types import DecodeParams
 
 # DESIGN.md / the paper (DLA-34, GTX 1080): GSR / GCR / OSR % per tolerance.
@@ -26,33 +27,6 @@ PAPER = {
     "fps": 9.29,
 }
 SMALL_OBJECTS = ("stick", "ring")
-_KEYS = ("n_pred", "n_pred_matched", "n_gt", "n_gt_matched", "n_objects", "n_objects_success")
-
-
-def _rate(a, b) -> float:
-    return float(a) / b if b else float("nan")
-
-
-class _Pool:
-    def __init__(self, ntol: int):
-        self.c = [{k: 0 for k in _KEYS} for _ in range(ntol)]
-
-    def add(self, i: int, **kw) -> None:
-        for k, v in kw.items():
-            self.c[i][k] += int(v)
-
-    def rates(self) -> list[dict]:
-        return [
-            {
-                "gsr": _rate(c["n_pred_matched"], c["n_pred"]),
-                "gcr": _rate(c["n_gt_matched"], c["n_gt"]),
-                "osr": _rate(c["n_objects_success"], c["n_objects"]),
-                **c,
-            }
-            for c in self.c
-        ]
-
-
 def evaluate(
     views: Sequence[Path],
     predictor,
@@ -72,8 +46,8 @@ def evaluate(
     from .io_npz import load_npz
 
     nt = len(tolerances)
-    overall = _Pool(nt)
-    per_type: dict[str, _Pool] = {}
+    overall = Pool(nt)
+    per_type: dict[str, Pool] = {}
     per_view = []
     fwd_ms, dec_ms, e2e_ms, counts_sum = [], [], [], {}
     for path in tqdm(views, desc="eval", disable=not progress, mininterval=5):
@@ -93,13 +67,10 @@ def evaluate(
             recorder.log_frame(frame, raw, frame_index=len(per_view))
             recorder.log_decode(frame, g, params, ms[len(ms) // 2] if ms else None)
         row = {"view": f"{Path(path).parent.name}/{Path(path).stem}", "n_pred": len(g)}
+        overall.add_metrics(ms)
         for i, m in enumerate(ms):
-            overall.add(
-                i, n_pred=m.n_pred, n_pred_matched=m.n_pred_matched, n_gt=m.n_gt, n_gt_matched=m.n_gt_matched,
-                n_objects=m.n_objects, n_objects_success=m.n_objects_success,
-            )
             for typ, s in m.per_type.items():
-                per_type.setdefault(typ, _Pool(nt)).add(i, **{k: s[k] for k in _KEYS})
+                per_type.setdefault(typ, Pool(nt)).add(i, **{k: s[k] for k in COUNT_KEYS})
             row[f"tol{i}"] = {"gsr": m.gsr, "gcr": m.gcr, "osr": m.osr}
         per_view.append(row)
 
@@ -137,7 +108,7 @@ def evaluate(
 
 
 def _pct(x: float) -> str:
-    return "  n/a" if not np.isfinite(x) else f"{100 * x:5.1f}"
+    return pct(x, missing="n/a", width=5)
 
 
 def format_table(res: dict, paper_key: str | None = "single", title: str = "") -> str:
@@ -157,10 +128,10 @@ def format_table(res: dict, paper_key: str | None = "single", title: str = "") -
     for i, (d, th) in enumerate(res["tolerances"]):
         r = res["overall"][i]
         ref = " / ".join(f"{v:g}" for v in paper[i]) if paper else "-"
-        lines.append(f"| {d * 100:g} cm, {th:g} deg | {_pct(r['gsr'])} | {_pct(r['gcr'])} | {_pct(r['osr'])} | {ref} |")
+        lines.append(f"| {tolerance_label(d, th, 'text')} | {_pct(r['gsr'])} | {_pct(r['gcr'])} | {_pct(r['osr'])} | {ref} |")
     lines.append("")
     lines.append("Per shape (GSR / GCR / OSR %, one cell per tolerance):\n")
-    lines.append("| shape | objects | " + " | ".join(f"{d * 100:g} cm, {th:g} deg" for d, th in res["tolerances"]) + " |")
+    lines.append("| shape | objects | " + " | ".join(tolerance_label(d, th, "text") for d, th in res["tolerances"]) + " |")
     lines.append("|---|---|" + "---|" * len(res["tolerances"]))
     for t, rows in res["per_type"].items():
         cells = [f"{_pct(r['gsr']).strip()} / {_pct(r['gcr']).strip()} / {_pct(r['osr']).strip()}" for r in rows]

@@ -25,13 +25,10 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from .rates import rate as _rate
 from .types import GroundTruth
 
 TOLERANCES = ((0.01, 20.0), (0.02, 30.0), (0.03, 45.0))  # (metres, degrees)
-
-
-def _rate(num: int, den: int) -> float:
-    return float(num) / den if den > 0 else float("nan")
 
 
 def _split(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

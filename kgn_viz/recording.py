@@ -27,6 +27,7 @@ import numpy as np
 from .ports import free_port
 from . import blueprint as bp
 from .keypoints import project_keypoints
+from .rates import tolerance_label
 from .types import DecodeParams, Grasps, RawOutputs, RGBDFrame
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -558,7 +559,7 @@ class Recorder:
                  "| parameter | value |", "|---|---|"]
         lines += [f"| {k} | {_fmt(v)} |" for k, v in asdict(params).items()]
         if tolerance is not None:
-            lines.append(f"| tolerance | {tolerance[0] * 100:g} cm, {tolerance[1]:g} deg |")
+            lines.append(f"| tolerance | {tolerance_label(*tolerance, 'text')} |")
         if self._heat_peak is not None:
             lines.append(f"| heatmap peak | {self._heat_peak:.3f} (overlay colours span 0..peak) |")
         if values:

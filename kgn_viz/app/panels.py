@@ -19,7 +19,7 @@ from .images import HEATMAP_CHOICES
 from .scene_layers import STYLES
 from .sources import MODES, NUM_VIEWS
 from .state import RANKINGS
-from .text import tolerance_label
+from ..rates import tolerance_label
 
 NO_FILE = "(choose a file)"
 PREDICTION_SOURCES = ("network", "oracle (ground truth)")

@@ -21,6 +21,7 @@ import numpy as np
 import viser
 
 from ..keypoints import project_keypoints
+from ..rates import tolerance_label
 from ..types import DecodeParams, FrameError, RGBDFrame
 from . import colors as C
 from . import text
@@ -272,7 +273,7 @@ class KgnApp:
         @P.metrics_tab.tolerance.on_update
         @g
         def _(event) -> None:
-            labels = [text.tolerance_label(d, t) for d, t in tolerances()]
+            labels = [tolerance_label(d, t) for d, t in tolerances()]
             self.state.set_tolerance(labels.index(P.metrics_tab.tolerance.value))
             self._render(decode=True)
 

@@ -4,19 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..rates import pct, tolerance_label
 from ..types import RGBDFrame
 
 
-def tolerance_label(d: float, theta: float) -> str:
-    return f"{d * 100:.0f} cm / {theta:.0f} deg"
-
-
 def fmt_pct(x) -> str:
-    try:
-        x = float(x)
-    except (TypeError, ValueError):
-        return str(x)
-    return "n/a" if not np.isfinite(x) else f"{100 * x:.1f}%"
+    return pct(x, missing="n/a", suffix="%")
 
 
 def ablation_markdown(rows, has_gt: bool) -> str:
@@ -59,9 +52,8 @@ def metrics_markdown(s) -> str:
     if m is None:
         why = s.model_error or "this frame has no ground truth"
         return f"No metrics: {why}.\n\n" + counts
-    d, th = s.tolerance
     out = [
-        f"**At {d * 100:.0f} cm / {th:.0f} deg** ({m.n_pred} predictions, {m.n_gt} GT grasps, {m.n_objects} objects)\n",
+        f"**At {tolerance_label(*s.tolerance)}** ({m.n_pred} predictions, {m.n_gt} GT grasps, {m.n_objects} objects)\n",
         "| | GSR | GCR | OSR |\n|---|---|---|---|",
         f"| all | {fmt_pct(m.gsr)} | {fmt_pct(m.gcr)} | {fmt_pct(m.osr)} |",
     ]
@@ -98,13 +90,12 @@ def selection_markdown(sel, n_grasps: int, tolerance: tuple[float, float]) -> st
         f"| closing (z axis) | ({R[0, 2]:+.2f}, {R[1, 2]:+.2f}, {R[2, 2]:+.2f}) |",
     ]
     if sel.nearest_gt is not None:
-        d, th = tolerance
         verdict = "**matched**" if sel.matched else "not matched"
         rows += [
             f"| nearest GT grasp | #{sel.nearest_gt} |",
             f"| translation error | {sel.t_err * 100:.2f} cm |",
             f"| rotation error | {sel.r_err_deg:.1f} deg |",
-            f"| at {d * 100:.0f} cm / {th:.0f} deg | {verdict} |",
+            f"| at {tolerance_label(*tolerance)} | {verdict} |",
         ]
     else:
         rows.append("| nearest GT grasp | no ground truth |")

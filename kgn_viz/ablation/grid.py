@@ -1,0 +1,42 @@
+"""The ablation grid: every keypoint type x PnP solver pair, with the reason for invalid ones."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+from ..keypoints import KEYPOINT_TYPES
+from ..pnp import SOLVERS, solver_support
+
+DEFAULT_NOISE_PX = (0.0, 0.5, 1.0, 2.0, 4.0)
+PAPER_SOLVERS = ("P3P", "EPNP", "IPPE")  # the solvers of the paper's ablation figure
+ORACLE_MAX_GRASPS = 64  # GT grasps recovered per view in oracle mode (subsampled, fixed seed)
+
+
+@dataclass(frozen=True)
+class Pair:
+    keypoint_type: str
+    solver: str
+    skipped: str | None  # None when the solver can take this keypoint set, else the reason
+
+    @property
+    def valid(self) -> bool:
+        return self.skipped is None
+
+    @property
+    def label(self) -> str:
+        return f"{self.keypoint_type}+{self.solver}"
+
+
+def grid(keypoint_types: Sequence[str] = KEYPOINT_TYPES, solvers: Sequence[str] | None = None) -> list[Pair]:
+    """Every keypoint type x solver pair, in a fixed order, with the reason for invalid ones."""
+    solvers = tuple(SOLVERS) if solvers is None else tuple(solvers)
+    out = []
+    for t in keypoint_types:
+        support = solver_support(t)
+        for s in solvers:
+            if s not in support:
+                out.append(Pair(t, s, f"unknown solver {s!r}"))
+            else:
+                out.append(Pair(t, s, support[s]))
+    return out

@@ -1,0 +1,121 @@
+"""Network mode: one forward per view, every valid pair decoded from the cached outputs."""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+from tqdm import tqdm
+
+from ..decode import decode, oracle_outputs
+from ..io_npz import load_npz
+from ..metrics import TOLERANCES
+from ..types import DecodeParams, RawOutputs, RGBDFrame
+from .grid import Pair, grid
+from .rows import AblationRow, _Accum, _mean, _skipped_row
+
+
+class NetworkSweep:
+    """Streaming network-mode ablation: feed (raw, frame) per view, read rows at the end."""
+
+    def __init__(self, base_params: DecodeParams | None = None, pairs: Sequence[Pair] | None = None) -> None:
+        self.base = base_params or DecodeParams()
+        self.pairs = list(grid() if pairs is None else pairs)
+        ntol = len(TOLERANCES)
+        self.acc = {(p.keypoint_type, p.solver): _Accum(ntol) for p in self.pairs if p.valid}
+
+    def add(self, raw: RawOutputs, frame: RGBDFrame) -> None:
+        for (t, s), acc in self.acc.items():
+            t0 = time.perf_counter()
+            g = decode(raw, frame, self.base.with_(keypoint_type=t, solver=s))
+            ms = (time.perf_counter() - t0) * 1e3
+            counts = g.counts or {}
+            n_in = int(counts.get("after_orientation", len(g)))
+            n_ok = int(counts.get("valid_pnp", len(g)))
+            valid = np.all(np.isfinite(g.poses.reshape(len(g), -1)), axis=1) if len(g) else np.zeros(0, bool)
+            acc.add(g.poses[valid], frame.gt, n_in, max(n_in - n_ok, 0), g.reproj_errors[valid], ms)
+
+    def rows(self) -> list[AblationRow]:
+        out = []
+        for p in self.pairs:
+            if not p.valid:
+                out.append(_skipped_row(p, "network"))
+            else:
+                out.append(self.acc[(p.keypoint_type, p.solver)].row((p.keypoint_type, p.solver), "network"))
+        return out
+
+    def current_avgs(self) -> dict[tuple[str, str], tuple[float, float, float]]:
+        """Running (GSR avg, GCR avg, OSR avg) per pair, for live logging."""
+        out = {}
+        for k, a in self.acc.items():
+            g, c, o = a.rates()
+            out[k] = (_mean(g), _mean(c), _mean(o))
+        return out
+
+
+def ablate_frame(raw: RawOutputs, frame: RGBDFrame, base_params: DecodeParams | None = None) -> list[AblationRow]:
+    """All keypoint type x solver pairs on one frame's cached network outputs (the app panel).
+
+    Only ``keypoint_type`` and ``solver`` of ``base_params`` vary; threshold, top-k etc.
+    are kept. Invalid pairs come back with ``skipped`` set to the reason. Without ground
+    truth, the rates are nan but counts, PnP failures and reprojection errors are filled.
+    """
+    sweep = NetworkSweep(base_params)
+    sweep.add(raw, frame)
+    return sweep.rows()
+
+
+def gt_forward(stride: int = 8) -> Callable[[RGBDFrame], RawOutputs]:
+    """``decode.oracle_outputs`` at ``stride`` frame px per output px, as a forward function."""
+    return lambda frame: oracle_outputs(frame, stride)
+
+
+def run_network(
+    views: Sequence[str | Path],
+    forward: Callable[[RGBDFrame], RawOutputs],
+    base_params: DecodeParams | None = None,
+    progress: bool = True,
+    on_view: Callable[[int, NetworkSweep], None] | None = None,
+    prefetch: bool = True,
+) -> tuple[list[AblationRow], dict]:
+    """Network-mode ablation over view files: one ``forward`` per view, every pair decoded.
+
+    ``forward`` is typically ``Predictor.forward`` (optionally behind a cache). Loading and
+    the forward of view i+1 run in a worker thread while view i is decoded (torch and
+    OpenCV release the GIL). Returns (rows, timing dict).
+    """
+    sweep = NetworkSweep(base_params)
+    timing = {"forward_s": 0.0, "decode_s": 0.0, "load_s": 0.0}
+
+    def job(path):
+        t0 = time.perf_counter()
+        frame = load_npz(path)
+        t1 = time.perf_counter()
+        raw = forward(frame)
+        return frame, raw, t1 - t0, time.perf_counter() - t1
+
+    t_start = time.perf_counter()
+    bar = tqdm(total=len(views), desc="ablate (network)", unit="view", disable=not progress)
+    with ThreadPoolExecutor(max_workers=1) as ex:
+        pending = ex.submit(job, views[0]) if (prefetch and views) else None
+        for i, path in enumerate(views):
+            if prefetch:
+                frame, raw, tl, tf = pending.result()
+                pending = ex.submit(job, views[i + 1]) if i + 1 < len(views) else None
+            else:
+                frame, raw, tl, tf = job(path)
+            timing["load_s"] += tl
+            timing["forward_s"] += tf
+            t0 = time.perf_counter()
+            sweep.add(raw, frame)
+            timing["decode_s"] += time.perf_counter() - t0
+            if on_view is not None:
+                on_view(i, sweep)
+            bar.update(1)
+    bar.close()
+    timing["wall_s"] = time.perf_counter() - t_start
+    timing["n_views"] = len(views)
+    return sweep.rows(), timing
