@@ -59,6 +59,12 @@ def orientation_class(kpts_2d: np.ndarray) -> np.ndarray:
     return np.clip(((ang + 90.0) // CLASS_WIDTH_DEG).astype(int), 0, NUM_CLASSES - 1)
 
 
+def class_range_deg(c: int) -> tuple[int, int]:
+    """The p1->p2 image angles [lo, hi) degrees that orientation class ``c`` covers."""
+    lo = int(round(-90.0 + CLASS_WIDTH_DEG * int(c)))
+    return lo, lo + int(round(CLASS_WIDTH_DEG))
+
+
 def flip_left_right(poses: np.ndarray, K: np.ndarray) -> np.ndarray:
     """Replace each grasp by its 180-degree twin where needed so p1 (left finger) is image-left.
 

@@ -28,6 +28,10 @@ from .ports import free_port
 from . import blueprint as bp
 from .keypoints import project_keypoints
 from .rates import tolerance_label
+from .style import (
+    GT_COLOR, KEYPOINT_COLORS, KEYPOINT_EDGES, KEYPOINT_LABELS, PRED_SHAPE, REF_COLOR, grasp_colors, gt_colors,
+    heatmap_rgba,
+)
 from .types import DecodeParams, Grasps, RawOutputs, RGBDFrame
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -43,22 +47,9 @@ ANY_GT_OBJECT_IDS = "kgn_gt_object_ids"
 ANY_GT_OBJECT_TYPES = "kgn_gt_object_types"
 ANY_FRAME_NAME = "kgn_frame_name"
 
-# Colours (RGB): predictions by match status, ground truth by coverage.
-PRED_COLOR = (255, 160, 0)  # no metrics available
-PRED_MATCHED = (40, 200, 80)
-PRED_UNMATCHED = (230, 50, 50)
-GT_COLOR = (80, 160, 255)
-GT_UNCOVERED = (150, 150, 150)
-REF_COLOR = (190, 90, 255)  # the KGN demo's stored predictions (reference layer)
-KEYPOINT_COLORS = ((255, 60, 60), (60, 120, 255), (255, 230, 0), (230, 0, 230))  # p1..p4
-KEYPOINT_LABELS = ("p1 left", "p2 right", "p3", "p4")
-
-# The drawn shape of each keypoint set (indices into p1..p4, DESIGN.md table).
-KEYPOINT_CONNECTIONS = {
-    "box": ((0, 1), (0, 2), (1, 3), (2, 3)),  # the planar rectangle
-    "tetra": ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)),  # all six tetrahedron edges
-    "tail": ((0, 1), (0, 2), (1, 2), (2, 3)),  # finger triangle plus the tail
-}
+# Colours, keypoint shapes and the heatmap colouring are kgn_viz.style's (the app's too):
+# predictions by match status (the app's "match" colours) when metrics exist, else by score
+# (the app's default); ground truth by coverage.
 
 
 # ------------------------------------------------------------------------------ paths / CLI
@@ -148,7 +139,7 @@ def _annotation_context(role: str, kpt_type: str, capacity: int, color):
     from rerun.components.annotation_context import AnnotationContextBatch
 
     kpa = [{"id": k, "label": KEYPOINT_LABELS[k], "color": _rgba_u32(KEYPOINT_COLORS[k])} for k in range(4)]
-    con = [{"keypoint0": a, "keypoint1": b} for a, b in KEYPOINT_CONNECTIONS[kpt_type]]
+    con = [{"keypoint0": a, "keypoint1": b} for a, b in KEYPOINT_EDGES[kpt_type]]
     col = _rgba_u32(color)
     rows = [
         {
@@ -207,38 +198,6 @@ def gripper_segments(poses: np.ndarray, widths: np.ndarray) -> np.ndarray:
         seg = np.stack([light_gripper_lines(x) for x in w])
     out = np.einsum("nij,nspj->nspi", poses[:, :3, :3], seg) + poses[:, None, None, :3, 3]
     return out.reshape(-1, 2, 3).astype(np.float32)
-
-
-_LUT: np.ndarray | None = None
-
-
-def _heat_lut() -> np.ndarray:
-    global _LUT
-    if _LUT is None:
-        from matplotlib import colormaps
-
-        _LUT = (colormaps["inferno"](np.linspace(0.0, 1.0, 256))[:, :3] * 255).round().astype(np.uint8)
-    return _LUT
-
-
-def heatmap_overlay(hm: np.ndarray, size: tuple[int, int], normalize: bool = True) -> np.ndarray:
-    """Max over classes of a (M, h, w) heatmap -> (H, W, 4) uint8 RGBA at frame size ``(W, H)``.
-
-    Alpha grows with the score so the RGB stays visible where the network sees nothing. With
-    ``normalize`` the colours span [0, peak] (peak >= 0.05) so a weak network's structure still
-    shows; the absolute scores stay in the per-class Tensor and the peak in the parameter text.
-    """
-    import cv2
-
-    peak = np.clip(np.nan_to_num(np.asarray(hm, dtype=np.float32).max(axis=0)), 0.0, 1.0)
-    if normalize:
-        peak = peak / max(float(peak.max()), 0.05)
-    q = (np.clip(peak, 0.0, 1.0) * 255).round().astype(np.uint8)
-    q = cv2.resize(q, size, interpolation=cv2.INTER_NEAREST)
-    rgba = np.empty(q.shape + (4,), np.uint8)
-    rgba[..., :3] = _heat_lut()[q]
-    rgba[..., 3] = np.clip(np.sqrt(q / 255.0) * 230.0, 0, 230).astype(np.uint8)
-    return rgba
 
 
 def _fmt(v) -> str:
@@ -345,15 +304,6 @@ class Recorder:
             finally:
                 self.rec.disconnect()
 
-    @staticmethod
-    def _camera_pose(frame: RGBDFrame) -> np.ndarray | None:
-        """T_world_cam from the frame's meta (the generator stores it), or None."""
-        T = frame.meta.get("T_world_cam", frame.meta.get("T_world_camera"))
-        if T is None:
-            return None
-        T = np.asarray(T, dtype=np.float64)
-        return T.reshape(4, 4) if T.size == 16 and np.all(np.isfinite(T)) else None
-
     def log_note(self, text: str) -> None:
         """A static markdown note about the session (what produced it, how to read it)."""
         import rerun as rr
@@ -389,7 +339,7 @@ class Recorder:
         self._set_time(fi, self._frame_decode_time)
         rec = self.rec
         W, H = frame.size
-        T = self._camera_pose(frame)
+        T = frame.camera_pose
         # With a known camera pose (generator frames) world is the table frame, z up;
         # otherwise the camera frame itself is the world (OpenCV, y down).
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP if T is not None else rr.ViewCoordinates.RDF)
@@ -438,7 +388,10 @@ class Recorder:
             rec.log(bp.GRASPS_REF, rr.Clear(recursive=False))
         self._heat_peak = float(np.nanmax(raw.hm)) if raw is not None and np.size(raw.hm) else None
         if raw is not None:
-            rec.log(bp.HEATMAP, rr.Image(heatmap_overlay(raw.hm, (W, H)), color_model="RGBA", draw_order=1.0))
+            # Max over classes; colours span 0..peak so a weak network's structure shows (the
+            # absolute scores are in the stack and the peak in the parameter text).
+            peak = np.asarray(raw.hm, dtype=np.float32).max(axis=0)
+            rec.log(bp.HEATMAP, rr.Image(heatmap_rgba(peak, (W, H), normalize=True), color_model="RGBA", draw_order=1.0))
             if self.heatmap_stack:
                 # float16: hover precision of 1e-3 is plenty and halves the bytes.
                 rec.log(bp.HEATMAP_STACK, rr.Tensor(np.asarray(raw.hm, dtype=np.float16),
@@ -511,11 +464,11 @@ class Recorder:
 
         pm = getattr(metrics, "pred_matched", None)
         if pm is not None and len(pm) == n:
-            pred_cols = np.where(np.asarray(pm, bool)[:, None], PRED_MATCHED, PRED_UNMATCHED).astype(np.uint8)
+            pred_cols = grasp_colors("match", grasps.scores, grasps.classes, pm)
         else:
-            pred_cols = np.tile(np.array(PRED_COLOR, np.uint8), (n, 1))
+            pred_cols = grasp_colors("score", grasps.scores, grasps.classes, lo=params.threshold)
 
-        self._log_keypoints(bp.KPTS_PRED, "pred", grasps.keypoints, kpt_type, PRED_COLOR)
+        self._log_keypoints(bp.KPTS_PRED, "pred", grasps.keypoints, kpt_type, PRED_SHAPE)
         rec.log(bp.CENTERS_PRED, rr.Points2D(np.asarray(grasps.centers, np.float32).reshape(-1, 2),
                                              colors=pred_cols, radii=3.0, draw_order=4.0))
         seg = gripper_segments(grasps.poses[finite], grasps.widths[finite])
@@ -532,7 +485,7 @@ class Recorder:
             if gm is not None and len(gm) == len(gt):
                 # Only the colours change with the decode: a partial update, not the strips.
                 S = len(_gripper_affine()[0])
-                cols = np.where(np.asarray(gm, bool)[:, None], GT_COLOR, GT_UNCOVERED).astype(np.uint8)
+                cols = gt_colors(gm)
                 rec.log(bp.GRASPS_GT, rr.LineStrips3D.from_fields(colors=np.repeat(cols, S, axis=0)))
 
         if tolerance is None and getattr(metrics, "d", 0.0):
@@ -614,7 +567,7 @@ def write_example(path: str | Path = RECORDINGS_DIR / "example.rrd", checkpoint=
             "Scrub the **decode** timeline to replay slider moves: "
             + "; ".join(f"{i}: {label}" for i, (label, _) in enumerate(EXAMPLE_STEPS))
             + f". Metrics at ({d * 100:g} cm, {theta:g} deg). Predictions: green = matched, red = not; "
-            "ground truth: blue = covered by a prediction, grey = not.\n"
+            "ground truth: light blue = covered by a prediction, blue = not.\n"
         )
         for i, f in enumerate(frames):
             raw = forward(f) if forward is not None else oracle_outputs(f, 4)

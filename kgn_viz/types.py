@@ -45,6 +45,9 @@ class GroundTruth:
         return len(self.poses)
 
 
+CAMERA_POSE_KEY = "T_world_cam"  # the one meta key for a frame's camera pose
+
+
 @dataclass
 class RGBDFrame:
     """One RGB-D view. Everything downstream of a source sees only this type."""
@@ -65,6 +68,16 @@ class RGBDFrame:
     def size(self) -> tuple[int, int]:
         """(width, height)."""
         return self.rgb.shape[1], self.rgb.shape[0]
+
+    @property
+    def camera_pose(self) -> np.ndarray | None:
+        """``meta["T_world_cam"]`` (4, 4), the camera pose in a z-up world (the generator
+        writes it), or None when the frame has none or it is not a finite 4x4."""
+        T = (self.meta or {}).get(CAMERA_POSE_KEY)
+        if T is None:
+            return None
+        T = np.asarray(T, dtype=np.float64)
+        return T.reshape(4, 4) if T.size == 16 and np.all(np.isfinite(T)) else None
 
     def validate(self) -> None:
         rgb, depth, K = self.rgb, self.depth, self.K

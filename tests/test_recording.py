@@ -22,8 +22,8 @@ from kgn_viz.conventions import DEFAULT_K, make_pose, rotation_from_axis_angle
 from kgn_viz.decode import decode, raw_from_targets
 from kgn_viz.keypoints import flip_left_right, project_keypoints
 from kgn_viz.metrics import compute_metrics
+from kgn_viz import style
 from kgn_viz.recording import (
-    KEYPOINT_CONNECTIONS,
     RECORDINGS_DIR,
     Recorder,
     default_rrd_path,
@@ -177,7 +177,7 @@ def test_annotation_context_carries_each_keypoint_shape(recorded):
         assert len(classes) >= max(len(c[2]) for c in computed)
         cd = classes[0]["class_description"]
         pairs = {(p["keypoint0"], p["keypoint1"]) for p in cd["keypoint_connections"]}
-        assert pairs == set(KEYPOINT_CONNECTIONS[typ])
+        assert pairs == set(style.KEYPOINT_EDGES[typ])
         assert [k["id"] for k in cd["keypoint_annotations"]] == [0, 1, 2, 3]
     gt_ctx = _rows_with(data, bp.KPTS_GT, "AnnotationContext:context")
     assert len(gt_ctx[0]["AnnotationContext:context"][0].as_py()) >= len(frame.gt)
@@ -226,7 +226,8 @@ def test_grasp_strips_and_colours(recorded):
     assert len(gt_rows) == 1 and len(gt_rows[0]["LineStrips3D:strips"]) == 4 * len(frame.gt)
     col_rows = [r for r in _rows_with(data, bp.GRASPS_GT, "LineStrips3D:colors") if "decode" in r]
     last = np.asarray(col_rows[-1]["LineStrips3D:colors"].to_pylist(), np.uint32)[::4]
-    assert set(last.tolist()) == {int(0x969696FF)}  # nothing covered by the empty last decode
+    # the app's uncovered-GT colour: nothing covered by the empty last decode
+    assert set(last.tolist()) == {_u32(style.GT_COLOR)}
 
 
 def test_rerun_rrd_verify_passes(recorded):
@@ -367,19 +368,31 @@ def test_concurrent_callers_are_serialised(tmp_path):
     assert all(len(r["Points2D:positions"]) == 20 for r in rows)
 
 
-def test_heatmap_overlay_colours_and_alpha():
-    from kgn_viz.recording import _heat_lut, heatmap_overlay
+def _u32(rgb) -> int:
+    r, g, b = (int(v) for v in rgb)
+    return (r << 24) | (g << 16) | (b << 8) | 0xFF
 
+
+def test_heatmap_layer_colours_and_alpha():
+    """The recording's heatmap layer is style.heatmap_rgba (the app's colouring), normalised to the peak."""
     hm = np.zeros((9, 6, 8), np.float32)
-    hm[3, 2, 5] = 0.2  # a weak peak in one class
+    hm[3, 1:5, 2:7] = 0.2  # a weak plateau in one class (upsampled exactly inside)
     hm[7, 4, 1] = 0.1
-    over = heatmap_overlay(hm, (32, 24))  # 4x nearest upsampling to the frame
+    over = style.heatmap_rgba(hm.max(axis=0), (32, 24), normalize=True)
     assert over.shape == (24, 32, 4) and over.dtype == np.uint8
     assert over[0, 0, 3] == 0  # no score: fully transparent
-    np.testing.assert_array_equal(over[8:12, 20:24, :3], np.broadcast_to(_heat_lut()[255], (4, 4, 3)))  # peak
-    assert over[9, 21, 3] == 230 and 0 < over[17, 5, 3] < 230
-    raw = heatmap_overlay(hm, (32, 24), normalize=False)
-    np.testing.assert_array_equal(raw[9, 21, :3], _heat_lut()[51])  # 0.2 * 255
+    np.testing.assert_array_equal(over[10, 16, :3], style.HEAT_LUT[255])  # the peak spans the whole scale
+    assert over[10, 16, 3] == round(255 * style.HEAT_ALPHA) and 0 < over[17, 5, 3] < over[10, 16, 3]
+    raw = style.heatmap_rgba(hm.max(axis=0), (32, 24))  # absolute scale
+    np.testing.assert_array_equal(raw[10, 16, :3], style.HEAT_LUT[51])  # 0.2 * 255
+    assert raw[10, 16, 3] == round(255 * style.HEAT_ALPHA * 0.2**0.35)
+
+
+def test_recording_heatmap_is_the_apps_colouring(recorded):
+    path, frame, raw, computed, data, reader = recorded
+    row = _rows_with(data, bp.HEATMAP, "Image:buffer")[0]
+    img = np.asarray(row["Image:buffer"].to_pylist()[0], np.uint8).reshape(H, W, 4)
+    np.testing.assert_array_equal(img, style.heatmap_rgba(raw.hm.max(axis=0), (W, H), normalize=True))
 
 
 def test_predict_and_eval_commands_write_recordings(tmp_path):
@@ -421,3 +434,18 @@ def test_predict_and_eval_commands_write_recordings(tmp_path):
     data, _ = _read(ev)
     assert [r["frame"] for r in _rows_with(data, bp.RGB, "Image:buffer")] == [0, 1]
     assert len(_rows_with(data, "metrics/gcr", "Scalars:scalars")) == 2
+
+
+def test_reference_grasps_use_the_apps_colour(tmp_path):
+    """One style: the reference layer is drawn in style.REF_COLOR, the colour the app uses."""
+    from kgn_viz.app import colors as app_colors
+
+    assert app_colors.REF_COLOR is style.REF_COLOR and app_colors.GT_COLOR is style.GT_COLOR
+    frame, _ = _scene()
+    ref_frame = RGBDFrame(frame.rgb, frame.depth, frame.K, gt=frame.gt, name="ref",
+                          reference={"grasp_pose_pred_cam": frame.gt.poses[:3], "widths": frame.gt.widths[:3]})
+    with Recorder(tmp_path / "ref.rrd", source="test") as rec:
+        rec.log_frame(ref_frame)
+    data, _ = _read(tmp_path / "ref.rrd")
+    cols = _rows_with(data, bp.GRASPS_REF, "LineStrips3D:colors")[0]["LineStrips3D:colors"].to_pylist()
+    assert set(np.asarray(cols, np.uint32).tolist()) == {_u32(style.REF_COLOR)}

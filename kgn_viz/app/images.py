@@ -5,22 +5,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ..keypoints import NUM_CLASSES
+from ..keypoints import NUM_CLASSES, class_range_deg
+from ..style import KEYPOINT_COLORS, KEYPOINT_EDGES, SELECTED, heatmap_rgba
 
-# Edges drawn for each keypoint set (indices into p1..p4), so the shape reads at a glance.
-SHAPE_EDGES = {
-    "box": ((0, 1), (0, 2), (1, 3), (2, 3)),
-    "tetra": ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)),
-    "tail": ((0, 1), (4, 2), (2, 3)),  # 4 = midpoint of p1 p2
-}
-# BGR-free: we draw on RGB arrays, so colours are RGB tuples.
-KPT_ID_COLORS = ((255, 60, 60), (60, 220, 60), (60, 120, 255), (255, 210, 0))
-
-
-def _with_mid(k: np.ndarray) -> np.ndarray:
-    """(N, 4, 2) -> (N, 5, 2) with the p1-p2 midpoint appended (tail shape)."""
-    return np.concatenate([k, (k[:, :1] + k[:, 1:2]) / 2.0], axis=1)
-
+# Colours are RGB tuples throughout: we draw on RGB arrays, never BGR.
+_SELECTED = tuple(int(v) for v in SELECTED)
 
 def draw_keypoints(
     img: np.ndarray,
@@ -44,10 +33,9 @@ def draw_keypoints(
     per_row = cols.ndim == 2
     if per_row:
         cols = cols[ok]
-    k5 = _with_mid(k)
-    edges = SHAPE_EDGES[kpt_type]
+    edges = KEYPOINT_EDGES[kpt_type]
     SH = 4  # fixed-point bits for sub-pixel drawing
-    pts = np.round(k5 * (1 << SH)).astype(np.int32)
+    pts = np.round(k * (1 << SH)).astype(np.int32)
     if not per_row:
         polys = [pts[:, [a, b]] for a, b in edges]
         lines = np.ascontiguousarray(np.concatenate(polys, axis=0))  # cv2 needs C-order points
@@ -60,7 +48,7 @@ def draw_keypoints(
         r = max(2, thickness + 1) << SH
         for j in range(4):
             for p in pts[:, j]:
-                cv2.circle(img, (int(p[0]), int(p[1])), r, KPT_ID_COLORS[j], -1, cv2.LINE_AA, SH)
+                cv2.circle(img, (int(p[0]), int(p[1])), r, KEYPOINT_COLORS[j], -1, cv2.LINE_AA, SH)
     return img
 
 
@@ -68,10 +56,10 @@ def draw_selected(img: np.ndarray, kpts: np.ndarray, center: np.ndarray, kpt_typ
     """Highlight one keypoint set: thick outline, numbered keypoints, the center."""
     k = np.asarray(kpts, dtype=np.float64).reshape(1, 4, 2)
     draw_keypoints(img, k, kpt_type, (0, 0, 0), thickness=5, dots=False)
-    draw_keypoints(img, k, kpt_type, (255, 230, 0), thickness=2, dots=True)
+    draw_keypoints(img, k, kpt_type, _SELECTED, thickness=2, dots=True)
     if np.all(np.isfinite(center)):
         c = tuple(int(round(v)) for v in center)
-        cv2.drawMarker(img, c, (255, 230, 0), cv2.MARKER_CROSS, 14, 2, cv2.LINE_AA)
+        cv2.drawMarker(img, c, _SELECTED, cv2.MARKER_CROSS, 14, 2, cv2.LINE_AA)
     for j in range(4):
         if np.all(np.isfinite(k[0, j])):
             p = (int(k[0, j, 0]) + 5, int(k[0, j, 1]) - 5)
@@ -80,11 +68,11 @@ def draw_selected(img: np.ndarray, kpts: np.ndarray, center: np.ndarray, kpt_typ
     return img
 
 
-def heatmap_overlay(rgb: np.ndarray, hm: np.ndarray, channel: int | None = None, alpha: float = 0.65) -> np.ndarray:
-    """Center heatmap (max over classes, or one class) colour-mapped and blended over ``rgb``.
+def heatmap_overlay(rgb: np.ndarray, hm: np.ndarray, channel: int | None = None) -> np.ndarray:
+    """Center heatmap (max over classes, or one class) coloured by ``style.heatmap_rgba`` and
+    blended over the dimmed ``rgb``, labelled with its channel and peak.
 
     ``hm`` is (M, h, w) in [0, 1] at output resolution; it is resized to the image.
-    The blend weight follows the score so low-score areas keep the image visible.
     """
     H, W = rgb.shape[:2]
     if channel is None:
@@ -93,18 +81,18 @@ def heatmap_overlay(rgb: np.ndarray, hm: np.ndarray, channel: int | None = None,
         if not 0 <= channel < hm.shape[0]:
             raise ValueError(f"heatmap class {channel} out of range 0..{hm.shape[0] - 1}")
         m = hm[channel]
-    m = cv2.resize(np.clip(m, 0, 1).astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR)
-    col = cv2.applyColorMap((m * 255).astype(np.uint8), cv2.COLORMAP_INFERNO)[..., ::-1]
-    a = (alpha * np.power(m, 0.35))[..., None]  # low scores stay visible, the scale stays absolute
+    rgba = heatmap_rgba(m, (W, H))
+    a = rgba[..., 3:].astype(np.float32) / 255.0
     dim = rgb.astype(np.float32) * 0.55
-    out = (dim * (1 - a) + col.astype(np.float32) * a).astype(np.uint8)
-    label = f"{'max over classes' if channel is None else f'class {channel}'}: peak {float(m.max()):.2f}"
+    out = (dim * (1 - a) + rgba[..., :3].astype(np.float32) * a).astype(np.uint8)
+    peak = float(np.clip(cv2.resize(np.clip(m, 0, 1).astype(np.float32), (W, H)), 0, 1).max())
+    label = f"{'max over classes' if channel is None else f'class {channel}'}: peak {peak:.2f}"
     cv2.putText(out, label, (10, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.9, (0, 0, 0), 4, cv2.LINE_AA)
     cv2.putText(out, label, (10, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.9, (255, 255, 255), 2, cv2.LINE_AA)
     return out
 
 
-HEATMAP_CHOICES = ("max over classes",) + tuple(f"class {c} ({-90 + 20 * c:+d} deg)" for c in range(NUM_CLASSES))
+HEATMAP_CHOICES = ("max over classes",) + tuple(f"class {c} ({class_range_deg(c)[0]:+d} deg)" for c in range(NUM_CLASSES))
 
 
 def heatmap_channel(choice: str) -> int | None:

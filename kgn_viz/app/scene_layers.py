@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..conventions import depth_to_points, invert_pose, matrix_to_quat_wxyz
+from ..conventions import depth_to_points, matrix_to_quat_wxyz
 from ..types import RGBDFrame
 
 STYLES = ("light", "mesh")
@@ -27,19 +27,11 @@ _R_WORLD_FROM_CAM_DEFAULT = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1
 
 
 def world_from_camera(frame: RGBDFrame) -> np.ndarray:
-    """4x4 camera-to-world transform used for display (z up)."""
-    for key in ("T_world_cam", "cam_pose", "world_from_cam", "T_world_camera"):
-        T = frame.meta.get(key) if frame.meta else None
-        if T is not None:
-            T = np.asarray(T, dtype=np.float64)
-            if T.shape == (4, 4) and np.all(np.isfinite(T)):
-                return T
-    for key in ("T_cam_world", "cam_from_world", "extrinsics"):
-        T = frame.meta.get(key) if frame.meta else None
-        if T is not None:
-            T = np.asarray(T, dtype=np.float64)
-            if T.shape == (4, 4) and np.all(np.isfinite(T)):
-                return invert_pose(T)
+    """4x4 camera-to-world transform used for display (z up): the frame's camera pose, else a
+    fixed camera looking along +y."""
+    T = frame.camera_pose
+    if T is not None:
+        return T
     T = np.eye(4)
     T[:3, :3] = _R_WORLD_FROM_CAM_DEFAULT
     return T
@@ -269,7 +261,7 @@ class SceneLayers:
         self.server.initial_camera.look_at = look
         # Another camera of the same generated scene shares its world (table) frame: keep
         # the users' viewpoints. A different scene or file re-aims every tab.
-        scene_key = frame.meta.get("scene") if frame.meta and "T_world_cam" in frame.meta else id(frame)
+        scene_key = frame.meta.get("scene") if frame.camera_pose is not None else id(frame)
         if scene_key != self._scene_key:
             for client in self.server.get_clients().values():
                 client.camera.position = eye

@@ -544,9 +544,8 @@ class KgnApp:
                s.decode_step if mode == "match" else None)
         if gt is not None and key != self._gt_key:
             idx = self._gt_subset()
-            col = np.tile(C.GT_COLOR, (len(idx), 1))
-            if mode == "match" and s.metrics is not None:
-                col[np.asarray(s.metrics.gt_matched, bool)[idx]] = C.GT_MATCHED
+            covered = np.asarray(s.metrics.gt_matched, bool)[idx] if mode == "match" and s.metrics is not None else None
+            col = C.gt_colors(covered, len(idx))
             self.layers.gt.update(gt.poses[idx], gt.widths[idx], col, style)
             self._gt_key = key
         elif gt is None:

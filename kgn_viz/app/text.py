@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..keypoints import class_range_deg
 from ..rates import pct, tolerance_label
 from ..types import RGBDFrame
 
@@ -82,7 +83,7 @@ def selection_markdown(sel, n_grasps: int, tolerance: tuple[float, float]) -> st
         f"**Grasp #{sel.index}** (rank {sel.index + 1} of {n_grasps})\n",
         "| | |\n|---|---|",
         f"| score | {sel.score:.3f} |",
-        f"| orientation class | {sel.cls} ({-90 + 20 * sel.cls:+d} to {-70 + 20 * sel.cls:+d} deg) |",
+        "| orientation class | {} ({:+d} to {:+d} deg) |".format(sel.cls, *class_range_deg(sel.cls)),
         f"| width | {sel.width * 100:.1f} cm{' (beyond the Panda stroke)' if sel.width > 0.08 else ''} |",
         f"| reprojection error | {sel.reproj_error:.2f} px |",
         f"| position (camera) | ({t[0]:+.3f}, {t[1]:+.3f}, {t[2]:+.3f}) m |",
