@@ -11,7 +11,7 @@ import sys
 
 import typer
 
-COMMANDS = ("serve", "generate", "train", "predict", "eval", "ablate")
+COMMANDS = ("serve", "generate", "train", "predict", "eval", "ablate", "export")
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Inspect and debug Keypoint-GraspNet grasps.")
 

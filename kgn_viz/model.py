@@ -262,6 +262,25 @@ def numpy_outputs(out: dict[str, torch.Tensor], h: int, w: int) -> dict[str, np.
     return res
 
 
+_IN_MEAN = np.array(RGB_MEAN + (DEPTH_MEAN,), np.float32)
+_IN_STD = np.array(RGB_STD + (DEPTH_STD,), np.float32)
+
+
+def network_input(rgb: np.ndarray, depth: np.ndarray, pad_multiple: int) -> np.ndarray:
+    """Resized rgb (h, w, 3) uint8 and depth (h, w) metres -> the network input (1, 4, H, W)
+    float32: ``KGN.normalise`` in numpy, zero-padded (after normalising, as ``pad_to_multiple``)
+    to multiples of ``pad_multiple``. One input for both the PyTorch and the ONNX runtime."""
+    h, w = depth.shape
+    H, W = -(-h // pad_multiple) * pad_multiple, -(-w // pad_multiple) * pad_multiple
+    x = np.zeros((1, 4, H, W), np.float32)
+    x[0, :3, :h, :w] = rgb.transpose(2, 0, 1)
+    x[0, :3, :h, :w] /= 255.0
+    x[0, 3, :h, :w] = depth
+    x[0, :, :h, :w] -= _IN_MEAN[:, None, None]
+    x[0, :, :h, :w] /= _IN_STD[:, None, None]
+    return x
+
+
 def prepare_frame(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, config: ModelConfig):
     """Resize a frame to the network input: (rgb_in uint8, depth_in float32, K_in, s).
 

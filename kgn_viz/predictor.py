@@ -1,7 +1,10 @@
 """Load a KGN checkpoint and run the network on an RGBDFrame -> RawOutputs (numpy).
 
 The network is the slow step; callers cache the RawOutputs and re-decode them
-(``kgn_viz.decode``) whenever a decode/PnP setting changes.
+(``kgn_viz.decode``) whenever a decode/PnP setting changes. It runs through ONNX Runtime
+when available (``runtime="auto"``, kgn_viz.onnx_runtime), else PyTorch; both take the same
+numpy input and agree within 1e-4. The ONNX session is a snapshot of the weights at load
+time: a Predictor is for inference, training uses the model directly.
 """
 
 from __future__ import annotations
@@ -13,7 +16,9 @@ import numpy as np
 import torch
 
 from .keypoints import KEYPOINT_TYPES
-from .model import KGN, OUTPUT_STRIDE, ModelConfig, numpy_outputs, pad_to_multiple, prepare_frame
+from .model import KGN, OUTPUT_STRIDE, ModelConfig, network_input, numpy_outputs, prepare_frame
+from .onnx_runtime import OnnxNetwork, RuntimeUnavailable
+from .runtimes import DEFAULT_RUNTIME, check_runtime
 from .types import RawOutputs, RGBDFrame
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -28,15 +33,32 @@ class Predictor:
     # One intra-op thread: on this 2-core machine a 2-thread forward is faster only when the
     # CPU is idle (26 vs 37 ms) and several times slower when other processes compete for it
     # (OpenMP workers spin or sleep at every op); one thread stays at >= 15 FPS either way.
-    def __init__(self, model: KGN, meta: dict | None = None, threads: int | None = 1):
+    # The same holds for ONNX Runtime's intra-op pool (onnx_runtime.OnnxNetwork).
+    def __init__(self, model: KGN, meta: dict | None = None, threads: int | None = 1,
+                 runtime: str = DEFAULT_RUNTIME):
         self.model = model.eval()
         self.config: ModelConfig = model.config
         self.meta = meta or {}
         if threads:
             torch.set_num_threads(threads)
+        self.onnx: OnnxNetwork | None = None
+        self.runtime_note = ""  # why "auto" fell back to PyTorch, if it did
+        if check_runtime(runtime) != "torch":
+            try:
+                self.onnx = OnnxNetwork.from_model(self.model, threads)
+            except Exception as e:  # no onnxruntime/onnx, or an export the runtime rejects
+                if runtime == "onnx":
+                    raise RuntimeUnavailable(f"cannot run this network in ONNX Runtime: {e}") from e
+                self.runtime_note = f"PyTorch fallback: {e}"
+
+    @property
+    def runtime(self) -> str:
+        """The runtime in use: "onnx" or "torch"."""
+        return "torch" if self.onnx is None else "onnx"
 
     @classmethod
-    def load(cls, ckpt_path: str | Path = DEFAULT_CHECKPOINT, threads: int | None = 1) -> "Predictor":
+    def load(cls, ckpt_path: str | Path = DEFAULT_CHECKPOINT, threads: int | None = 1,
+             runtime: str = DEFAULT_RUNTIME) -> "Predictor":
         path = Path(ckpt_path)
         if not path.is_file():
             hint = (
@@ -51,7 +73,7 @@ class Predictor:
         except Exception as e:
             raise CheckpointError(f"{path}: not a readable kgn-viz checkpoint ({e})") from e
         meta = {k: v for k, v in ck.items() if k not in ("model", "optimizer")}
-        return cls(model, meta, threads)
+        return cls(model, meta, threads, runtime)
 
     def check_params(self, params) -> None:
         """ValueError when this network cannot serve the decode parameters (``refine.require_dz``)."""
@@ -64,14 +86,13 @@ class Predictor:
         t0 = time.perf_counter()
         rgb, depth, _, s = prepare_frame(frame.rgb, frame.depth, frame.K, self.config)
         h, w = depth.shape
-        with torch.inference_mode():
-            x = self.model.normalise(
-                torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1)))[None],
-                torch.from_numpy(depth)[None, None],
-            )
-            x = pad_to_multiple(x, self.config.pad_multiple)
-            oh, ow = -(-h // OUTPUT_STRIDE), -(-w // OUTPUT_STRIDE)
-            out = numpy_outputs(self.model(x), oh, ow)
+        x = network_input(rgb, depth, self.config.pad_multiple)
+        oh, ow = -(-h // OUTPUT_STRIDE), -(-w // OUTPUT_STRIDE)
+        if self.onnx is not None:
+            out = {k: v[0, :, :oh, :ow] for k, v in self.onnx(x).items()}
+        else:
+            with torch.inference_mode():
+                out = numpy_outputs(self.model(torch.from_numpy(x)), oh, ow)
         scale = OUTPUT_STRIDE * s
         # cv2.resize's pixel-center alignment: u_frame = (u_in + 0.5) s - 0.5. Fold the
         # constant into the offsets so u_frame = (int center + offset) * scale exactly.

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import typer
 
+from kgn_viz.runtimes import DEFAULT_RUNTIME, RUNTIMES
 from kgn_viz.refine import check_mode
 
 
@@ -30,3 +31,31 @@ def check_network(predictor, params) -> None:
         predictor.check_params(params)
     except ValueError as e:
         raise typer.BadParameter(str(e), param_hint="--depth-refine") from e
+
+
+def runtime_option():
+    """``--runtime auto|onnx|torch`` (serve, predict, eval, ablate): one default everywhere."""
+    return typer.Option(
+        DEFAULT_RUNTIME, "--runtime",
+        help="Network runtime: auto (ONNX Runtime when installed, else PyTorch) | onnx | torch.",
+        callback=_check_runtime,
+    )
+
+
+def _check_runtime(value: str) -> str:
+    if value not in RUNTIMES:
+        raise typer.BadParameter(f"choose one of {', '.join(RUNTIMES)}, got {value!r}")
+    return value
+
+
+def load_predictor(checkpoint, runtime: str = DEFAULT_RUNTIME):
+    """Predictor.load with its errors as BadParameter (a missing checkpoint, no ONNX Runtime)."""
+    from kgn_viz.onnx_runtime import RuntimeUnavailable
+    from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
+
+    try:
+        return Predictor.load(checkpoint or DEFAULT_CHECKPOINT, runtime=runtime)
+    except CheckpointError as e:
+        raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
+    except RuntimeUnavailable as e:
+        raise typer.BadParameter(str(e), param_hint="--runtime") from e

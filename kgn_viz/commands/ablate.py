@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import check_network, refine_option
+from kgn_viz.commands import check_network, load_predictor, refine_option, runtime_option
 
 
 def register(app: typer.Typer) -> None:
@@ -26,6 +26,7 @@ def register(app: typer.Typer) -> None:
         threshold: float = typer.Option(0.3, "--threshold", help="Center heatmap threshold (paper 0.3)."),
         topk: int = typer.Option(100, "--topk", help="Top-k detections (paper 100)."),
         depth_refine: str = refine_option(),
+        runtime: str = runtime_option(),
         gt_outputs: int = typer.Option(0, "--gt-outputs", help="Network mode without a network: decode GT-encoded outputs at this stride in frame pixels (8 = the compact model's grid); the decode's own ceiling. 0 = off."),
         rrd: str = typer.Option("", "--rrd", help="rerun recording path, or 'off' (default: OUT/<mode>.rrd)."),
         name: str = typer.Option("", "--name", help="File stem for the results (default: network | oracle)."),
@@ -72,12 +73,12 @@ def register(app: typer.Typer) -> None:
             if gt_outputs > 0:
                 forward, ckpt = ablation.gt_forward(gt_outputs), f"none: GT-encoded outputs, stride {gt_outputs} px"
             else:
-                from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
+                from kgn_viz.predictor import DEFAULT_CHECKPOINT
 
                 ckpt = checkpoint or DEFAULT_CHECKPOINT
                 if not Path(ckpt).exists():
                     raise typer.BadParameter(f"checkpoint {ckpt} does not exist", param_hint="--checkpoint")
-                predictor = Predictor.load(ckpt)
+                predictor = load_predictor(ckpt, runtime)
                 forward = predictor.forward
             params = DecodeParams(threshold=threshold, topk=topk, depth_refine=depth_refine)
             if gt_outputs <= 0:

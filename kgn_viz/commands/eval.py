@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import check_network, refine_option
+from kgn_viz.commands import check_network, load_predictor, refine_option, runtime_option
 
 
 def register(app: typer.Typer) -> None:
@@ -24,6 +24,7 @@ def register(app: typer.Typer) -> None:
         topk: int = typer.Option(100, "--topk"),
         orientation_check: bool = typer.Option(True, "--orientation-check/--no-orientation-check"),
         depth_refine: str = refine_option(),
+        runtime: str = runtime_option(),
         paper: str = typer.Option("auto", "--paper", help="Paper rows to print beside ours: single | multi | auto (from the data's meta) | none."),
         max_views: int = typer.Option(0, "--max-views", help="Use only the first N views (0 = all)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
@@ -33,7 +34,7 @@ def register(app: typer.Typer) -> None:
         from kgn_viz.dataset import list_views
         from kgn_viz.evaluate import evaluate, format_table
         from kgn_viz.pnp import SolverError, check_solver
-        from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
+        from kgn_viz.predictor import DEFAULT_CHECKPOINT
         from kgn_viz.types import DecodeParams
 
         try:
@@ -48,10 +49,7 @@ def register(app: typer.Typer) -> None:
             views = views[:max_views]
         if not views:
             raise typer.BadParameter(f"no {split!r} views in {data}", param_hint="--data")
-        try:
-            pred = Predictor.load(checkpoint or DEFAULT_CHECKPOINT)
-        except CheckpointError as e:
-            raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
+        pred = load_predictor(checkpoint, runtime)
         params = DecodeParams(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
                               orientation_check=orientation_check, depth_refine=depth_refine)
         check_network(pred, params)

@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import check_network, refine_option
+from kgn_viz.commands import check_network, load_predictor, refine_option, runtime_option
 
 
 def grasps_to_json(grasps, frame, params, raw) -> dict:
@@ -50,6 +50,7 @@ def register(app: typer.Typer) -> None:
         topk: int = typer.Option(100, "--topk"),
         orientation_check: bool = typer.Option(True, "--orientation-check/--no-orientation-check"),
         depth_refine: str = refine_option(),
+        runtime: str = runtime_option(),
         rank: str = typer.Option("score", "--rank", help="score | reproj"),
         index: Optional[int] = typer.Option(None, "--index", help="Frame index for a KGN demo folder."),
         rrd: str = typer.Option("auto", "--rrd", help="rerun recording: 'auto' (recordings/<time>_<input>.rrd), a path, or 'off'."),
@@ -59,7 +60,6 @@ def register(app: typer.Typer) -> None:
         from kgn_viz.decode import decode
         from kgn_viz.io import load_frame
         from kgn_viz.pnp import SolverError, check_solver
-        from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
         from kgn_viz.types import DecodeParams, FrameError
 
         params = DecodeParams(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
@@ -72,10 +72,7 @@ def register(app: typer.Typer) -> None:
             frame = load_frame(input, index=index) if index is not None else load_frame(input)
         except FrameError as e:
             raise typer.BadParameter(str(e), param_hint="INPUT") from e
-        try:
-            pred = Predictor.load(checkpoint or DEFAULT_CHECKPOINT)
-        except CheckpointError as e:
-            raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
+        pred = load_predictor(checkpoint, runtime)
         check_network(pred, params)
         raw = pred.forward(frame)
         grasps = decode(raw, frame, params)
