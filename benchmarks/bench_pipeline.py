@@ -2,10 +2,13 @@
 
     .venv/bin/python benchmarks/bench_pipeline.py [--checkpoint assets/kgn.pt] [--model compact] [--repeats 30]
 
-forward = resize + network (torch.inference_mode, 1 thread as the Predictor); decode = peak suppression,
-top-k, offsets, orientation check (no PnP); PnP = solve_batch on the 100 keypoint sets;
-end-to-end = forward + full decode (incl. PnP and the depth refinement, learned by default). Threshold 0 so exactly top-k = 100
-detections reach PnP (orientation check off for the same reason).
+Both runtimes in the same run, timed in alternation (so a load change on the shared machine
+hits both alike), one thread each as the Predictor: PyTorch eager and ONNX Runtime.
+forward = resize + input + network + output offsets (Predictor.forward); preprocess = resize +
+normalise/pad (no network); decode = peak suppression, top-k, offsets, orientation check (no PnP);
+PnP = solve_batch on the 100 keypoint sets; depth = the refinement's depth lookup;
+end-to-end = forward + full decode (incl. PnP and the depth refinement, learned by default).
+Threshold 0 so exactly top-k = 100 detections reach PnP (orientation check off for the same reason).
 """
 
 from __future__ import annotations
@@ -27,18 +30,22 @@ def main() -> None:
     ap.add_argument("--keypoints", default="box")
     ap.add_argument("--depth-refine", default="learned", help="off | surface | learned (the app's default)")
     a = ap.parse_args()
+    # the default install's behaviour: ONNX Runtime (auto) next to PyTorch
 
     import torch
 
     from kgn_viz.conventions import DEFAULT_K
     from kgn_viz.decode import decode, detect
-    from kgn_viz.model import build_model, count_parameters
+    from kgn_viz.model import build_model, count_parameters, network_input, prepare_frame
     from kgn_viz.pnp import solve_batch
     from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
+    from kgn_viz.refine import surface_depth, window_radius
     from kgn_viz.types import DecodeParams, RGBDFrame
 
     ck = Path(a.checkpoint) if a.checkpoint else (DEFAULT_CHECKPOINT if DEFAULT_CHECKPOINT.is_file() else None)
-    pred = Predictor.load(ck, threads=a.threads) if ck else Predictor(build_model(a.model), threads=a.threads)
+    model = Predictor.load(ck).model if ck else build_model(a.model)
+    pred_t = Predictor(model, threads=a.threads, runtime="torch")
+    pred = Predictor(model, threads=a.threads, runtime="auto")
     rng = np.random.default_rng(0)
     frame = RGBDFrame(
         rng.integers(0, 255, (480, 640, 3), dtype=np.uint8),
@@ -67,20 +74,40 @@ def main() -> None:
             ts.append(time.perf_counter() - t0)
         return float(np.median(ts)) * 1e3, out
 
-    f_ms, raw = med(lambda: pred.forward(frame))
+    def med_pair(fa, fb, n=a.repeats):
+        """Medians of two functions timed in alternation."""
+        ta, tb = [], []
+        for i in range(n + 3):
+            for fn, ts in ((fa, ta), (fb, tb)):
+                t0 = time.perf_counter()
+                fn()
+                if i >= 3:
+                    ts.append(time.perf_counter() - t0)
+        return float(np.median(ta)) * 1e3, float(np.median(tb)) * 1e3
+
+    raw = pred.forward(frame)
+    ft_ms, fo_ms = med_pair(lambda: pred_t.forward(frame), lambda: pred.forward(frame))
+    pre_ms, _ = med(lambda: network_input(*prepare_frame(frame.rgb, frame.depth, frame.K, pred.config)[:2],
+                                          pred.config.pad_multiple), n=a.repeats * 5)
     d_ms, det = med(lambda: detect(raw, params), n=a.repeats * 5)
     p_ms, res = med(lambda: solve_batch(det.keypoints, frame.K, a.keypoints, a.solver), n=a.repeats * 5)
+    z_ms, _ = med(lambda: surface_depth(frame.depth, det.centers, window_radius(raw.scale)), n=a.repeats * 5)
     full_ms, g = med(lambda: decode(raw, frame, params), n=a.repeats * 5)
-    e_ms, _ = med(lambda: decode(pred.forward(frame), frame, params))
-    print(f"model {pred.config.name} ({count_parameters(pred.model) / 1e6:.2f} M params), "
+    et_ms, eo_ms = med_pair(lambda: decode(pred_t.forward(frame), frame, params),
+                            lambda: decode(pred.forward(frame), frame, params))
+    print(f"model {pred.config.name} ({count_parameters(model) / 1e6:.2f} M params), "
           f"input {pred.config.input_width} px wide, checkpoint {ck or 'random weights'}, {torch.get_num_threads()} threads")
-    print(f"frame {frame.size[0]}x{frame.size[1]} ({frame.name}), detections {len(det)}, valid PnP {int(np.sum(res.valid))}")
-    print(f"forward     median {f_ms:7.2f} ms")
+    print(f"frame {frame.size[0]}x{frame.size[1]} ({frame.name}), detections {len(det)}, valid PnP {int(np.sum(res.valid))}; "
+          f"runtime {pred.runtime}{' (' + pred.runtime_note + ')' if pred.runtime_note else ''}")
+    print(f"forward     median {ft_ms:7.2f} ms  PyTorch")
+    print(f"forward     median {fo_ms:7.2f} ms  {pred.runtime}  ({ft_ms / fo_ms:.2f}x)")
+    print(f"preprocess  median {pre_ms:7.2f} ms  (resize + normalise/pad, part of forward)")
     print(f"decode      median {d_ms:7.2f} ms  (no PnP)")
     print(f"PnP         median {p_ms:7.2f} ms  ({a.keypoints} + {a.solver}, {len(det)} sets)")
+    print(f"depth       median {z_ms:7.2f} ms  (refinement's depth lookup, {len(det)} windows)")
     print(f"decode+PnP  median {full_ms:7.2f} ms  (incl. depth refinement: {params.depth_refine})")
-    print(f"end-to-end  median {e_ms:7.2f} ms  -> {1000.0 / e_ms:.1f} FPS")
-
+    print(f"end-to-end  median {et_ms:7.2f} ms  -> {1000.0 / et_ms:.1f} FPS  PyTorch")
+    print(f"end-to-end  median {eo_ms:7.2f} ms  -> {1000.0 / eo_ms:.1f} FPS  {pred.runtime}")
 
 if __name__ == "__main__":
     main()

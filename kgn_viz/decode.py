@@ -1,7 +1,9 @@
 """Decode cached network outputs into 2D detections and 6-DoF grasps (never re-runs the network).
 
-1. 3x3 peak suppression per class channel (CenterNet's max-pool NMS), then top-k over all
-   M channels at once (``np.argpartition``); drop scores below the threshold.
+1. Peak suppression per class channel (CenterNet's max-pool NMS, ``nms_kernel`` x
+   ``nms_kernel``, 3 by default, 1 = none), optionally plus other classes at a peak's
+   location (``class_ratio``, see ``candidate_scores``), then top-k over all M channels at
+   once (``np.argpartition``); drop scores below the threshold.
 2. Keypoints = integer center + that class's offsets; center = integer center + ``reg``
    (output pixels, times ``RawOutputs.scale`` to frame pixels).
 3. Optional orientation-consistency check: drop a detection whose class recomputed from its
@@ -11,10 +13,14 @@
 5. Optional depth scale refinement (``kgn_viz.refine``): "surface" puts the center on the
    observed depth D(center) (the paper), "learned" at D(center) + the ``dz`` head; the
    translation moves along its camera ray; dropped when there is no valid depth there.
-6. Width from ``w`` of that class at the center; rank by score (descending) or by
+6. Optional reprojection-error cap (``max_reproj``, frame px): a detection whose four
+   keypoints no rigid square explains well is most often a wrong grasp; this is the
+   precision safeguard that lets a decode without peak suppression keep more grasps
+   (docs/coverage.md).
+7. Width from ``w`` of that class at the center; rank by score (descending) or by
    reprojection error (ascending).
 
-``counts``: above_threshold, after_orientation, valid_pnp, shown.
+``counts``: above_threshold, after_orientation, valid_pnp, (within_reproj,) shown.
 """
 
 from __future__ import annotations
@@ -26,17 +32,41 @@ from .refine import refine_translations, surface_depth, window_radius
 from .types import DecodeParams, Detections, Grasps, RawOutputs, RGBDFrame
 
 
-def peak_mask(hm: np.ndarray) -> np.ndarray:
-    """True where a score is the maximum of its 3x3 neighbourhood in its own channel."""
-    p = np.pad(hm, ((0, 0), (1, 1), (1, 1)), mode="constant", constant_values=-np.inf)
+def peak_mask(hm: np.ndarray, kernel: int = 3) -> np.ndarray:
+    """True where a score is the maximum of its kernel x kernel neighbourhood in its own channel
+    (kernel odd; 1 keeps every cell)."""
+    if kernel < 1 or kernel % 2 == 0:
+        raise ValueError(f"nms_kernel must be an odd number >= 1, got {kernel}")
+    r = kernel // 2
+    if r == 0:
+        return np.ones(hm.shape, bool)
+    p = np.pad(hm, ((0, 0), (r, r), (r, r)), mode="constant", constant_values=-np.inf)
     H, W = hm.shape[1:]
-    m = p[:, 1 : H + 1, 1 : W + 1].copy()
-    for dy in (0, 1, 2):
-        for dx in (0, 1, 2):
-            if dy == 1 and dx == 1:
+    m = p[:, r : H + r, r : W + r].copy()
+    for dy in range(kernel):  # separable would be fewer ops; at 3x3 on 9 x 60 x 80 this is ~0.3 ms
+        for dx in range(kernel):
+            if dy == r and dx == r:
                 continue
             np.maximum(m, p[:, dy : dy + H, dx : dx + W], out=m)
     return hm >= m
+
+
+def candidate_scores(hm: np.ndarray, nms_kernel: int = 3, class_ratio: float = 0.0) -> np.ndarray:
+    """Scores (M, H, W) of the cells that may become detections, 0 elsewhere.
+
+    A cell is a candidate when it is a peak of its own class channel. With ``class_ratio`` r
+    in (0, 1], a cell is also a candidate when its location holds another class's peak of
+    score s and its own score is at least r * s: a second orientation at the same center (a
+    cylinder seen from the side has grasps of several in-image angles at one pixel), which
+    per-channel suppression drops whenever that class peaks one cell away.
+    """
+    peak = peak_mask(hm, nms_kernel)
+    scores = np.where(peak, hm, 0.0)
+    if class_ratio > 0:
+        loc = scores.max(axis=0)  # best peak score at each location
+        extra = (hm >= class_ratio * loc) & (loc > 0)
+        scores = np.where(extra, hm, scores)
+    return scores
 
 
 def detect(raw: RawOutputs, params: DecodeParams) -> Detections:
@@ -45,7 +75,7 @@ def detect(raw: RawOutputs, params: DecodeParams) -> Detections:
     M, H, W = hm.shape
     if params.keypoint_type not in raw.kpt:
         raise ValueError(f"no {params.keypoint_type!r} keypoint head in these outputs (have {sorted(raw.kpt)})")
-    scores = np.where(peak_mask(hm), hm, 0.0).reshape(-1)
+    scores = candidate_scores(hm, params.nms_kernel, params.class_ratio).reshape(-1)
     k = int(min(max(params.topk, 0), scores.size))
     counts = {"above_threshold": 0, "after_orientation": 0, "valid_pnp": 0, "shown": 0}
     if k == 0:
@@ -98,6 +128,10 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams) -> Grasps:
     poses = np.asarray(res.poses)[ok].copy()
     reproj = np.asarray(res.reproj_errors)[ok]
     det = _subset(det, ok)
+    if params.max_reproj > 0:
+        fit = reproj <= params.max_reproj
+        poses, reproj, det = poses[fit], reproj[fit], _subset(det, fit)
+        counts["within_reproj"] = int(fit.sum())
     if params.depth_refine != "off" and len(poses):
         D = surface_depth(frame.depth, det.centers, window_radius(raw.scale))
         poses[:, :3, 3], keep = refine_translations(poses[:, :3, 3], D, det.dz, params.depth_refine)

@@ -65,11 +65,13 @@ def surface_depth(depth: np.ndarray, uv: np.ndarray, radius: int) -> np.ndarray:
     u = np.clip(np.round(uv[:, 0]).astype(np.int64)[:, None] + d[None], 0, W - 1)  # (N, S)
     v = np.clip(np.round(uv[:, 1]).astype(np.int64)[:, None] + d[None], 0, H - 1)
     win = depth[v[:, :, None], u[:, None, :]].reshape(len(uv), -1).astype(np.float64)  # (N, S*S)
-    win = np.where(win > 0, win, np.nan)
-    out = np.zeros(len(uv))
-    ok = ~np.all(np.isnan(win), axis=1)
-    out[ok] = np.nanmedian(win[ok], axis=1)
-    return out
+    # nanmedian of the valid pixels, vectorised (np.nanmedian goes through masked arrays, ~6x
+    # slower here): missing pixels sort last as inf, the median sits at the middle of the n valid.
+    n = (win > 0).sum(axis=1)
+    win = np.sort(np.where(win > 0, win, np.inf), axis=1)
+    rows = np.arange(len(uv))
+    lo, hi = np.maximum(n - 1, 0) // 2, n // 2
+    return np.where(n > 0, 0.5 * (win[rows, lo] + win[rows, np.minimum(hi, win.shape[1] - 1)]), 0.0)
 
 
 def refine_translations(t: np.ndarray, D: np.ndarray, dz: np.ndarray | None, mode: str) -> tuple[np.ndarray, np.ndarray]:

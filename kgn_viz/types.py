@@ -110,9 +110,18 @@ class DecodeParams:
     orientation_check: bool = True
     depth_refine: str = "off"  # "off", "surface" (paper) or "learned" (surface + dz head); see refine.py
     rank: str = "score"  # "score" or "reproj" (reprojection error, ascending)
+    nms_kernel: int = 3  # peak suppression window per class channel (odd; 1 = none); decode.peak_mask
+    class_ratio: float = 0.0  # also other classes at a peak's location scoring >= ratio * peak (0 = off)
+    max_reproj: float = 0.0  # drop grasps whose PnP reprojection error exceeds this many frame px (0 = off)
 
     def __post_init__(self):
         object.__setattr__(self, "depth_refine", check_mode(self.depth_refine))  # True -> "surface"
+        if self.nms_kernel < 1 or self.nms_kernel % 2 == 0:
+            raise ValueError(f"nms_kernel must be an odd number >= 1, got {self.nms_kernel}")
+        if not 0.0 <= self.class_ratio <= 1.0:
+            raise ValueError(f"class_ratio must be in [0, 1], got {self.class_ratio}")
+        if not self.max_reproj >= 0:
+            raise ValueError(f"max_reproj must be >= 0 px (0 = off), got {self.max_reproj}")
 
     def with_(self, **kw) -> "DecodeParams":
         return replace(self, **kw)

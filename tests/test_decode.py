@@ -161,3 +161,58 @@ def test_peak_mask_keeps_local_maxima_only():
     hm[0, 0, 0] = 0.4
     m = peak_mask(hm)
     assert m[0, 2, 2] and not m[0, 2, 3] and m[0, 0, 0]
+
+
+def test_nms_kernel_and_class_ratio_add_candidates():
+    from kgn_viz.decode import candidate_scores
+
+    hm = np.zeros((2, 7, 7), np.float32)
+    hm[0, 3, 3], hm[0, 3, 4] = 0.9, 0.6  # a peak and its weaker neighbour in class 0
+    hm[1, 3, 3], hm[1, 3, 2] = 0.5, 0.7  # class 1 is 0.5 at class 0's peak, but peaks one cell left
+    assert np.count_nonzero(candidate_scores(hm)) == 2  # per-channel 3x3 peaks: (0,3,3), (1,3,2)
+    assert np.count_nonzero(candidate_scores(hm, nms_kernel=1)) == 4  # no suppression
+    s = candidate_scores(hm, class_ratio=0.5)  # class 1 at class 0's peak: 0.5 >= 0.5 * 0.9
+    assert s[1, 3, 3] == pytest.approx(0.5) and s[0, 3, 4] == 0 and np.count_nonzero(s) == 3
+    assert np.count_nonzero(candidate_scores(hm, class_ratio=0.6)) == 2  # 0.5 < 0.6 * 0.9
+    assert peak_mask(hm, 5)[0, 3, 3] and peak_mask(hm, 5)[1, 3, 2]  # 5x5: one peak per channel here
+    with pytest.raises(ValueError, match="odd"):
+        DecodeParams(nms_kernel=2)
+    with pytest.raises(ValueError, match="class_ratio"):
+        DecodeParams(class_ratio=1.5)
+
+
+def test_max_reproj_drops_poorly_fitting_keypoints():
+    poses, widths, t, raw = _roundtrip(7)
+    rng = np.random.default_rng(3)
+    n = int(t["count"])
+    bad = rng.choice(n, n // 3, replace=False)
+    ind, cls = t["ind"][:n], t["cls"][:n]
+    y, x = np.divmod(ind, raw.hm.shape[2])
+    k = raw.kpt["box"].reshape(raw.hm.shape[0], 8, *raw.hm.shape[1:])
+    k[cls[bad], 0, y[bad], x[bad]] += 2.0  # p1 moved 16 frame px: no square fits these four points
+    params = DecodeParams(threshold=0.3, topk=500, orientation_check=False)
+    g_all = decode(raw, _frame(), params)
+    g = decode(raw, _frame(), params.with_(max_reproj=1.0))
+    assert len(g_all) == n and g.counts["within_reproj"] == len(g) == n - len(bad)
+    assert g.reproj_errors.max() <= 1.0 < g_all.reproj_errors.max()
+    assert "within_reproj" not in g_all.counts
+    with pytest.raises(ValueError, match="max_reproj"):
+        DecodeParams(max_reproj=-1)
+
+
+def test_surface_depth_is_the_median_of_valid_pixels():
+    rng = np.random.default_rng(0)
+    depth = rng.uniform(0.5, 1.0, (60, 80)).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.4] = 0
+    depth[20:40, 20:40] = 0
+    uv = np.concatenate([rng.uniform(0, [80, 60], (200, 2)), [[30.0, 30.0]]])
+    for r in (0, 1, 3):
+        got = surface_depth(depth, uv, r)
+        u0, v0 = np.round(uv).astype(int).T
+        for i in range(len(uv)):
+            w = depth[max(v0[i] - r, 0): v0[i] + r + 1, max(u0[i] - r, 0): u0[i] + r + 1]
+            w = w[w > 0]
+            if (u0[i] - r < 0 or v0[i] - r < 0 or u0[i] + r >= 80 or v0[i] + r >= 60):
+                continue  # clamped windows repeat edge pixels; the interior is the plain median
+            assert got[i] == (np.median(w.astype(np.float64)) if len(w) else 0.0)
+    assert surface_depth(depth, uv[-1:], 1)[0] == 0.0  # a hole: no valid depth

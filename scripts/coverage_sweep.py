@@ -1,0 +1,84 @@
+"""Sweep decode settings for grasp coverage (GCR) on one split: one forward per view, many decodes.
+
+    PYTHONPATH=. .venv/bin/python scripts/coverage_sweep.py --data /work/data/onnx_test \\
+        [--checkpoint assets/kgn.pt] [--json out.json] [--config "threshold=0.2,nms_kernel=1" ...]
+
+Each --config is a comma-separated list of DecodeParams fields over the eval defaults (box + IPPE,
+threshold 0.3, top-k 100, learned depth refinement); the table prints GSR / GCR / OSR pooled over
+views (kgn_viz.evaluate.evaluate, the same numbers `kgn-viz eval` prints) at the three tolerances.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import fields
+from pathlib import Path
+
+from kgn_viz.dataset import list_views
+from kgn_viz.evaluate import PAPER, evaluate
+from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
+from kgn_viz.types import DecodeParams
+
+DEFAULT_CONFIGS = [
+    "",
+    "threshold=0.2", "threshold=0.15", "threshold=0.1",
+    "nms_kernel=1", "nms_kernel=1,threshold=0.2", "nms_kernel=1,threshold=0.4",
+    "class_ratio=0.5", "class_ratio=0.3", "class_ratio=0.5,threshold=0.2",
+    "nms_kernel=1,topk=300", "nms_kernel=1,topk=300,threshold=0.2",
+]
+
+
+class CachedForward:
+    """Predictor.forward once per view (keyed by the frame's name); keeps only the box head."""
+
+    def __init__(self, predictor: Predictor, keypoint_type: str = "box"):
+        self.predictor, self.kpt, self.cache = predictor, keypoint_type, {}
+
+    def forward(self, frame):
+        raw = self.cache.get(frame.name)
+        if raw is None:
+            raw = self.predictor.forward(frame)
+            raw.kpt = {self.kpt: raw.kpt[self.kpt]}
+            self.cache[frame.name] = raw
+        return raw
+
+
+def parse_config(text: str, base: DecodeParams) -> DecodeParams:
+    types = {f.name: f.type for f in fields(DecodeParams)}
+    kw = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        k, v = item.split("=")
+        kw[k] = {"int": int, "float": float, "bool": lambda s: s.lower() in ("1", "true")}.get(types[k], str)(v)
+    return base.with_(**kw)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data", type=Path, required=True)
+    ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
+    ap.add_argument("--config", action="append", default=None, help="DecodeParams overrides, e.g. nms_kernel=1,threshold=0.2")
+    ap.add_argument("--max-views", type=int, default=0)
+    ap.add_argument("--json", type=Path, default=None)
+    a = ap.parse_args()
+    views = list_views(a.data, split="test")
+    views = views[: a.max_views] if a.max_views else views
+    fwd = CachedForward(Predictor.load(a.checkpoint))
+    base = DecodeParams(threshold=0.3, topk=100, depth_refine="learned")
+    paper = PAPER["single"]
+    print(f"{len(views)} views of {a.data}; paper GSR/GCR/OSR: " + "  ".join("/".join(f"{v:g}" for v in p) for p in paper))
+    print(f"{'config':42s} {'det/view':>8s}  " + "  ".join(f"{'GSR/GCR/OSR @' + str(i):>18s}" for i in range(3)))
+    results = []
+    for text in a.config or DEFAULT_CONFIGS:
+        params = parse_config(text, base)
+        res = evaluate(views, fwd, params, progress=False)
+        cells = "  ".join(f"{100 * r['gsr']:5.1f}/{100 * r['gcr']:5.1f}/{100 * r['osr']:5.1f}" for r in res["overall"])
+        n = res["counts_mean"].get("shown", 0.0)
+        print(f"{text or 'default':42s} {n:8.1f}  {cells}", flush=True)
+        results.append({"config": text, "detections_per_view": n, "overall": res["overall"], "per_type": res["per_type"]})
+    if a.json:
+        a.json.write_text(json.dumps(results, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()
