@@ -140,6 +140,13 @@ def _pct(x: float) -> str:
     return "  n/a" if not np.isfinite(x) else f"{100 * x:5.1f}"
 
 
+def _coverage_options(p: dict) -> str:
+    """The decode's coverage options (docs/coverage.md) where they differ from off."""
+    k, r, e = p.get("nms_kernel", 3), p.get("class_ratio", 0.0), p.get("max_reproj", 0.0)
+    return ((f", peak suppression {k}x{k}" if k != 1 else ", no peak suppression")
+            + (f", class ratio {r:g}" if r else "") + (f", max reprojection {e:g} px" if e else ""))
+
+
 def format_table(res: dict, paper_key: str | None = "single", title: str = "") -> str:
     """Markdown table: ours beside the paper's numbers, per tolerance, shapes, small objects."""
     lines = []
@@ -149,7 +156,7 @@ def format_table(res: dict, paper_key: str | None = "single", title: str = "") -
     lines.append(
         f"{res['n_views']} views; {p['keypoint_type']} + {p['solver']}, threshold {p['threshold']}, "
         f"top-k {p['topk']}, orientation check {'on' if p['orientation_check'] else 'off'}, "
-        f"depth refinement {p['depth_refine']}. Rates pooled over views.\n"
+        f"depth refinement {p['depth_refine']}{_coverage_options(p)}. Rates pooled over views.\n"
     )
     lines.append("| tolerance | GSR % | GCR % | OSR % | paper GSR / GCR / OSR % |")
     lines.append("|---|---|---|---|---|")

@@ -3,9 +3,14 @@
     PYTHONPATH=. .venv/bin/python scripts/coverage_sweep.py --data /work/data/onnx_test \\
         [--checkpoint assets/kgn.pt] [--json out.json] [--config "threshold=0.2,nms_kernel=1" ...]
 
+    ... --real /work/shared/data/kgn_demo/color_img_0.png /work/shared/data/real_dev/*.npz
+
 Each --config is a comma-separated list of DecodeParams fields over the eval defaults (box + IPPE,
 threshold 0.3, top-k 100, learned depth refinement); the table prints GSR / GCR / OSR pooled over
 views (kgn_viz.evaluate.evaluate, the same numbers `kgn-viz eval` prints) at the three tolerances.
+With --real FILES (real RGB-D frames, measuring only) it prints instead, per config, the grasps on
+those frames and how many land on an object / on the observed surface (kgn_viz.evaluate.real_frame_report)
+and, on frames with the original KGN's stored predictions, the share matching them at (2 cm, 30 deg).
 """
 
 from __future__ import annotations
@@ -16,7 +21,9 @@ from dataclasses import fields
 from pathlib import Path
 
 from kgn_viz.dataset import list_views
-from kgn_viz.evaluate import PAPER, evaluate
+from kgn_viz.decode import decode
+from kgn_viz.evaluate import PAPER, evaluate, real_frame_report
+from kgn_viz.io import load_frame
 from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
 from kgn_viz.types import DecodeParams
 
@@ -55,18 +62,30 @@ def parse_config(text: str, base: DecodeParams) -> DecodeParams:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--data", type=Path, required=True)
+    ap.add_argument("--data", type=Path, default=None)
+    ap.add_argument("--real", type=Path, nargs="*", default=None, help="real RGB-D files instead of --data")
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
     ap.add_argument("--config", action="append", default=None, help="DecodeParams overrides, e.g. nms_kernel=1,threshold=0.2")
+    ap.add_argument("--gt-outputs", type=int, default=0,
+                    help="no network: decode ground truth encoded as outputs at this stride (frame px per cell), the ceiling")
     ap.add_argument("--max-views", type=int, default=0)
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args()
+    if a.real:
+        return real_frames(a)
     views = list_views(a.data, split="test")
     views = views[: a.max_views] if a.max_views else views
-    fwd = CachedForward(Predictor.load(a.checkpoint))
+    if a.gt_outputs:
+        from types import SimpleNamespace
+
+        from kgn_viz.ablation import gt_forward
+
+        fwd = SimpleNamespace(forward=gt_forward(a.gt_outputs))
+    else:
+        fwd = CachedForward(Predictor.load(a.checkpoint))
     base = DecodeParams(threshold=0.3, topk=100, depth_refine="learned")
     paper = PAPER["single"]
-    print(f"{len(views)} views of {a.data}; paper GSR/GCR/OSR: " + "  ".join("/".join(f"{v:g}" for v in p) for p in paper))
+    print(f"{len(views)} views of {a.data}{f', GT-encoded outputs at stride {a.gt_outputs}' if a.gt_outputs else ''}; paper GSR/GCR/OSR: " + "  ".join("/".join(f"{v:g}" for v in p) for p in paper))
     print(f"{'config':42s} {'det/view':>8s}  " + "  ".join(f"{'GSR/GCR/OSR @' + str(i):>18s}" for i in range(3)))
     results = []
     for text in a.config or DEFAULT_CONFIGS:
@@ -78,6 +97,26 @@ def main() -> None:
         results.append({"config": text, "detections_per_view": n, "overall": res["overall"], "per_type": res["per_type"]})
     if a.json:
         a.json.write_text(json.dumps(results, indent=1, default=float))
+
+
+def real_frames(a) -> None:
+    pred = Predictor.load(a.checkpoint)
+    base = DecodeParams(threshold=0.3, topk=100, depth_refine="learned")
+    frames = [load_frame(p) for p in a.real]
+    raws = [pred.forward(f) for f in frames]
+    print(f"{len(frames)} real frames: " + ", ".join(f.name for f in frames))
+    print(f"{'config':42s} {'grasps':>6s} {'on object':>10s} {'on surface':>10s} {'match KGN ref':>14s}")
+    for text in a.config or DEFAULT_CONFIGS:
+        params = parse_config(text, base)
+        n = obj = surf = ref_n = ref_m = 0
+        for f, raw in zip(frames, raws):
+            r = real_frame_report(f, decode(raw, f, params))
+            n, obj, surf = n + r["n_grasps"], obj + r["on_object"], surf + r["on_surface"]
+            if "frac_pred_matching_ref" in r:
+                ref_n += r["n_grasps"]
+                ref_m += round(r["frac_pred_matching_ref"] * r["n_grasps"])
+        pct = lambda k, d: f"{100 * k / d:5.1f} %" if d else "  n/a"  # noqa: E731
+        print(f"{text or 'default':42s} {n:6d} {pct(obj, n):>10s} {pct(surf, n):>10s} {pct(ref_m, ref_n):>14s}", flush=True)
 
 
 if __name__ == "__main__":

@@ -6,6 +6,9 @@ import typer
 
 from kgn_viz.runtimes import DEFAULT_RUNTIME, RUNTIMES
 from kgn_viz.refine import check_mode
+from kgn_viz.types import DecodeParams
+
+_D = DecodeParams()
 
 
 def refine_option(default: str = "off"):
@@ -59,3 +62,26 @@ def load_predictor(checkpoint, runtime: str = DEFAULT_RUNTIME):
         raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
     except RuntimeUnavailable as e:
         raise typer.BadParameter(str(e), param_hint="--runtime") from e
+
+
+def nms_option():
+    """``--nms-kernel`` (predict, eval): peak suppression window; 1 keeps every cell above threshold."""
+    return typer.Option(_D.nms_kernel, "--nms-kernel", help="Peak suppression window per class (odd; 1 = none: more grasps, see docs/coverage.md).")
+
+
+def class_ratio_option():
+    """``--class-ratio`` (predict, eval)."""
+    return typer.Option(_D.class_ratio, "--class-ratio", help="Also keep other orientation classes at a peak's location scoring >= this x the peak (0 = off).")
+
+
+def max_reproj_option():
+    """``--max-reproj`` (predict, eval)."""
+    return typer.Option(_D.max_reproj, "--max-reproj", help="Drop grasps whose PnP reprojection error exceeds this (frame px; 0 = off).")
+
+
+def decode_params(**kw) -> DecodeParams:
+    """DecodeParams from command options; an invalid value is a BadParameter naming it."""
+    try:
+        return DecodeParams(**kw)
+    except ValueError as e:
+        raise typer.BadParameter(str(e)) from e

@@ -8,7 +8,10 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import check_network, load_predictor, refine_option, runtime_option
+from kgn_viz.commands import (
+    check_network, class_ratio_option, decode_params, load_predictor, max_reproj_option, nms_option, refine_option,
+    runtime_option,
+)
 
 
 def register(app: typer.Typer) -> None:
@@ -25,6 +28,9 @@ def register(app: typer.Typer) -> None:
         orientation_check: bool = typer.Option(True, "--orientation-check/--no-orientation-check"),
         depth_refine: str = refine_option(),
         runtime: str = runtime_option(),
+        nms_kernel: int = nms_option(),
+        class_ratio: float = class_ratio_option(),
+        max_reproj: float = max_reproj_option(),
         paper: str = typer.Option("auto", "--paper", help="Paper rows to print beside ours: single | multi | auto (from the data's meta) | none."),
         max_views: int = typer.Option(0, "--max-views", help="Use only the first N views (0 = all)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
@@ -35,7 +41,7 @@ def register(app: typer.Typer) -> None:
         from kgn_viz.evaluate import evaluate, format_table
         from kgn_viz.pnp import SolverError, check_solver
         from kgn_viz.predictor import DEFAULT_CHECKPOINT
-        from kgn_viz.types import DecodeParams
+
 
         try:
             check_solver(keypoints, solver)
@@ -50,8 +56,9 @@ def register(app: typer.Typer) -> None:
         if not views:
             raise typer.BadParameter(f"no {split!r} views in {data}", param_hint="--data")
         pred = load_predictor(checkpoint, runtime)
-        params = DecodeParams(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
-                              orientation_check=orientation_check, depth_refine=depth_refine)
+        params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
+                              orientation_check=orientation_check, depth_refine=depth_refine,
+                              nms_kernel=nms_kernel, class_ratio=class_ratio, max_reproj=max_reproj)
         check_network(pred, params)
         from kgn_viz.recording import recorder_for
 

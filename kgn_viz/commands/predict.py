@@ -8,7 +8,10 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import check_network, load_predictor, refine_option, runtime_option
+from kgn_viz.commands import (
+    check_network, class_ratio_option, decode_params, load_predictor, max_reproj_option, nms_option, refine_option,
+    runtime_option,
+)
 
 
 def grasps_to_json(grasps, frame, params, raw) -> dict:
@@ -51,6 +54,9 @@ def register(app: typer.Typer) -> None:
         orientation_check: bool = typer.Option(True, "--orientation-check/--no-orientation-check"),
         depth_refine: str = refine_option(),
         runtime: str = runtime_option(),
+        nms_kernel: int = nms_option(),
+        class_ratio: float = class_ratio_option(),
+        max_reproj: float = max_reproj_option(),
         rank: str = typer.Option("score", "--rank", help="score | reproj"),
         index: Optional[int] = typer.Option(None, "--index", help="Frame index for a KGN demo folder."),
         rrd: str = typer.Option("auto", "--rrd", help="rerun recording: 'auto' (recordings/<time>_<input>.rrd), a path, or 'off'."),
@@ -60,10 +66,11 @@ def register(app: typer.Typer) -> None:
         from kgn_viz.decode import decode
         from kgn_viz.io import load_frame
         from kgn_viz.pnp import SolverError, check_solver
-        from kgn_viz.types import DecodeParams, FrameError
+        from kgn_viz.types import FrameError
 
-        params = DecodeParams(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
-                              orientation_check=orientation_check, depth_refine=depth_refine, rank=rank)
+        params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
+                              orientation_check=orientation_check, depth_refine=depth_refine, rank=rank,
+                              nms_kernel=nms_kernel, class_ratio=class_ratio, max_reproj=max_reproj)
         try:
             check_solver(keypoints, solver)
         except SolverError as e:
