@@ -10,12 +10,13 @@ excluded; FPS = 1000 / median end-to-end ms.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from .metrics import TOLERANCES, compute_metrics_multi
+from .metrics import TOLERANCES, Metrics, compute_metrics_multi
 from .types import DecodeParams
 
 # DESIGN.md / the paper (DLA-34, GTX 1080): GSR / GCR / OSR % per tolerance.
@@ -53,47 +54,50 @@ class _Pool:
         ]
 
 
-def evaluate(
-    views: Sequence[Path],
-    predictor,
-    params: DecodeParams = DecodeParams(),
-    tolerances=TOLERANCES,
-    progress: bool = True,
-    recorder=None,
-) -> dict:
-    """Run the network + decode on every view and pool the metrics. Returns a JSON-able dict.
+@dataclass
+class ViewResult:
+    """One view's decode counts, metrics per tolerance and timings: the unit a backend returns."""
 
-    ``recorder`` (a :class:`kgn_viz.recording.Recorder`, optional) logs every view as one frame
-    with its decode and the metrics at the middle tolerance.
-    """
-    from tqdm import tqdm
+    view: str  # "<scene>/<view stem>"
+    n_pred: int
+    metrics: list[Metrics]
+    counts: dict
+    forward_ms: float
+    decode_ms: float
 
+
+def evaluate_view(path, predictor, params: DecodeParams, tolerances=TOLERANCES, recorder=None,
+                  frame_index: int = 0) -> ViewResult:
+    """Network + decode + PnP + metrics on one view file."""
     from .decode import decode
     from .io_npz import load_npz
 
+    frame = load_npz(path)
+    t0 = time.perf_counter()
+    raw = predictor.forward(frame)
+    t1 = time.perf_counter()
+    g = decode(raw, frame, params)
+    t2 = time.perf_counter()
+    ms = compute_metrics_multi(g.poses, frame.gt, tolerances)
+    if recorder is not None:
+        recorder.log_frame(frame, raw, frame_index=frame_index)
+        recorder.log_decode(frame, g, params, ms[len(ms) // 2] if ms else None)
+    return ViewResult(f"{Path(path).parent.name}/{Path(path).stem}", len(g), ms, dict(g.counts),
+                      (t1 - t0) * 1e3, (t2 - t1) * 1e3)
+
+
+def pool_views(results: Sequence[ViewResult], params: DecodeParams = DecodeParams(), tolerances=TOLERANCES) -> dict:
+    """Pool per-view results (in view order) into the JSON-able result of :func:`evaluate`."""
     nt = len(tolerances)
     overall = _Pool(nt)
     per_type: dict[str, _Pool] = {}
     per_view = []
-    fwd_ms, dec_ms, e2e_ms, counts_sum = [], [], [], {}
-    for path in tqdm(views, desc="eval", disable=not progress, mininterval=5):
-        frame = load_npz(path)
-        t0 = time.perf_counter()
-        raw = predictor.forward(frame)
-        t1 = time.perf_counter()
-        g = decode(raw, frame, params)
-        t2 = time.perf_counter()
-        fwd_ms.append((t1 - t0) * 1e3)
-        dec_ms.append((t2 - t1) * 1e3)
-        e2e_ms.append((t2 - t0) * 1e3)
-        for k, v in g.counts.items():
+    counts_sum: dict = {}
+    for r in results:
+        for k, v in r.counts.items():
             counts_sum[k] = counts_sum.get(k, 0) + v
-        ms = compute_metrics_multi(g.poses, frame.gt, tolerances)
-        if recorder is not None:
-            recorder.log_frame(frame, raw, frame_index=len(per_view))
-            recorder.log_decode(frame, g, params, ms[len(ms) // 2] if ms else None)
-        row = {"view": f"{Path(path).parent.name}/{Path(path).stem}", "n_pred": len(g)}
-        for i, m in enumerate(ms):
+        row = {"view": r.view, "n_pred": r.n_pred}
+        for i, m in enumerate(r.metrics):
             overall.add(
                 i, n_pred=m.n_pred, n_pred_matched=m.n_pred_matched, n_gt=m.n_gt, n_gt_matched=m.n_gt_matched,
                 n_objects=m.n_objects, n_objects_success=m.n_objects_success,
@@ -102,12 +106,15 @@ def evaluate(
                 per_type.setdefault(typ, _Pool(nt)).add(i, **{k: s[k] for k in _KEYS})
             row[f"tol{i}"] = {"gsr": m.gsr, "gcr": m.gcr, "osr": m.osr}
         per_view.append(row)
+    fwd_ms = [r.forward_ms for r in results]
+    dec_ms = [r.decode_ms for r in results]
+    e2e_ms = [r.forward_ms + r.decode_ms for r in results]
 
     def view_mean(i: int, key: str) -> float:
         v = np.array([r[f"tol{i}"][key] for r in per_view], float)
         return float(np.nanmean(v)) if np.any(np.isfinite(v)) else float("nan")
 
-    n = len(views)
+    n = len(results)
     types = {t: p.rates() for t, p in sorted(per_type.items())}
     small = {}
     for t in SMALL_OBJECTS:
@@ -134,6 +141,29 @@ def evaluate(
         "fps": 1000.0 / med if med == med and med > 0 else float("nan"),
         "per_view": per_view,
     }
+
+
+def evaluate(
+    views: Sequence[Path],
+    predictor,
+    params: DecodeParams = DecodeParams(),
+    tolerances=TOLERANCES,
+    progress: bool = True,
+    recorder=None,
+) -> dict:
+    """Run the network + decode on every view (in this process) and pool the metrics.
+
+    ``recorder`` (a :class:`kgn_viz.recording.Recorder`, optional) logs every view as one frame
+    with its decode and the metrics at the middle tolerance. ``kgn_viz.eval_tasks`` runs the
+    same per-view step on a backend (processes or Ray) and pools it the same way.
+    """
+    from tqdm import tqdm
+
+    results = [
+        evaluate_view(path, predictor, params, tolerances, recorder, i)
+        for i, path in enumerate(tqdm(views, desc="eval", disable=not progress, mininterval=5))
+    ]
+    return pool_views(results, params, tolerances)
 
 
 def _pct(x: float) -> str:

@@ -10,6 +10,7 @@ Keys (ground truth and segmentation optional):
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -36,8 +37,24 @@ def save_npz(frame: RGBDFrame, path: str | Path, compress: bool = True) -> Path:
         d["meta_json"] = np.array(json.dumps(frame.meta))
     for k, v in (frame.reference or {}).items():
         d[f"ref_{k}"] = np.asarray(v)
-    (np.savez_compressed if compress else np.savez)(path, **d)
+    _write_npz(path, d, compress)
     return path
+
+
+# np.savez stamps every member with the current time; a fixed stamp makes the same frame the
+# same bytes (datasets from any backend or worker count compare byte for byte).
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+def _write_npz(path: Path, arrays: dict, compress: bool) -> None:
+    """np.savez's layout (one ``<key>.npy`` member per array, zip64) with fixed timestamps."""
+    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    with zipfile.ZipFile(path, "w", compression=method, allowZip64=True) as zf:
+        for key, val in arrays.items():
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_TIME)
+            info.compress_type = method
+            with zf.open(info, "w", force_zip64=True) as fid:
+                np.lib.format.write_array(fid, np.asanyarray(val), allow_pickle=False)
 
 
 def load_npz(path: str | Path) -> RGBDFrame:

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Set up kgn-viz in ./.venv (idempotent). With --test, also install the test extras and
+# Set up kgn-viz in ./.venv (idempotent). With --test, also install the test and cluster extras and
 # Debian's chromium for the browser tests (needs root or sudo; never downloads a browser build).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,7 +13,8 @@ fi
 .venv/bin/python -m pip install -q "torch==2.13.0"
 
 if [ "${1:-}" = "--test" ]; then
-  .venv/bin/python -m pip install -q -e ".[test]"
+  # The Ray backend's tests run a real local Ray, so CI installs the cluster extra too.
+  .venv/bin/python -m pip install -q -e ".[test,cluster]"
   if [ ! -x /usr/bin/chromium ]; then
     SUDO=""; [ "$(id -u)" = 0 ] || SUDO=sudo
     $SUDO apt-get update -q

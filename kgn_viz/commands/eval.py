@@ -28,10 +28,15 @@ def register(app: typer.Typer) -> None:
         max_views: int = typer.Option(0, "--max-views", help="Use only the first N views (0 = all)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
         rrd: str = typer.Option("off", "--rrd", help="rerun recording of every view: 'auto' (recordings/<time>_eval_<data>.rrd), a path, or 'off' (default: a full eval is hundreds of frames)."),
+        backend: str = typer.Option("local", "--backend", help="local (this process, or --workers processes) | ray (one task per view on a Ray cluster; pip install -e '.[cluster]')."),
+        workers: int = typer.Option(1, "--workers", help="Processes (local) or CPUs of the local Ray started without --address."),
+        address: Optional[str] = typer.Option(None, "--address", help="Ray cluster to join (e.g. 10.0.0.1:6379); every node must see --data and --checkpoint at the same path."),
     ) -> None:
         """Network + decode + PnP on every view; pooled rates at (1 cm, 20), (2 cm, 30), (3 cm, 45 deg)."""
+        from kgn_viz.backends import BackendError, make_backend
         from kgn_viz.dataset import list_views
-        from kgn_viz.evaluate import evaluate, format_table
+        from kgn_viz.eval_tasks import EvalJob, evaluate_on
+        from kgn_viz.evaluate import format_table
         from kgn_viz.pnp import SolverError, check_solver
         from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
         from kgn_viz.types import DecodeParams
@@ -55,15 +60,33 @@ def register(app: typer.Typer) -> None:
         params = DecodeParams(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
                               orientation_check=orientation_check, depth_refine=depth_refine)
         check_network(pred, params)
+        try:
+            # spawn: this process has run torch, whose OpenMP threads do not survive a fork.
+            runner = make_backend(backend, workers, address, start_method="spawn")
+        except ValueError as e:
+            raise typer.BadParameter(str(e), param_hint="--backend") from e
+        if rrd != "off" and (backend != "local" or workers > 1):
+            raise typer.BadParameter("--rrd records in this process: use it with --backend local --workers 1",
+                                     param_hint="--rrd")
         from kgn_viz.recording import recorder_for
 
+        job = EvalJob(str((checkpoint or DEFAULT_CHECKPOINT).resolve()), params)
         rec = recorder_for(rrd, source=f"eval_{data.name}")
         try:
-            res = evaluate(views, pred, params, progress=progress, recorder=rec)
+            with runner:
+                run = evaluate_on(runner, views, job, predictor=pred, recorder=rec, progress=progress)
+        except BackendError as e:
+            raise typer.BadParameter(str(e), param_hint="--backend") from e
         finally:
             if rec is not None:
                 rec.close()
                 typer.echo(f"wrote {rec.path}")
+        if run.failed:
+            for f in run.failed:
+                typer.echo(f"  {f['view']} failed: {f['error']}", err=True)
+            typer.echo(f"{len(run.failed)} of {len(views)} view(s) failed; nothing pooled", err=True)
+            raise typer.Exit(1)
+        res = run.result
         res["data"] = str(data)
         res["split"] = split
         res["checkpoint"] = str(checkpoint or DEFAULT_CHECKPOINT)

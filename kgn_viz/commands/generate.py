@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
+from typing import Optional
 
 import typer
+
+from kgn_viz.backends import BACKENDS, BackendError, make_backend
 
 # Set by the worker initialiser: one pybullet client per process, reset between scenes.
 _JOB: dict = {}
@@ -40,13 +44,30 @@ def _run_scene(task: tuple[int, str]) -> tuple[int, int, float]:
     return index, len(frames[0].gt) if frames else 0, time.perf_counter() - t0
 
 
+def _scene_task(job: dict, task: tuple[int, str]) -> tuple[int, int, float]:
+    """One scene in any backend's worker: (re)initialise the worker for this job, then run it.
+
+    ``job["fail_scenes"]`` is a test hook (hidden option ``--fail-scenes``): those scene indices
+    raise here, in the worker, so tests exercise the real failure report and ``--resume``.
+    """
+    if _JOB != job:
+        _init_worker(job)
+    if task[0] in job.get("fail_scenes", ()):
+        raise RuntimeError(f"injected failure in scene {task[0]} (--fail-scenes test hook)")
+    return _run_scene(task)
+
+
 def generate_dataset(
     out: Path, scenes: int, mode: str = "single", seed: int = 0, workers: int = 1, test_fraction: float = 0.2,
     views: int = 5, width: int | None = None, height: int | None = None, K=None, resume: bool = False,
-    progress: bool = True,
+    progress: bool = True, backend: str = "local", address: str | None = None, fail_scenes=(),
 ) -> dict:
-    """Library entry point of the command (tests call it directly). Returns split meta."""
-    import multiprocessing as mp
+    """Library entry point of the command (tests call it directly). Returns split meta.
+
+    Scenes run on ``backend`` (kgn_viz.backends: local processes or Ray); each worker writes its
+    scene into ``out`` as it finishes. A scene that raises is listed in ``meta["failed"]``
+    (index, scene, error), the others complete, and ``meta["complete"]`` is False.
+    """
     import time
 
     import numpy as np
@@ -67,6 +88,7 @@ def generate_dataset(
         K[0] *= W / DEFAULT_SIZE[0]
         K[1] *= H / DEFAULT_SIZE[1]
     K = np.asarray(K, float)
+    runner = make_backend(backend, workers, address)  # checks --backend / --address before anything is written
     train_idx, test_idx = make_split(scenes, test_fraction, seed)
     meta = {
         "mode": mode, "seed": seed, "scenes": scenes, "test_fraction": test_fraction, "views": views,
@@ -83,22 +105,24 @@ def generate_dataset(
     if resume:
         tasks = [t for t in tasks if not scene_complete(out, scene_name(t[0]))]
     job = {"out": str(out), "seed": int(seed), "mode": mode, "views": int(views), "size": [W, H], "K": K.tolist()}
+    if fail_scenes:
+        job["fail_scenes"] = sorted(int(i) for i in fail_scenes)
     t0 = time.perf_counter()
-    secs = []
-    bar = tqdm(total=len(tasks), desc=f"generate {mode}", unit="scene", disable=not progress)
-    if workers <= 1:
-        _init_worker(job)
-        for t in tasks:
-            secs.append(_run_scene(t)[2])
+    secs, failed = [], []
+    bar = tqdm(total=len(tasks), desc=f"generate {mode} ({backend})", unit="scene", disable=not progress)
+    with runner:
+        for o in runner.map(functools.partial(_scene_task, job), tasks):
+            if o.ok:
+                secs.append(o.value[2])
+            else:
+                failed.append({"index": o.item[0], "scene": scene_name(o.item[0]), "error": o.error})
+                bar.write(f"scene {o.item[0]} failed: {o.error}")
             bar.update(1)
-    else:
-        ctx = mp.get_context("fork")
-        with ctx.Pool(workers, initializer=_init_worker, initargs=(job,)) as pool:
-            for _, _, s in pool.imap_unordered(_run_scene, tasks, chunksize=1):
-                secs.append(s)
-                bar.update(1)
     bar.close()
-    meta["complete"] = True
+    failed.sort(key=lambda f: f["index"])
+    meta["complete"] = not failed
+    if failed:
+        meta["failed"] = failed
     meta["wall_s"] = round(time.perf_counter() - t0, 2)
     meta["median_scene_s"] = float(np.median(secs)) if secs else None
     write_split(out, [scene_name(i) for i in train_idx], [scene_name(i) for i in test_idx], meta)
@@ -120,6 +144,9 @@ def register(app: typer.Typer) -> None:
         intrinsics: str = typer.Option("", "--intrinsics", help="fx,fy,cx,cy in pixels (default: D435 scaled to the size)."),
         resume: bool = typer.Option(False, "--resume", help="Skip scenes already complete in --out."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
+        backend: str = typer.Option("local", "--backend", help="local (processes) | ray (tasks on a Ray cluster; pip install -e '.[cluster]')."),
+        address: Optional[str] = typer.Option(None, "--address", help="Ray cluster to join (e.g. 10.0.0.1:6379); without it --backend ray starts a local Ray with --workers CPUs."),
+        fail_scenes: str = typer.Option("", "--fail-scenes", hidden=True, help="Test hook: comma-separated scene indices that raise in the worker."),
     ) -> None:
         """Generate pybullet primitive-shape RGB-D scenes with dense ground-truth grasps."""
         K = None
@@ -129,10 +156,28 @@ def register(app: typer.Typer) -> None:
             except ValueError as e:
                 raise typer.BadParameter(f"--intrinsics must be fx,fy,cx,cy, got {intrinsics!r}") from e
             K = [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]
+        if backend not in BACKENDS:
+            raise typer.BadParameter(f"must be one of {', '.join(BACKENDS)}, got {backend!r}", param_hint="--backend")
+        try:
+            fail = [int(i) for i in fail_scenes.split(",") if i.strip()]
+        except ValueError as e:
+            raise typer.BadParameter(f"--fail-scenes must be comma-separated integers, got {fail_scenes!r}") from e
         try:
             meta = generate_dataset(out, scenes, mode, seed, workers, test_fraction, views, width, height,
-                                    K=K, resume=resume, progress=progress)
+                                    K=K, resume=resume, progress=progress, backend=backend, address=address,
+                                    fail_scenes=fail)
+        except BackendError as e:
+            raise typer.BadParameter(str(e), param_hint="--backend") from e
         except ValueError as e:
             raise typer.BadParameter(str(e)) from e
-        typer.echo(f"wrote {scenes} {mode} scenes to {out} in {meta['wall_s']} s "
-                   f"(median {meta['median_scene_s']:.2f} s per scene per worker)")
+        failed = meta.get("failed", [])
+        med = meta["median_scene_s"]
+        typer.echo(f"wrote {scenes - len(failed)} {mode} scenes" + (f" of {scenes}" if failed else "")
+                   + f" to {out} in {meta['wall_s']} s"
+                   + (f" (median {med:.2f} s per scene per worker)" if med is not None else ""))
+        if failed:
+            for f in failed:
+                typer.echo(f"  scene {f['index']} ({f['scene']}) failed: {f['error']}", err=True)
+            typer.echo(f"{len(failed)} scene(s) failed: {[f['index'] for f in failed]}; "
+                       f"rerun the same command with --resume to fill them in", err=True)
+            raise typer.Exit(1)
