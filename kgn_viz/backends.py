@@ -74,9 +74,16 @@ class LocalBackend:
             for i, item in enumerate(items):
                 yield _call(fn, i, item)
             return
-        ctx = mp.get_context(self.start_method)
-        with ctx.Pool(min(self.workers, len(items))) as pool:
+        pool = mp.get_context(self.start_method).Pool(min(self.workers, len(items)))
+        try:
             yield from pool.imap_unordered(_call_pair, ((fn, p) for p in enumerate(items)), chunksize=1)
+        except BaseException:  # an abandoned iteration or Ctrl-C: stop the workers now
+            pool.terminate()
+            raise
+        else:  # let idle workers exit on their own (a SIGTERM makes a forked Ray driver print stack dumps)
+            pool.close()
+        finally:
+            pool.join()
 
 
 def import_ray(local: bool = True):

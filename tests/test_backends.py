@@ -131,3 +131,11 @@ def test_local_backend_keeps_going_after_an_item_raises():
 
 def lambda_free_inverse(x):  # module level: picklable for the process pool
     return 1 / x
+
+
+def test_the_core_commands_do_not_import_ray():
+    import subprocess
+
+    code = "import sys, kgn_viz.cli, kgn_viz.commands.generate, kgn_viz.eval_tasks; print('ray' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
