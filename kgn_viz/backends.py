@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import socket
 import sys
 import traceback
 from dataclasses import dataclass
@@ -101,6 +102,23 @@ def import_ray(local: bool = True):
     return ray
 
 
+def check_address(address: str, timeout_s: float = 5.0) -> None:
+    """BackendError unless a Ray head answers at ``address`` ("HOST:PORT" or "auto").
+
+    Ray itself retries an unreachable head for minutes; a plain TCP connect says so in seconds.
+    """
+    if address == "auto":
+        return
+    host, _, port = address.split("://", 1)[-1].rpartition(":")
+    if not host or not port.isdigit():
+        raise BackendError(f"--address must be HOST:PORT of a Ray head (e.g. 10.0.0.1:6379) or 'auto', got {address!r}")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as e:
+        raise BackendError(f"no Ray head answers at {address} ({e}); start one there with "
+                           f"`ray start --head --port {port}` (docs/cluster.md)") from e
+
+
 def start_ray(workers: int = 1, address: str | None = None) -> bool:
     """Start a local Ray with ``workers`` CPUs, or join the cluster at ``address``.
 
@@ -110,6 +128,8 @@ def start_ray(workers: int = 1, address: str | None = None) -> bool:
     import logging
 
     ray = import_ray(local=address is None)
+    if address:
+        check_address(address)
     if ray.is_initialized():
         return False
     common = dict(include_dashboard=False, logging_level=logging.WARNING, log_to_driver=False)

@@ -122,6 +122,19 @@ def test_without_ray_the_ray_backend_says_how_to_install_it(monkeypatch, tmp_pat
         make_backend("local", 1, address="10.0.0.1:6379")
 
 
+def test_an_unreachable_cluster_is_named_before_anything_is_written(tmp_path):
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    r = _generate(tmp_path / "x", "--backend", "ray", "--address", f"127.0.0.1:{port}")
+    assert r.exit_code == 2 and f"no Ray head answers at 127.0.0.1:{port}" in r.output
+    assert not (tmp_path / "x").exists()
+    r = _generate(tmp_path / "x", "--backend", "ray", "--address", "head-node")
+    assert r.exit_code == 2 and "HOST:PORT" in r.output
+
+
 def test_local_backend_keeps_going_after_an_item_raises():
     with LocalBackend(2) as b:
         out = sorted(b.map(lambda_free_inverse, [1, 0, 4]), key=lambda o: o.index)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 from pathlib import Path
 from typing import Optional
@@ -88,7 +89,9 @@ def generate_dataset(
         K[0] *= W / DEFAULT_SIZE[0]
         K[1] *= H / DEFAULT_SIZE[1]
     K = np.asarray(K, float)
-    runner = make_backend(backend, workers, address)  # checks --backend / --address before anything is written
+    # Checks --backend and starts (or joins) Ray before anything is written; closed after the scenes.
+    stack = contextlib.ExitStack()
+    runner = stack.enter_context(make_backend(backend, workers, address))
     train_idx, test_idx = make_split(scenes, test_fraction, seed)
     meta = {
         "mode": mode, "seed": seed, "scenes": scenes, "test_fraction": test_fraction, "views": views,
@@ -110,7 +113,7 @@ def generate_dataset(
     t0 = time.perf_counter()
     secs, failed = [], []
     bar = tqdm(total=len(tasks), desc=f"generate {mode} ({backend})", unit="scene", disable=not progress)
-    with runner:
+    with stack:
         for o in runner.map(functools.partial(_scene_task, job), tasks):
             if o.ok:
                 secs.append(o.value[2])
