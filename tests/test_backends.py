@@ -83,18 +83,20 @@ def test_a_raising_scene_is_reported_the_rest_written_and_resume_fills_it(ray_se
 
 def test_eval_on_ray_gives_the_numbers_of_the_local_run(ray_session, local_data, tmp_path):
     runs = {}
-    for backend in ("local", "ray"):
-        js = tmp_path / f"{backend}.json"
+    # The reference: one process, views in order; then 2 spawned processes and 2 Ray workers.
+    for backend, workers in (("local", "1"), ("local", "2"), ("ray", "2")):
+        js = tmp_path / f"{backend}{workers}.json"
         r = CliRunner().invoke(app, ["eval", "--data", str(local_data), "--checkpoint", str(DEFAULT_CHECKPOINT),
                                      "--split", "all", "--json", str(js), "--no-progress", "--backend", backend,
-                                     "--workers", "2"])
+                                     "--workers", workers])
         assert r.exit_code == 0, r.output
-        runs[backend] = json.loads(js.read_text())
+        runs[backend + workers] = json.loads(js.read_text())
     for res in runs.values():
         assert res["n_views"] == len(list_views(local_data, "all")) == 8
         res.pop("timing_ms"), res.pop("fps")  # wall-clock, differs between any two runs
-    assert runs["local"]["overall"][1]["n_gt"] > 0
-    assert runs["ray"] == runs["local"]
+    assert runs["local1"]["overall"][1]["n_gt"] > 0
+    assert runs["local2"] == runs["local1"]
+    assert runs["ray2"] == runs["local1"]
 
 
 def test_a_corrupt_view_fails_eval_on_ray_with_its_name(ray_session, local_data, tmp_path):
