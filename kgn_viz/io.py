@@ -14,7 +14,9 @@ Formats (README "RGB-D file formats" has the full description):
 * ``<name>.zip`` -- an archive holding any of the above (for single-file browser uploads).
 
 Every problem raises :class:`FrameError` with a message naming the file and the problem;
-shapes are never silently changed.
+shapes are never silently changed. Size, pixel and plausibility limits come from
+:class:`kgn_viz.limits.Limits` (docs/limits.md); a manifest's or archive's file references
+resolve only inside its own folder or archive.
 """
 
 from __future__ import annotations
@@ -31,10 +33,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .limits import (DEFAULT_LIMITS, Limits, check_archive, check_frame, check_pixels, image_header_size,
+                     npy_header_shape, size_text)
 from .types import FrameError, RGBDFrame
 
 DEFAULT_DEPTH_SCALE = 0.001  # metres per 16-bit depth unit (millimetres)
-MAX_BYTES = 200 * 1024 * 1024  # per input file, checked before reading
+MAX_BYTES = DEFAULT_LIMITS.max_file_bytes  # per input file, checked before reading
+UPLOAD_NAME_CHARS = 100  # longest file name an upload is stored under
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEMO_ENV = "KGN_VIZ_DEMO_DIR"
 
@@ -110,8 +115,7 @@ def _check_file(path: Path, max_bytes: int, what: str = "") -> None:
         raise FrameError(f"{path.name}: file is empty (0 bytes)")
 
 
-def _size(n: int) -> str:
-    return f"{n} bytes" if n < 100_000 else f"{n / 1e6:.1f} MB"
+_size = size_text
 
 
 def _frame(ctx: str, **kw) -> RGBDFrame:
@@ -129,6 +133,7 @@ def load_frame(
     intrinsics=None,
     max_bytes: int | None = MAX_BYTES,
     index: int | None = None,
+    limits: Limits | None = None,
 ) -> RGBDFrame:
     """Load one RGB-D frame; the format follows from ``path`` (see module docstring).
 
@@ -138,7 +143,9 @@ def load_frame(
         path of such a JSON. Needed for a colour + depth pair that has no intrinsics JSON.
     max_bytes: per-file size limit, checked before anything is read (None = no limit).
     index: KGN demo frame index when ``path`` is the demo folder (default 0).
+    limits: pixel, archive and plausibility limits (default ``DEFAULT_LIMITS``).
     """
+    lim = DEFAULT_LIMITS if limits is None else limits
     path = Path(path).expanduser()
     if depth_scale is not None and not (math.isfinite(depth_scale) and depth_scale > 0):
         raise FrameError(f"depth_scale must be a positive number of metres per unit, got {depth_scale}")
@@ -146,19 +153,20 @@ def load_frame(
         raise FrameError(f"{path.name}: file not found ({path})")
     k = _classify(path, index)
     if k.kind == "npz":
-        frame = _load_npz(k.path, max_bytes)
+        frame = _load_npz(k.path, max_bytes, lim)
     elif k.kind == "demo":
-        frame = _load_demo(k.path, k.index, max_bytes)
+        frame = _load_demo(k.path, k.index, max_bytes, lim)
     elif k.kind == "trio":
-        frame = _load_trio(k.path, depth_scale, intrinsics, max_bytes)
+        frame = _load_trio(k.path, depth_scale, intrinsics, max_bytes, lim)
     elif k.kind == "manifest":
-        frame = _load_manifest(k.path, depth_scale, intrinsics, max_bytes)
+        frame = _load_manifest(k.path, depth_scale, intrinsics, max_bytes, lim)
     elif k.kind == "rrd":
-        frame = _load_rrd(k.path, max_bytes)
+        frame = _load_rrd(k.path, max_bytes, lim)
     else:
-        return _load_zip(k.path, depth_scale, intrinsics, max_bytes, index)
+        return _load_zip(k.path, depth_scale, intrinsics, max_bytes, index, lim)  # its member was checked
     if intrinsics is not None and k.kind not in ("trio", "manifest"):
         frame = _frame(frame.name, **{**_fields(frame), "K": _parse_intrinsics(intrinsics, max_bytes)[0]})
+    check_frame(frame, path.name or "frame", lim)
     return frame
 
 
@@ -211,23 +219,59 @@ def save_frame(
     raise FrameError(f"{path.name}: cannot write .zip archives; save a .npz instead")
 
 
-def load_bytes(name: str, data: bytes, max_bytes: int | None = MAX_BYTES, **opts) -> RGBDFrame:
+def upload_name(name: str) -> tuple[str, str]:
+    """(name shown in messages, safe file name to store it under) for an uploaded file's name.
+
+    The stored name keeps the extension (the format follows from it) and only
+    ``[A-Za-z0-9._-]``, at most ``UPLOAD_NAME_CHARS`` long; ``..``, ``/`` and the like never
+    reach the file system.
+    """
+    base = str(name).replace("\\", "/").rsplit("/", 1)[-1].strip()
+    if base in ("", ".", ".."):
+        base = "upload"
+    shown = base if len(base) <= 60 else base[:40] + "..." + base[-16:]
+    safe = re.sub(r"[^A-Za-z0-9._-]", "_", base).lstrip(".") or "upload"
+    stem, dot, ext = safe.rpartition(".")
+    if not dot or len(ext) > 16:
+        stem, ext = safe, ""
+    keep = UPLOAD_NAME_CHARS - len(ext) - 1
+    safe = (stem[:keep] or "upload") + (f".{ext}" if ext else "")
+    return shown, safe
+
+
+def load_bytes(name: str, data: bytes, max_bytes: int | None = None, limits: Limits | None = None,
+               **opts) -> RGBDFrame:
     """Load an uploaded file (browser upload: a filename and its bytes).
 
     A single ``.npz`` or ``.rrd`` is the main case; a ``.zip`` can carry a PNG trio or KGN demo
-    files. ``opts`` go to :func:`load_frame`.
+    files. Messages name the uploaded file, never a server path. ``max_bytes`` defaults to
+    ``limits.max_upload_bytes``; ``opts`` go to :func:`load_frame`.
     """
-    base = Path(str(name).replace("\\", "/")).name or "upload"
-    if max_bytes is not None and len(data) > max_bytes:
+    lim = DEFAULT_LIMITS if limits is None else limits
+    max_bytes = lim.max_upload_bytes if max_bytes is None else max_bytes
+    shown, safe = upload_name(name)
+    if len(data) > max_bytes:
         raise FrameError(
-            f"{base}: upload is {_size(len(data))}, over the size limit of {_size(max_bytes)}"
+            f"{shown}: upload is {_size(len(data))}, over the size limit of {_size(max_bytes)}"
         )
     with tempfile.TemporaryDirectory(prefix="kgn_upload_") as tmp:
-        p = Path(tmp) / base
-        p.write_bytes(data)
-        frame = load_frame(p, max_bytes=max_bytes, **opts)
-    frame.meta["source"] = f"upload:{base}"
+        p = Path(tmp) / safe
+        try:
+            p.write_bytes(data)
+            frame = load_frame(p, max_bytes=max_bytes, limits=lim, **opts)
+        except (FrameError, OSError) as e:
+            msg = str(e) if isinstance(e, FrameError) else f"{safe}: {e.strerror or type(e).__name__}"
+            raise FrameError(_scrub(msg, Path(tmp), "the upload", safe, shown)) from None
+    frame.meta["source"] = f"upload:{shown}"
     return frame
+
+
+def _scrub(msg: str, root: Path, label: str, stored: str = "", shown: str = "") -> str:
+    """``msg`` with the temporary folder ``root`` written as ``label`` (files in it as
+    ``label:file`` for archives) and the stored file name shown as it was uploaded."""
+    for r in sorted({str(root.resolve()), str(root)}, key=len, reverse=True):
+        msg = msg.replace(r + os.sep, f"{label}:" if label.endswith(".zip") else "").replace(r, label)
+    return msg.replace(stored, shown) if stored and stored != shown else msg
 
 
 def list_sources(recordings_dir: str | Path | None = None, demo_dir: str | Path | None = None) -> list[tuple[str, Path]]:
@@ -333,35 +377,44 @@ def _fields(frame: RGBDFrame) -> dict:
 
 
 # ----------------------------------------------------------------------------------- readers
-def _load_npz(path: Path, max_bytes) -> RGBDFrame:
+def _load_npz(path: Path, max_bytes, lim: Limits) -> RGBDFrame:
     from .io_npz import load_npz
 
     _check_file(path, max_bytes)
-    _check_zip_members(path, max_bytes)
+    _check_zip_members(path, max_bytes, lim, image_member="rgb.npy")
     frame = load_npz(path)
     frame.meta.update(source=str(path), format="npz")
     return frame
 
 
-def _check_zip_members(path: Path, max_bytes) -> None:
-    """An .npz is a zip: bound the uncompressed size too, so a small file can't expand to GBs."""
-    if max_bytes is None:
-        return
+def _check_zip_members(path: Path, max_bytes, lim: Limits, image_member: str | None = None) -> None:
+    """An .npz is a zip: bound its members and uncompressed size, so a small file can't expand
+    to GBs, and read the image's size from its .npy header before anything is decoded."""
     try:
         with zipfile.ZipFile(path) as zf:
-            total = sum(i.file_size for i in zf.infolist())
-    except (OSError, zipfile.BadZipFile):
-        return  # not a zip: the format's reader gives the precise error
-    if total > max_bytes:
-        raise FrameError(
-            f"{path.name}: unpacks to {_size(total)}, over the size limit of {_size(max_bytes)}"
-        )
+            infos = zf.infolist()
+            check_archive(infos, path.name, lim)
+            total = sum(i.file_size for i in infos)
+            if max_bytes is not None and total > max_bytes:
+                raise FrameError(
+                    f"{path.name}: unpacks to {_size(total)}, over the size limit of {_size(max_bytes)}"
+                )
+            if image_member is not None and image_member in zf.namelist():
+                with zf.open(image_member) as f:
+                    head = npy_header_shape(f)
+                if head is not None and len(head[0]) >= 2:
+                    check_pixels(head[0][1], head[0][0], path.name, lim)
+    except (OSError, zipfile.BadZipFile, RuntimeError, NotImplementedError):
+        return  # not a readable zip: the format's reader gives the precise error
 
 
-def _read_image(path: Path, max_bytes, what: str):
+def _read_image(path: Path, max_bytes, what: str, lim: Limits):
     import cv2
 
     _check_file(path, max_bytes, what)
+    size = image_header_size(path)  # the pixel limit is checked before decoding
+    if size is not None:
+        check_pixels(size[0], size[1], path.name, lim)
     buf = np.fromfile(path, dtype=np.uint8)
     img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
     if img is None:
@@ -369,10 +422,10 @@ def _read_image(path: Path, max_bytes, what: str):
     return img
 
 
-def _read_color(path: Path, max_bytes) -> np.ndarray:
+def _read_color(path: Path, max_bytes, lim: Limits) -> np.ndarray:
     import cv2
 
-    img = _read_image(path, max_bytes, " (colour image)")
+    img = _read_image(path, max_bytes, " (colour image)", lim)
     if img.dtype != np.uint8:
         raise FrameError(f"{path.name}: colour image must be 8-bit, got {img.dtype}")
     if img.ndim == 2:  # greyscale colour image: replicate to RGB (documented, not a reshape)
@@ -384,8 +437,8 @@ def _read_color(path: Path, max_bytes) -> np.ndarray:
     raise FrameError(f"{path.name}: colour image has {img.shape[2]} channels, expected 3")
 
 
-def _read_depth_png(path: Path, scale: float, max_bytes) -> np.ndarray:
-    img = _read_image(path, max_bytes, " (16-bit depth PNG)")
+def _read_depth_png(path: Path, scale: float, max_bytes, lim: Limits) -> np.ndarray:
+    img = _read_image(path, max_bytes, " (16-bit depth PNG)", lim)
     if img.ndim != 2 or img.dtype != np.uint16:
         ch = 1 if img.ndim == 2 else img.shape[2]
         raise FrameError(
@@ -394,8 +447,12 @@ def _read_depth_png(path: Path, scale: float, max_bytes) -> np.ndarray:
     return (img.astype(np.float64) * scale).astype(np.float32)
 
 
-def _read_npy(path: Path, max_bytes) -> np.ndarray:
+def _read_npy(path: Path, max_bytes, lim: Limits) -> np.ndarray:
     _check_file(path, max_bytes)
+    with open(path, "rb") as f:
+        head = npy_header_shape(f)
+    if head is not None and len(head[0]) == 2:  # a depth image: its size before it is read
+        check_pixels(head[0][1], head[0][0], path.name, lim)
     try:
         a = np.load(path, allow_pickle=False)
     except Exception as e:
@@ -405,7 +462,7 @@ def _read_npy(path: Path, max_bytes) -> np.ndarray:
     return a
 
 
-def _load_demo(folder: Path, i: int, max_bytes) -> RGBDFrame:
+def _load_demo(folder: Path, i: int, max_bytes, lim: Limits) -> RGBDFrame:
     import cv2  # noqa: F401  (fail early with the real ImportError if OpenCV is missing)
 
     names = {s: folder / f"{s}_{i}{e}" for s, e in _DEMO_EXT.items()}
@@ -415,13 +472,13 @@ def _load_demo(folder: Path, i: int, max_bytes) -> RGBDFrame:
         if not p.is_file():
             raise FrameError(f"KGN demo frame {i}: missing {p.name} in {folder} "
                              "(needs color_img_<i>.png, depth_raw_<i>.npy, poses_<i>.npz)")
-    rgb = _read_color(names["color_img"], max_bytes)
-    depth = _read_npy(names["depth_raw"], max_bytes)
+    rgb = _read_color(names["color_img"], max_bytes, lim)
+    depth = _read_npy(names["depth_raw"], max_bytes, lim)
     if not np.issubdtype(depth.dtype, np.floating):
         raise FrameError(f"{names['depth_raw'].name}: depth must be float metres, got {depth.dtype}")
     pz = names["poses"]
     _check_file(pz, max_bytes)
-    _check_zip_members(pz, max_bytes)
+    _check_zip_members(pz, max_bytes, lim)
     try:
         with np.load(pz, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
@@ -464,7 +521,7 @@ def _stem_color(stem: Path) -> Path | None:
     return None
 
 
-def _load_trio(stem: Path, depth_scale, intrinsics, max_bytes) -> RGBDFrame:
+def _load_trio(stem: Path, depth_scale, intrinsics, max_bytes, lim: Limits) -> RGBDFrame:
     color = _stem_color(stem)
     depth_p = stem.with_name(stem.name + "_depth.png")
     json_p = stem.with_name(stem.name + "_intrinsics.json")
@@ -479,10 +536,10 @@ def _load_trio(stem: Path, depth_scale, intrinsics, max_bytes) -> RGBDFrame:
                              f"(or pass intrinsics=) {hint}")
         intrinsics = json_p
     K, spec = _parse_intrinsics(intrinsics, max_bytes)
-    return _trio_frame(color, depth_p, K, spec, depth_scale, max_bytes, stem.name, "png_trio")
+    return _trio_frame(color, depth_p, K, spec, depth_scale, max_bytes, stem.name, "png_trio", lim)
 
 
-def _load_manifest(path: Path, depth_scale, intrinsics, max_bytes) -> RGBDFrame:
+def _load_manifest(path: Path, depth_scale, intrinsics, max_bytes, lim: Limits) -> RGBDFrame:
     spec = _read_json(path, max_bytes)
     for key in ("color", "depth"):
         if not isinstance(spec.get(key), str):
@@ -490,17 +547,32 @@ def _load_manifest(path: Path, depth_scale, intrinsics, max_bytes) -> RGBDFrame:
                 f"{path.name}: a manifest needs \"color\" and \"depth\" file names (missing {key!r}); "
                 f"for the sibling convention name the file <stem>_intrinsics.json"
             )
-    color, depth_p = path.parent / spec["color"], path.parent / spec["depth"]
+    color, depth_p = (_inside(path, key, spec[key]) for key in ("color", "depth"))
     if intrinsics is not None:
         K, _ = _parse_intrinsics(intrinsics, max_bytes)
     else:
         K, _ = _parse_intrinsics(spec, max_bytes, fname=path.name)
     _check_file(color, max_bytes, " (manifest \"color\")")
     _check_file(depth_p, max_bytes, " (manifest \"depth\")")
-    return _trio_frame(color, depth_p, K, spec, depth_scale, max_bytes, path.stem, "manifest")
+    return _trio_frame(color, depth_p, K, spec, depth_scale, max_bytes, path.stem, "manifest", lim)
 
 
-def _trio_frame(color, depth_p, K, spec, depth_scale, max_bytes, name, fmt) -> RGBDFrame:
+def _inside(manifest: Path, key: str, entry: str) -> Path:
+    """A manifest entry as a path in the manifest's own folder (or below it), else refused.
+
+    The check comes before anything is looked up, so the message is the same whether or not
+    the named file exists (nothing about the rest of the disk leaks out).
+    """
+    root = manifest.parent.resolve()
+    shown = entry if len(entry) <= 60 else entry[:57] + "..."
+    target = (root / entry).resolve() if entry and "\x00" not in entry else None
+    if target is None or os.path.isabs(entry) or not target.is_relative_to(root) or target == root:
+        raise FrameError(f"{manifest.name}: manifest \"{key}\" entry {shown!r} is refused: entries must name "
+                         "a file in the manifest's own folder (no absolute paths, no '..')")
+    return target
+
+
+def _trio_frame(color, depth_p, K, spec, depth_scale, max_bytes, name, fmt, lim: Limits) -> RGBDFrame:
     try:
         scale = float(depth_scale if depth_scale is not None else spec.get("depth_scale", DEFAULT_DEPTH_SCALE))
         w, h = (None, None) if spec.get("width") is None else (int(spec["width"]), int(spec["height"]))
@@ -508,8 +580,8 @@ def _trio_frame(color, depth_p, K, spec, depth_scale, max_bytes, name, fmt) -> R
         raise FrameError("intrinsics: \"depth_scale\", \"width\" and \"height\" must be numbers") from None
     if not (math.isfinite(scale) and scale > 0):
         raise FrameError(f"depth_scale must be a positive number of metres per unit, got {scale}")
-    rgb = _read_color(color, max_bytes)
-    depth = _read_depth_png(depth_p, scale, max_bytes)
+    rgb = _read_color(color, max_bytes, lim)
+    depth = _read_depth_png(depth_p, scale, max_bytes, lim)
     if depth.shape != rgb.shape[:2]:
         raise FrameError(f"{color.name} is {rgb.shape[1]}x{rgb.shape[0]} but {depth_p.name} is "
                          f"{depth.shape[1]}x{depth.shape[0]}: RGB and depth must be the same size")
@@ -564,14 +636,14 @@ def _parse_intrinsics(src, max_bytes, fname: str = "intrinsics") -> tuple[np.nda
     return K, spec
 
 
-def _load_rrd(path: Path, max_bytes) -> RGBDFrame:
+def _load_rrd(path: Path, max_bytes, lim: Limits) -> RGBDFrame:
     _check_file(path, max_bytes)
     try:
         from .io_rrd import load_rrd
     except ImportError as e:
         raise FrameError(f"{path.name}: .rrd support is not available (kgn_viz.io_rrd could not be imported: {e})") from None
     try:
-        frame = load_rrd(path)
+        frame = load_rrd(path, limits=lim)
     except FrameError:
         raise
     except Exception as e:  # the rerun reader's own errors -> one clear message
@@ -581,28 +653,34 @@ def _load_rrd(path: Path, max_bytes) -> RGBDFrame:
     return frame
 
 
-def _load_zip(path: Path, depth_scale, intrinsics, max_bytes, index) -> RGBDFrame:
+def _load_zip(path: Path, depth_scale, intrinsics, max_bytes, index, lim: Limits) -> RGBDFrame:
     _check_file(path, max_bytes)
-    _check_zip_members(path, max_bytes)
+    _check_zip_members(path, max_bytes, lim)
     with tempfile.TemporaryDirectory(prefix="kgn_zip_") as tmp:
-        root = Path(tmp)
+        root = Path(tmp).resolve()
         try:
             with zipfile.ZipFile(path) as zf:
-                for info in zf.infolist():
+                infos = zf.infolist()
+                check_archive(infos, path.name, lim)  # also when the size limit is off
+                for info in infos:
                     target = (root / info.filename).resolve()
-                    if not str(target).startswith(str(root.resolve()) + os.sep):
+                    if not target.is_relative_to(root) or target == root:
                         raise FrameError(f"{path.name}: archive member {info.filename!r} points outside the archive")
                     if info.is_dir():
                         continue
                     target.parent.mkdir(parents=True, exist_ok=True)
                     with zf.open(info) as src, open(target, "wb") as dst:
                         shutil.copyfileobj(src, dst)
-        except (zipfile.BadZipFile, OSError, RuntimeError) as e:
-            raise FrameError(f"{path.name}: not a readable .zip archive ({e})") from None
-        frames = [p for p in _scan(root) if p.suffix.lower() != ".zip"]
-        if not frames:
-            raise FrameError(f"{path.name}: archive holds no openable frame; supported: {SUPPORTED}")
-        frame = load_frame(frames[0], depth_scale=depth_scale, intrinsics=intrinsics, max_bytes=max_bytes, index=index)
+            frames = [p for p in _scan(root) if p.suffix.lower() != ".zip"]
+            if not frames:
+                raise FrameError(f"{path.name}: archive holds no openable frame; supported: {SUPPORTED}")
+            frame = load_frame(frames[0], depth_scale=depth_scale, intrinsics=intrinsics, max_bytes=max_bytes,
+                               index=index, limits=lim)
+        except FrameError as e:  # name members as archive.zip:member, never the temporary folder
+            raise FrameError(_scrub(str(e), root, path.name)) from None
+        except (zipfile.BadZipFile, OSError, RuntimeError, NotImplementedError, EOFError, ValueError) as e:
+            raise FrameError(f"{path.name}: not a readable .zip archive "
+                             f"({_scrub(str(e), root, path.name)})") from None
     frame.meta["source"] = f"{path}:{frames[0].relative_to(root).as_posix()}"
     if len(frames) > 1:
         frame.meta["archive_frames"] = [p.relative_to(root).as_posix() for p in frames]

@@ -12,6 +12,7 @@ A truncated, corrupt or unrelated file raises :class:`FrameError` naming what is
 
 from __future__ import annotations
 
+import io
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from . import blueprint as bp
+from .limits import DEFAULT_LIMITS, Limits, check_pixels, image_header_size
 from .types import FrameError, GroundTruth, RGBDFrame
 
 # rerun.encodings.ChannelDatatype / ColorModel enum values (rerun 0.41).
@@ -139,11 +141,12 @@ def _find(rows_by_entity: dict[str, list[_Row]], component: str, prefer: str, at
     return best
 
 
-def _decode_image(buf, fmt: dict, what: str, name: str) -> np.ndarray:
+def _decode_image(buf, fmt: dict, what: str, name: str, lim: Limits) -> np.ndarray:
     if fmt.get("pixel_format") is not None:
         raise FrameError(f"{name}: the {what} uses a chroma-subsampled pixel format "
                          f"({fmt['pixel_format']}); log it as RGB or L")
     W, H = int(fmt["width"]), int(fmt["height"])
+    check_pixels(W, H, f"{name} ({what})", lim)
     dt = _DTYPES.get(fmt.get("channel_datatype") if fmt.get("channel_datatype") is not None else 6)
     if dt is None:
         raise FrameError(f"{name}: the {what} has an unknown channel datatype {fmt.get('channel_datatype')}")
@@ -156,10 +159,10 @@ def _decode_image(buf, fmt: dict, what: str, name: str) -> np.ndarray:
     return arr.copy()
 
 
-def _rgb_from(ent: str, row: _Row, name: str) -> np.ndarray:
+def _rgb_from(ent: str, row: _Row, name: str, lim: Limits) -> np.ndarray:
     if "Image:buffer" in row.values:
         fmt = row.values["Image:format"][0].as_py()
-        img = _decode_image(row.values["Image:buffer"][0].values, fmt, f"image '{ent}'", name)
+        img = _decode_image(row.values["Image:buffer"][0].values, fmt, f"image '{ent}'", name, lim)
         model = _COLOR_NAMES.get(fmt.get("color_model"), "L")
         if img.dtype != np.uint8:
             raise FrameError(f"{name}: the image '{ent}' is {img.dtype}; an RGB image must be uint8")
@@ -171,6 +174,9 @@ def _rgb_from(ent: str, row: _Row, name: str) -> np.ndarray:
     import cv2  # EncodedImage (JPEG / PNG)
 
     blob = np.frombuffer(memoryview(row.values["EncodedImage:blob"][0].values.to_numpy(zero_copy_only=False)), np.uint8)
+    size = image_header_size(io.BytesIO(blob.tobytes()))  # the pixel limit before decoding
+    if size is not None:
+        check_pixels(size[0], size[1], f"{name} (encoded image '{ent}')", lim)
     bgr = cv2.imdecode(blob, cv2.IMREAD_COLOR)
     if bgr is None:
         raise FrameError(f"{name}: the encoded image '{ent}' could not be decoded")
@@ -182,7 +188,7 @@ def _pinhole_K(row: _Row) -> np.ndarray:
     return np.asarray(row.values["Pinhole:image_from_camera"][0].as_py(), dtype=np.float64).reshape(3, 3).T
 
 
-def load_rrd(path: str | Path, frame_index: int | None = None) -> RGBDFrame:
+def load_rrd(path: str | Path, frame_index: int | None = None, limits: Limits | None = None) -> RGBDFrame:
     """Rebuild the latest RGB-D frame of a recording (RGB Image + DepthImage + Pinhole).
 
     ``frame_index`` picks the frame at that value of the recording's timeline (``frame`` for
@@ -190,6 +196,7 @@ def load_rrd(path: str | Path, frame_index: int | None = None) -> RGBDFrame:
     """
     path = Path(path)
     name = path.name
+    lim = DEFAULT_LIMITS if limits is None else limits
     if not path.is_file():
         raise FrameError(f"{name}: no such file")
     raw, timelines = _read_store(path)
@@ -216,14 +223,14 @@ def load_rrd(path: str | Path, frame_index: int | None = None) -> RGBDFrame:
     # Depth and Pinhole are read at the image's time; on wall-clock time only (no sequence
     # timeline) every log has its own stamp, so the latest one anywhere is taken instead.
     at = img_row.time if timeline not in (None, "log_time") else None
-    rgb = _rgb_from(img_ent, img_row, name)
+    rgb = _rgb_from(img_ent, img_row, name, lim)
 
     dep = _find(rows, "DepthImage:buffer", bp.DEPTH, at) or _find(rows, "DepthImage:buffer", bp.DEPTH, None)
     if dep is None:
         raise missing("DepthImage")
     dep_ent, dep_row = dep
     fmt = dep_row.values["DepthImage:format"][0].as_py()
-    depth = _decode_image(dep_row.values["DepthImage:buffer"][0].values, fmt, f"depth image '{dep_ent}'", name)
+    depth = _decode_image(dep_row.values["DepthImage:buffer"][0].values, fmt, f"depth image '{dep_ent}'", name, lim)
     if depth.ndim != 2:
         raise FrameError(f"{name}: the depth image '{dep_ent}' has {depth.shape[2]} channels, expected 1")
     meter = 1.0
@@ -233,7 +240,7 @@ def load_rrd(path: str | Path, frame_index: int | None = None) -> RGBDFrame:
         depth_m = depth  # lossless: exactly the float32 metres that were logged
     else:
         depth_m = (depth.astype(np.float64) / meter).astype(np.float32)
-    depth_m = np.where(np.isfinite(depth_m), depth_m, 0.0).astype(np.float32)
+    # NaN / infinite depth is refused by RGBDFrame, as in every other format (0 = missing).
 
     # The Pinhole governing the image: its closest ancestor that has one, else any.
     parts = img_ent.split("/")
@@ -286,7 +293,10 @@ def load_rrd(path: str | Path, frame_index: int | None = None) -> RGBDFrame:
     meta = {"rrd_entities": {"rgb": img_ent, "depth": dep_ent, "pinhole": pin_ent}}
     if timeline is not None and at is not None and at != _NEG_INF:
         meta["rrd_time"] = {timeline: int(at)}
-    return RGBDFrame(rgb=rgb, depth=depth_m, K=K, gt=gt, name=frame_name, meta=meta)
+    try:
+        return RGBDFrame(rgb=rgb, depth=depth_m, K=K, gt=gt, name=frame_name, meta=meta)
+    except FrameError as e:  # name the file in validation messages
+        raise FrameError(f"{name}: {e}") from None
 
 
 def save_rrd(frame: RGBDFrame, path: str | Path) -> Path:

@@ -5,11 +5,18 @@ source -> RGBDFrame -> RawOutputs (cached) -> Detections -> Grasps -> Metrics
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .keypoints import KEYPOINT_TYPES
+from .pnp import SOLVERS
 from .refine import check_mode
+
+TOPK_RANGE = (1, 1000)  # detections kept before PnP (the paper uses 100)
+RANKS = ("score", "reproj")
 
 
 class FrameError(ValueError):
@@ -112,6 +119,26 @@ class DecodeParams:
     rank: str = "score"  # "score" or "reproj" (reprojection error, ascending)
 
     def __post_init__(self):
+        """Every field checked here, so the CLI, the app and library callers get the same message."""
+        t = self.threshold
+        if isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t) or not 0.0 <= t <= 1.0:
+            raise ValueError(f"threshold must be a number in [0, 1], got {t!r}")
+        k, (lo, hi) = self.topk, TOPK_RANGE
+        if isinstance(k, bool) or not isinstance(k, numbers.Real) or not math.isfinite(k) or k != int(k):
+            raise ValueError(f"top-k must be a whole number in [{lo}, {hi}], got {k!r}")
+        if not lo <= int(k) <= hi:
+            raise ValueError(f"top-k must be in [{lo}, {hi}], got {int(k)}")
+        if self.keypoint_type not in KEYPOINT_TYPES:
+            raise ValueError(f"keypoint type must be one of {', '.join(KEYPOINT_TYPES)}, got {self.keypoint_type!r}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
+        if self.rank not in RANKS:
+            raise ValueError(f"rank must be one of {', '.join(RANKS)}, got {self.rank!r}")
+        if not isinstance(self.orientation_check, (bool, np.bool_)):
+            raise ValueError(f"orientation_check must be True or False, got {self.orientation_check!r}")
+        object.__setattr__(self, "threshold", float(t))
+        object.__setattr__(self, "topk", int(k))
+        object.__setattr__(self, "orientation_check", bool(self.orientation_check))
         object.__setattr__(self, "depth_refine", check_mode(self.depth_refine))  # True -> "surface"
 
     def with_(self, **kw) -> "DecodeParams":

@@ -205,9 +205,9 @@ def test_intrinsics_override(tmp_path):
     color = write_trio(tmp_path, spec=False)
     g = load_frame(color, intrinsics={"K": K0.tolist()})
     np.testing.assert_array_equal(g.K, K0)
-    (tmp_path / "other.json").write_text(json.dumps({"fx": 1.0, "fy": 2.0, "cx": 3.0, "cy": 4.0}))
+    (tmp_path / "other.json").write_text(json.dumps({"fx": 41.0, "fy": 42.0, "cx": 3.0, "cy": 4.0}))
     g = load_frame(color, intrinsics=tmp_path / "other.json")
-    np.testing.assert_array_equal(g.K, [[1, 0, 3], [0, 2, 4], [0, 0, 1]])
+    np.testing.assert_array_equal(g.K, [[41, 0, 3], [0, 42, 4], [0, 0, 1]])
     p = save_frame(make_frame(), tmp_path / "v.npz")
     K2 = K0 * [[2, 1, 1], [1, 2, 1], [1, 1, 1]]
     np.testing.assert_array_equal(load_frame(p, intrinsics=K2).K, K2)
@@ -235,7 +235,7 @@ def test_rrd_dispatches_to_io_rrd(tmp_path, monkeypatch):
     p.write_bytes(b"not really rerun")
     seen = []
     fake = types.ModuleType("kgn_viz.io_rrd")
-    fake.load_rrd = lambda path: seen.append(Path(path)) or make_frame()
+    fake.load_rrd = lambda path, **kw: seen.append(Path(path)) or make_frame()
     monkeypatch.setitem(sys.modules, "kgn_viz.io_rrd", fake)
     g = load_frame(p)
     assert seen == [p] and g.meta["format"] == "rrd"
@@ -255,7 +255,7 @@ def test_rrd_reader_errors_are_frame_errors(tmp_path, monkeypatch):
     p.write_bytes(b"x")
     fake = types.ModuleType("kgn_viz.io_rrd")
 
-    def boom(path):
+    def boom(path, **kw):
         raise RuntimeError("decoder exploded")
 
     fake.load_rrd = boom
