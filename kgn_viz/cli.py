@@ -2,6 +2,10 @@
 
 Each command module exposes ``register(app)`` and imports its heavy dependencies
 inside the command body, so `kgn-viz --help` stays fast.
+
+User errors never end in a traceback: a ``ValueError`` (``FrameError``, ``ParamError``, ...)
+or ``OSError`` escaping a command becomes one ``Error: ...`` line and exit code 2, like a
+usage error.
 """
 
 from __future__ import annotations
@@ -9,11 +13,31 @@ from __future__ import annotations
 import importlib
 import sys
 
+import click
 import typer
+from typer.core import TyperGroup
 
 COMMANDS = ("serve", "generate", "train", "predict", "eval", "ablate")
+USER_ERROR_EXIT = 2
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help="Inspect and debug Keypoint-GraspNet grasps.")
+
+class UserError(click.ClickException):
+    exit_code = USER_ERROR_EXIT
+
+
+class _Group(TyperGroup):
+    """The command group: user errors from any command become one line, exit code 2."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except (ValueError, OSError) as e:
+            msg = " ".join(str(e).split()) or type(e).__name__
+            raise UserError(msg) from None
+
+
+app = typer.Typer(cls=_Group, add_completion=False, no_args_is_help=True,
+                  help="Inspect and debug Keypoint-GraspNet grasps.")
 
 for _name in COMMANDS:
     try:

@@ -10,6 +10,7 @@ Keys (ground truth and segmentation optional):
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +43,9 @@ def save_npz(frame: RGBDFrame, path: str | Path, compress: bool = True) -> Path:
 
 def load_npz(path: str | Path) -> RGBDFrame:
     path = Path(path)
+    if not zipfile.is_zipfile(path):  # np.load would try it as a pickle and say so
+        raise FrameError(f"{path.name}: not a readable .npz file (a .npz is a zip archive of .npy arrays; "
+                         "this file is not a zip archive)")
     try:
         z = np.load(path, allow_pickle=False)
     except Exception as e:  # zipfile/pickle errors -> one clear message

@@ -23,6 +23,14 @@ class FrameError(ValueError):
     """Bad RGB-D input; the message names the problem."""
 
 
+class ParamError(ValueError):
+    """A decode parameter out of its range; ``field`` names the DecodeParams field."""
+
+    def __init__(self, field: str, message: str):
+        super().__init__(message)
+        self.field = field
+
+
 @dataclass
 class GroundTruth:
     """Ground-truth grasps in the camera frame (OpenCV)."""
@@ -122,24 +130,26 @@ class DecodeParams:
         """Every field checked here, so the CLI, the app and library callers get the same message."""
         t = self.threshold
         if isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t) or not 0.0 <= t <= 1.0:
-            raise ValueError(f"threshold must be a number in [0, 1], got {t!r}")
+            raise ParamError("threshold", f"threshold must be a number in [0, 1], got {t!r}")
         k, (lo, hi) = self.topk, TOPK_RANGE
         if isinstance(k, bool) or not isinstance(k, numbers.Real) or not math.isfinite(k) or k != int(k):
-            raise ValueError(f"top-k must be a whole number in [{lo}, {hi}], got {k!r}")
+            raise ParamError("topk", f"top-k must be a whole number in [{lo}, {hi}], got {k!r}")
         if not lo <= int(k) <= hi:
-            raise ValueError(f"top-k must be in [{lo}, {hi}], got {int(k)}")
-        if self.keypoint_type not in KEYPOINT_TYPES:
-            raise ValueError(f"keypoint type must be one of {', '.join(KEYPOINT_TYPES)}, got {self.keypoint_type!r}")
-        if self.solver not in SOLVERS:
-            raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
-        if self.rank not in RANKS:
-            raise ValueError(f"rank must be one of {', '.join(RANKS)}, got {self.rank!r}")
+            raise ParamError("topk", f"top-k must be in [{lo}, {hi}], got {int(k)}")
+        for name, value, allowed in (("keypoint_type", self.keypoint_type, KEYPOINT_TYPES),
+                                     ("solver", self.solver, SOLVERS), ("rank", self.rank, RANKS)):
+            if not isinstance(value, str) or value not in allowed:
+                raise ParamError(name, f"{name.replace('_', ' ')} must be one of {', '.join(allowed)}, got {value!r}")
         if not isinstance(self.orientation_check, (bool, np.bool_)):
-            raise ValueError(f"orientation_check must be True or False, got {self.orientation_check!r}")
+            raise ParamError("orientation_check", f"orientation_check must be True or False, got {self.orientation_check!r}")
+        try:
+            refine = check_mode(self.depth_refine)  # True -> "surface"
+        except ValueError as e:
+            raise ParamError("depth_refine", str(e)) from None
         object.__setattr__(self, "threshold", float(t))
         object.__setattr__(self, "topk", int(k))
         object.__setattr__(self, "orientation_check", bool(self.orientation_check))
-        object.__setattr__(self, "depth_refine", check_mode(self.depth_refine))  # True -> "surface"
+        object.__setattr__(self, "depth_refine", refine)
 
     def with_(self, **kw) -> "DecodeParams":
         return replace(self, **kw)

@@ -2,9 +2,17 @@
 
 from __future__ import annotations
 
+import tempfile
+from pathlib import Path
+
 import typer
 
 from kgn_viz.refine import check_mode
+
+# DecodeParams field -> the option that sets it (so a message names what the user typed).
+PARAM_OPTIONS = {"threshold": "--threshold", "topk": "--topk", "keypoint_type": "--keypoints",
+                 "solver": "--solver", "rank": "--rank", "depth_refine": "--depth-refine",
+                 "orientation_check": "--orientation-check"}
 
 
 def refine_option(default: str = "off"):
@@ -22,6 +30,56 @@ def _check_refine(value: str) -> str:
         return check_mode(value)
     except ValueError as e:
         raise typer.BadParameter(str(e)) from e
+
+
+def decode_params(**kw):
+    """DecodeParams from CLI options; a bad value is a usage error naming its option."""
+    from kgn_viz.pnp import SolverError, check_solver
+    from kgn_viz.types import DecodeParams, ParamError
+
+    try:
+        params = DecodeParams(**kw)
+    except ParamError as e:
+        raise typer.BadParameter(str(e), param_hint=PARAM_OPTIONS.get(e.field)) from None
+    try:
+        check_solver(params.keypoint_type, params.solver)
+    except SolverError as e:
+        raise typer.BadParameter(str(e), param_hint="--solver") from None
+    return params
+
+
+def check_output(path: str | Path | None, option: str) -> None:
+    """Usage error before any work when ``path`` cannot be written as a file.
+
+    Refuses a folder, a path under an existing file and a place this process cannot write (a
+    real probe file, since ``os.access`` says yes to root everywhere). Nothing is created.
+    """
+    if path is None:
+        return
+    p = Path(path).expanduser().absolute()
+    if p.is_dir():
+        raise typer.BadParameter(f"{p} is a folder; give a file name", param_hint=option)
+    anc = p.parent
+    while not anc.exists():
+        anc = anc.parent
+    if not anc.is_dir():
+        raise typer.BadParameter(f"{p} is under {anc}, which is a file, not a folder", param_hint=option)
+    try:
+        if p.exists():
+            with open(p, "ab"):  # append mode: opens for writing, changes nothing
+                pass
+        else:
+            with tempfile.NamedTemporaryFile(dir=anc, prefix=".kgn_probe_"):
+                pass
+    except OSError as e:
+        raise typer.BadParameter(f"cannot write {p}: {e.strerror or e}", param_hint=option) from None
+
+
+def check_rrd_output(rrd: str, source: str) -> None:
+    """``--rrd`` as :func:`check_output` sees it (after 'auto' / folder resolution)."""
+    from kgn_viz.recording import resolve_rrd_option
+
+    check_output(resolve_rrd_option(rrd, source), "--rrd")
 
 
 def check_network(predictor, params) -> None:

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Optional
 
 import typer
 
-from kgn_viz.commands import check_network, refine_option
+from kgn_viz.commands import check_network, decode_params, refine_option
 
 
 def register(app: typer.Typer) -> None:
@@ -37,7 +36,7 @@ def register(app: typer.Typer) -> None:
 
         from kgn_viz import ablation
         from kgn_viz.dataset import list_views
-        from kgn_viz.types import DecodeParams
+        from kgn_viz.jsonout import write_json
 
         t_start = time.perf_counter()
         try:
@@ -79,7 +78,7 @@ def register(app: typer.Typer) -> None:
                     raise typer.BadParameter(f"checkpoint {ckpt} does not exist", param_hint="--checkpoint")
                 predictor = Predictor.load(ckpt)
                 forward = predictor.forward
-            params = DecodeParams(threshold=threshold, topk=topk, depth_refine=depth_refine)
+            params = decode_params(threshold=threshold, topk=topk, depth_refine=depth_refine)
             if gt_outputs <= 0:
                 check_network(predictor, params)
             history = ablation.RunningHistory() if rec is not None else None
@@ -105,7 +104,7 @@ def register(app: typer.Typer) -> None:
         md_path.write_text(md)
         png_path = out / f"{stem}.png"
         img = ablation.plot_rows(rows, png_path, title=title)
-        (out / f"{stem}_timing.json").write_text(json.dumps(timing, indent=2))
+        write_json(out / f"{stem}_timing.json", timing, indent=2)
         if rec is not None:
             ablation.log_rows(rec, rows, md, img)
             ablation.close_recording(rec)

@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import check_network, refine_option
+from kgn_viz.commands import check_network, check_output, check_rrd_output, decode_params, refine_option
 
 
 def register(app: typer.Typer) -> None:
@@ -32,14 +32,13 @@ def register(app: typer.Typer) -> None:
         """Network + decode + PnP on every view; pooled rates at (1 cm, 20), (2 cm, 30), (3 cm, 45 deg)."""
         from kgn_viz.dataset import list_views
         from kgn_viz.evaluate import evaluate, format_table
-        from kgn_viz.pnp import SolverError, check_solver
+        from kgn_viz.jsonout import write_json
         from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
-        from kgn_viz.types import DecodeParams
 
-        try:
-            check_solver(keypoints, solver)
-        except SolverError as e:
-            raise typer.BadParameter(str(e), param_hint="--solver") from e
+        params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
+                               orientation_check=orientation_check, depth_refine=depth_refine)
+        check_output(json_out, "--json")
+        check_rrd_output(rrd, f"eval_{data.name}")
         try:
             views = list_views(data, split=split)
         except Exception as e:
@@ -52,8 +51,6 @@ def register(app: typer.Typer) -> None:
             pred = Predictor.load(checkpoint or DEFAULT_CHECKPOINT)
         except CheckpointError as e:
             raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
-        params = DecodeParams(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
-                              orientation_check=orientation_check, depth_refine=depth_refine)
         check_network(pred, params)
         from kgn_viz.recording import recorder_for
 
@@ -76,6 +73,5 @@ def register(app: typer.Typer) -> None:
             paper = "multi" if multi else "single"
         typer.echo(format_table(res, None if paper == "none" else paper, title=f"{data} ({split})"))
         if json_out is not None:
-            json_out.parent.mkdir(parents=True, exist_ok=True)
-            json_out.write_text(json.dumps(res, indent=1, default=float))
+            write_json(json_out, res)
             typer.echo(f"wrote {json_out}")

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Optional
 
 import typer
 
-from kgn_viz.commands import check_network, refine_option
+from kgn_viz.commands import check_network, check_output, check_rrd_output, decode_params, refine_option
+from kgn_viz.types import TOPK_RANGE
 
 
 def grasps_to_json(grasps, frame, params, raw) -> dict:
@@ -46,8 +46,8 @@ def register(app: typer.Typer) -> None:
         checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Network checkpoint (default assets/kgn.pt)."),
         keypoints: str = typer.Option("box", "--keypoints", help="box | tetra | tail"),
         solver: str = typer.Option("IPPE", "--solver", help="ITERATIVE | EPNP | P3P | AP3P | IPPE | IPPE_SQUARE | SQPNP"),
-        threshold: float = typer.Option(0.3, "--threshold"),
-        topk: int = typer.Option(100, "--topk"),
+        threshold: float = typer.Option(0.3, "--threshold", help="Center heatmap threshold, 0 to 1."),
+        topk: int = typer.Option(100, "--topk", help=f"Detections kept before PnP, {TOPK_RANGE[0]} to {TOPK_RANGE[1]}."),
         orientation_check: bool = typer.Option(True, "--orientation-check/--no-orientation-check"),
         depth_refine: str = refine_option(),
         rank: str = typer.Option("score", "--rank", help="score | reproj"),
@@ -58,16 +58,15 @@ def register(app: typer.Typer) -> None:
         """Grasps with pose (4x4, camera frame), width, score, orientation class, reprojection error."""
         from kgn_viz.decode import decode
         from kgn_viz.io import load_frame
-        from kgn_viz.pnp import SolverError, check_solver
+        from kgn_viz.jsonout import dumps, write_json
         from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
-        from kgn_viz.types import DecodeParams, FrameError
+        from kgn_viz.types import FrameError
 
-        params = DecodeParams(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
-                              orientation_check=orientation_check, depth_refine=depth_refine, rank=rank)
-        try:
-            check_solver(keypoints, solver)
-        except SolverError as e:
-            raise typer.BadParameter(str(e), param_hint="--solver") from e
+        # Everything the user typed is checked before the run, so no work is lost to a typo.
+        params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
+                               orientation_check=orientation_check, depth_refine=depth_refine, rank=rank)
+        check_output(json_out, "--json")
+        check_rrd_output(rrd, f"predict_{Path(input).stem}")
         try:
             frame = load_frame(input, index=index) if index is not None else load_frame(input)
         except FrameError as e:
@@ -90,10 +89,9 @@ def register(app: typer.Typer) -> None:
             from kgn_viz.evaluate import real_frame_report
 
             out["report"] = real_frame_report(frame, grasps)
-            typer.echo(json.dumps(out["report"], indent=1))
+            typer.echo(dumps(out["report"]))
         if json_out is not None:
-            json_out.parent.mkdir(parents=True, exist_ok=True)
-            json_out.write_text(json.dumps(out, indent=1))
+            write_json(json_out, out)
             typer.echo(f"wrote {json_out}")
         _record(rrd, input, frame, raw, grasps, params)
 
