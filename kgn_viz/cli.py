@@ -13,16 +13,11 @@ from __future__ import annotations
 import importlib
 import sys
 
-import click
 import typer
 from typer.core import TyperGroup
 
 COMMANDS = ("serve", "generate", "train", "predict", "eval", "ablate")
 USER_ERROR_EXIT = 2
-
-
-class UserError(click.ClickException):
-    exit_code = USER_ERROR_EXIT
 
 
 class _Group(TyperGroup):
@@ -33,7 +28,8 @@ class _Group(TyperGroup):
             return super().invoke(ctx)
         except (ValueError, OSError) as e:
             msg = " ".join(str(e).split()) or type(e).__name__
-            raise UserError(msg) from None
+            typer.echo(f"Error: {msg}", err=True)
+            raise typer.Exit(USER_ERROR_EXIT) from None
 
 
 app = typer.Typer(cls=_Group, add_completion=False, no_args_is_help=True,

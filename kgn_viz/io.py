@@ -677,7 +677,8 @@ def _load_zip(path: Path, depth_scale, intrinsics, max_bytes, index, lim: Limits
             frame = load_frame(frames[0], depth_scale=depth_scale, intrinsics=intrinsics, max_bytes=max_bytes,
                                index=index, limits=lim)
         except FrameError as e:  # name members as archive.zip:member, never the temporary folder
-            raise FrameError(_scrub(str(e), root, path.name)) from None
+            msg = _scrub(str(e), root, path.name)
+            raise FrameError(msg if msg.startswith(path.name) else f"{path.name}: {msg}") from None
         except (zipfile.BadZipFile, OSError, RuntimeError, NotImplementedError, EOFError, ValueError) as e:
             raise FrameError(f"{path.name}: not a readable .zip archive "
                              f"({_scrub(str(e), root, path.name)})") from None
