@@ -77,10 +77,11 @@ def _classify(path: Path, index: int | None, for_save: bool = False) -> _Kind:
         return _Kind("demo", path.parent, i)
     if path.is_dir() or (for_save and path.suffix == ""):
         return _Kind("demo", path, 0 if index is None else int(index))
-    if low.endswith("_depth.png"):
-        return _Kind("trio", path.with_name(name[: -len("_depth.png")]))
-    if low.endswith("_intrinsics.json"):
-        return _Kind("trio", path.with_name(name[: -len("_intrinsics.json")]))
+    for tail in ("_depth.png", "_intrinsics.json"):
+        if low.endswith(tail):
+            if len(name) == len(tail):
+                raise FrameError(f"{name}: a PNG trio file needs a stem (<stem>{tail}, <stem>.png)")
+            return _Kind("trio", path.with_name(name[: -len(tail)]))
     suffix = path.suffix.lower()
     if suffix in COLOR_EXTS:
         return _Kind("trio", path.with_suffix(""))
