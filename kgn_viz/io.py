@@ -35,6 +35,7 @@ import numpy as np
 
 from .limits import (DEFAULT_LIMITS, Limits, check_archive, check_frame, check_pixels, image_header_size,
                      npy_header_shape, size_text)
+from .paths import recordings_dir as recordings_dir_default
 from .types import FrameError, RGBDFrame
 
 DEFAULT_DEPTH_SCALE = 0.001  # metres per 16-bit depth unit (millimetres)
@@ -276,17 +277,28 @@ def _scrub(msg: str, root: Path, label: str, stored: str = "", shown: str = "") 
 
 
 def list_sources(recordings_dir: str | Path | None = None, demo_dir: str | Path | None = None) -> list[tuple[str, Path]]:
-    """Openable frames: files in the repo's ``recordings/`` and the KGN demo frames.
+    """Openable frames: files in ``recordings/`` (newest first) and the KGN demo frames.
 
-    The demo folder is ``$KGN_VIZ_DEMO_DIR`` if set, else ``<repo>/../shared/data/kgn_demo``
-    (or ``<repo>/data/kgn_demo``). Missing folders give no entries. Labels are for a dropdown.
+    ``recordings/`` is :func:`kgn_viz.paths.recordings_dir` (under the working directory) by
+    default. The demo folder is ``$KGN_VIZ_DEMO_DIR`` if set, else
+    ``<repo>/../shared/data/kgn_demo`` (or ``<repo>/data/kgn_demo``). Missing folders give no
+    entries. Labels are for a dropdown.
     """
-    rec = Path(recordings_dir) if recordings_dir is not None else REPO_ROOT / "recordings"
-    out = [(f"recordings/{p.relative_to(rec).as_posix()}", p) for p in _scan(rec)]
+    rec = Path(recordings_dir) if recordings_dir is not None else recordings_dir_default()
+    out = [(f"recordings/{p.relative_to(rec).as_posix()}", p) for p in _newest_first(_scan(rec))]
     demo = Path(demo_dir) if demo_dir is not None else find_demo_dir()
     if demo is not None and demo.resolve() != rec.resolve():
         out += [(_demo_label(p, demo), p) for p in _scan(demo)]
     return out
+
+
+def _newest_first(paths: list[Path]) -> list[Path]:
+    def mtime(p: Path) -> float:
+        try:
+            return p.stat().st_mtime
+        except OSError:
+            return 0.0
+    return sorted(paths, key=lambda p: (-mtime(p), p.as_posix()))
 
 
 def _demo_label(p: Path, root: Path) -> str:

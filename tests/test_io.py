@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io as _io
 import json
+import os
 import sys
 import types
 import zipfile
@@ -335,12 +336,14 @@ def test_list_sources(tmp_path, monkeypatch):
     write_demo(demo, 1)
     (demo / "color_img_2.png").write_bytes(b"incomplete frame")
     monkeypatch.setenv("KGN_VIZ_DEMO_DIR", str(demo))
+    for age, name in enumerate(["run.rrd", "sub/shot.png", "scene.npz", "m.json"]):  # newest first
+        os.utime(rec / name, (1.7e9 - age * 60, 1.7e9 - age * 60))
     got = list_sources(recordings_dir=rec)
     assert got == [
-        ("recordings/m.json", rec / "m.json"),
         ("recordings/run.rrd", rec / "run.rrd"),
-        ("recordings/scene.npz", rec / "scene.npz"),
         ("recordings/sub/shot.png", rec / "sub" / "shot.png"),
+        ("recordings/scene.npz", rec / "scene.npz"),
+        ("recordings/m.json", rec / "m.json"),
         ("KGN demo frame 0", demo / "color_img_0.png"),
         ("KGN demo frame 1", demo / "color_img_1.png"),
     ]
