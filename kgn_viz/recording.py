@@ -20,17 +20,17 @@ import threading
 import uuid
 from datetime import datetime
 from pathlib import Path
-from urllib.parse import quote
 
 import numpy as np
 
 from .ports import free_port
 from . import blueprint as bp
 from .keypoints import project_keypoints
+from .paths import recordings_dir
 from .types import DecodeParams, Grasps, RawOutputs, RGBDFrame
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-RECORDINGS_DIR = REPO_ROOT / "recordings"
+EXAMPLE_DIR = REPO_ROOT / "recordings"  # the shipped example recording (a repository file)
 APPLICATION_ID = "kgn-viz"
 OFF_VALUES = frozenset({"off", "none", "no", "false", "0", "disable", "disabled"})
 
@@ -67,8 +67,9 @@ def _slug(text: str, limit: int = 40) -> str:
 
 
 def default_rrd_path(source: str, directory: str | Path | None = None, when: datetime | None = None) -> Path:
-    """``recordings/<YYYYmmdd-HHMMSS>_<source>.rrd`` (a numeric suffix keeps names unique)."""
-    d = Path(directory) if directory is not None else RECORDINGS_DIR
+    """``recordings/<YYYYmmdd-HHMMSS>_<source>.rrd`` under the working directory
+    (:func:`kgn_viz.paths.recordings_dir`; a numeric suffix keeps names unique)."""
+    d = Path(directory) if directory is not None else recordings_dir()
     src = Path(str(source)).stem if ("/" in str(source) or "\\" in str(source)) else str(source)
     base = f"{(when or datetime.now()).strftime('%Y%m%d-%H%M%S')}_{_slug(src)}"
     path = d / f"{base}.rrd"
@@ -106,23 +107,6 @@ def recorder_for(rrd_option: str | Path | None, source: str, serve_web: bool = F
 
 
 # ----------------------------------------------------------------------------------- helpers
-_WEB_LOCK = threading.Lock()
-_WEB_PORT: int | None = None  # one bundled web-viewer HTTP server per process serves every Recorder
-
-
-def _ensure_web_viewer(web_port: int | None, connect_to: str) -> int:
-    """Start rerun's bundled web viewer once per process; the ?url= query picks the stream."""
-    import rerun as rr
-
-    global _WEB_PORT
-    with _WEB_LOCK:
-        if _WEB_PORT is None:
-            port = web_port or free_port()
-            rr.serve_web_viewer(web_port=port, open_browser=False, connect_to=connect_to)
-            _WEB_PORT = port
-        return _WEB_PORT
-
-
 def _rgba_u32(c) -> int:
     a = c[3] if len(c) > 3 else 255
     return (int(c[0]) << 24) | (int(c[1]) << 16) | (int(c[2]) << 8) | int(a)
@@ -247,14 +231,33 @@ def _fmt(v) -> str:
 
 
 # ------------------------------------------------------------------------------------ Recorder
+class _Streams:
+    """Several RecordingStreams behind one: each call goes to all (the file, and the live
+    stream while the web viewer is on)."""
+
+    def __init__(self, *streams) -> None:
+        self.streams = list(streams)
+
+    def __getattr__(self, name):
+        def call(*a, **kw):
+            out = None
+            for s in self.streams:
+                out = getattr(s, name)(*a, **kw)
+            return out
+        return call
+
+
 class Recorder:
     """Writes one kgn-viz session to ``path`` (an .rrd file) and optionally streams it live.
 
     ``path=None`` picks ``recordings/<YYYYmmdd-HHMMSS>_<source>.rrd``. RGB is lossless unless
-    ``rgb_jpeg_quality`` is set; depth is always float32 metres. With ``serve_web=True``
-    the same data is also served over gRPC on localhost and rerun's bundled web viewer is
-    started once per process; :attr:`web_url` is the link to open. Thread-safe (viser calls
-    back from worker threads).
+    ``rgb_jpeg_quality`` is set; depth is always float32 metres. ``max_bytes`` caps the file:
+    once it is reached the file is finalised and :attr:`capped` is set (later logs are
+    dropped). :attr:`paused` drops logs without closing the file (the app's Record toggle).
+    With ``serve_web=True`` (or :meth:`start_web`) the same data is also streamed over gRPC
+    and shown by rerun's web viewer, both listening on ``web_host`` (127.0.0.1); :attr:`web_url`
+    is the link to open, :meth:`stop_web` stops both. Thread-safe (viser calls back from
+    worker threads).
     """
 
     def __init__(
@@ -268,31 +271,31 @@ class Recorder:
         grpc_port: int | None = None,
         heatmap_stack: bool = True,
         rgb_jpeg_quality: int | None = None,
+        max_bytes: int | None = None,
+        web_host: str = "127.0.0.1",
     ) -> None:
         import rerun as rr
 
         self.source = str(source)
+        self.max_bytes = max_bytes
+        self.web_host = web_host
+        self.paused = False
+        self.capped = False
+        self._logs_since_flush = 0
+        self._web_port, self._grpc_port = web_port, grpc_port
+        self._web = None  # (gRPC stream, WebViewer) while serving
         self.path = Path(path) if path is not None else default_rrd_path(self.source)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.heatmap_stack = heatmap_stack
         self.rgb_jpeg_quality = rgb_jpeg_quality  # None: lossless RGB; else JPEG (long sessions)
         self.recording_id = str(uuid.uuid4())
-        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=self.recording_id)
+        self._file = self._stream(rr.FileSink(str(self.path)), blueprint)
+        self.rec = _Streams(self._file)
         self.grpc_url: str | None = None
         self.web_url: str | None = None
-        sinks = [rr.FileSink(str(self.path))]
-        if serve_web:
-            server = rr.GrpcServerSink(bind_ip="127.0.0.1", port=grpc_port or free_port())
-            sinks.append(server)
-            self.grpc_url = server.uri
-        self.rec.set_sinks(*sinks)
-        if blueprint:
-            # Sent as data of its own so it lands in the .rrd file and on the live stream.
-            self.rec.send_blueprint(bp.default_blueprint(), make_active=True, make_default=True)
-        if serve_web:
-            port = _ensure_web_viewer(web_port, self.grpc_url)
-            self.web_url = f"http://127.0.0.1:{port}/?url={quote(self.grpc_url, safe='')}"
-        self.rec.send_recording_name(f"{self.source} {datetime.now():%Y-%m-%d %H:%M:%S}")
+        self._blueprint = blueprint
+        self._raw: RawOutputs | None = None
+        self._last_decode: tuple | None = None  # log_decode's arguments, replayed to a new live stream
 
         self._lock = threading.Lock()
         self._closed = False
@@ -303,6 +306,92 @@ class Recorder:
         self._gt_kpt_type: str | None = None  # keypoint type the current GT keypoints were drawn in
         self._heat_peak: float | None = None  # the current frame's heatmap maximum
         self._ctx_sent: dict[str, tuple] = {}  # entity -> (kpt_type, capacity) last sent
+        if serve_web:
+            self.start_web()
+
+    def _stream(self, sink, blueprint: bool):
+        import rerun as rr
+
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=self.recording_id)
+        rec.set_sinks(sink)
+        if blueprint:
+            # Sent as data of its own so it lands in the .rrd file and on the live stream.
+            rec.send_blueprint(bp.default_blueprint(), make_active=True, make_default=True)
+        rec.send_recording_name(f"{self.source} {datetime.now():%Y-%m-%d %H:%M:%S}")
+        return rec
+
+    # -------------------------------------------------------------------- live web viewer
+    def start_web(self) -> str:
+        """Stream to a gRPC server and start rerun's web viewer, both on ``web_host``; the
+        current frame and decode are replayed so the viewer opens on them. Returns the URL."""
+        import rerun as rr
+
+        from .rerun_web import WebViewer
+
+        with self._lock:
+            if self._web is not None:
+                return self.web_url
+            sink = rr.GrpcServerSink(bind_ip=self.web_host, port=self._grpc_port or free_port(),
+                                     server_memory_limit="256MiB")
+            live = self._stream(sink, self._blueprint)
+            viewer = WebViewer(sink.uri, host=self.web_host, port=self._web_port).start()
+            self._web = (live, viewer)
+            self.grpc_url, self.web_url = sink.uri, viewer.url
+            if self._frame is not None and self._active():
+                file_only, self.rec = self.rec, _Streams(live)
+                try:  # the live stream only: the file already has them
+                    sent, self._ctx_sent, gt_type = self._ctx_sent, {}, self._gt_kpt_type
+                    fi, step, fdt, last = self._frame_index, self._step, self._frame_decode_time, self._last_decode
+                    self._log_frame(self._frame, self._raw, fi)
+                    if last is not None:
+                        self._set_time(fi, step)
+                        self._log_decode(*last)
+                    self._frame_index, self._step, self._gt_kpt_type = fi, step, gt_type
+                    self._frame_decode_time, self._last_decode = fdt, last
+                    self._ctx_sent = {k: v for k, v in sent.items() if self._ctx_sent.get(k) == v}
+                finally:
+                    self.rec = file_only
+            self.rec = _Streams(self._file, live)
+            return self.web_url
+
+    def stop_web(self) -> None:
+        """Stop the live stream's gRPC server and the web viewer process (the file goes on)."""
+        with self._lock:
+            web, self._web = self._web, None
+            self.rec = _Streams(self._file)
+            self.grpc_url = self.web_url = None
+        if web is not None:
+            live, viewer = web
+            viewer.stop()
+            live.disconnect()
+
+    @property
+    def web_viewer(self):
+        return None if self._web is None else self._web[1]
+
+    def _active(self) -> bool:
+        return not (self._closed or self.paused or self.capped)
+
+    def _check_cap(self) -> None:
+        """Finalise the file once it reaches ``max_bytes`` (it may overshoot by what one log adds)."""
+        if self.max_bytes is None or self.capped:
+            return
+        try:
+            size = self.path.stat().st_size
+            self._logs_since_flush += 1
+            # rerun writes in the background: near the cap (or every 16 logs) flush first so the
+            # size on disk is the real one and the cap is not overshot by the buffered data.
+            if size >= self.max_bytes // 2 or self._logs_since_flush >= 16:
+                self._file.flush(timeout_sec=10.0)
+                self._logs_since_flush = 0
+                size = self.path.stat().st_size
+        except OSError:
+            return
+        if size >= self.max_bytes:
+            self.capped = True
+            self._file.flush(timeout_sec=10.0)
+            self._file.disconnect()
+            self.rec = _Streams(*([] if self._web is None else [self._web[0]]))
 
     # -------------------------------------------------------------------- context / lifecycle
     def __enter__(self) -> "Recorder":
@@ -325,8 +414,8 @@ class Recorder:
         return self._step
 
     def flush(self) -> None:
-        if not self._closed:
-            self.rec.flush(timeout_sec=10.0)
+        if not self._closed and not self.capped:
+            self._file.flush(timeout_sec=10.0)
 
     def bytes_written(self) -> int:
         """Size of the .rrd file so far (flushes first)."""
@@ -334,15 +423,18 @@ class Recorder:
         return self.path.stat().st_size if self.path.exists() else 0
 
     def close(self) -> None:
-        """Flush and finalise the file (writes the footer); stops the live stream."""
+        """Flush and finalise the file (writes the footer); stops the live stream and viewer."""
+        self.stop_web()
         with self._lock:
             if self._closed:
                 return
             self._closed = True
+            if self.capped:
+                return  # finalised when the cap was reached
             try:
-                self.rec.flush(timeout_sec=10.0)
+                self._file.flush(timeout_sec=10.0)
             finally:
-                self.rec.disconnect()
+                self._file.disconnect()
 
     @staticmethod
     def _camera_pose(frame: RGBDFrame) -> np.ndarray | None:
@@ -358,8 +450,9 @@ class Recorder:
         import rerun as rr
 
         with self._lock:
-            if not self._closed:
+            if self._active():
                 self.rec.log(bp.NOTES, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+                self._check_cap()
 
     def _set_time(self, frame_index: int, decode_step: int) -> None:
         self.rec.set_time(bp.FRAME_TIMELINE, sequence=int(frame_index))
@@ -373,9 +466,10 @@ class Recorder:
         is stamped on the ``decode`` timeline at the next decode step so it shows there too.
         """
         with self._lock:
-            if self._closed:
+            if not self._active():
                 return
             self._log_frame(frame, raw, frame_index)
+            self._check_cap()
 
     def _log_frame(self, frame: RGBDFrame, raw: RawOutputs | None, frame_index: int | None) -> None:
         import rerun as rr
@@ -383,6 +477,8 @@ class Recorder:
         fi = self._frame_index + 1 if frame_index is None else int(frame_index)
         self._frame_index = fi
         self._frame = frame
+        self._raw = raw
+        self._last_decode = None
         self._frame_decode_time = self._step + 1
         self._gt_kpt_type = None
         self._set_time(fi, self._frame_decode_time)
@@ -465,7 +561,7 @@ class Recorder:
         is only written into the parameter text. Returns the step used.
         """
         with self._lock:
-            if self._closed:
+            if not self._active():
                 return self._step
             if self._frame is not frame:
                 self._log_frame(frame, None, None)
@@ -473,6 +569,8 @@ class Recorder:
             self._step = max(self._step, s)
             self._set_time(self._frame_index, s)
             self._log_decode(frame, grasps, params, metrics, tolerance)
+            self._last_decode = (frame, grasps, params, metrics, tolerance)
+            self._check_cap()
             return s
 
     def _send_context(self, entity: str, role: str, kpt_type: str, n: int, color) -> None:
@@ -582,7 +680,7 @@ EXAMPLE_STEPS = (
 )
 
 
-def write_example(path: str | Path = RECORDINGS_DIR / "example.rrd", checkpoint=None, views: int = 2,
+def write_example(path: str | Path = EXAMPLE_DIR / "example.rrd", checkpoint=None, views: int = 2,
                   seed: int = 7) -> Path:
     """Record the shipped example: generator views, each decoded with the slider moves above.
 
@@ -628,6 +726,6 @@ def write_example(path: str | Path = RECORDINGS_DIR / "example.rrd", checkpoint=
 if __name__ == "__main__":  # python -m kgn_viz.recording [PATH [CHECKPOINT]]: (re)write the example
     import sys
 
-    out = write_example(*(sys.argv[1:2] or [RECORDINGS_DIR / "example.rrd"]),
+    out = write_example(*(sys.argv[1:2] or [EXAMPLE_DIR / "example.rrd"]),
                         checkpoint=sys.argv[2] if len(sys.argv) > 2 else None)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB)")

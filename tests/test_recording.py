@@ -24,7 +24,6 @@ from kgn_viz.keypoints import flip_left_right, project_keypoints
 from kgn_viz.metrics import compute_metrics
 from kgn_viz.recording import (
     KEYPOINT_CONNECTIONS,
-    RECORDINGS_DIR,
     Recorder,
     default_rrd_path,
     gripper_segments,
@@ -293,8 +292,8 @@ def test_rrd_option_and_default_paths(tmp_path):
     assert resolve_rrd_option("off", "predict") is None
     assert resolve_rrd_option("OFF", "predict") is None
     p = resolve_rrd_option(None, "demo/color_img_0.png")
-    assert p.parent == RECORDINGS_DIR and re.fullmatch(r"\d{8}-\d{6}_color_img_0\.rrd", p.name)
-    assert resolve_rrd_option("", "eval").parent == RECORDINGS_DIR
+    assert p.parent == Path.cwd() / "recordings" and re.fullmatch(r"\d{8}-\d{6}_color_img_0\.rrd", p.name)
+    assert resolve_rrd_option("", "eval").parent == Path.cwd() / "recordings"
     assert resolve_rrd_option(str(tmp_path / "x.rrd"), "s") == tmp_path / "x.rrd"
     assert resolve_rrd_option(str(tmp_path / "x"), "s") == tmp_path / "x.rrd"
     d = resolve_rrd_option(str(tmp_path), "generator scene 3")
@@ -421,3 +420,84 @@ def test_predict_and_eval_commands_write_recordings(tmp_path):
     data, _ = _read(ev)
     assert [r["frame"] for r in _rows_with(data, bp.RGB, "Image:buffer")] == [0, 1]
     assert len(_rows_with(data, "metrics/gcr", "Scalars:scalars")) == 2
+
+
+# ------------------------------------------------------------------ issue 14: bounded sessions
+def _verify(path) -> subprocess.CompletedProcess:
+    from kgn_viz.rerun_web import rerun_binary
+
+    return subprocess.run([str(rerun_binary()), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+
+
+def test_pause_and_resume_keep_one_file(tmp_path):
+    f, raw = _scene(0)
+    path = tmp_path / "session.rrd"
+    with Recorder(path, source="s") as rec:
+        rec.log_frame(f, raw, 0)
+        rec.log_decode(f, decode(raw, f, DecodeParams()), DecodeParams())
+        rec.paused = True
+        before = rec.bytes_written()
+        for k in (5, 6, 7):
+            rec.log_decode(f, decode(raw, f, DecodeParams(topk=k)), DecodeParams(topk=k))
+        assert rec.bytes_written() == before and rec.step == 0  # nothing logged while paused
+        rec.paused = False
+        rec.log_decode(f, decode(raw, f, DecodeParams(topk=9)), DecodeParams(topk=9))
+        assert rec.step == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["session.rrd"]
+    assert _verify(path).returncode == 0
+
+
+def test_size_cap_finalises_the_file(tmp_path):
+    f, raw = _scene(0)
+    path = tmp_path / "capped.rrd"
+    cap = 1_500_000
+    with Recorder(path, source="s", max_bytes=cap) as rec:
+        rec.log_frame(f, raw, 0)
+        steps = 0
+        while not rec.capped and steps < 2000:
+            k = 5 + steps % 30
+            rec.log_decode(f, decode(raw, f, DecodeParams(topk=k)), DecodeParams(topk=k))
+            steps += 1
+        assert rec.capped, f"never reached the cap after {steps} decodes ({path.stat().st_size} bytes)"
+        size = path.stat().st_size
+        rec.log_decode(f, decode(raw, f, DecodeParams(topk=3)), DecodeParams(topk=3))
+        rec.log_frame(f, raw, 1)
+        assert path.stat().st_size == size  # nothing more after the cap
+    assert cap <= size < cap + 300_000, size  # one decode plus the footer past the cap
+    assert _verify(path).returncode == 0
+    from kgn_viz.io_rrd import load_rrd
+
+    assert load_rrd(path).size == f.size
+
+
+def test_web_viewer_mid_session_is_loopback_and_stops(tmp_path):
+    """Turning the web viewer on keeps the same file; it listens on 127.0.0.1 only and its
+    process and gRPC server are gone once turned off."""
+    import os
+    import socket
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from _net import listening
+
+    f, raw = _scene(0)
+    path = tmp_path / "one.rrd"
+    with Recorder(path, source="s") as rec:
+        rec.log_frame(f, raw, 0)
+        rec.log_decode(f, decode(raw, f, DecodeParams()), DecodeParams())
+        url = rec.start_web()
+        viewer = rec.web_viewer
+        assert url.startswith("http://127.0.0.1:") and viewer.running
+        socks = listening(os.getpid())
+        ports = {p for _, p in socks}
+        assert viewer.port in ports and int(rec.grpc_url.rsplit(":", 1)[1].split("/")[0]) in ports
+        assert all(a in ("127.0.0.1", "::1") for a, _ in socks), socks
+        rec.log_decode(f, decode(raw, f, DecodeParams(topk=7)), DecodeParams(topk=7))
+        port = viewer.port
+        rec.stop_web()
+        assert not viewer.running
+        with pytest.raises(OSError):
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+        rec.log_decode(f, decode(raw, f, DecodeParams(topk=8)), DecodeParams(topk=8))
+        assert rec.step == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["one.rrd"]
+    assert _verify(path).returncode == 0
