@@ -16,7 +16,7 @@ import sys
 import typer
 from typer.core import TyperGroup
 
-COMMANDS = ("serve", "generate", "train", "predict", "eval", "ablate")
+COMMANDS = ("serve", "generate", "train", "predict", "eval", "ablate", "export")
 USER_ERROR_EXIT = 2
 
 

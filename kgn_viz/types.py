@@ -16,7 +16,19 @@ from .pnp import SOLVERS
 from .refine import check_mode
 
 TOPK_RANGE = (1, 1000)  # detections kept before PnP (the paper uses 100)
+NMS_KERNEL_MAX = 99  # peak suppression window, output pixels
 RANKS = ("score", "reproj")
+
+
+def _number(field: str, label: str, v, lo: float, hi: float, whole: bool = False) -> float:
+    """``v`` as a finite real number in [lo, hi] (a whole number when ``whole``), else ParamError."""
+    kind = "a whole number" if whole else "a number"
+    rng = f"in [{lo:g}, {hi:g}]" if math.isfinite(hi) else f">= {lo:g}"
+    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v) or (whole and v != int(v)):
+        raise ParamError(field, f"{label} must be {kind} {rng}, got {v!r}")
+    if not lo <= v <= hi:
+        raise ParamError(field, f"{label} must be {rng}, got {v:g}")
+    return v
 
 
 class FrameError(ValueError):
@@ -60,6 +72,9 @@ class GroundTruth:
         return len(self.poses)
 
 
+CAMERA_POSE_KEY = "T_world_cam"  # the one meta key for a frame's camera pose
+
+
 @dataclass
 class RGBDFrame:
     """One RGB-D view. Everything downstream of a source sees only this type."""
@@ -80,6 +95,16 @@ class RGBDFrame:
     def size(self) -> tuple[int, int]:
         """(width, height)."""
         return self.rgb.shape[1], self.rgb.shape[0]
+
+    @property
+    def camera_pose(self) -> np.ndarray | None:
+        """``meta["T_world_cam"]`` (4, 4), the camera pose in a z-up world (the generator
+        writes it), or None when the frame has none or it is not a finite 4x4."""
+        T = (self.meta or {}).get(CAMERA_POSE_KEY)
+        if T is None:
+            return None
+        T = np.asarray(T, dtype=np.float64)
+        return T.reshape(4, 4) if T.size == 16 and np.all(np.isfinite(T)) else None
 
     def validate(self) -> None:
         rgb, depth, K = self.rgb, self.depth, self.K
@@ -125,17 +150,19 @@ class DecodeParams:
     orientation_check: bool = True
     depth_refine: str = "off"  # "off", "surface" (paper) or "learned" (surface + dz head); see refine.py
     rank: str = "score"  # "score" or "reproj" (reprojection error, ascending)
+    nms_kernel: int = 3  # peak suppression window per class channel (odd; 1 = none); decode.peak_mask
+    class_ratio: float = 0.0  # also other classes at a peak's location scoring >= ratio * peak (0 = off)
+    max_reproj: float = 0.0  # drop grasps whose PnP reprojection error exceeds this many frame px (0 = off)
 
     def __post_init__(self):
         """Every field checked here, so the CLI, the app and library callers get the same message."""
-        t = self.threshold
-        if isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t) or not 0.0 <= t <= 1.0:
-            raise ParamError("threshold", f"threshold must be a number in [0, 1], got {t!r}")
-        k, (lo, hi) = self.topk, TOPK_RANGE
-        if isinstance(k, bool) or not isinstance(k, numbers.Real) or not math.isfinite(k) or k != int(k):
-            raise ParamError("topk", f"top-k must be a whole number in [{lo}, {hi}], got {k!r}")
-        if not lo <= int(k) <= hi:
-            raise ParamError("topk", f"top-k must be in [{lo}, {hi}], got {int(k)}")
+        t = _number("threshold", "threshold", self.threshold, 0.0, 1.0)
+        k = int(_number("topk", "top-k", self.topk, *TOPK_RANGE, whole=True))
+        nms = int(_number("nms_kernel", "nms_kernel", self.nms_kernel, 1, NMS_KERNEL_MAX, whole=True))
+        if nms % 2 == 0:
+            raise ParamError("nms_kernel", f"nms_kernel must be an odd number >= 1, got {nms}")
+        ratio = _number("class_ratio", "class_ratio", self.class_ratio, 0.0, 1.0)
+        reproj = _number("max_reproj", "max_reproj (px, 0 = off)", self.max_reproj, 0.0, math.inf)
         for name, value, allowed in (("keypoint_type", self.keypoint_type, KEYPOINT_TYPES),
                                      ("solver", self.solver, SOLVERS), ("rank", self.rank, RANKS)):
             if not isinstance(value, str) or value not in allowed:
@@ -146,10 +173,10 @@ class DecodeParams:
             refine = check_mode(self.depth_refine)  # True -> "surface"
         except ValueError as e:
             raise ParamError("depth_refine", str(e)) from None
-        object.__setattr__(self, "threshold", float(t))
-        object.__setattr__(self, "topk", int(k))
-        object.__setattr__(self, "orientation_check", bool(self.orientation_check))
-        object.__setattr__(self, "depth_refine", refine)
+        for name, value in (("threshold", float(t)), ("topk", k), ("nms_kernel", nms), ("class_ratio", float(ratio)),
+                            ("max_reproj", float(reproj)), ("orientation_check", bool(self.orientation_check)),
+                            ("depth_refine", refine)):
+            object.__setattr__(self, name, value)
 
     def with_(self, **kw) -> "DecodeParams":
         return replace(self, **kw)

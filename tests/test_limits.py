@@ -260,7 +260,9 @@ def test_real_frames_pass_every_check():
     ({"topk": 0}, "topk"), ({"topk": -5}, "topk"), ({"topk": 100000}, "topk"), ({"topk": 2.5}, "topk"),
     ({"topk": True}, "topk"), ({"rank": "foo"}, "rank"), ({"keypoint_type": "foo"}, "keypoint_type"),
     ({"solver": "foo"}, "solver"), ({"depth_refine": "sideways"}, "depth_refine"),
-    ({"orientation_check": "yes"}, "orientation_check"),
+    ({"orientation_check": "yes"}, "orientation_check"), ({"nms_kernel": 4}, "nms_kernel"),
+    ({"nms_kernel": 0}, "nms_kernel"), ({"class_ratio": 1.5}, "class_ratio"), ({"max_reproj": -1}, "max_reproj"),
+    ({"max_reproj": float("nan")}, "max_reproj"),
 ])
 def test_decode_params_validates_every_field(kw, field):
     with pytest.raises(ParamError) as e:
@@ -286,10 +288,12 @@ def _cli(args):
 @pytest.mark.parametrize("opt,value,hint,text", [
     ("--rank", "foo", "--rank", "rank must be one of score, reproj"),
     ("--threshold", "nan", "--threshold", "threshold must be a number in [0, 1]"),
-    ("--threshold", "2", "--threshold", "threshold must be a number in [0, 1]"),
+    ("--threshold", "2", "--threshold", "threshold must be in [0, 1], got 2"),
     ("--topk", "0", "--topk", "top-k must be in [1, 1000]"),
     ("--topk", "100000", "--topk", "top-k must be in [1, 1000]"),
     ("--keypoints", "foo", "--keypoints", "keypoint type must be one of box, tetra, tail"),
+    ("--nms-kernel", "4", "--nms-kernel", "nms_kernel must be an odd number"),
+    ("--max-reproj", "nan", "--max-reproj", "max_reproj (px, 0 = off) must be a number >= 0"),
 ])
 def test_predict_bad_option_names_that_option(tmp_path, opt, value, hint, text):
     p = save_frame(make_frame(), tmp_path / "v.npz")

@@ -129,7 +129,8 @@ anything = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6), st.fl
 
 @settings(max_examples=300, deadline=None)
 @given(kw=st.dictionaries(st.sampled_from(["threshold", "topk", "keypoint_type", "solver", "orientation_check",
-                                           "depth_refine", "rank"]), anything))
+                                           "depth_refine", "rank", "nms_kernel", "class_ratio", "max_reproj"]),
+                          anything))
 def test_random_decode_params(kw):
     try:
         p = DecodeParams(**kw)
@@ -140,3 +141,5 @@ def test_random_decode_params(kw):
     assert isinstance(p.topk, int) and 1 <= p.topk <= 1000
     assert p.keypoint_type in ("box", "tetra", "tail") and p.rank in ("score", "reproj")
     assert p.depth_refine in ("off", "surface", "learned") and isinstance(p.orientation_check, bool)
+    assert isinstance(p.nms_kernel, int) and p.nms_kernel % 2 == 1 and 0 <= p.class_ratio <= 1
+    assert math.isfinite(p.max_reproj) and p.max_reproj >= 0

@@ -7,12 +7,17 @@ from pathlib import Path
 
 import typer
 
+from kgn_viz.runtimes import DEFAULT_RUNTIME, RUNTIMES
 from kgn_viz.refine import check_mode
+from kgn_viz.types import DecodeParams
+
+_D = DecodeParams()
 
 # DecodeParams field -> the option that sets it (so a message names what the user typed).
 PARAM_OPTIONS = {"threshold": "--threshold", "topk": "--topk", "keypoint_type": "--keypoints",
                  "solver": "--solver", "rank": "--rank", "depth_refine": "--depth-refine",
-                 "orientation_check": "--orientation-check"}
+                 "orientation_check": "--orientation-check", "nms_kernel": "--nms-kernel",
+                 "class_ratio": "--class-ratio", "max_reproj": "--max-reproj"}
 
 
 def refine_option(default: str = "off"):
@@ -32,10 +37,10 @@ def _check_refine(value: str) -> str:
         raise typer.BadParameter(str(e)) from e
 
 
-def decode_params(**kw):
+def decode_params(**kw) -> DecodeParams:
     """DecodeParams from CLI options; a bad value is a usage error naming its option."""
     from kgn_viz.pnp import SolverError, check_solver
-    from kgn_viz.types import DecodeParams, ParamError
+    from kgn_viz.types import ParamError
 
     try:
         params = DecodeParams(**kw)
@@ -88,3 +93,47 @@ def check_network(predictor, params) -> None:
         predictor.check_params(params)
     except ValueError as e:
         raise typer.BadParameter(str(e), param_hint="--depth-refine") from e
+
+
+def runtime_option():
+    """``--runtime auto|onnx|torch`` (serve, predict, eval, ablate): one default everywhere."""
+    return typer.Option(
+        DEFAULT_RUNTIME, "--runtime",
+        help="Network runtime: auto (ONNX Runtime when installed, else PyTorch) | onnx | torch.",
+        callback=_check_runtime,
+    )
+
+
+def _check_runtime(value: str) -> str:
+    if value not in RUNTIMES:
+        raise typer.BadParameter(f"choose one of {', '.join(RUNTIMES)}, got {value!r}")
+    return value
+
+
+def load_predictor(checkpoint, runtime: str = DEFAULT_RUNTIME):
+    """Predictor.load with its errors as BadParameter (a missing checkpoint, no ONNX Runtime)."""
+    from kgn_viz.onnx_runtime import RuntimeUnavailable
+    from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
+
+    try:
+        return Predictor.load(checkpoint or DEFAULT_CHECKPOINT, runtime=runtime)
+    except CheckpointError as e:
+        raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
+    except RuntimeUnavailable as e:
+        raise typer.BadParameter(str(e), param_hint="--runtime") from e
+
+
+def nms_option():
+    """``--nms-kernel`` (predict, eval): peak suppression window; 1 keeps every cell above threshold."""
+    return typer.Option(_D.nms_kernel, "--nms-kernel", help="Peak suppression window per class (odd; 1 = none: more grasps, see docs/coverage.md).")
+
+
+def class_ratio_option():
+    """``--class-ratio`` (predict, eval)."""
+    return typer.Option(_D.class_ratio, "--class-ratio", help="Also keep other orientation classes at a peak's location scoring >= this x the peak (0 = off).")
+
+
+def max_reproj_option():
+    """``--max-reproj`` (predict, eval)."""
+    return typer.Option(_D.max_reproj, "--max-reproj", help="Drop grasps whose PnP reprojection error exceeds this (frame px; 0 = off).")
+
