@@ -337,11 +337,18 @@ def test_recording_toggle_writes_rrd(app, tmp_path):
         P.topk.value = 11
         P.topk.value = 12
         assert rec.step >= step0 + 2  # one decode step per slider change
-        P.record.value = False
-        assert app.recorder is None and "session.rrd" in P.record_path.content
+        P.record.value = False  # pauses: the same file goes on when ticked again
+        assert app.recorder is rec and rec.paused and "session.rrd" in P.record_path.content
+        P.topk.value = 13
+        assert rec.step == step0 + 2
+        P.record.value = True
+        assert app.recorder is rec and not rec.paused and rec.step > step0 + 2
         assert (tmp_path / "session.rrd").stat().st_size > 10_000
     finally:
         P.record.value = False
+        if app.recorder is not None:
+            app.recorder.close()
+        app.recorder = None
         app.rrd = "off"
 
 

@@ -16,6 +16,7 @@ from typing import Callable
 import numpy as np
 
 from ..conventions import depth_to_points, matrix_to_quat_wxyz
+from ..limits import DEFAULT_LIMITS
 from ..types import RGBDFrame
 
 STYLES = ("light", "mesh")
@@ -224,13 +225,22 @@ class SceneLayers:
         self._sel_key = None
         self._scene_key = None
 
-    def set_frame(self, frame: RGBDFrame, stride: int = 2, point_size: float = 0.002) -> None:
-        """Point cloud and camera frustum of a new frame; re-aims clients' cameras."""
+    def set_frame(self, frame: RGBDFrame, stride: int = 2, point_size: float = 0.002,
+                  max_points: int = DEFAULT_LIMITS.browser_points) -> None:
+        """Point cloud and camera frustum of a new frame; re-aims clients' cameras.
+
+        The cloud sent to every tab holds at most ``max_points`` points whatever the frame
+        size (a coarser stride for large frames, then an even subsample)."""
         scene = self.server.scene
         T = world_from_camera(frame)
         self.root.wxyz = matrix_to_quat_wxyz(T[:3, :3])
         self.root.position = T[:3, 3]
+        W, H = frame.size
+        stride = max(stride, int(np.ceil(np.sqrt(W * H / max(max_points, 1)))))
         pts, cols = depth_to_points(frame.depth, frame.K, frame.rgb, stride=stride)
+        if len(pts) > max_points:
+            keep = np.linspace(0, len(pts) - 1, max_points).astype(np.int64)
+            pts, cols = pts[keep], cols[keep]
         if self.cloud is None:
             self.cloud = scene.add_point_cloud(
                 "/scene/cloud", pts, cols, point_size=point_size, precision="float32", point_shading="flat"
@@ -238,7 +248,6 @@ class SceneLayers:
         else:
             self.cloud.points = pts
             self.cloud.colors = cols
-        W, H = frame.size
         fy = frame.K[1, 1]
         fov = 2.0 * np.arctan2(H / 2.0, fy)
         small = frame.rgb[::4, ::4]

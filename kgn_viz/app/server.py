@@ -3,12 +3,17 @@
 GUI handles and scene nodes live on the server (``server.gui`` / ``server.scene``), so
 every connected tab shows the same state. Callbacks run in viser's thread pool; each one
 takes ``state.lock`` for the whole mutate-and-draw step, so two tabs moving sliders at
-once are serialised and the scene always matches ``state``.
+once are serialised and the scene always matches ``state``. Opening a file or an upload is
+the exception: unpacking it and the network's forward run outside the lock and only the
+swap to the new state holds it, so other tabs are not frozen meanwhile. Limits (upload
+size, point budget, recording cap) are :class:`kgn_viz.limits.Limits` (docs/limits.md).
 """
 
 from __future__ import annotations
 
+import math
 import re
+import signal
 import threading
 import time
 import traceback
@@ -20,11 +25,14 @@ import cv2
 import numpy as np
 import viser
 
+from ..io import upload_name
 from ..keypoints import project_keypoints
+from ..limits import DEFAULT_LIMITS, Limits, size_text
+from ..paths import recordings_dir
 from ..rates import tolerance_label
 from ..types import DecodeParams, FrameError, RGBDFrame
 from . import colors as C
-from . import text
+from . import text, upload_guard
 from .images import draw_keypoints, draw_selected, heatmap_channel, heatmap_overlay
 from .panels import NO_FILE, PREDICTION_SOURCES, Panels, build_panels
 from .scene_layers import SceneLayers
@@ -47,8 +55,10 @@ class KgnApp:
         sources: SceneSources | None = None,
         verbose: bool = True,
         depth_refine: str = "learned",
+        limits: Limits | None = None,
     ) -> None:
         self.host, self.port = host, port
+        self.limits = DEFAULT_LIMITS if limits is None else limits
         self.checkpoint = checkpoint
         self.scene_arg = scene
         self.rrd = rrd
@@ -62,7 +72,10 @@ class KgnApp:
         self.t_first_grasps: float | None = None
         self.last_update_ms = 0.0
         self.draw_ms = 0.0
-        self.recorder = None
+        self.recorder = None  # one Recorder per app session; the Record toggle pauses it
+        self.last_recording: Path | None = None
+        self._cap_notified = False
+        self._typed_notes: list[str] = []  # typed slider values that were clamped
         self.record_error: str | None = None
         self._syncing = False  # set while the app itself assigns handle values (see _programmatic)
         self._files: dict[str, Path] = {}
@@ -81,6 +94,7 @@ class KgnApp:
     def start(self, background: bool = True) -> "KgnApp":
         self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
         self.port = self.server.get_port()
+        upload_guard.install(self.server, self.limits.max_upload_bytes, self._upload_refused)
         try:
             self._files = self.sources.listed()
         except Exception:  # a broken recordings folder must not stop the app
@@ -93,6 +107,10 @@ class KgnApp:
         self.server.on_client_connect(self._on_connect)
         if self.verbose:
             print(f"kgn-viz app: open http://{self.host}:{self.port} in a browser", flush=True)
+            if self.rrd not in (None, "off"):
+                where = recordings_dir() if self.rrd == "auto" else Path(self.rrd)
+                print(f"kgn-viz app: recording to {where} (one .rrd per session, capped at "
+                      f"{size_text(self.limits.recording_max_bytes)})", flush=True)
         if background:
             threading.Thread(target=self._boot, name="kgn-boot", daemon=True).start()
         else:
@@ -226,6 +244,48 @@ class KgnApp:
 
         return wrapped
 
+    def _guard_unlocked(self, fn: Callable) -> Callable:
+        """Like :meth:`_guard` for callbacks whose slow part (opening a file, the network's
+        forward) must not hold the state lock; ``fn`` takes the lock to swap the state in."""
+
+        def wrapped(event) -> None:
+            with self.state.lock:  # the app's own assignments happen under the lock
+                if self._syncing:
+                    return
+            try:
+                fn(event)
+            except Exception as e:
+                traceback.print_exc()
+                self._notify(event, "Error", f"{type(e).__name__}: {e}", color="red")
+
+        return wrapped
+
+    def _upload_refused(self, client_id: int, filename: str, size: int) -> None:
+        """upload_guard: an upload over the size limit, refused before its bytes were kept."""
+        shown, _ = upload_name(filename)
+        client = self.server.get_clients().get(client_id)
+        if client is None:
+            return
+        client.add_notification(
+            f"Could not open upload {shown}",
+            f"{shown}: upload is {size_text(size)}, over the size limit of {size_text(self.limits.max_upload_bytes)} "
+            "(setting max_upload_bytes); nothing was kept (the current scene is kept)",
+            color="red", auto_close_seconds=12.0, with_close_button=True)
+
+    def _typed(self, handle, label: str, cast: Callable):
+        """A slider's value, clamped to its range: its number box lets users type anything."""
+        v = handle.value
+        lo, hi = handle.min, handle.max
+        ok = isinstance(v, (int, float)) and math.isfinite(v)
+        c = min(max(v, lo), hi) if ok else lo
+        if cast is int:
+            c = int(round(c))
+        if not ok or c != v:
+            self._typed_notes.append(f"{label}: {v!r} is outside {lo:g} to {hi:g}; using {c:g}.")
+            with self._programmatic():
+                handle.value = c
+        return cast(c)
+
     def _notify(self, event, title: str, body: str, color: str = "red") -> None:
         client = getattr(event, "client", None)
         targets = [client] if client is not None else list(self.server.get_clients().values())
@@ -243,7 +303,11 @@ class KgnApp:
         """Callback that applies decode settings read from the widgets, then redraws."""
 
         def cb(event) -> None:
-            notes = self.state.set_params(**{k: f() for k, f in kw_from_event.items()})
+            self._typed_notes.clear()
+            kw = {k: f() for k, f in kw_from_event.items()}
+            if self._typed_notes:
+                self._notify(event, "Value out of range", " ".join(self._typed_notes), color="yellow")
+            notes = self.state.set_params(**kw)
             if notes:
                 self._notify(event, "PnP solver", " ".join(notes), color="yellow")
             self._render(decode=True)
@@ -252,8 +316,8 @@ class KgnApp:
 
     def _bind_kgn(self, K) -> None:
         g, change = self._guard, self._decode_change
-        K.threshold.on_update(g(change(threshold=lambda: float(K.threshold.value))))
-        K.topk.on_update(g(change(topk=lambda: int(K.topk.value))))
+        K.threshold.on_update(g(change(threshold=lambda: self._typed(K.threshold, "Center threshold", float))))
+        K.topk.on_update(g(change(topk=lambda: self._typed(K.topk, "Top-k", int))))
         K.solver.on_update(g(change(solver=lambda: K.solver.value)))
         K.orientation.on_update(g(change(orientation_check=lambda: bool(K.orientation.value))))
         K.depth_refine.on_update(g(change(depth_refine=lambda: K.depth_refine.value)))
@@ -301,7 +365,7 @@ class KgnApp:
             self._load_generated()
 
         @S.file.on_update
-        @g
+        @self._guard_unlocked
         def _(event) -> None:
             label = S.file.value
             if label == NO_FILE:
@@ -309,7 +373,7 @@ class KgnApp:
             path = self._files.get(label)
             if path is None:
                 raise FrameError(f"{label}: not in the file list any more (press Refresh)")
-            self._load_or_keep(event, lambda: self.sources.open_path(path), label)
+            self._load_or_keep(event, lambda: self.sources.open_path(path, self.limits), label)
 
         @S.refresh_files.on_click
         @g
@@ -317,11 +381,14 @@ class KgnApp:
             self._refresh_files()
 
         @S.upload.on_upload
-        @g
+        @self._guard_unlocked
         def _(event) -> None:
-            f = event.target.value
-            if self.open_upload(f.name, f.content, event):
-                with self._programmatic():
+            name, content = event.target.value.name, event.target.value.content
+            upload_guard.release(event.target)  # viser would keep the bytes as the button's value
+            ok = self.open_upload(name, content, event)
+            del content
+            if ok:
+                with self.state.lock, self._programmatic():
                     S.file.value = NO_FILE
 
     def _bind_side(self, P: Panels) -> None:
@@ -358,9 +425,7 @@ class KgnApp:
         @R.serve_web.on_update
         @g
         def _(event) -> None:
-            if self.recorder is not None or R.record.value:
-                self._set_recording(False)
-                self._set_recording(True)
+            self._set_web(bool(R.serve_web.value))
 
     def run_ablation(self) -> list:
         """Every valid keypoint type x solver pair on the current frame's cached outputs."""
@@ -396,9 +461,11 @@ class KgnApp:
             self._render_selection()
 
     def open_upload(self, name: str, content: bytes, event=None) -> bool:
-        """Open uploaded bytes; on failure notify and keep the current scene. Returns success."""
-        with self.state.lock:
-            return self._load_or_keep(event, lambda: self.sources.open_bytes(name, content), f"upload {name}")
+        """Open uploaded bytes; on failure notify (naming the upload, never a server path) and
+        keep the current scene. Returns success. Unpacking and the forward run outside the lock."""
+        shown, _ = upload_name(name)
+        return self._load_or_keep(event, lambda: self.sources.open_bytes(name, content, self.limits),
+                                  f"upload {shown}", upload=True)
 
     # ------------------------------------------------------------------ loading
     def _load_generated(self) -> None:
@@ -408,19 +475,30 @@ class KgnApp:
             with self._programmatic():  # so choosing the same file again reloads it
                 self.panels.source.file.value = NO_FILE
 
-    def _load_or_keep(self, event, get_frame: Callable[[], RGBDFrame], label: str) -> bool:
+    def _load_or_keep(self, event, get_frame: Callable[[], RGBDFrame], label: str, upload: bool = False) -> bool:
+        """Open a frame and show it; on failure notify and keep the current scene.
+
+        Opening (reading, unpacking) and the network's forward run before the lock is taken;
+        only the swap to the new state and the redraw hold it."""
         try:
             frame = get_frame()
+            outputs = self.state.run_forward(frame, label)
         except Exception as e:  # FrameError and anything a broken file throws
-            msg = str(e) if isinstance(e, FrameError) else f"{type(e).__name__}: {e}"
+            if isinstance(e, FrameError):
+                msg = str(e)
+            else:  # an unexpected error's text may hold server paths: uploads get its type only
+                msg = f"could not be read ({type(e).__name__})" if upload else f"{type(e).__name__}: {e}"
             self._notify(event, f"Could not open {label}", msg + " (the current scene is kept)")
-            self._render_status()
+            with self.state.lock:
+                if self.state.frame is not None:
+                    self._render_status()
             return False
-        self._load(frame, label)
+        with self.state.lock:
+            self._load(frame, label, outputs)
         return True
 
-    def _load(self, frame: RGBDFrame, label: str) -> None:
-        self.state.set_frame(frame, label)  # on a model failure the state keeps the previous frame
+    def _load(self, frame: RGBDFrame, label: str, outputs=None) -> None:
+        self.state.set_frame(frame, label, outputs)  # on a model failure the state keeps the previous frame
         self._gt_key = self._hm_key = None
         self._render(frame=True, decode=True)
         if self.recorder is not None:
@@ -440,35 +518,69 @@ class KgnApp:
 
     # ------------------------------------------------------------------ recording (rerun)
     def _set_recording(self, on: bool) -> None:
+        """The Record toggle: the first tick opens the session's one file; later ticks pause
+        and resume it."""
         P = self.panels.recording
+        rec = self.recorder
         if not on:
-            if self.recorder is not None:
-                path = self.recorder.path
-                self.recorder.close()
-                self.recorder = None
-                P.record_path.content = f"stopped; last file: `{path}`"
-            else:
+            if rec is not None and not rec.capped:
+                rec.paused = True
+                P.record_path.content = f"paused; file: `{rec.path}` (tick Record to resume it)"
+            elif rec is None:
                 P.record_path.content = "not recording"
-            P.web_link.content = ""
             return
-        if self.recorder is not None:
-            return
-        from ..recording import Recorder
+        if rec is not None and rec.capped:
+            with self._programmatic():
+                P.record.value = False
+            raise ValueError(f"{rec.path.name} reached the recording cap of {size_text(rec.max_bytes)} "
+                             "(setting recording_max_bytes); restart the app to record again")
+        if rec is None:
+            from ..recording import Recorder
 
-        path = None if self.rrd in (None, "off", "auto") else self.rrd
-        src = re.sub(r"[^A-Za-z0-9_.-]+", "_", self.state.source_label or "app").strip("_") or "app"
-        self.recorder = Recorder(path, source=src, serve_web=bool(P.serve_web.value))
-        P.record_path.content = f"recording to `{self.recorder.path}`"
-        url = getattr(self.recorder, "web_url", None)
-        P.web_link.content = f"[open the live rerun viewer]({url})" if url else ""
+            path = None if self.rrd in (None, "off", "auto") else self.rrd
+            src = re.sub(r"[^A-Za-z0-9_.-]+", "_", self.state.source_label or "app").strip("_") or "app"
+            rec = Recorder(path, source=src, max_bytes=self.limits.recording_max_bytes, web_host=self.host)
+            self.recorder, self.last_recording = rec, rec.path
+            if P.serve_web.value:
+                self._set_web(True)
+        rec.paused = False
+        P.record_path.content = f"recording to `{rec.path}` (stops at {size_text(rec.max_bytes)})"
         if self.state.frame is not None:
             self._log_frame()
+
+    def _set_web(self, on: bool) -> None:
+        """Rerun's web viewer for the session's recording, on the app's own host; off stops it."""
+        P, rec = self.panels.recording, self.recorder
+        if not on:
+            if rec is not None:
+                rec.stop_web()
+            P.web_link.content = ""
+            return
+        if rec is None or rec.capped:
+            P.web_link.content = "tick *Record to .rrd* to stream to the rerun web viewer"
+            return
+        P.web_link.content = f"[open the live rerun viewer]({rec.start_web()})"
+
+    def _check_cap(self) -> None:
+        rec = self.recorder
+        if rec is None or not rec.capped or self._cap_notified:
+            return
+        self._cap_notified = True
+        R = self.panels.recording
+        self._notify(None, "Recording stopped",
+                     f"{rec.path.name} reached the size cap of {size_text(rec.max_bytes)} (setting recording_max_bytes) "
+                     "and was closed; the app goes on without recording", color="yellow")
+        with self._programmatic():
+            R.record.value = False
+        R.record_path.content = f"stopped at the size cap; file: `{rec.path}`"
+        R.web_link.content = ""
 
     def _log_frame(self) -> None:
         s = self.state
         try:
             self.recorder.log_frame(s.frame, s.raw, frame_index=s.frame_index)
             self._log_decode()
+            self._check_cap()
         except Exception as e:
             traceback.print_exc()
             self.panels.recording.record_path.content = f"recording failed: {e}"
@@ -479,6 +591,7 @@ class KgnApp:
             return
         try:
             self.recorder.log_decode(s.frame, s.grasps, s.params, s.metrics, step=s.decode_step, tolerance=s.tolerance)
+            self._check_cap()
         except Exception as e:
             traceback.print_exc()
             self.panels.recording.record_path.content = f"recording failed: {e}"
@@ -504,7 +617,7 @@ class KgnApp:
         t0 = time.perf_counter()
         with self.server.atomic():
             if frame:
-                self.layers.set_frame(self.state.frame)
+                self.layers.set_frame(self.state.frame, max_points=self.limits.browser_points)
                 self._render_source_info()
                 self._render_reference()
             if decode:
@@ -635,7 +748,13 @@ class KgnApp:
 
 def run_app(host: str = "127.0.0.1", port: int = 8080, checkpoint=None, scene=None, rrd="auto",
             depth_refine: str = "learned") -> None:
-    """Start the app and serve until interrupted (``kgn-viz serve``)."""
+    """Start the app and serve until interrupted (``kgn-viz serve``); SIGINT and SIGTERM both
+    close the recording cleanly (its footer written, ``rerun rrd verify`` passes)."""
+
+    def _terminate(signum, _frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _terminate)
     app = KgnApp(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd,
                  depth_refine=depth_refine).start(background=True)
     try:

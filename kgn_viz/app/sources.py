@@ -79,18 +79,18 @@ class SceneSources:
         return views[spec.view]
 
     @staticmethod
-    def open_path(path: str | Path) -> RGBDFrame:
+    def open_path(path: str | Path, limits=None) -> RGBDFrame:
         from ..io import load_frame
 
-        return load_frame(Path(path))
+        return load_frame(Path(path), limits=limits)
 
     @staticmethod
-    def open_bytes(name: str, content: bytes) -> RGBDFrame:
-        from ..io import load_bytes
+    def open_bytes(name: str, content: bytes, limits=None) -> RGBDFrame:
+        from ..io import load_bytes, upload_name
 
         if not content:
-            raise FrameError(f"{name}: the uploaded file is empty")
-        return load_bytes(name, content)
+            raise FrameError(f"{upload_name(name)[0]}: the uploaded file is empty")
+        return load_bytes(name, content, limits=limits)
 
     @staticmethod
     def listed() -> dict[str, Path]:

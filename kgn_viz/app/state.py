@@ -97,6 +97,15 @@ class Stats:
     metrics_ms: float = 0.0
 
 
+@dataclass(frozen=True)
+class Outputs:
+    """A frame's network outputs computed outside the lock (AppState.run_forward)."""
+
+    forward: object
+    raw: RawOutputs | None
+    forward_ms: float
+
+
 class AppState:
     """The app's single source of truth. Viser-free so it can be unit-tested."""
 
@@ -144,29 +153,42 @@ class AppState:
         return tolerances()[self.tolerance_index]
 
     # ---- mutations -----------------------------------------------------------------------
-    def set_frame(self, frame: RGBDFrame, label: str = "") -> None:
-        """New frame: run the network once, cache its outputs, decode.
+    def run_forward(self, frame: RGBDFrame, label: str = "") -> "Outputs":
+        """The network on ``frame``; takes no lock, so the slow forward never blocks other
+        callers (pass the result to :meth:`set_frame`). FrameError when the model fails."""
+        if not isinstance(frame, RGBDFrame):
+            raise FrameError(f"expected an RGBDFrame, got {type(frame).__name__}")
+        fwd = self.forward
+        if fwd is None:
+            return Outputs(None, None, 0.0)
+        t0 = time.perf_counter()
+        try:
+            raw = fwd(frame)
+        except Exception as e:
+            raise FrameError(f"{label or frame.name}: the model failed on this frame "
+                             f"({type(e).__name__}: {e})") from e
+        return Outputs(fwd, raw, (time.perf_counter() - t0) * 1e3)
+
+    def set_frame(self, frame: RGBDFrame, label: str = "", outputs: "Outputs | None" = None) -> None:
+        """New frame: run the network once (or take ``outputs`` from :meth:`run_forward`), cache
+        its outputs, decode.
 
         If the network fails on ``frame`` the previous frame stays (re-decoded) and FrameError says why.
         """
         if not isinstance(frame, RGBDFrame):
             raise FrameError(f"expected an RGBDFrame, got {type(frame).__name__}")
         with self.lock:
-            raw = None
-            self.model_error = None
-            if self.forward is None:
-                self.model_error = "no model loaded"
-            else:
-                t0 = time.perf_counter()
+            if outputs is None or outputs.forward is not self.forward:  # none yet, or the network changed since
                 try:
-                    raw = self.forward(frame)
-                except Exception as e:
-                    # The model failed on this frame: keep (and redraw) the previous one.
-                    if self.frame is not None:
+                    outputs = self.run_forward(frame, label)
+                except FrameError:
+                    if self.frame is not None:  # keep (and redraw) the previous frame
                         self._redecode()
-                    raise FrameError(f"{label or frame.name}: the model failed on this frame "
-                                     f"({type(e).__name__}: {e})") from e
-                self.stats.forward_ms = (time.perf_counter() - t0) * 1e3
+                    raise
+            raw = outputs.raw
+            self.model_error = "no model loaded" if self.forward is None else None
+            if self.forward is not None:
+                self.stats.forward_ms = outputs.forward_ms
                 self.stats.n_forward += 1
             self.frame, self.raw, self.source_label = frame, raw, label or frame.name
             self.frame_index += 1
