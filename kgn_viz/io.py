@@ -260,7 +260,8 @@ def load_bytes(name: str, data: bytes, max_bytes: int | None = None, limits: Lim
         p = Path(tmp) / safe
         try:
             p.write_bytes(data)
-            frame = load_frame(p, max_bytes=max_bytes, limits=lim, **opts)
+            # inside, files obey the file limit and archives the unpacked-size limit
+            frame = load_frame(p, max_bytes=max(max_bytes, lim.max_file_bytes), limits=lim, **opts)
         except (FrameError, OSError) as e:
             msg = str(e) if isinstance(e, FrameError) else f"{safe}: {e.strerror or type(e).__name__}"
             raise FrameError(_scrub(msg, Path(tmp), "the upload", safe, shown)) from None
