@@ -246,3 +246,37 @@ def test_sigterm_closes_the_recording_cleanly(tmp_path):
 
     r = subprocess.run([str(rerun_binary()), "rrd", "verify", str(files[0])], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+# ------------------------------------------------------------------------- in a real tab
+def test_browser_upload_over_the_limit_is_refused_at_the_start(app, tmp_path):
+    """A real chromium tab uploads a file over max_upload_bytes: the tab is told, viser buffers
+    nothing, the scene stays. A good upload then opens and its bytes are released."""
+    from playwright.sync_api import sync_playwright
+
+    from kgn_viz.browser import launch_chromium
+
+    before = _snapshot(app)
+    states = app.server.gui._current_file_upload_states
+    up = app.panels.source.upload
+    with sync_playwright() as p:
+        b = launch_chromium(p)
+        try:
+            page = b.new_page()
+            page.goto(app.url)
+            box = page.locator(f'[id="file_upload_{up._impl.uuid}"]')
+            box.wait_for(state="attached", timeout=60_000)
+            box.set_input_files(files=[{"name": "huge.npz", "mimeType": "application/octet-stream",
+                                        "buffer": os.urandom(1_200_000)}])
+            page.get_by_text("huge.npz: upload is 1.2 MB, over the size limit of 0.3 MB").first.wait_for(timeout=30_000)
+            time.sleep(1.0)
+            assert not states and _snapshot(app) == before
+            good = save_npz(synthetic_frame(12, seed=6), tmp_path / "good.npz").read_bytes()
+            box.set_input_files(files=[{"name": "good.npz", "mimeType": "application/octet-stream", "buffer": good}])
+            t0 = time.time()
+            while "good.npz" not in app.state.source_label and time.time() - t0 < 30:
+                time.sleep(0.1)
+            assert "good.npz" in app.state.source_label
+            assert up.value.content == b"" and up.value.name == "good.npz"  # the bytes were released
+        finally:
+            b.close()
