@@ -1,6 +1,6 @@
 """Soak: server memory over 1,000 decode changes with two real browser tabs, recording off and on.
 
-    nice -n 10 .venv/bin/python benchmarks/bench_soak.py [--moves 1000] [--every 100] [--cap-mb 8]
+    nice -n 10 .venv/bin/python benchmarks/bench_soak.py [--moves 1000] [--every 100] [--cap-mb 3]
 
 A KgnApp on a real ViserServer (the shipped checkpoint when it loads, else the ground-truth
 oracle) with two headless chromium tabs connected. Each move assigns a decode slider
@@ -118,7 +118,7 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=100)
     ap.add_argument("--scene", default="single:0:0")
     ap.add_argument("--checkpoint", default=None)
-    ap.add_argument("--cap-mb", type=float, default=8.0, help="recording cap for phase 2 (MB)")
+    ap.add_argument("--cap-mb", type=float, default=3.0, help="recording cap for phase 2 (MB; about 6 kB a move)")
     ap.add_argument("--skip-off", action="store_true")
     ap.add_argument("--skip-on", action="store_true")
     a = ap.parse_args()
