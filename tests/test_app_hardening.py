@@ -4,7 +4,6 @@ is unchanged and that no file was written."""
 
 from __future__ import annotations
 
-import io as _io
 import json
 import os
 import signal
@@ -12,7 +11,6 @@ import subprocess
 import sys
 import threading
 import time
-import zipfile
 from pathlib import Path
 
 import cv2
@@ -25,16 +23,9 @@ from kgn_viz.app.models import oracle_forward
 from kgn_viz.io_npz import save_npz
 from kgn_viz.limits import DEFAULT_LIMITS
 from kgn_viz.ports import free_port
+from test_limits import _zip
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _zip(entries: dict[str, bytes]) -> bytes:
-    buf = _io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
-        for name, data in entries.items():
-            z.writestr(name, data)
-    return buf.getvalue()
 
 
 class Notes:
