@@ -59,6 +59,9 @@ def _write_npz(path: Path, arrays: dict, compress: bool) -> None:
 
 def load_npz(path: str | Path) -> RGBDFrame:
     path = Path(path)
+    if not zipfile.is_zipfile(path):  # np.load would try it as a pickle and say so
+        raise FrameError(f"{path.name}: not a readable .npz file (a .npz is a zip archive of .npy arrays; "
+                         "this file is not a zip archive)")
     try:
         z = np.load(path, allow_pickle=False)
     except Exception as e:  # zipfile/pickle errors -> one clear message

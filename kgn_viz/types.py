@@ -5,15 +5,42 @@ source -> RGBDFrame -> RawOutputs (cached) -> Detections -> Grasps -> Metrics
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .keypoints import KEYPOINT_TYPES
+from .pnp import SOLVERS
 from .refine import check_mode
+
+TOPK_RANGE = (1, 1000)  # detections kept before PnP (the paper uses 100)
+NMS_KERNEL_MAX = 99  # peak suppression window, output pixels
+RANKS = ("score", "reproj")
+
+
+def _number(field: str, label: str, v, lo: float, hi: float, whole: bool = False) -> float:
+    """``v`` as a finite real number in [lo, hi] (a whole number when ``whole``), else ParamError."""
+    kind = "a whole number" if whole else "a number"
+    rng = f"in [{lo:g}, {hi:g}]" if math.isfinite(hi) else f">= {lo:g}"
+    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v) or (whole and v != int(v)):
+        raise ParamError(field, f"{label} must be {kind} {rng}, got {v!r}")
+    if not lo <= v <= hi:
+        raise ParamError(field, f"{label} must be {rng}, got {v:g}")
+    return v
 
 
 class FrameError(ValueError):
     """Bad RGB-D input; the message names the problem."""
+
+
+class ParamError(ValueError):
+    """A decode parameter out of its range; ``field`` names the DecodeParams field."""
+
+    def __init__(self, field: str, message: str):
+        super().__init__(message)
+        self.field = field
 
 
 @dataclass
@@ -128,13 +155,28 @@ class DecodeParams:
     max_reproj: float = 0.0  # drop grasps whose PnP reprojection error exceeds this many frame px (0 = off)
 
     def __post_init__(self):
-        object.__setattr__(self, "depth_refine", check_mode(self.depth_refine))  # True -> "surface"
-        if self.nms_kernel < 1 or self.nms_kernel % 2 == 0:
-            raise ValueError(f"nms_kernel must be an odd number >= 1, got {self.nms_kernel}")
-        if not 0.0 <= self.class_ratio <= 1.0:
-            raise ValueError(f"class_ratio must be in [0, 1], got {self.class_ratio}")
-        if not self.max_reproj >= 0:
-            raise ValueError(f"max_reproj must be >= 0 px (0 = off), got {self.max_reproj}")
+        """Every field checked here, so the CLI, the app and library callers get the same message."""
+        t = _number("threshold", "threshold", self.threshold, 0.0, 1.0)
+        k = int(_number("topk", "top-k", self.topk, *TOPK_RANGE, whole=True))
+        nms = int(_number("nms_kernel", "nms_kernel", self.nms_kernel, 1, NMS_KERNEL_MAX, whole=True))
+        if nms % 2 == 0:
+            raise ParamError("nms_kernel", f"nms_kernel must be an odd number >= 1, got {nms}")
+        ratio = _number("class_ratio", "class_ratio", self.class_ratio, 0.0, 1.0)
+        reproj = _number("max_reproj", "max_reproj (px, 0 = off)", self.max_reproj, 0.0, math.inf)
+        for name, value, allowed in (("keypoint_type", self.keypoint_type, KEYPOINT_TYPES),
+                                     ("solver", self.solver, SOLVERS), ("rank", self.rank, RANKS)):
+            if not isinstance(value, str) or value not in allowed:
+                raise ParamError(name, f"{name.replace('_', ' ')} must be one of {', '.join(allowed)}, got {value!r}")
+        if not isinstance(self.orientation_check, (bool, np.bool_)):
+            raise ParamError("orientation_check", f"orientation_check must be True or False, got {self.orientation_check!r}")
+        try:
+            refine = check_mode(self.depth_refine)  # True -> "surface"
+        except ValueError as e:
+            raise ParamError("depth_refine", str(e)) from None
+        for name, value in (("threshold", float(t)), ("topk", k), ("nms_kernel", nms), ("class_ratio", float(ratio)),
+                            ("max_reproj", float(reproj)), ("orientation_check", bool(self.orientation_check)),
+                            ("depth_refine", refine)):
+            object.__setattr__(self, name, value)
 
     def with_(self, **kw) -> "DecodeParams":
         return replace(self, **kw)

@@ -9,8 +9,8 @@ from typing import Optional
 import typer
 
 from kgn_viz.commands import (
-    check_network, class_ratio_option, decode_params, load_predictor, max_reproj_option, nms_option, refine_option,
-    runtime_option,
+    check_network, check_output, check_rrd_output, class_ratio_option, decode_params, load_predictor,
+    max_reproj_option, nms_option, refine_option, runtime_option,
 )
 
 
@@ -44,14 +44,14 @@ def register(app: typer.Typer) -> None:
         from kgn_viz.dataset import list_views
         from kgn_viz.eval_tasks import EvalJob, evaluate_on
         from kgn_viz.evaluate import format_table
-        from kgn_viz.pnp import SolverError, check_solver
+        from kgn_viz.jsonout import write_json
         from kgn_viz.predictor import DEFAULT_CHECKPOINT
 
-
-        try:
-            check_solver(keypoints, solver)
-        except SolverError as e:
-            raise typer.BadParameter(str(e), param_hint="--solver") from e
+        params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
+                               orientation_check=orientation_check, depth_refine=depth_refine,
+                               nms_kernel=nms_kernel, class_ratio=class_ratio, max_reproj=max_reproj)
+        check_output(json_out, "--json")
+        check_rrd_output(rrd, f"eval_{data.name}")
         try:
             views = list_views(data, split=split)
         except Exception as e:
@@ -61,9 +61,6 @@ def register(app: typer.Typer) -> None:
         if not views:
             raise typer.BadParameter(f"no {split!r} views in {data}", param_hint="--data")
         pred = load_predictor(checkpoint, runtime)
-        params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
-                              orientation_check=orientation_check, depth_refine=depth_refine,
-                              nms_kernel=nms_kernel, class_ratio=class_ratio, max_reproj=max_reproj)
         check_network(pred, params)
         try:
             # spawn: this process has run torch, whose OpenMP threads do not survive a fork.
@@ -104,6 +101,5 @@ def register(app: typer.Typer) -> None:
             paper = "multi" if multi else "single"
         typer.echo(format_table(res, None if paper == "none" else paper, title=f"{data} ({split})"))
         if json_out is not None:
-            json_out.parent.mkdir(parents=True, exist_ok=True)
-            json_out.write_text(json.dumps(res, indent=1, default=float))
+            write_json(json_out, res)
             typer.echo(f"wrote {json_out}")
