@@ -35,6 +35,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from .conventions import OUTPUT_STRIDE  # re-exported: the stride lives with the conventions
+from .depth_range import WORKING_RANGE, apply_working_range
 from .keypoints import KEYPOINT_TYPES, NUM_CLASSES
 
 # Input normalisation (fixed constants so a checkpoint is self-contained).
@@ -52,14 +53,23 @@ class ModelConfig:
     head_conv: int = 32  # hidden channels of each head (paper: 256)
     pad_multiple: int = 16  # input padded to a multiple of this (the encoder's total stride)
     dz_head: bool = False  # checkpoints saved before the dz head have configs without it
+    # Depth outside (lo, hi) metres is missing for the network (kgn_viz.depth_range); None in
+    # checkpoints saved before the rule, which keep seeing every depth.
+    depth_range: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.depth_range is not None:  # a checkpoint's JSON/pickle may hold a list
+            object.__setattr__(self, "depth_range", tuple(float(v) for v in self.depth_range))
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
 CONFIGS = {
-    "compact": ModelConfig("compact", input_width=320, head_conv=32, pad_multiple=16, dz_head=True),
-    "dla34": ModelConfig("dla34", input_width=640, head_conv=256, pad_multiple=32, dz_head=True),
+    "compact": ModelConfig("compact", input_width=320, head_conv=32, pad_multiple=16, dz_head=True,
+                           depth_range=WORKING_RANGE),
+    "dla34": ModelConfig("dla34", input_width=640, head_conv=256, pad_multiple=32, dz_head=True,
+                         depth_range=WORKING_RANGE),
 }
 
 
@@ -268,14 +278,17 @@ def prepare_frame(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, config: Mod
     ``s`` is frame pixels per input pixel. cv2.resize uses pixel-center alignment, so the
     exact map is u_in = (u + 0.5) / s - 0.5; ``K_in`` encodes it, and the predictor folds the
     half-pixel term into ``reg``/``kpt`` so RawOutputs keep the plain u = u_out * scale.
-    Depth uses nearest-neighbour so missing (0) pixels are not blended into real ones.
+    Depth uses nearest-neighbour so missing (0) pixels are not blended into real ones, and
+    the config's working range (``kgn_viz.depth_range``) is applied here, the one path of
+    both training and inference.
     """
     import cv2
 
     H, W = depth.shape
+    depth = apply_working_range(depth, config.depth_range)
     iw, ih, s = input_size((W, H), config)
     if (iw, ih) == (W, H):
-        return rgb, depth.astype(np.float32), np.asarray(K, np.float64).copy(), 1.0
+        return rgb, depth, np.asarray(K, np.float64).copy(), 1.0
     rgb_in = cv2.resize(rgb, (iw, ih), interpolation=cv2.INTER_AREA)
     depth_in = cv2.resize(depth.astype(np.float32), (iw, ih), interpolation=cv2.INTER_NEAREST)
     A = np.array([[1 / s, 0, 0.5 / s - 0.5], [0, 1 / s, 0.5 / s - 0.5], [0, 0, 1]])

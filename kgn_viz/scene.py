@@ -33,7 +33,7 @@ from .types import GroundTruth, RGBDFrame
 TABLE_SIZE = 1.0
 TABLE_THICKNESS = 0.05
 TABLE_COLOR = (0.62, 0.60, 0.56)
-NEAR, FAR = 0.05, 3.0  # clip planes (m); cameras sit 0.6-1.0 m from the table center
+NEAR, FAR = 0.05, 8.0  # clip planes (m); randomised scenes have walls up to ~5 m from a camera
 NUM_VIEWS = 5
 CAM_DISTANCE = (0.6, 1.0)
 CAM_ELEVATION_DEG = (30.0, 90.0)
@@ -115,11 +115,11 @@ class SceneDesc:
 
 
 # --------------------------------------------------------------------------- cameras
-def look_at_pose(distance: float, elevation: float, azimuth: float, target=(0.0, 0.0, 0.0)) -> np.ndarray:
-    """OpenCV camera pose on a sphere around ``target``, looking at it, no roll.
+def look_at_pose(distance: float, elevation: float, azimuth: float, target=(0.0, 0.0, 0.0), roll: float = 0.0) -> np.ndarray:
+    """OpenCV camera pose on a sphere around ``target``, looking at it, rolled by ``roll`` rad.
 
-    Image right is the horizontal (-sin az, cos az, 0), which is also the limit at
-    elevation 90 degrees, so top-down views are well defined.
+    Without roll image right is the horizontal (-sin az, cos az, 0), which is also the limit
+    at elevation 90 degrees, so top-down views are well defined.
     """
     target = np.asarray(target, float)
     ce, se = np.cos(elevation), np.sin(elevation)
@@ -127,6 +127,9 @@ def look_at_pose(distance: float, elevation: float, azimuth: float, target=(0.0,
     f = (target - c) / np.linalg.norm(target - c)
     r = np.array([-np.sin(azimuth), np.cos(azimuth), 0.0])
     d = np.cross(f, r)
+    if roll:
+        cr, sr = np.cos(roll), np.sin(roll)
+        r, d = cr * r + sr * d, -sr * r + cr * d
     return make_pose(np.stack([r, d, f], axis=1), c)
 
 
@@ -138,6 +141,30 @@ def sample_cameras(rng: np.random.Generator, n: int = NUM_VIEWS, K: np.ndarray =
         az = rng.uniform(0, 2 * np.pi)
         out.append(CameraSpec(look_at_pose(dist, el, az), np.asarray(K, float).copy(), int(size[0]), int(size[1])))
     return out
+
+
+def sample_cameras_realistic(
+    rng: np.random.Generator, n: int = NUM_VIEWS, K: np.ndarray | None = None, size=None,
+) -> tuple[list[CameraSpec], list[str]]:
+    """Cameras of randomised scenes (kgn_viz.realism): wider distances and elevations, jittered
+    target, small roll, and a common sensor's resolution and intrinsics (unless K and size are
+    given). Returns the cameras and the sensor names."""
+    from . import realism as RZ
+
+    cams, names = [], []
+    for _ in range(n):
+        if K is None or size is None:
+            name, Kc, W, H = RZ.sample_sensor(rng)
+        else:
+            name, Kc, W, H = "fixed", np.asarray(K, float).copy(), int(size[0]), int(size[1])
+        dist = rng.uniform(*RZ.CAM_DISTANCE)
+        el = np.radians(rng.uniform(*RZ.CAM_ELEVATION_DEG))
+        az = rng.uniform(0, 2 * np.pi)
+        target = (*rng.uniform(-RZ.TARGET_JITTER, RZ.TARGET_JITTER, 2), rng.uniform(0.0, 0.03))
+        roll = np.radians(rng.uniform(-RZ.ROLL_DEG, RZ.ROLL_DEG))
+        cams.append(CameraSpec(look_at_pose(dist, el, az, target, roll), Kc, W, H))
+        names.append(name)
+    return cams, names
 
 
 def projection_matrix(K: np.ndarray, width: int, height: int, near: float = NEAR, far: float = FAR) -> np.ndarray:
@@ -202,21 +229,33 @@ def _pose_from_pb(pos, orn) -> np.ndarray:
 class _World:
     """Bodies of one scene in a pybullet client: table + objects (body id -> object index)."""
 
-    def __init__(self, client: int) -> None:
+    def __init__(self, client: int, table=None) -> None:
+        """``table``: a kgn_viz.realism.BoxSpec (top at z = 0), else today's plain 1 x 1 m slab."""
         import pybullet as p
+
+        from .realism import add_box
 
         self.p = p
         self.cid = client
         p.resetSimulation(physicsClientId=client)
         p.setGravity(0, 0, -9.81, physicsClientId=client)
         p.setTimeStep(TIME_STEP, physicsClientId=client)
-        half = [TABLE_SIZE / 2, TABLE_SIZE / 2, TABLE_THICKNESS / 2]
-        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=client)
-        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[*TABLE_COLOR, 1], physicsClientId=client)
-        self.table = p.createMultiBody(0, col, vis, [0, 0, -TABLE_THICKNESS / 2], physicsClientId=client)
+        if table is not None:
+            self.table = add_box(p, client, table, collision=True)
+        else:
+            half = [TABLE_SIZE / 2, TABLE_SIZE / 2, TABLE_THICKNESS / 2]
+            col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=client)
+            vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[*TABLE_COLOR, 1], physicsClientId=client)
+            self.table = p.createMultiBody(0, col, vis, [0, 0, -TABLE_THICKNESS / 2], physicsClientId=client)
         p.changeDynamics(self.table, -1, lateralFriction=0.8, rollingFriction=0.002, spinningFriction=0.002, physicsClientId=client)
         self.bodies: list[int] = []
         self.meshes = []
+        self.static: list[int] = []  # surroundings (render only)
+
+    def add_surroundings(self, boxes) -> None:
+        from .realism import add_box
+
+        self.static += [add_box(self.p, self.cid, b) for b in boxes]
 
     def add_object(self, shape: ShapeParams, pose: np.ndarray, dynamic: bool) -> int:
         p, cid = self.p, self.cid
@@ -266,15 +305,18 @@ class _World:
     def set_pose(self, i: int, T: np.ndarray) -> None:
         self.p.resetBasePositionAndOrientation(self.bodies[i], T[:3, 3].tolist(), _quat_xyzw(T[:3, :3]), physicsClientId=self.cid)
 
-    def render(self, cam: CameraSpec, light_dir=(0.4, 0.3, 1.0)):
-        """(rgb uint8 HxWx3, planar depth float32 metres, seg int32 object index / -1)."""
+    def render(self, cam: CameraSpec, light=None):
+        """(rgb uint8 HxWx3, planar depth float32 metres, seg int32 object index / -1).
+
+        ``light``: a kgn_viz.realism.LightSpec, else today's fixed light without shadows."""
         p = self.p
         V = view_matrix(cam.T_world_cam)
         P = projection_matrix(cam.K, cam.width, cam.height)
+        kw = light.camera_image_kwargs() if light is not None else {"lightDirection": [0.4, 0.3, 1.0], "shadow": 0}
         # pybullet takes column-major flat matrices.
         _, _, rgba, dbuf, seg = p.getCameraImage(
             cam.width, cam.height, V.T.reshape(-1).tolist(), P.T.reshape(-1).tolist(),
-            lightDirection=list(light_dir), shadow=0, renderer=p.ER_TINY_RENDERER, physicsClientId=self.cid,
+            renderer=p.ER_TINY_RENDERER, physicsClientId=self.cid, **kw,
         )
         rgb = np.asarray(rgba, np.uint8).reshape(cam.height, cam.width, 4)[..., :3].copy()
         depth = linearize_depth(np.asarray(dbuf, np.float32).reshape(cam.height, cam.width))
@@ -388,21 +430,31 @@ def build_scene(
     client: int | None = None,
     name: str = "scene",
     n_views: int = NUM_VIEWS,
-    K: np.ndarray = DEFAULT_K,
+    K: np.ndarray | None = DEFAULT_K,
     size=DEFAULT_SIZE,
     shapes: list[str] | None = None,
+    realism: bool = False,
 ) -> tuple[SceneDesc, _World]:
-    """Sample, drop and settle a scene; returns its description and the live world to render."""
+    """Sample, drop and settle a scene; returns its description and the live world to render.
+
+    ``realism``: randomised table, surroundings, lights, cameras, sensor depth and wider
+    object sizes (kgn_viz.realism), recorded in ``desc.meta["realism"]``; with K or size None
+    each camera gets a random common sensor.
+    """
+    from . import realism as RZ
+
     if mode not in ("single", "multi"):
         raise ValueError(f"mode must be 'single' or 'multi', got {mode!r}")
-    world = _World(get_client() if client is None else client)
     if shapes is None:
         shapes = [SHAPES[rng.integers(len(SHAPES))]] if mode == "single" else list(SHAPES)
-    params = [sample_shape(k, rng) for k in shapes]
+    params = [sample_shape(k, rng, "wide" if realism else "default") for k in shapes]
+    radii = [bounding_radius(s) for s in params]
     if mode == "single":
         xy = [rng.uniform(-SINGLE_XY, SINGLE_XY, 2)]
     else:
-        xy = place_xy([bounding_radius(s) for s in params], rng)
+        xy = place_xy(radii, rng)
+    table = RZ.sample_table(rng, max(float(np.hypot(*q)) + r for q, r in zip(xy, radii))) if realism else None
+    world = _World(get_client() if client is None else client, table)
     for s, p in zip(params, xy):
         m = make_mesh(s)
         R = initial_orientation(s.kind, rng)
@@ -425,16 +477,37 @@ def build_scene(
         T = _rest_on_table(T, world.meshes[i])
         world.set_pose(i, T)
         objects.append(ObjectDesc(s, T))
-    cams = sample_cameras(rng, n_views, K, size)
-    desc = SceneDesc(name, mode, objects, cams, meta={"settle_steps": int(steps)})
+    meta = {"settle_steps": int(steps)}
+    if realism:
+        cams, names = sample_cameras_realistic(rng, n_views, K, size)
+        surround = RZ.sample_surroundings(rng, table, np.array([c.T_world_cam[:3, 3] for c in cams]))
+        lights = [RZ.sample_light(rng) for _ in cams]
+        sensors = [RZ.depth_sensor.sample_params(rng) for _ in cams]
+        seeds = [int(x) for x in rng.integers(2**31, size=len(cams))]
+        world.add_surroundings(surround)
+        meta["realism"] = RZ.Realism(table, surround, lights, sensors, seeds, names).to_json()
+    else:
+        cams = sample_cameras(rng, n_views, DEFAULT_K if K is None else K, DEFAULT_SIZE if size is None else size)
+    desc = SceneDesc(name, mode, objects, cams, meta=meta)
     return desc, world
+
+
+def scene_realism(desc: SceneDesc):
+    """The scene's kgn_viz.realism.Realism, or None for a clean scene."""
+    from .realism import Realism
+
+    r = desc.meta.get("realism")
+    return Realism.from_json(r) if r else None
 
 
 def load_world(desc: SceneDesc, client: int | None = None) -> _World:
     """Static bodies of a described scene (to re-render it without physics)."""
-    world = _World(get_client() if client is None else client)
+    rz = scene_realism(desc)
+    world = _World(get_client() if client is None else client, rz.table if rz else None)
     for o in desc.objects:
         world.add_object(o.shape, o.pose, dynamic=False)
+    if rz:
+        world.add_surroundings(rz.surroundings)
     return world
 
 
@@ -557,15 +630,23 @@ def scene_ground_truth(desc: SceneDesc, camera_pose, density=TRAIN_DENSITY, clie
 
 def render_views(desc: SceneDesc, world: _World, density=TRAIN_DENSITY, client: int | None = None) -> list[RGBDFrame]:
     """Render every camera of a scene and attach its ground truth (camera frame)."""
+    from .realism import sensor_depth
+
     wg = world_grasps(desc, density, client if client is not None else world.cid)
+    rz = scene_realism(desc)
     frames = []
     for i, cam in enumerate(desc.cameras):
-        rgb, depth, seg = world.render(cam)
+        rgb, depth, seg = world.render(cam, rz.lights[i] if rz else None)
+        if rz:
+            depth = sensor_depth(depth, rgb, cam.K, rz, i)
         gt = camera_ground_truth(wg, desc.object_types, cam)
         meta = {
             "scene": desc.name, "view": i, "mode": desc.mode, "density": list(density),
             "T_world_cam": cam.T_world_cam.tolist(), "source": "generator",
         }
+        if rz:
+            meta["sensor"] = rz.sensor_names[i] if rz.sensor_names else ""
+            meta["depth_sensor"] = rz.sensors[i].to_json()
         frames.append(RGBDFrame(rgb, depth, cam.K.copy(), gt=gt, seg=seg, name=f"{desc.name}/view_{i}", meta=meta))
     return frames
 
@@ -577,11 +658,15 @@ def scene_rng(seed: int, index: int) -> np.random.Generator:
 
 def generate_scene(
     seed: int, index: int, mode: str = "single", density=TRAIN_DENSITY, name: str | None = None,
-    n_views: int = NUM_VIEWS, K: np.ndarray = DEFAULT_K, size=DEFAULT_SIZE, client: int | None = None,
+    n_views: int = NUM_VIEWS, K: np.ndarray | None = DEFAULT_K, size=DEFAULT_SIZE, client: int | None = None,
+    realism: bool = False,
 ) -> tuple[SceneDesc, list[RGBDFrame]]:
-    """One complete scene: description plus rendered views with ground truth."""
+    """One complete scene: description plus rendered views with ground truth.
+
+    ``realism`` randomises the scene (kgn_viz.realism); K / size None then means a random
+    common sensor per view."""
     rng = scene_rng(seed, index)
-    desc, world = build_scene(rng, mode, client, name or f"scene_{index:05d}", n_views, K, size)
+    desc, world = build_scene(rng, mode, client, name or f"scene_{index:05d}", n_views, K, size, realism=realism)
     desc.seed, desc.index = int(seed), int(index)
     desc.meta["density"] = list(density)
     return desc, render_views(desc, world, density, client)

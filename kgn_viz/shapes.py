@@ -35,30 +35,47 @@ class ShapeParams:
         return ShapeParams(d["kind"], {k: float(v) for k, v in d["dims"].items()}, tuple(d["color"]), d.get("extra", {}))
 
 
-def sample_shape(kind: str, rng: np.random.Generator) -> ShapeParams:
-    """Random size (DESIGN.md ranges) and a saturated random colour."""
+# Size ranges (metres): DESIGN.md's, and the wider ones of randomised scenes (flatter and
+# longer boxes, thinner and fatter tubes, bigger bowls), all within the closed-form families.
+SIZE_RANGES = {
+    "default": {"cuboid": (0.04, 0.12), "tube_r": (0.03, 0.07), "tube_h": (0.05, 0.10), "ring_r": (0.02, 0.05),
+                "ring_h": (0.008, 0.024), "stick_r": (0.005, 0.01), "stick_h": (0.05, 0.10), "sphere_r": (0.02, 0.05),
+                "bowl_r": (0.04, 0.08)},
+    "wide": {"cuboid": (0.02, 0.18), "tube_r": (0.02, 0.08), "tube_h": (0.03, 0.16), "ring_r": (0.015, 0.06),
+             "ring_h": (0.006, 0.03), "stick_r": (0.004, 0.014), "stick_h": (0.04, 0.16), "sphere_r": (0.015, 0.06),
+             "bowl_r": (0.03, 0.10)},
+}
+
+
+def sample_shape(kind: str, rng: np.random.Generator, ranges: str = "default") -> ShapeParams:
+    """Random size and colour. ``ranges="default"``: DESIGN.md sizes and saturated colours;
+    ``"wide"``: the randomised generator's sizes and any colour (dark, grey, white included)."""
     u = rng.uniform
+    R = SIZE_RANGES[ranges]
     if kind == "cuboid":
-        dims = {"x": u(0.04, 0.12), "y": u(0.04, 0.12), "z": u(0.04, 0.12)}
+        dims = {"x": u(*R["cuboid"]), "y": u(*R["cuboid"]), "z": u(*R["cuboid"])}
     elif kind == "cylinder":
-        r_in = u(0.03, 0.07)
-        dims = {"r_in": r_in, "r_out": r_in * TUBE_RATIO, "h": u(0.05, 0.10)}
+        r_in = u(*R["tube_r"])
+        dims = {"r_in": r_in, "r_out": r_in * TUBE_RATIO, "h": u(*R["tube_h"])}
     elif kind == "ring":
-        r_in = u(0.02, 0.05)
-        dims = {"r_in": r_in, "r_out": r_in * TUBE_RATIO, "h": u(0.008, 0.024)}
+        r_in = u(*R["ring_r"])
+        dims = {"r_in": r_in, "r_out": r_in * TUBE_RATIO, "h": u(*R["ring_h"])}
     elif kind == "stick":
-        dims = {"r": u(0.005, 0.01), "h": u(0.05, 0.10)}
+        dims = {"r": u(*R["stick_r"]), "h": u(*R["stick_h"])}
     elif kind == "sphere":
-        dims = {"r": u(0.02, 0.05)}
+        dims = {"r": u(*R["sphere_r"])}
     elif kind == "semi_sphere":
-        r = u(0.04, 0.08)
+        r = u(*R["bowl_r"])
         dims = {"r": r, "r_in": r / TUBE_RATIO}
     else:
         raise ValueError(f"unknown shape {kind!r}; choose one of {SHAPES}")
-    # HSV with high saturation/value so objects stand out from the grey table.
-    h, s, v = u(0, 1), u(0.5, 1.0), u(0.6, 1.0)
     import colorsys
 
+    if ranges == "default":
+        # HSV with high saturation/value so objects stand out from the grey table.
+        h, s, v = u(0, 1), u(0.5, 1.0), u(0.6, 1.0)
+    else:
+        h, s, v = u(0, 1), u(0.0, 1.0), u(0.1, 1.0)
     color = tuple(float(c) for c in colorsys.hsv_to_rgb(h, s, v))
     return ShapeParams(kind, {k: float(x) for k, x in dims.items()}, color)
 

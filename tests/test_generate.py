@@ -98,4 +98,4 @@ def test_cli_generate_multi(tmp_path):
     assert f.meta["density"] == [10, 30]
     assert np.allclose(f.K, [[150, 0, 90.5], [0, 151, 55.25], [0, 0, 1]])
     bad = CliRunner().invoke(app, ["generate", "--out", str(tmp_path / "x"), "--scenes", "1", "--mode", "pile"])
-    assert bad.exit_code != 0 and "single or multi" in bad.output
+    assert bad.exit_code != 0 and "single, multi or mixed" in bad.output

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import typer
 
 # Set by the worker initialiser: one pybullet client per process, reset between scenes.
@@ -24,14 +25,20 @@ def _run_scene(task: tuple[int, str]) -> tuple[int, int, float]:
 
     import numpy as np
 
+    from kgn_viz.conventions import DEFAULT_K, DEFAULT_SIZE
     from kgn_viz.dataset import density_for, scene_name, write_scene
     from kgn_viz.scene import generate_scene
 
     index, split = task
     t0 = time.perf_counter()
-    K = np.asarray(_JOB["K"], float)
+    mode, realism = scene_style(_JOB["seed"], index, _JOB["mode"], _JOB["multi_fraction"], _JOB["clean_fraction"])
+    K = np.asarray(_JOB["K"], float) if _JOB["K"] is not None else None
+    size = tuple(_JOB["size"]) if _JOB["size"] is not None else None
+    if not realism:  # clean scenes: today's default camera unless one was given
+        K = DEFAULT_K if K is None else K
+        size = DEFAULT_SIZE if size is None else size
     desc, frames = generate_scene(
-        _JOB["seed"], index, _JOB["mode"], density_for(split), scene_name(index), _JOB["views"], K, tuple(_JOB["size"])
+        _JOB["seed"], index, mode, density_for(split), scene_name(index), _JOB["views"], K, size, realism=realism
     )
     desc.meta["split"] = split
     for f in frames:
@@ -40,12 +47,27 @@ def _run_scene(task: tuple[int, str]) -> tuple[int, int, float]:
     return index, len(frames[0].gt) if frames else 0, time.perf_counter() - t0
 
 
+def scene_style(seed: int, index: int, mode: str, multi_fraction: float, clean_fraction: float) -> tuple[str, bool]:
+    """(mode, realism) of one scene: fixed by (seed, index) alone, so any worker count agrees."""
+    r = np.random.default_rng(np.random.SeedSequence([int(seed), int(index), 0x5C3]))
+    a, b = r.random(2)
+    if mode == "mixed":
+        mode = "multi" if a < multi_fraction else "single"
+    return mode, bool(b >= clean_fraction)
+
+
 def generate_dataset(
     out: Path, scenes: int, mode: str = "single", seed: int = 0, workers: int = 1, test_fraction: float = 0.2,
     views: int = 5, width: int | None = None, height: int | None = None, K=None, resume: bool = False,
-    progress: bool = True,
+    progress: bool = True, clean: bool = False, clean_fraction: float = 0.0, multi_fraction: float = 0.25,
 ) -> dict:
-    """Library entry point of the command (tests call it directly). Returns split meta."""
+    """Library entry point of the command (tests call it directly). Returns split meta.
+
+    Scenes are randomised (kgn_viz.realism) unless ``clean``; ``clean_fraction`` makes that
+    share of them clean. Randomised scenes without a given size or K get a random common
+    sensor per view; clean ones today's 640 x 480 D435 camera. ``mode="mixed"``: each scene
+    is multi-object with probability ``multi_fraction``, else single.
+    """
     import multiprocessing as mp
     import time
 
@@ -56,21 +78,30 @@ def generate_dataset(
     from kgn_viz.dataset import make_split, scene_complete, scene_name, write_split
     from kgn_viz.grasp_families import TEST_DENSITY, TRAIN_DENSITY
 
-    if mode not in ("single", "multi"):
-        raise ValueError(f"--mode must be single or multi, got {mode!r}")
+    if mode not in ("single", "multi", "mixed"):
+        raise ValueError(f"--mode must be single, multi or mixed, got {mode!r}")
     if scenes < 1:
         raise ValueError("--scenes must be >= 1")
+    if not (0.0 <= clean_fraction <= 1.0 and 0.0 <= multi_fraction <= 1.0):
+        raise ValueError("--clean-fraction and --multi-fraction must be in [0, 1]")
+    if clean:
+        clean_fraction = 1.0
+    fixed = bool(width or height or K is not None)
     W, H = width or DEFAULT_SIZE[0], height or DEFAULT_SIZE[1]
-    if K is None:
+    if K is None and fixed:
         # Default intrinsics scaled to the chosen size (keeps the field of view).
         K = DEFAULT_K.copy()
         K[0] *= W / DEFAULT_SIZE[0]
         K[1] *= H / DEFAULT_SIZE[1]
-    K = np.asarray(K, float)
+    K = np.asarray(K, float) if K is not None else None
     train_idx, test_idx = make_split(scenes, test_fraction, seed)
     meta = {
         "mode": mode, "seed": seed, "scenes": scenes, "test_fraction": test_fraction, "views": views,
-        "size": [W, H], "K": K.tolist(),
+        "size": [W, H] if fixed else "random common sensor per view (kgn_viz.realism.SENSORS); clean: 640x480",
+        "K": K.tolist() if K is not None else None,
+        "clean_fraction": clean_fraction, "multi_fraction": multi_fraction if mode == "mixed" else None,
+        "realism": "kgn_viz.realism (table, surroundings, lights, cameras, kgn_viz.depth_sensor); "
+        "each scene's choices in its scene.json meta.realism",
         "density": {"train": list(TRAIN_DENSITY), "test": list(TEST_DENSITY)},
         "ground_truth": "OpenCV camera frame; grasps of every object whose center projects inside the image; "
         "collision-filtered against table and other objects",
@@ -82,7 +113,9 @@ def generate_dataset(
     tasks.sort()
     if resume:
         tasks = [t for t in tasks if not scene_complete(out, scene_name(t[0]))]
-    job = {"out": str(out), "seed": int(seed), "mode": mode, "views": int(views), "size": [W, H], "K": K.tolist()}
+    job = {"out": str(out), "seed": int(seed), "mode": mode, "views": int(views), "size": [W, H] if fixed else None,
+           "K": K.tolist() if K is not None else None, "clean_fraction": float(clean_fraction),
+           "multi_fraction": float(multi_fraction)}
     t0 = time.perf_counter()
     secs = []
     bar = tqdm(total=len(tasks), desc=f"generate {mode}", unit="scene", disable=not progress)
@@ -110,18 +143,21 @@ def register(app: typer.Typer) -> None:
     def generate(
         out: Path = typer.Option(..., "--out", help="Dataset folder (split.json + one folder per scene)."),
         scenes: int = typer.Option(100, "--scenes", help="Number of scenes."),
-        mode: str = typer.Option("single", "--mode", help="single (one random shape) | multi (one of each shape)."),
+        mode: str = typer.Option("single", "--mode", help="single (one random shape) | multi (one of each shape) | mixed."),
         seed: int = typer.Option(0, "--seed", help="Same seed, same images and grasps (any worker count)."),
         workers: int = typer.Option(1, "--workers", help="Processes, one pybullet client each."),
         test_fraction: float = typer.Option(0.2, "--test-fraction", help="Share of test scenes (dense 10x30 ground truth)."),
         views: int = typer.Option(5, "--views", help="Cameras per scene."),
-        width: int = typer.Option(640, "--width", help="Image width (default intrinsics are scaled)."),
-        height: int = typer.Option(480, "--height", help="Image height."),
+        width: int = typer.Option(0, "--width", help="Image width (default intrinsics are scaled); 0: a random common sensor per view (clean scenes: 640)."),
+        height: int = typer.Option(0, "--height", help="Image height; 0 as --width (clean: 480)."),
         intrinsics: str = typer.Option("", "--intrinsics", help="fx,fy,cx,cy in pixels (default: D435 scaled to the size)."),
+        clean: bool = typer.Option(False, "--clean", help="Plain scenes (grey table, no surroundings, clean depth, 640x480) instead of randomised ones."),
+        clean_fraction: float = typer.Option(0.0, "--clean-fraction", help="Share of clean scenes among randomised ones."),
+        multi_fraction: float = typer.Option(0.25, "--multi-fraction", help="--mode mixed: share of multi-object scenes."),
         resume: bool = typer.Option(False, "--resume", help="Skip scenes already complete in --out."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
     ) -> None:
-        """Generate pybullet primitive-shape RGB-D scenes with dense ground-truth grasps."""
+        """Generate pybullet primitive-shape RGB-D scenes with dense ground-truth grasps (randomised unless --clean)."""
         K = None
         if intrinsics:
             try:
@@ -131,7 +167,8 @@ def register(app: typer.Typer) -> None:
             K = [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]
         try:
             meta = generate_dataset(out, scenes, mode, seed, workers, test_fraction, views, width, height,
-                                    K=K, resume=resume, progress=progress)
+                                    K=K, resume=resume, progress=progress, clean=clean, clean_fraction=clean_fraction,
+                                    multi_fraction=multi_fraction)
         except ValueError as e:
             raise typer.BadParameter(str(e)) from e
         typer.echo(f"wrote {scenes} {mode} scenes to {out} in {meta['wall_s']} s "
