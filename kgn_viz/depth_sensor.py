@@ -79,12 +79,12 @@ def sample_params(rng: np.random.Generator) -> DepthSensorParams:
         quantum=0.001,
         flying_jump=0.03,
         flying_prob=float(u(0.0, 0.6)),
-        dark_threshold=float(u(0.05, 0.2)),
-        dark_hole_prob=float(u(0.0, 0.9)),
+        dark_threshold=float(u(0.03, 0.12)),
+        dark_hole_prob=float(u(0.0, 0.6)),
         shiny_threshold=float(u(0.985, 0.999)),  # specular highlights only, not white paint
-        shiny_hole_prob=float(u(0.0, 0.9)),
+        shiny_hole_prob=float(u(0.0, 0.4)),
         dropout=float(u(0.0, 0.02)),
-        blob_holes=float(u(0.0, 0.05)),
+        blob_holes=float(u(0.0, 0.03)),
     )
 
 
