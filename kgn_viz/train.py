@@ -12,7 +12,13 @@ Augmentation works on the geometry, not the pixels' labels:
   S R with det -1; S R D_y (D_y mirrors the gripper's plane normal y, a symmetry of the
   gripper) is a proper rotation with the same box keypoints, and K gets cx' = W - 1 - cx.
   Targets are then re-encoded with ``flip_left_right``, so p1 stays image-left.
-- colour jitter (brightness, contrast, saturation), depth noise and dropout.
+- colour jitter (brightness, contrast, saturation +-40 % as the original KGN) and PCA
+  lighting noise (AlexNet's RGB eigenvectors), depth noise and dropout.
+
+Views of any size go through ``prepare_frame`` (the Predictor's resize and depth working
+range) and are then placed on one fixed canvas (``fit_canvas``: the input size of a
+640 x 480 frame, 320 x 240 for ``compact``), padded with missing pixels or center-cropped,
+K shifted to match; so 1280 x 720, 516 x 386 or 640 x 576 views train side by side.
 
 Runs as one process or under ``torchrun --nproc_per_node=2`` (DDP over gloo on CPU, a
 DistributedSampler per epoch); rank 0 logs and writes checkpoints.
@@ -30,15 +36,42 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .model import KGN, OUTPUT_STRIDE, ModelConfig, get_config, prepare_frame
+from .model import KGN, OUTPUT_STRIDE, ModelConfig, get_config, input_size, prepare_frame
 from .targets import MAX_GRASPS, collate, encode_targets, kgn_loss
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: depth working range + fixed canvas for any view size
 MIRROR_X = np.diag([-1.0, 1.0, 1.0, 1.0])  # camera x mirror
 MIRROR_Y = np.diag([1.0, -1.0, 1.0, 1.0])  # gripper plane-normal mirror (gripper symmetry)
+# ImageNet RGB covariance eigen-decomposition (AlexNet / CenterNet PCA lighting).
+PCA_EIGVAL = np.array([0.2175, 0.0188, 0.0045])
+PCA_EIGVEC = np.array([[-0.5675, 0.7192, 0.4009], [-0.5808, -0.0045, -0.8140], [-0.5836, -0.6948, 0.4203]])
 
 
 # ----------------------------------------------------------------------------- cache
+
+
+def canvas_size(config: ModelConfig) -> tuple[int, int]:
+    """The cache's fixed (width, height): the network input of a 640 x 480 frame."""
+    w, h, _ = input_size((640, 480), config)
+    return w, h
+
+
+def fit_canvas(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, size: tuple[int, int]):
+    """Center an input-resolution view on a (W, H) canvas: pad with black / missing depth or
+    crop; returns (rgb, depth, K) with K's principal point shifted by the same offset."""
+    W, H = size
+    h, w = depth.shape
+    oy, ox = (H - h) // 2, (W - w) // 2
+    out_rgb = np.zeros((H, W, 3), np.uint8)
+    out_d = np.zeros((H, W), np.float32)
+    sy, sx = slice(max(0, -oy), max(0, -oy) + min(h, H)), slice(max(0, -ox), max(0, -ox) + min(w, W))
+    dy, dx = slice(max(0, oy), max(0, oy) + min(h, H)), slice(max(0, ox), max(0, ox) + min(w, W))
+    out_rgb[dy, dx] = rgb[sy, sx]
+    out_d[dy, dx] = depth[sy, sx]
+    K2 = np.asarray(K, np.float64).copy()
+    K2[0, 2] += ox
+    K2[1, 2] += oy
+    return out_rgb, out_d, K2
 
 
 def build_cache(views: list[Path], config: ModelConfig, path: Path, progress: bool = True) -> Path:
@@ -51,6 +84,7 @@ def build_cache(views: list[Path], config: ModelConfig, path: Path, progress: bo
     for v in tqdm(views, desc="cache", disable=not progress, mininterval=5):
         f = load_npz(v)
         rgb, depth, K, _ = prepare_frame(f.rgb, f.depth, f.K, config)
+        rgb, depth, K = fit_canvas(rgb, depth, K, canvas_size(config))
         rgbs.append(rgb)
         depths.append(depth.astype(np.float16))
         Ks.append(K)
@@ -60,9 +94,6 @@ def build_cache(views: list[Path], config: ModelConfig, path: Path, progress: bo
         widths.append(w.astype(np.float32))
         offsets.append(offsets[-1] + len(p))
         names.append(str(Path(v).parent.name) + "/" + Path(v).stem)
-    sizes = {r.shape for r in rgbs}
-    if len(sizes) != 1:
-        raise ValueError(f"views have different input sizes {sizes}; the cache needs one size")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez(
@@ -91,10 +122,11 @@ def load_cache(path: Path) -> dict[str, np.ndarray]:
 @dataclass
 class AugConfig:
     crop: tuple[int, int] | None = (192, 144)  # (w, h) training crop at input resolution; None = full
-    scale: tuple[float, float] = (0.85, 1.15)
+    scale: tuple[float, float] = (0.6, 1.3)  # the original KGN's random scale range
     shift: float = 0.12  # crop-center jitter, fraction of the image size
     flip: float = 0.5
-    color: float = 0.25  # brightness / contrast / saturation jitter amplitude
+    color: float = 0.4  # brightness / contrast / saturation jitter amplitude (original: +-40 %)
+    pca_light: float = 0.1  # std of AlexNet-style PCA lighting noise (0 = off)
     depth_noise: float = 0.003  # metres, gaussian
     depth_dropout: float = 0.01  # fraction of pixels set missing
 
@@ -138,6 +170,8 @@ def augment(rgb, depth, K, poses, aug: AugConfig | None, rng: np.random.Generato
         m = x.mean()
         x = m + (x - m) * (1 + rng.uniform(-aug.color, aug.color))  # contrast
         x = x * (1 + rng.uniform(-aug.color, aug.color))  # brightness
+        if aug.pca_light > 0:
+            x = x + 255.0 * (PCA_EIGVEC @ (rng.normal(0, aug.pca_light, 3) * PCA_EIGVAL)).astype(np.float32)
         rgb = np.clip(x, 0, 255).astype(np.uint8)
     if aug.depth_noise > 0 or aug.depth_dropout > 0:
         valid = depth > 0
@@ -278,7 +312,7 @@ def train(cfg: TrainConfig) -> dict:
         views = views[: cfg.max_views]
     if not views:
         raise FileNotFoundError(f"no {cfg.split} views under {cfg.data}")
-    cache_path = Path(cfg.data) / f".cache_{cfg.split}_{mcfg.name}_{mcfg.input_width}_{len(views)}.npz"
+    cache_path = Path(cfg.data) / f".cache_v{CACHE_VERSION}_{cfg.split}_{mcfg.name}_{mcfg.input_width}_{len(views)}.npz"
     if master and not cache_path.exists():
         log(f"building cache {cache_path} from {len(views)} views")
         build_cache(views, mcfg, cache_path, progress=cfg.progress)

@@ -82,7 +82,7 @@ def _fixed_loss(ckpt: Path, root: Path) -> float:
     model = KGN(ModelConfig(**ck["config"]))
     model.load_state_dict(ck["model"])
     model.eval()
-    cache = next(root.glob(".cache_train_*.npz"))
+    cache = next(root.glob(".cache_v*_train_*.npz"))
     ds = CachedViews(load_cache(cache), aug=None)
     batch = collate([ds[i] for i in range(len(ds))])
     with torch.no_grad():
@@ -161,3 +161,30 @@ def test_init_adds_a_dz_head_to_an_older_checkpoint(tmp_path):
     assert "fresh: ['dz']" in (tmp_path / "run" / "train.log").read_text()
     ck = torch.load(s["checkpoint"], map_location="cpu", weights_only=False)
     assert ck["config"]["dz_head"] and "heads.dz.2.weight" in ck["model"]
+
+
+def test_views_of_any_size_share_the_cache_canvas_with_exact_intrinsics():
+    """1280 x 720, 516 x 386 and 640 x 576 views land on the 320 x 240 canvas; a 3D point's
+    marker stays where K' projects it, and depth beyond the working range is missing."""
+    from kgn_viz.conventions import project_points
+    from kgn_viz.model import get_config, prepare_frame
+    from kgn_viz.train import canvas_size, fit_canvas
+
+    cfg = get_config("compact")
+    assert canvas_size(cfg) == (320, 240)
+    X = np.array([[0.05, -0.03, 0.8]])
+    for W, H, f in ((1280, 720, 920.0), (516, 386, 552.5), (640, 576, 504.0), (640, 480, 615.0)):
+        K = np.array([[f, 0, (W - 1) / 2], [0, f, (H - 1) / 2], [0, 0, 1.0]])
+        u, v = project_points(X, K)[0]
+        rgb = np.zeros((H, W, 3), np.uint8)
+        depth = np.full((H, W), 2.5, np.float32)  # beyond the working range
+        r = int(round(W / 80))
+        rgb[int(v) - r : int(v) + r + 1, int(u) - r : int(u) + r + 1] = 255
+        depth[int(v) - r : int(v) + r + 1, int(u) - r : int(u) + r + 1] = 0.8
+        a, d, K_in, _ = prepare_frame(rgb, depth, K, cfg)
+        a, d, K2 = fit_canvas(a, d, K_in, canvas_size(cfg))
+        assert a.shape == (240, 320, 3) and d.shape == (240, 320)
+        u2, v2 = project_points(X, K2)[0]
+        ys, xs = np.nonzero(a[..., 0] > 128)
+        assert abs(xs.mean() - u2) < 1.0 and abs(ys.mean() - v2) < 1.0, (W, H)
+        assert set(np.unique(d)) <= {0.0, np.float32(0.8)}
