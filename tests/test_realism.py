@@ -104,3 +104,15 @@ def test_cameras_cover_the_distance_elevation_and_sensor_ranges():
     assert {n for n, *_ in RZ.SENSORS} == set(names)
     for c in cams:
         assert np.isclose(np.linalg.det(c.T_world_cam[:3, :3]), 1.0)
+
+
+def test_wide_shape_ranges_keep_finite_grasp_families():
+    from kgn_viz.grasp_families import grasp_families
+    from kgn_viz.shapes import SHAPES, SIZE_RANGES, sample_shape
+
+    rng = np.random.default_rng(0)
+    for kind in SHAPES:
+        for _ in range(200):
+            g = grasp_families(sample_shape(kind, rng, "wide"), 5, 11)
+            assert len(g) > 0 and np.isfinite(g.widths).all() and np.isfinite(g.poses).all()
+    assert SIZE_RANGES["wide"]["cuboid"][1] > SIZE_RANGES["default"]["cuboid"][1]
