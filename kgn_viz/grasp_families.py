@@ -18,7 +18,8 @@ Families (DESIGN.md table):
 - ring: rim pinches from top and bottom.
 - stick: side grasps through the axis.
 - sphere: through the centre, from the top (closing axis rotated about the approach)
-  and horizontally (approach azimuth x closing-axis tilt).
+  and horizontally (approach azimuth x closing-axis tilt); on spheres wider than the
+  Panda palm's reach the centre moves towards the gripper (PALM_REACH).
 - semi_sphere (bowl, open towards +z): rim pinches from the top.
 """
 
@@ -28,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .gripper import FINGER_TIP_X
+from .gripper import FINGER_TIP_X, PALM_X
 from .shapes import ShapeParams, bowl_com_offset
 
 # How far the fingertip midpoint goes past a face / below a rim (clipped to the object).
@@ -40,6 +41,16 @@ EDGE_MARGIN = 0.01  # keep translated grasps this far from an edge (or h/4 if sm
 # grasp would be filtered out; such grasps are raised until the tips clear the object's
 # far side by TIP_CLEARANCE (centres stay inside the object's hull).
 TIP_CLEARANCE = 0.001
+# The Panda palm's front is -PALM_X[1] = 3.9 cm behind the grasp centre. A grasp through the
+# centre of a round object wider than that (big tubes, spheres) would put the palm into the
+# object (the pybullet trials of kgn_viz.trial end those in collision_approach), so such
+# centres are moved towards the gripper until the palm clears the near surface by
+# PALM_CLEARANCE, and the fingers close on the chord there. Where the contact normals would
+# then be more than MAX_CONTACT_ANGLE off the closing axis (squeezing pushes the object out
+# of the hand), the family is left out.
+PALM_CLEARANCE = 0.005
+PALM_REACH = -PALM_X[1] - PALM_CLEARANCE
+MAX_CONTACT_ANGLE_DEG = 30.0
 
 TRAIN_DENSITY = (5, 11)
 TEST_DENSITY = (10, 30)
@@ -135,14 +146,24 @@ def _rim_pinches(b: _Builder, r_in: float, r_out: float, z_top: float, n_r: int,
         b.add("rim_bottom", EZ, u, r_mid * u - (z_top - depth) * EZ, r_out - r_in)
 
 
+def _palm_offset(radius: float) -> float | None:
+    """How far a through-centre grasp moves towards the gripper so the palm clears (None: leave out)."""
+    o = max(0.0, radius - PALM_REACH)
+    return None if o > radius * np.sin(np.radians(MAX_CONTACT_ANGLE_DEG)) else o
+
+
 def _side_through_axis(b: _Builder, radius: float, h: float, n_t: int, n_r: int) -> None:
     phi = _angles(n_r)
     u, t = _radial(phi)
     m = _margin(h / 2)
     s = _lin(-h / 2 + m, h / 2 - m, n_t)
     # (n_t, n_r) grid: approach towards the axis, close across the diameter. Thin rods:
-    # centre raised by ``o`` towards the gripper so the fingertips stay inside the rod.
-    o = max(0.0, FINGER_TIP_X + TIP_CLEARANCE - radius)
+    # centre raised by ``o`` towards the gripper so the fingertips stay inside the rod;
+    # wide tubes: moved towards the gripper so the palm clears the near wall.
+    palm = _palm_offset(radius)
+    if palm is None:
+        return
+    o = max(FINGER_TIP_X + TIP_CLEARANCE - radius, palm)
     centers = s[:, None, None] * EZ + o * u[None]
     b.add("side", -u[None], t[None], centers, 2 * np.sqrt(radius**2 - o**2))
 
@@ -176,13 +197,15 @@ def grasp_families(shape: ShapeParams, n_t: int = 5, n_r: int = 11) -> GraspSet:
         _side_through_axis(b, d["r"], d["h"], n_t, n_r)
     elif k == "sphere":
         r = d["r"]
+        o = _palm_offset(r)  # never None for the generator's radii (<= 5 cm)
+        w = 2 * np.sqrt(r**2 - o**2)
         psi = _angles(n_r, full=False)  # closing axis about the vertical: pi gives the twin
-        b.add("top", -EZ, np.stack([np.cos(psi), np.sin(psi), 0 * psi], -1), np.zeros(3), 2 * r)
+        b.add("top", -EZ, np.stack([np.cos(psi), np.sin(psi), 0 * psi], -1), o * EZ, w)
         phi = _angles(n_r)
         u, t = _radial(phi)
         tilt = _angles(n_t, full=False)
         closing = np.cos(tilt)[:, None, None] * EZ + np.sin(tilt)[:, None, None] * t[None]
-        b.add("horizontal", -u[None], closing, np.zeros(3), 2 * r)
+        b.add("horizontal", -u[None], closing, o * u[None], w)
     elif k == "semi_sphere":
         r, ri = d["r"], d["r_in"]
         c = bowl_com_offset(r, ri)

@@ -41,6 +41,11 @@ SINGLE_XY = 0.05  # single mode: object xy uniform in +-5 cm around the table ce
 MULTI_RADIUS = 0.22  # multi mode: placement disk radius
 PLACE_GAP = 0.01  # minimum gap between bounding circles at placement
 TIME_STEP = 1.0 / 240.0
+# Material of every generated object and the table; kgn_viz.trial builds its bodies from
+# the same numbers so a trial sees the masses and friction the scene was settled with.
+OBJECT_DENSITY = 500.0  # kg/m^3 (~plastic); mass = mesh volume * density
+OBJECT_DYNAMICS = dict(lateralFriction=0.8, rollingFriction=0.002, spinningFriction=0.002, linearDamping=0.2, angularDamping=0.4)
+TABLE_DYNAMICS = dict(lateralFriction=0.8, rollingFriction=0.002, spinningFriction=0.002)
 MAX_SETTLE_STEPS = 960
 HOLLOW = ("cylinder", "ring", "semi_sphere")  # need a concave copy for collision queries
 
@@ -199,6 +204,15 @@ def _pose_from_pb(pos, orn) -> np.ndarray:
     return make_pose(R, np.array(pos))
 
 
+def object_mass_inertia(mesh) -> tuple[float, list[float]]:
+    """Mass (kg) and principal moments of a generated object's mesh at OBJECT_DENSITY.
+
+    pybullet leaves the inertia of a vertex-list mesh at zero (the body would never move):
+    use the mesh's own principal moments (our shapes are axis-aligned in their frame).
+    """
+    return float(mesh.volume * OBJECT_DENSITY), (np.diag(mesh.moment_inertia) * OBJECT_DENSITY).tolist()
+
+
 class _World:
     """Bodies of one scene in a pybullet client: table + objects (body id -> object index)."""
 
@@ -214,7 +228,7 @@ class _World:
         col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=client)
         vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[*TABLE_COLOR, 1], physicsClientId=client)
         self.table = p.createMultiBody(0, col, vis, [0, 0, -TABLE_THICKNESS / 2], physicsClientId=client)
-        p.changeDynamics(self.table, -1, lateralFriction=0.8, rollingFriction=0.002, spinningFriction=0.002, physicsClientId=client)
+        p.changeDynamics(self.table, -1, physicsClientId=client, **TABLE_DYNAMICS)
         self.bodies: list[int] = []
         self.meshes = []
 
@@ -228,18 +242,11 @@ class _World:
             p.GEOM_MESH, vertices=verts, indices=idx, normals=m.vertex_normals.tolist(),
             rgbaColor=[*shape.color, 1], physicsClientId=cid,
         )
-        mass = float(m.volume * 500.0) if dynamic else 0.0  # ~plastic; inertia from pybullet
-        b = p.createMultiBody(mass, col, vis, pose[:3, 3].tolist(), _quat_xyzw(pose[:3, :3]), physicsClientId=cid)
+        mass, inertia = object_mass_inertia(m)
+        b = p.createMultiBody(mass if dynamic else 0.0, col, vis, pose[:3, 3].tolist(), _quat_xyzw(pose[:3, :3]), physicsClientId=cid)
         # Rolling friction + damping so round objects on their side come to rest.
-        kw = {}
-        if dynamic:
-            # pybullet leaves the inertia of a vertex-list mesh at zero (the body would never
-            # move): use the mesh's own principal moments (our shapes are axis-aligned).
-            kw["localInertiaDiagonal"] = (np.diag(m.moment_inertia) * 500.0).tolist()
-        p.changeDynamics(
-            b, -1, lateralFriction=0.8, rollingFriction=0.002, spinningFriction=0.002,
-            linearDamping=0.2, angularDamping=0.4, physicsClientId=cid, **kw,
-        )
+        kw = {"localInertiaDiagonal": inertia} if dynamic else {}
+        p.changeDynamics(b, -1, physicsClientId=cid, **OBJECT_DYNAMICS, **kw)
         self.bodies.append(b)
         self.meshes.append(m)
         return b

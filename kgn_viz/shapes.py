@@ -95,6 +95,55 @@ def make_mesh(shape: ShapeParams) -> trimesh.Trimesh:
     return m
 
 
+def wall_boxes(shape: ShapeParams, sections: int = _SECTIONS) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """Hollow shapes as oriented boxes [(half extents (3,), T_object_box (4, 4)), ...]; None if convex.
+
+    A dynamic pybullet body collides as the convex hull of its mesh, which fills a tube's hole
+    and a bowl's inside. The walls are tiled with one box per mesh facet (tubes: one per
+    sector; bowls: sector x latitude band of make_mesh's profile), each as thick as the wall
+    and wide enough to close the gaps at the outer surface, so a finger fits into the hole.
+    Boxes rather than convex pieces: Bullet's box-box test is the cheapest contact it has.
+    ``sections`` boxes around the axis (fewer than the mesh's: flat walls, fewer contacts).
+    """
+    d = shape.dims
+    k = shape.kind
+    n = int(sections)
+    a = (np.arange(n) + 0.5) * 2 * np.pi / n
+    ca, sa = np.cos(a), np.sin(a)
+    if k in ("cylinder", "ring"):
+        r_in, r_out, h = d["r_in"], d["r_out"], d["h"]
+        half = np.array([(r_out - r_in) / 2, r_out * np.tan(np.pi / n), h / 2])
+        out = []
+        for c, s_ in zip(ca, sa):
+            R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])  # box x radial, y tangential
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R, R @ np.array([(r_in + r_out) / 2, 0.0, 0.0])
+            out.append((half.copy(), T))
+        return out
+    if k == "semi_sphere":
+        r, ri = d["r"], d["r_in"]
+        c0 = bowl_com_offset(r, ri)
+        lat = np.linspace(-np.pi / 2, 0.0, 10)  # make_mesh's profile samples
+        out = []
+        for l0, l1 in zip(lat[:-1], lat[1:]):
+            lm = (l0 + l1) / 2
+            nrm = np.array([np.cos(lm), np.sin(lm)])  # outward normal in the (rho, z) plane
+            tan = np.array([-np.sin(lm), np.cos(lm)])
+            mid = (r + ri) / 2 * nrm
+            rho_max = r * max(np.cos(l0), np.cos(l1))
+            half = np.array([(r - ri) / 2, r * np.sin((l1 - l0) / 2), max(rho_max * np.tan(np.pi / n), 1e-4)])
+            for c, s_ in zip(ca, sa):
+                radial, azim = np.array([c, s_, 0.0]), np.array([-s_, c, 0.0])
+                ex = nrm[0] * radial + nrm[1] * np.array([0.0, 0.0, 1.0])
+                ey = tan[0] * radial + tan[1] * np.array([0.0, 0.0, 1.0])
+                T = np.eye(4)
+                T[:3, 0], T[:3, 1], T[:3, 2] = ex, ey, np.cross(ex, ey)
+                T[:3, 3] = mid[0] * radial + np.array([0.0, 0.0, mid[1] + c0])
+                out.append((half.copy(), T))
+        return out
+    return None
+
+
 def bounding_radius(shape: ShapeParams) -> float:
     """Radius of a sphere about the object origin that contains the whole object."""
     d = shape.dims

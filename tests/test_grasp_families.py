@@ -46,19 +46,36 @@ def test_fingers_touch_the_surface_and_center_is_inside_hull(shape):
     assert np.all(np.einsum("ni,ni->n", g.poses[:, :3, 0], -c) >= -1e-9)
 
 
-def test_tube_side_grasps_sit_on_the_axis_and_close_across_the_diameter():
-    shape = ShapeParams("cylinder", {"r_in": 0.04, "r_out": 0.046, "h": 0.08})
-    g = grasp_families(shape, 5, 11)
+def test_tube_side_grasps_close_across_the_tube_with_the_palm_clear():
+    """Side grasps of a narrow tube go through the axis; on a wide one the centre moves towards
+    the gripper until the Panda palm clears the near wall, and the fingers close on that chord."""
+    from kgn_viz.gripper import PALM_X
+
+    narrow = ShapeParams("cylinder", {"r_in": 0.028, "r_out": 0.032, "h": 0.08})
+    g = grasp_families(narrow, 5, 11)
     side = g.family == g.family_names.index("side")
     assert side.sum() == 55
     c = g.poses[side, :3, 3]
     assert np.allclose(c[:, :2], 0.0)
-    assert np.allclose(g.widths[side], 0.092)
+    assert np.allclose(g.widths[side], 0.064)
     # Approach perpendicular to the axis; translation spread along it.
     assert np.allclose(g.poses[side, 2, 0], 0.0)
     assert np.ptp(c[:, 2]) > 0.04
-    rim = ~side
-    assert np.allclose(g.widths[rim], 0.006)
+    assert np.allclose(g.widths[~side], 0.004)
+
+    wide = ShapeParams("cylinder", {"r_in": 0.04, "r_out": 0.046, "h": 0.08})
+    g = grasp_families(wide, 5, 11)
+    side = g.family == g.family_names.index("side")
+    c, x = g.poses[side, :3, 3], g.poses[side, :3, 0]
+    offset = np.hypot(c[:, 0], c[:, 1])
+    assert np.allclose(offset, 0.046 - (-PALM_X[1] - 0.005))
+    # the palm front (PALM_X[1] behind the centre along -x) is 5 mm outside the tube
+    palm = c + PALM_X[1] * x
+    assert np.allclose(np.hypot(palm[:, 0], palm[:, 1]), 0.046 + 0.005)
+    assert np.allclose(g.widths[side], 2 * np.sqrt(0.046**2 - offset**2))
+    # a tube so wide that the chord's contact normals would be > 30 deg off the closing axis: no side grasps
+    huge = ShapeParams("cylinder", {"r_in": 0.07, "r_out": 0.0805, "h": 0.08})
+    assert "side" not in grasp_families(huge, 5, 11).family_names
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,149 @@
+"""pybullet grasp trials (kgn_viz.trial): outcomes of known grasps, determinism, scene isolation."""
+
+import numpy as np
+import pytest
+
+from kgn_viz.conventions import invert_pose, make_pose
+from kgn_viz.grasp_families import grasp_families
+from kgn_viz.scene import CameraSpec, ObjectDesc, SceneDesc, look_at_pose
+from kgn_viz.shapes import ShapeParams, make_mesh, signed_distance, wall_boxes
+from kgn_viz.trial import OUTCOMES, TrialParams, TrialWorld, outcome_counts, trial_view
+
+CUBOID = ShapeParams("cuboid", {"x": 0.05, "y": 0.06, "z": 0.07})
+TUBE = ShapeParams("cylinder", {"r_in": 0.035, "r_out": 0.035 * 1.15, "h": 0.07})
+
+
+def _scene(*shapes_xy) -> SceneDesc:
+    objects = []
+    for shape, xy in shapes_xy:
+        zmin = make_mesh(shape).vertices[:, 2].min()
+        objects.append(ObjectDesc(shape, make_pose(np.eye(3), np.array([xy[0], xy[1], -zmin]))))
+    cam = CameraSpec(look_at_pose(0.8, np.radians(60), 0.3), np.diag([600.0, 600.0, 1.0]) + np.array([[0, 0, 320], [0, 0, 240], [0, 0, 0]]), 640, 480)
+    return SceneDesc("test", "single", objects, [cam])
+
+
+def _family(shape, pose, name):
+    g = grasp_families(shape, 3, 4).transformed(pose)
+    m = g.family == g.family_names.index(name)
+    return g.poses[m], g.widths[m]
+
+
+@pytest.fixture(scope="module")
+def cuboid_world():
+    desc = _scene((CUBOID, (0.0, 0.0)))
+    with TrialWorld(desc) as w:
+        yield desc, w
+
+
+def test_ground_truth_cuboid_face_grasp_succeeds(cuboid_world):
+    desc, w = cuboid_world
+    poses, widths = _family(CUBOID, desc.objects[0].pose, "face+z_closex")  # from the top, close along x
+    r = w.run(poses[1], widths[1])
+    assert r.outcome == "success", r.outcome
+    assert r.object_index == 0
+    assert abs(r.gap - 0.05) < 0.004  # fingers rest on the 5 cm faces
+    # the object went up with the hand (lift 10 cm)
+    assert r.object_poses[-1, 0, 2, 3] - desc.objects[0].pose[2, 3] > 0.08
+    assert {"pregrasp", "approach", "close", "lift", "hold"} <= set(r.phases)
+    assert len(r.times) == len(r.hand_poses) == len(r.finger_gaps) == len(r.object_poses)
+    assert np.all(np.diff(r.times) >= 0)
+
+
+def test_side_face_grasp_lifts_straight_up(cuboid_world):
+    desc, w = cuboid_world
+    poses, widths = _family(CUBOID, desc.objects[0].pose, "face+x_closey")  # horizontal approach
+    r = w.run(poses[1], widths[1])
+    assert r.outcome == "success", r.outcome
+    d = r.hand_poses[-1, :3, 3] - poses[1][:3, 3]
+    assert np.allclose(d, [0, 0, 0.1], atol=0.01)  # world up, not back along the approach
+
+
+def test_grasp_moved_off_the_object_is_empty(cuboid_world):
+    desc, w = cuboid_world
+    poses, widths = _family(CUBOID, desc.objects[0].pose, "face+z_closex")
+    T = poses[1].copy()
+    T[:3, 3] += np.array([0.0, 0.08, 0.0])  # 5 cm beyond the object's 3 cm half side
+    r = w.run(T, widths[1])
+    assert r.outcome == "empty", r.outcome
+    assert r.object_index == -1
+    assert r.gap < 0.1 * r.opening
+
+
+def test_grasp_through_the_table_collides(cuboid_world):
+    desc, w = cuboid_world
+    poses, widths = _family(CUBOID, desc.objects[0].pose, "face+z_closex")
+    T = poses[1].copy()
+    T[:3, 3] += np.array([0.15, 0.0, -0.08])  # beside the box, fingertips 4 cm into the table
+    r = w.run(T, widths[1])
+    assert r.outcome in ("collision_pregrasp", "collision_approach"), r.outcome
+    assert r.contact_body == "table"
+    # a grasp whose hand starts inside the box
+    r = w.run(poses[1] @ make_pose(np.eye(3), np.array([0.07, 0.0, 0.0])), widths[1])  # pregrasp palm in the box
+    assert r.outcome == "collision_pregrasp" and r.contact_body == "object 0"
+
+
+def test_same_grasp_same_outcome_and_trajectory_and_scene_is_restored(cuboid_world):
+    desc, w = cuboid_world
+    poses, widths = _family(CUBOID, desc.objects[0].pose, "face+z_closex")
+    a = w.run(poses[0], widths[0])
+    w.run(poses[2], widths[2])  # a trial in between that carries the box away
+    b = w.run(poses[0], widths[0])
+    assert a.outcome == b.outcome
+    assert np.array_equal(a.object_poses, b.object_poses) and np.array_equal(a.finger_gaps, b.finger_gaps)
+    with TrialWorld(desc) as fresh:  # a new client gives the very same motion
+        c = fresh.run(poses[0], widths[0])
+    assert np.array_equal(a.object_poses, c.object_poses)
+    # every trial starts from the scene's settled pose
+    assert np.allclose(b.object_poses[0, 0], desc.objects[0].pose, atol=1e-6)
+
+
+def test_tube_rim_pinch_puts_a_finger_into_the_hole():
+    desc = _scene((TUBE, (0.0, 0.0)))
+    poses, widths = _family(TUBE, desc.objects[0].pose, "rim_top")
+    with TrialWorld(desc) as w:
+        r = w.run(poses[0], widths[0])
+    assert r.outcome == "success", r.outcome
+    assert r.gap < 0.02  # holding the ~5 mm wall, not the whole 8 cm tube
+
+
+def test_trial_view_takes_camera_frame_grasps_and_other_objects_block():
+    desc = _scene((CUBOID, (0.0, 0.0)), (TUBE, (0.15, 0.0)))
+    T_world_cam = desc.cameras[0].T_world_cam
+    poses, widths = _family(CUBOID, desc.objects[0].pose, "face+z_closex")
+    blocked = poses[1].copy()
+    blocked[:3, 3] = desc.objects[1].pose[:3, 3] + np.array([0.0, 0.0, 0.04])  # hand through the tube's wall
+    cam = invert_pose(T_world_cam) @ np.stack([poses[1], blocked])
+    res = trial_view(desc, cam, [widths[1], widths[1]], T_world_cam)
+    assert res[0].outcome == "success"
+    assert res[1].outcome in ("collision_pregrasp", "collision_approach") and res[1].contact_body == "object 1"
+    assert outcome_counts(res)["success"] == 1 and set(outcome_counts(res)) == set(OUTCOMES)
+
+
+def test_bad_inputs_name_the_problem(cuboid_world, tmp_path):
+    _, w = cuboid_world
+    with pytest.raises(ValueError, match="finite 4 x 4"):
+        w.run(np.full((4, 4), np.nan), 0.05)
+    with pytest.raises(ValueError, match="width"):
+        w.run(np.eye(4), -1.0)
+    with pytest.raises(ValueError, match="time_step"):
+        TrialParams(time_step=0.0)
+    with pytest.raises(FileNotFoundError, match="scene.json"):
+        trial_view(tmp_path / "view_0.npz", np.eye(4)[None], [0.05], np.eye(4))
+
+
+@pytest.mark.parametrize("shape", [TUBE, ShapeParams("ring", {"r_in": 0.02, "r_out": 0.023, "h": 0.01}),
+                                   ShapeParams("semi_sphere", {"r": 0.06, "r_in": 0.06 / 1.15})], ids=lambda s: s.kind)
+@pytest.mark.parametrize("sections", [16, 32])
+def test_wall_boxes_fill_the_wall_and_leave_the_hole_free(shape, sections):
+    m = make_mesh(shape)
+    P = np.random.default_rng(0).uniform(m.bounds[0] - 0.005, m.bounds[1] + 0.005, (50000, 3))
+    inside = np.zeros(len(P), bool)
+    for half, T in wall_boxes(shape, sections):
+        inside |= np.all(np.abs((P - T[:3, 3]) @ T[:3, :3]) <= half, axis=1)
+    sd = signed_distance(shape, P)
+    wall = shape.dims.get("r_out", shape.dims.get("r")) - shape.dims["r_in"]
+    assert inside[sd < -0.25 * wall].all()  # the wall's core is solid
+    # outside the wall (the hole included) only the facet sag of the flat boxes reaches out
+    # (about r (1 / cos(pi / sections) - 1), plus the bowl's latitude bands: < 1.5 mm here)
+    assert not inside[sd > 0.0015].any()
+    assert wall_boxes(CUBOID) is None
