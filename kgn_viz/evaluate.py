@@ -10,12 +10,14 @@ excluded; FPS = 1000 / median end-to-end ms.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from .metrics import TOLERANCES, compute_metrics_multi
+from .metrics import TOLERANCES, Metrics, compute_metrics_multi
+from .rates import COUNT_KEYS, Pool, pct, tolerance_label
 from .types import DecodeParams
 
 # DESIGN.md / the paper (DLA-34, GTX 1080): GSR / GCR / OSR % per tolerance.
@@ -26,88 +28,66 @@ PAPER = {
     "fps": 9.29,
 }
 SMALL_OBJECTS = ("stick", "ring")
-_KEYS = ("n_pred", "n_pred_matched", "n_gt", "n_gt_matched", "n_objects", "n_objects_success")
 
 
-def _rate(a, b) -> float:
-    return float(a) / b if b else float("nan")
+@dataclass
+class ViewResult:
+    """One view's decode counts, metrics per tolerance and timings: the unit a backend returns."""
+
+    view: str  # "<scene>/<view stem>"
+    n_pred: int
+    metrics: list[Metrics]
+    counts: dict
+    forward_ms: float
+    decode_ms: float
 
 
-class _Pool:
-    def __init__(self, ntol: int):
-        self.c = [{k: 0 for k in _KEYS} for _ in range(ntol)]
-
-    def add(self, i: int, **kw) -> None:
-        for k, v in kw.items():
-            self.c[i][k] += int(v)
-
-    def rates(self) -> list[dict]:
-        return [
-            {
-                "gsr": _rate(c["n_pred_matched"], c["n_pred"]),
-                "gcr": _rate(c["n_gt_matched"], c["n_gt"]),
-                "osr": _rate(c["n_objects_success"], c["n_objects"]),
-                **c,
-            }
-            for c in self.c
-        ]
-
-
-def evaluate(
-    views: Sequence[Path],
-    predictor,
-    params: DecodeParams = DecodeParams(),
-    tolerances=TOLERANCES,
-    progress: bool = True,
-    recorder=None,
-) -> dict:
-    """Run the network + decode on every view and pool the metrics. Returns a JSON-able dict.
-
-    ``recorder`` (a :class:`kgn_viz.recording.Recorder`, optional) logs every view as one frame
-    with its decode and the metrics at the middle tolerance.
-    """
-    from tqdm import tqdm
-
+def evaluate_view(path, predictor, params: DecodeParams, tolerances=TOLERANCES, recorder=None,
+                  frame_index: int = 0) -> ViewResult:
+    """Network + decode + PnP + metrics on one view file."""
     from .decode import decode
     from .io_npz import load_npz
 
+    frame = load_npz(path)
+    t0 = time.perf_counter()
+    raw = predictor.forward(frame)
+    t1 = time.perf_counter()
+    g = decode(raw, frame, params)
+    t2 = time.perf_counter()
+    ms = compute_metrics_multi(g.poses, frame.gt, tolerances)
+    if recorder is not None:
+        recorder.log_frame(frame, raw, frame_index=frame_index)
+        recorder.log_decode(frame, g, params, ms[len(ms) // 2] if ms else None)
+    return ViewResult(f"{Path(path).parent.name}/{Path(path).stem}", len(g), ms, dict(g.counts),
+                      (t1 - t0) * 1e3, (t2 - t1) * 1e3)
+
+
+def pool_views(results: Sequence[ViewResult], params: DecodeParams = DecodeParams(), tolerances=TOLERANCES) -> dict:
+    """Pool per-view results (in view order) into the JSON-able result of :func:`evaluate`."""
     nt = len(tolerances)
-    overall = _Pool(nt)
-    per_type: dict[str, _Pool] = {}
+    overall = Pool(nt)
+    per_type: dict[str, Pool] = {}
     per_view = []
-    fwd_ms, dec_ms, e2e_ms, counts_sum = [], [], [], {}
-    for path in tqdm(views, desc="eval", disable=not progress, mininterval=5):
-        frame = load_npz(path)
-        t0 = time.perf_counter()
-        raw = predictor.forward(frame)
-        t1 = time.perf_counter()
-        g = decode(raw, frame, params)
-        t2 = time.perf_counter()
-        fwd_ms.append((t1 - t0) * 1e3)
-        dec_ms.append((t2 - t1) * 1e3)
-        e2e_ms.append((t2 - t0) * 1e3)
-        for k, v in g.counts.items():
+    counts_sum: dict = {}
+    for r in results:
+        for k, v in r.counts.items():
             counts_sum[k] = counts_sum.get(k, 0) + v
-        ms = compute_metrics_multi(g.poses, frame.gt, tolerances)
-        if recorder is not None:
-            recorder.log_frame(frame, raw, frame_index=len(per_view))
-            recorder.log_decode(frame, g, params, ms[len(ms) // 2] if ms else None)
-        row = {"view": f"{Path(path).parent.name}/{Path(path).stem}", "n_pred": len(g)}
-        for i, m in enumerate(ms):
-            overall.add(
-                i, n_pred=m.n_pred, n_pred_matched=m.n_pred_matched, n_gt=m.n_gt, n_gt_matched=m.n_gt_matched,
-                n_objects=m.n_objects, n_objects_success=m.n_objects_success,
-            )
+        row = {"view": r.view, "n_pred": r.n_pred}
+        overall.add_metrics(r.metrics)
+        for i, m in enumerate(r.metrics):
             for typ, s in m.per_type.items():
-                per_type.setdefault(typ, _Pool(nt)).add(i, **{k: s[k] for k in _KEYS})
+                per_type.setdefault(typ, Pool(nt)).add(i, **{k: s[k] for k in COUNT_KEYS})
             row[f"tol{i}"] = {"gsr": m.gsr, "gcr": m.gcr, "osr": m.osr}
         per_view.append(row)
+    fwd_ms = [r.forward_ms for r in results]
+    dec_ms = [r.decode_ms for r in results]
+    e2e_ms = [r.forward_ms + r.decode_ms for r in results]
 
     def view_mean(i: int, key: str) -> float:
         v = np.array([r[f"tol{i}"][key] for r in per_view], float)
         return float(np.nanmean(v)) if np.any(np.isfinite(v)) else float("nan")
 
-    n = len(views)
+    n = len(results)
     types = {t: p.rates() for t, p in sorted(per_type.items())}
     small = {}
     for t in SMALL_OBJECTS:
@@ -136,8 +116,38 @@ def evaluate(
     }
 
 
+def evaluate(
+    views: Sequence[Path],
+    predictor,
+    params: DecodeParams = DecodeParams(),
+    tolerances=TOLERANCES,
+    progress: bool = True,
+    recorder=None,
+) -> dict:
+    """Run the network + decode on every view (in this process) and pool the metrics.
+
+    ``recorder`` (a :class:`kgn_viz.recording.Recorder`, optional) logs every view as one frame
+    with its decode and the metrics at the middle tolerance. ``kgn_viz.eval_tasks`` runs the
+    same per-view step on a backend (processes or Ray) and pools it the same way.
+    """
+    from tqdm import tqdm
+
+    results = [
+        evaluate_view(path, predictor, params, tolerances, recorder, i)
+        for i, path in enumerate(tqdm(views, desc="eval", disable=not progress, mininterval=5))
+    ]
+    return pool_views(results, params, tolerances)
+
+
 def _pct(x: float) -> str:
-    return "  n/a" if not np.isfinite(x) else f"{100 * x:5.1f}"
+    return pct(x, missing="n/a", width=5)
+
+
+def _coverage_options(p: dict) -> str:
+    """The decode's coverage options (docs/coverage.md) where they differ from off."""
+    k, r, e = p.get("nms_kernel", 3), p.get("class_ratio", 0.0), p.get("max_reproj", 0.0)
+    return ((f", peak suppression {k}x{k}" if k != 1 else ", no peak suppression")
+            + (f", class ratio {r:g}" if r else "") + (f", max reprojection {e:g} px" if e else ""))
 
 
 def format_table(res: dict, paper_key: str | None = "single", title: str = "") -> str:
@@ -149,7 +159,7 @@ def format_table(res: dict, paper_key: str | None = "single", title: str = "") -
     lines.append(
         f"{res['n_views']} views; {p['keypoint_type']} + {p['solver']}, threshold {p['threshold']}, "
         f"top-k {p['topk']}, orientation check {'on' if p['orientation_check'] else 'off'}, "
-        f"depth refinement {p['depth_refine']}. Rates pooled over views.\n"
+        f"depth refinement {p['depth_refine']}{_coverage_options(p)}. Rates pooled over views.\n"
     )
     lines.append("| tolerance | GSR % | GCR % | OSR % | paper GSR / GCR / OSR % |")
     lines.append("|---|---|---|---|---|")
@@ -157,10 +167,10 @@ def format_table(res: dict, paper_key: str | None = "single", title: str = "") -
     for i, (d, th) in enumerate(res["tolerances"]):
         r = res["overall"][i]
         ref = " / ".join(f"{v:g}" for v in paper[i]) if paper else "-"
-        lines.append(f"| {d * 100:g} cm, {th:g} deg | {_pct(r['gsr'])} | {_pct(r['gcr'])} | {_pct(r['osr'])} | {ref} |")
+        lines.append(f"| {tolerance_label(d, th, 'text')} | {_pct(r['gsr'])} | {_pct(r['gcr'])} | {_pct(r['osr'])} | {ref} |")
     lines.append("")
     lines.append("Per shape (GSR / GCR / OSR %, one cell per tolerance):\n")
-    lines.append("| shape | objects | " + " | ".join(f"{d * 100:g} cm, {th:g} deg" for d, th in res["tolerances"]) + " |")
+    lines.append("| shape | objects | " + " | ".join(tolerance_label(d, th, "text") for d, th in res["tolerances"]) + " |")
     lines.append("|---|---|" + "---|" * len(res["tolerances"]))
     for t, rows in res["per_type"].items():
         cells = [f"{_pct(r['gsr']).strip()} / {_pct(r['gcr']).strip()} / {_pct(r['osr']).strip()}" for r in rows]

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import typer
 
+from kgn_viz.runtimes import DEFAULT_RUNTIME, RUNTIMES
 from kgn_viz.refine import check_mode
+from kgn_viz.types import DecodeParams
+
+_D = DecodeParams()
 
 
 def refine_option(default: str = "off"):
@@ -30,3 +34,54 @@ def check_network(predictor, params) -> None:
         predictor.check_params(params)
     except ValueError as e:
         raise typer.BadParameter(str(e), param_hint="--depth-refine") from e
+
+
+def runtime_option():
+    """``--runtime auto|onnx|torch`` (serve, predict, eval, ablate): one default everywhere."""
+    return typer.Option(
+        DEFAULT_RUNTIME, "--runtime",
+        help="Network runtime: auto (ONNX Runtime when installed, else PyTorch) | onnx | torch.",
+        callback=_check_runtime,
+    )
+
+
+def _check_runtime(value: str) -> str:
+    if value not in RUNTIMES:
+        raise typer.BadParameter(f"choose one of {', '.join(RUNTIMES)}, got {value!r}")
+    return value
+
+
+def load_predictor(checkpoint, runtime: str = DEFAULT_RUNTIME):
+    """Predictor.load with its errors as BadParameter (a missing checkpoint, no ONNX Runtime)."""
+    from kgn_viz.onnx_runtime import RuntimeUnavailable
+    from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
+
+    try:
+        return Predictor.load(checkpoint or DEFAULT_CHECKPOINT, runtime=runtime)
+    except CheckpointError as e:
+        raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
+    except RuntimeUnavailable as e:
+        raise typer.BadParameter(str(e), param_hint="--runtime") from e
+
+
+def nms_option():
+    """``--nms-kernel`` (predict, eval): peak suppression window; 1 keeps every cell above threshold."""
+    return typer.Option(_D.nms_kernel, "--nms-kernel", help="Peak suppression window per class (odd; 1 = none: more grasps, see docs/coverage.md).")
+
+
+def class_ratio_option():
+    """``--class-ratio`` (predict, eval)."""
+    return typer.Option(_D.class_ratio, "--class-ratio", help="Also keep other orientation classes at a peak's location scoring >= this x the peak (0 = off).")
+
+
+def max_reproj_option():
+    """``--max-reproj`` (predict, eval)."""
+    return typer.Option(_D.max_reproj, "--max-reproj", help="Drop grasps whose PnP reprojection error exceeds this (frame px; 0 = off).")
+
+
+def decode_params(**kw) -> DecodeParams:
+    """DecodeParams from command options; an invalid value is a BadParameter naming it."""
+    try:
+        return DecodeParams(**kw)
+    except ValueError as e:
+        raise typer.BadParameter(str(e)) from e
