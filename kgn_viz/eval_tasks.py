@@ -25,6 +25,7 @@ class EvalJob:
     checkpoint: str
     params: DecodeParams = DecodeParams()
     tolerances: tuple = TOLERANCES
+    sim: object | None = None  # kgn_viz.sim_eval.SimJob: pybullet trials per view (eval --sim / --sim-gt)
 
 
 @dataclass
@@ -43,7 +44,7 @@ def _predictor(checkpoint: str):
 
 def _view_task(job: EvalJob, recorder, item: tuple[int, str]) -> ViewResult:
     i, path = item
-    return evaluate_view(path, _predictor(job.checkpoint), job.params, job.tolerances, recorder, i)
+    return evaluate_view(path, _predictor(job.checkpoint), job.params, job.tolerances, recorder, i, job.sim)
 
 
 def evaluate_on(backend, views: Sequence[Path], job: EvalJob, predictor=None, recorder=None,

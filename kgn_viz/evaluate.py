@@ -40,11 +40,34 @@ class ViewResult:
     counts: dict
     forward_ms: float
     decode_ms: float
+    sim: object | None = None  # kgn_viz.sim_eval.SimViewResult of the predictions (eval --sim)
+    sim_gt: object | None = None  # the same for the ground-truth grasps (eval --sim-gt)
+
+
+def _sim_view(path, frame, g, ms, sim):
+    """Trials of this view's predictions and/or ground truth (``sim``: a SimJob)."""
+    from .sim_eval import sim_view
+
+    T = frame.camera_pose
+    if T is None:
+        raise ValueError(f"{path}: no T_world_cam in the view's meta, so its grasps cannot be placed in the scene")
+    gt = frame.gt
+    types = gt.object_types if gt is not None else []
+    name = lambda oid: types[oid] if 0 <= oid < len(types) else "unassigned"  # noqa: E731
+    pred = gt_res = None
+    if sim.predictions:
+        m = ms[len(ms) // 2] if ms else None
+        shapes = [name(int(o)) for o in m.pred_object] if m is not None and len(m.pred_object) == len(g) else ["unassigned"] * len(g)
+        matched = m.pred_matched if m is not None else None
+        pred = sim_view(path, g.poses, g.widths, shapes, T, sim, matched)
+    if sim.ground_truth and gt is not None:
+        gt_res = sim_view(path, gt.poses, gt.widths, [name(int(o)) for o in gt.object_ids], T, sim)
+    return pred, gt_res
 
 
 def evaluate_view(path, predictor, params: DecodeParams, tolerances=TOLERANCES, recorder=None,
-                  frame_index: int = 0) -> ViewResult:
-    """Network + decode + PnP + metrics on one view file."""
+                  frame_index: int = 0, sim=None) -> ViewResult:
+    """Network + decode + PnP + metrics on one view file; pybullet trials too when ``sim`` (a SimJob)."""
     from .decode import decode
     from .io_npz import load_npz
 
@@ -58,8 +81,9 @@ def evaluate_view(path, predictor, params: DecodeParams, tolerances=TOLERANCES, 
     if recorder is not None:
         recorder.log_frame(frame, raw, frame_index=frame_index)
         recorder.log_decode(frame, g, params, ms[len(ms) // 2] if ms else None)
+    sim_pred, sim_gt = _sim_view(path, frame, g, ms, sim) if sim is not None else (None, None)
     return ViewResult(f"{Path(path).parent.name}/{Path(path).stem}", len(g), ms, dict(g.counts),
-                      (t1 - t0) * 1e3, (t2 - t1) * 1e3)
+                      (t1 - t0) * 1e3, (t2 - t1) * 1e3, sim_pred, sim_gt)
 
 
 def pool_views(results: Sequence[ViewResult], params: DecodeParams = DecodeParams(), tolerances=TOLERANCES) -> dict:
@@ -97,7 +121,15 @@ def pool_views(results: Sequence[ViewResult], params: DecodeParams = DecodeParam
                 "osr": float(np.nanmean([r["osr"] for r in types[t]])),
             }
     med = float(np.median(e2e_ms)) if e2e_ms else float("nan")
+    sims = {}
+    for key, attr in (("sim", "sim"), ("sim_gt", "sim_gt")):
+        vr = [getattr(r, attr) for r in results if getattr(r, attr) is not None]
+        if vr:
+            from .sim_eval import pool_sim
+
+            sims[key] = pool_sim(vr)
     return {
+        **sims,
         "params": {k: getattr(params, k) for k in params.__dataclass_fields__},
         "tolerances": [list(t) for t in tolerances],
         "n_views": n,
@@ -123,6 +155,7 @@ def evaluate(
     tolerances=TOLERANCES,
     progress: bool = True,
     recorder=None,
+    sim=None,
 ) -> dict:
     """Run the network + decode on every view (in this process) and pool the metrics.
 
@@ -133,7 +166,7 @@ def evaluate(
     from tqdm import tqdm
 
     results = [
-        evaluate_view(path, predictor, params, tolerances, recorder, i)
+        evaluate_view(path, predictor, params, tolerances, recorder, i, sim)
         for i, path in enumerate(tqdm(views, desc="eval", disable=not progress, mininterval=5))
     ]
     return pool_views(results, params, tolerances)
@@ -195,7 +228,22 @@ def format_table(res: dict, paper_key: str | None = "single", title: str = "") -
         lines.append(
             "Mean detections per view: " + ", ".join(f"{k} {v:.1f}" for k, v in c.items()) + "."
         )
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n" + format_sim_tables(res)
+
+
+def format_sim_tables(res: dict) -> str:
+    """The simulated success tables of ``eval --sim`` / ``--sim-gt`` (empty when not run)."""
+    from .sim_eval import format_sim_table
+
+    out = ""
+    if "sim" in res:
+        mid = len(res["tolerances"]) // 2
+        gsr = {t: rows[mid]["gsr"] for t, rows in res["per_type"].items()}
+        gsr["all"] = res["overall"][mid]["gsr"]
+        out += "\n" + format_sim_table(res["sim"], "Simulated success of the predictions (pybullet trials):", gsr)
+    if "sim_gt" in res:
+        out += "\n" + format_sim_table(res["sim_gt"], "Simulated success of the ground-truth grasps (label check):")
+    return out
 
 
 # ----------------------------------------------------------------------------- real frames

@@ -38,6 +38,9 @@ def register(app: typer.Typer) -> None:
         backend: str = typer.Option("local", "--backend", help="local (this process, or --workers processes) | ray (one task per view on a Ray cluster; pip install -e '.[cluster]')."),
         workers: int = typer.Option(1, "--workers", help="Processes (local) or CPUs of the local Ray started without --address."),
         address: Optional[str] = typer.Option(None, "--address", help="Ray cluster to join (e.g. 10.0.0.1:6379); every node must see --data and --checkpoint at the same path."),
+        sim: bool = typer.Option(False, "--sim", help="Also execute the predicted grasps with a Panda hand in pybullet (kgn_viz.trial): simulated success rate (SSR) per shape with the outcome breakdown."),
+        sim_gt: bool = typer.Option(False, "--sim-gt", help="Also execute the ground-truth grasps (checks the labels)."),
+        sim_max_grasps: int = typer.Option(20, "--sim-max-grasps", help="Trials per view and grasp set, evenly spaced over the grasps (0 = all; a test view has hundreds of ground-truth grasps)."),
     ) -> None:
         """Network + decode + PnP on every view; pooled rates at (1 cm, 20), (2 cm, 30), (3 cm, 45 deg)."""
         from kgn_viz.backends import BackendError, make_backend
@@ -75,7 +78,12 @@ def register(app: typer.Typer) -> None:
                                      param_hint="--rrd")
         from kgn_viz.recording import recorder_for
 
-        job = EvalJob(str((checkpoint or DEFAULT_CHECKPOINT).resolve()), params)
+        sim_job = None
+        if sim or sim_gt:
+            from kgn_viz.sim_eval import SimJob
+
+            sim_job = SimJob(predictions=sim, ground_truth=sim_gt, max_grasps=sim_max_grasps)
+        job = EvalJob(str((checkpoint or DEFAULT_CHECKPOINT).resolve()), params, sim=sim_job)
         rec = recorder_for(rrd, source=f"eval_{data.name}")
         try:
             with runner:
