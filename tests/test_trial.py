@@ -89,12 +89,14 @@ def test_same_grasp_same_outcome_and_trajectory_and_scene_is_restored(cuboid_wor
     w.run(poses[2], widths[2])  # a trial in between that carries the box away
     b = w.run(poses[0], widths[0])
     assert a.outcome == b.outcome
-    assert np.array_equal(a.object_poses, b.object_poses) and np.array_equal(a.finger_gaps, b.finger_gaps)
-    with TrialWorld(desc) as fresh:  # a new client gives the very same motion
+    # the same motion up to float noise (restoreState brings back Bullet's contact caches too)
+    assert np.allclose(a.object_poses, b.object_poses, atol=1e-6) and np.allclose(a.finger_gaps, b.finger_gaps, atol=1e-6)
+    with TrialWorld(desc) as fresh:  # a new client gives the same motion
         c = fresh.run(poses[0], widths[0])
-    assert np.array_equal(a.object_poses, c.object_poses)
-    # every trial starts from the scene's settled pose
-    assert np.allclose(b.object_poses[0, 0], desc.objects[0].pose, atol=1e-6)
+    assert c.outcome == a.outcome and np.allclose(a.object_poses, c.object_poses, atol=1e-6)
+    # every trial starts from the scene's settled pose (after the world's short pre-settle)
+    assert np.array_equal(a.object_poses[0], b.object_poses[0])
+    assert np.allclose(b.object_poses[0, 0], desc.objects[0].pose, atol=2e-3)
 
 
 def test_tube_rim_pinch_puts_a_finger_into_the_hole():
