@@ -16,6 +16,10 @@ The entity tree (one place, used by :mod:`kgn_viz.recording` and :mod:`kgn_viz.i
 ``world/grasps``                 Transform3D (the camera pose again: grasps are camera-frame)
 ``world/grasps/pred``|``gt``     LineStrips3D light gripper skeletons (4 segments per grasp)
 ``world/grasps/reference``       the KGN demo's stored predictions, when the frame has them
+``world/trial/hand``             a pybullet grasp trial (kgn_viz.trial): Transform3D of the hand per
+                                 sample, Boxes3D palm; ``hand/left``|``right`` finger pads
+``world/trial/object_<i>``       Transform3D per sample + Mesh3D of each scene object
+``trial/outcome``                TextDocument: the trial's outcome and grasp
 ``heatmap/per_class``            Tensor (class, height, width) of the center heatmap
 ``metrics/{gsr,gcr,osr}``        Scalars
 ``counts/*``                     Scalars: pipeline counts (above_threshold, ..., shown, n_gt)
@@ -23,7 +27,8 @@ The entity tree (one place, used by :mod:`kgn_viz.recording` and :mod:`kgn_viz.i
 ``notes``                        TextDocument (static): what produced the recording
 
 Timelines: ``frame`` (sequence, one per scene/frame) and ``decode`` (sequence, one per decode
-change), so scrubbing ``decode`` replays how a slider moved the result.
+change), so scrubbing ``decode`` replays how a slider moved the result; ``trial`` (duration,
+seconds of simulated time) replays a grasp trial.
 """
 
 from __future__ import annotations
@@ -40,6 +45,8 @@ GRASPS_PRED = f"{GRASPS}/pred"
 GRASPS_GT = f"{GRASPS}/gt"
 GRASPS_REF = f"{GRASPS}/reference"
 HEATMAP_STACK = "heatmap/per_class"
+TRIAL = "world/trial"
+TRIAL_OUTCOME = "trial/outcome"
 METRICS = "metrics"
 COUNTS = "counts"
 PARAMS = "params"
@@ -47,6 +54,7 @@ NOTES = "notes"
 
 FRAME_TIMELINE = "frame"
 DECODE_TIMELINE = "decode"
+TRIAL_TIMELINE = "trial"
 
 
 def default_blueprint():

@@ -312,6 +312,14 @@ class Recorder:
             if not self._closed:
                 self.rec.log(bp.NOTES, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
 
+    def log_trial(self, result, desc, label: str = "") -> None:
+        """A pybullet trial (kgn_viz.trial.TrialResult in ``desc``'s scene) on the ``trial`` timeline."""
+        from .trial_rrd import log_trial
+
+        with self._lock:
+            if not self._closed:
+                log_trial(self.rec, result, desc, label)
+
     def _set_time(self, frame_index: int, decode_step: int) -> None:
         self.rec.set_time(bp.FRAME_TIMELINE, sequence=int(frame_index))
         self.rec.set_time(bp.DECODE_TIMELINE, sequence=int(decode_step))

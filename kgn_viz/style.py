@@ -12,7 +12,7 @@ import numpy as np
 from .keypoints import NUM_CLASSES
 
 # ------------------------------------------------------------------------------ grasps
-COLOR_MODES = ("score", "match", "class")
+COLOR_MODES = ("score", "match", "class", "simulation")
 
 MATCHED = np.array([40, 200, 80], dtype=np.uint8)  # prediction within tolerance of a GT grasp
 UNMATCHED = np.array([230, 50, 50], dtype=np.uint8)
@@ -22,6 +22,15 @@ GT_MATCHED = np.array([120, 200, 255], dtype=np.uint8)  # ground truth covered b
 REF_COLOR = np.array([255, 110, 0], dtype=np.uint8)  # the KGN demo's stored predictions
 SELECTED = np.array([255, 230, 0], dtype=np.uint8)
 OVER_STROKE = np.array([35, 35, 35], dtype=np.uint8)  # fingers of grasps wider than the Panda's 8 cm
+# pybullet trial outcomes (kgn_viz.trial.OUTCOMES) and grasps not tried yet
+OUTCOME_COLORS = {
+    "success": np.array([40, 200, 80], dtype=np.uint8),
+    "empty": np.array([120, 160, 220], dtype=np.uint8),
+    "slip": np.array([250, 170, 30], dtype=np.uint8),
+    "collision_pregrasp": np.array([150, 30, 160], dtype=np.uint8),
+    "collision_approach": np.array([230, 50, 50], dtype=np.uint8),
+}
+NOT_TRIED = np.array([160, 160, 160], dtype=np.uint8)
 
 # Nine well-separated hues for the orientation classes (tab10 minus grey).
 CLASS_COLORS = np.array(
@@ -52,9 +61,14 @@ def score_colors(scores: np.ndarray, lo: float = 0.0, hi: float = 1.0) -> np.nda
     return ((1 - f) * _VIRIDIS[i] + f * _VIRIDIS[i + 1]).round().astype(np.uint8)
 
 
-def grasp_colors(mode: str, scores, classes, matched=None, lo: float = 0.0) -> np.ndarray:
-    """Per-grasp colours (N, 3) uint8. ``matched`` is None when the frame has no ground truth."""
+def grasp_colors(mode: str, scores, classes, matched=None, lo: float = 0.0, outcomes=None) -> np.ndarray:
+    """Per-grasp colours (N, 3) uint8. ``matched`` is None when the frame has no ground truth;
+    ``outcomes`` (mode "simulation"): one trial outcome or None (not tried) per grasp."""
     n = len(scores)
+    if mode == "simulation":
+        if outcomes is None or len(outcomes) != n:
+            return np.tile(NOT_TRIED, (n, 1))
+        return np.array([OUTCOME_COLORS.get(o, NOT_TRIED) for o in outcomes], dtype=np.uint8).reshape(n, 3)
     if mode == "score":
         return score_colors(scores, lo=lo)
     if mode == "class":

@@ -51,8 +51,7 @@ import numpy as np
 import pybullet as p
 
 from .conventions import make_pose
-from .gripper import FINGER_BASE_X, FINGER_TIP_X, PALM_X
-from .gripper import _FINGER_HALF_DEPTH, _HAND_HALF_X, _HAND_HALF_Y, _PAD_THICKNESS
+from .gripper import collision_boxes
 from .scene import (
     OBJECT_DYNAMICS, TABLE_DYNAMICS, TABLE_SIZE, TABLE_THICKNESS, SceneDesc, _pose_from_pb, _quat_xyzw,
     object_mass_inertia,
@@ -221,16 +220,13 @@ class TrialWorld:
     def _add_hand(self) -> int:
         """Palm + two prismatic finger pads in the KGN gripper frame (gripper.collision_boxes)."""
         cid, prm = self.cid, self.params
-        half_z = max(_HAND_HALF_Y, prm.max_opening / 2 + _PAD_THICKNESS)
+        (fhalf, T_left), _, (phalf, T_palm) = collision_boxes(prm.max_opening)
         palm = p.createCollisionShape(
-            p.GEOM_BOX, halfExtents=[(PALM_X[1] - PALM_X[0]) / 2, _HAND_HALF_X, half_z],
-            collisionFramePosition=[(PALM_X[0] + PALM_X[1]) / 2, 0, 0], physicsClientId=cid,
+            p.GEOM_BOX, halfExtents=phalf.tolist(), collisionFramePosition=T_palm[:3, 3].tolist(), physicsClientId=cid
         )
-        fhalf = [(FINGER_TIP_X - FINGER_BASE_X) / 2, _FINGER_HALF_DEPTH, _PAD_THICKNESS / 2]
-        cx = (FINGER_TIP_X + FINGER_BASE_X) / 2
         # Finger pads in their link frames: inner faces on the link origin, so at z = +-q.
         fingers = [
-            p.createCollisionShape(p.GEOM_BOX, halfExtents=fhalf, collisionFramePosition=[cx, 0, s * _PAD_THICKNESS / 2], physicsClientId=cid)
+            p.createCollisionShape(p.GEOM_BOX, halfExtents=fhalf.tolist(), collisionFramePosition=[T_left[0, 3], 0, s * fhalf[2]], physicsClientId=cid)
             for s in (1.0, -1.0)
         ]
         hand = p.createMultiBody(

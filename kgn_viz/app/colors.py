@@ -7,8 +7,8 @@ import numpy as np
 from ..keypoints import NUM_CLASSES, class_range_deg
 from ..rates import tolerance_label
 from ..style import (  # noqa: F401  (re-exported: the app's modules read colours from here)
-    CLASS_COLORS, COLOR_MODES, GT_COLOR, GT_MATCHED, MATCHED, NO_GT, OVER_STROKE, REF_COLOR, SELECTED,
-    UNMATCHED, grasp_colors, gt_colors, score_colors,
+    CLASS_COLORS, COLOR_MODES, GT_COLOR, GT_MATCHED, MATCHED, NO_GT, NOT_TRIED, OUTCOME_COLORS, OVER_STROKE, REF_COLOR,
+    SELECTED, UNMATCHED, grasp_colors, gt_colors, score_colors,
 )
 
 
@@ -20,12 +20,20 @@ def _swatch(c, text: str) -> str:
     return f'<span style="color:{_hex(c)};font-size:1.1em">&#9632;</span>&nbsp;{text}'
 
 
+def outcome_legend() -> str:
+    """Swatches of the simulation outcomes (colour mode "simulation")."""
+    return "simulation: " + " &nbsp; ".join(_swatch(c, k.replace("_", " ")) for k, c in OUTCOME_COLORS.items()) + (
+        " &nbsp; " + _swatch(NOT_TRIED, "not tried (press Try all shown)"))
+
+
 def legend_markdown(mode: str, has_gt: bool, threshold: float, tolerance: tuple[float, float]) -> str:
     """Legend for the colour mode plus the fixed GT / reference colours."""
     if mode == "score":
         stops = [threshold, (threshold + 1) / 2, 1.0]
         body = " &nbsp; ".join(_swatch(score_colors(np.array([s]), lo=threshold)[0], f"{s:.2f}") for s in stops)
         body = "score: " + body
+    elif mode == "simulation":
+        body = outcome_legend()
     elif mode == "class":
         body = "orientation class (p1&rarr;p2 angle):<br>" + " ".join(
             _swatch(CLASS_COLORS[c], f"{c}:{class_range_deg(c)[0]:+d}&deg;") for c in range(NUM_CLASSES)

@@ -96,6 +96,15 @@ class AblationTab:
 
 
 @dataclass
+class SimulationTab:
+    """pybullet trials of the shown grasps (kgn_viz.app.simulation)."""
+
+    try_selected: viser.GuiButtonHandle
+    try_all: viser.GuiButtonHandle
+    sim_result: viser.GuiMarkdownHandle
+
+
+@dataclass
 class RecordingPanel:
     record: viser.GuiCheckboxHandle
     record_path: viser.GuiMarkdownHandle
@@ -103,7 +112,8 @@ class RecordingPanel:
     web_link: viser.GuiMarkdownHandle
 
 
-_GROUPS = ("source", "kgn", "display", "images_tab", "metrics_tab", "selection_tab", "ablation_tab", "recording")
+_GROUPS = ("source", "kgn", "display", "images_tab", "metrics_tab", "selection_tab", "ablation_tab", "simulation_tab",
+           "recording")
 
 
 @dataclass
@@ -116,6 +126,7 @@ class Panels:
     metrics_tab: MetricsTab
     selection_tab: SelectionTab
     ablation_tab: AblationTab
+    simulation_tab: SimulationTab
     recording: RecordingPanel
 
     def __getattr__(self, name: str):
@@ -211,6 +222,14 @@ def build_ablation(gui: viser.GuiApi, blank: np.ndarray) -> AblationTab:
     )
 
 
+def build_simulation(gui: viser.GuiApi) -> SimulationTab:
+    return SimulationTab(
+        try_selected=gui.add_button("Try in simulation", hint="Execute the selected grasp with a Panda hand in pybullet"),
+        try_all=gui.add_button("Try all shown", hint="Execute every shown grasp; colours grippers by outcome"),
+        sim_result=gui.add_markdown("Select a grasp, then try it in simulation."),
+    )
+
+
 def build_recording(gui: viser.GuiApi) -> RecordingPanel:
     with gui.add_folder("Recording (rerun)", expand_by_default=False):
         return RecordingPanel(
@@ -242,12 +261,14 @@ def build_panels(server: viser.ViserServer, params: DecodeParams, solvers: list[
         selection = build_selection(gui)
     with side.add_tab("Ablation"):
         ablation = build_ablation(gui, blank)
+    with side.add_tab("Simulation"):
+        simulation = build_simulation(gui)
     side.dock_right()
     side.set_width(420)
     server.gui.main_panel.dock_left()
 
     recording = build_recording(gui)
-    panels = Panels(status, source, kgn, display, images, metrics, selection, ablation, recording)
+    panels = Panels(status, source, kgn, display, images, metrics, selection, ablation, simulation, recording)
     names = [*_GROUPS, *(f.name for g in _GROUPS for f in fields(getattr(panels, g)))]
     assert len(names) == len(set(names)), "panel group and handle names must be unique (flat access)"
     return panels

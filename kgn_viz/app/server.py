@@ -28,6 +28,7 @@ from . import text
 from .images import draw_keypoints, draw_selected, heatmap_channel, heatmap_overlay
 from .panels import NO_FILE, PREDICTION_SOURCES, Panels, build_panels
 from .scene_layers import SceneLayers
+from .simulation import NO_SCENE, SimScene, Simulator
 from .sources import GeneratorSpec, SceneSources, parse_scene_arg
 from .state import AppState, solver_note, tolerances, valid_solvers
 
@@ -76,6 +77,10 @@ class KgnApp:
         self.panels: Panels | None = None
         self.layers: SceneLayers | None = None
         self.model_note = ""
+        self.simulator: Simulator | None = None
+        self.sim_scene = SimScene(None, None, NO_SCENE)
+        self._sim_outcomes: tuple | None = None  # ((frame_index, decode_step), [outcome per shown grasp])
+        self.last_trial = None  # the last TrialResult played back
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, background: bool = True) -> "KgnApp":
@@ -89,6 +94,7 @@ class KgnApp:
         ok, _ = valid_solvers(p.keypoint_type)
         self.panels = build_panels(self.server, p, ok, solver_note(p.keypoint_type), tolerances(), list(self._files))
         self.layers = SceneLayers(self.server, on_pick=self._on_pick)
+        self.simulator = Simulator(self.server)
         self._bind()
         self.server.on_client_connect(self._on_connect)
         if self.verbose:
@@ -104,6 +110,8 @@ class KgnApp:
         return f"http://{self.host}:{self.port}"
 
     def stop(self) -> None:
+        if self.simulator is not None:
+            self.simulator.close()
         if self.recorder is not None:
             try:
                 self.recorder.close()
@@ -238,6 +246,9 @@ class KgnApp:
         self._bind_source(self.panels.source)
         self._bind_side(self.panels)
         self._bind_recording(self.panels.recording)
+        T = self.panels.simulation_tab
+        T.try_selected.on_click(self._guard(lambda _e: self.try_selected()))
+        T.try_all.on_click(self._guard(lambda _e: self.try_all()))
 
     def _decode_change(self, **kw_from_event: Callable[[], object]) -> Callable:
         """Callback that applies decode settings read from the widgets, then redraws."""
@@ -395,6 +406,58 @@ class KgnApp:
             self.state.select(index)
             self._render_selection()
 
+    def try_selected(self, background: bool = True):
+        """*Try in simulation*: run the selected grasp in pybullet and play it back."""
+        with self.state.lock:
+            sel = self.state.selected
+            if not self.sim_scene.ok:
+                raise ValueError(f"cannot simulate: {self.sim_scene.reason}")
+            if sel is None:
+                raise ValueError("select a grasp first (click a predicted gripper)")
+            r = self.simulator.run(self.sim_scene, sel.pose[None], [sel.width])[0]
+            self.last_trial = r
+            self.panels.simulation_tab.sim_result.content = text.trial_markdown(r, sel.index)
+            if self.recorder is not None:
+                self.recorder.log_trial(r, self.sim_scene.desc, f"grasp #{sel.index}")
+            self.simulator.play(self.sim_scene, r, background=background)
+            return r
+
+    def try_all(self) -> list:
+        """*Try all shown*: every shown grasp in pybullet; grippers coloured by outcome, SSR shown."""
+        with self.state.lock:
+            s = self.state
+            if not self.sim_scene.ok:
+                raise ValueError(f"cannot simulate: {self.sim_scene.reason}")
+            t0 = time.perf_counter()
+            res = self.simulator.run(self.sim_scene, s.grasps.poses, s.grasps.widths)
+            self._sim_outcomes = ((s.frame_index, s.decode_step), [r.outcome for r in res])
+            self.panels.simulation_tab.sim_result.content = text.ssr_markdown(res, s.metrics, s.tolerance,
+                                                                              (time.perf_counter() - t0) * 1e3)
+            with self._programmatic():
+                self.panels.display.color_by.value = "simulation"
+            self._render(decode=True)
+            return res
+
+    def _update_sim_scene(self) -> None:
+        """Enable the simulation buttons for frames with a scene, else say why not."""
+        f = self.state.frame
+        desc = self.sources.scene_of(f) if f is not None else None
+        T = f.camera_pose if f is not None else None
+        reason = "" if desc is not None and T is not None else NO_SCENE
+        self.sim_scene = SimScene(desc, T, reason)
+        self._sim_outcomes = None
+        self.simulator.clear()
+        P = self.panels.simulation_tab
+        P.try_selected.disabled = P.try_all.disabled = not self.sim_scene.ok
+        P.sim_result.content = ("Select a grasp, then try it in simulation." if self.sim_scene.ok
+                                else f"Simulation unavailable: {reason}.")
+
+    def _shown_outcomes(self):
+        """Trial outcomes of the shown grasps when they were tried at the current decode, else None."""
+        s = self.state
+        o = self._sim_outcomes
+        return o[1] if o is not None and o[0] == (s.frame_index, s.decode_step) else None
+
     def open_upload(self, name: str, content: bytes, event=None) -> bool:
         """Open uploaded bytes; on failure notify and keep the current scene. Returns success."""
         with self.state.lock:
@@ -422,6 +485,7 @@ class KgnApp:
     def _load(self, frame: RGBDFrame, label: str) -> None:
         self.state.set_frame(frame, label)  # on a model failure the state keeps the previous frame
         self._gt_key = self._hm_key = None
+        self._update_sim_scene()
         self._render(frame=True, decode=True)
         if self.recorder is not None:
             self._log_frame()
@@ -522,7 +586,8 @@ class KgnApp:
     def _pred_colors(self) -> np.ndarray:
         s, g = self.state, self.state.grasps
         matched = s.metrics.pred_matched if s.metrics is not None else None
-        return C.grasp_colors(self.panels.display.color_by.value, g.scores, g.classes, matched, lo=s.params.threshold)
+        return C.grasp_colors(self.panels.display.color_by.value, g.scores, g.classes, matched, lo=s.params.threshold,
+                              outcomes=self._shown_outcomes())
 
     def _gt_subset(self) -> np.ndarray:
         gt = self.state.frame.gt

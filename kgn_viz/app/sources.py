@@ -44,13 +44,13 @@ def parse_scene_arg(s: str | None) -> GeneratorSpec | Path:
     return p
 
 
-def _generate_views(mode: str, seed: int) -> list[RGBDFrame]:
-    """All camera views of one generated scene, with test-density ground truth (10 x 30)."""
+def _generate_views(mode: str, seed: int):
+    """(SceneDesc, all camera views) of one generated scene, with test-density ground truth (10 x 30)."""
     from ..grasp_families import TEST_DENSITY
     from ..scene import generate_scene
 
-    _, frames = generate_scene(seed=int(seed), index=0, mode=mode, density=TEST_DENSITY, name=f"{mode}_seed{seed}")
-    return list(frames)
+    desc, frames = generate_scene(seed=int(seed), index=0, mode=mode, density=TEST_DENSITY, name=f"{mode}_seed{seed}")
+    return desc, list(frames)
 
 
 class SceneSources:
@@ -61,6 +61,8 @@ class SceneSources:
         self._cache_size = cache_size
         self._lock = threading.Lock()
         self._generate = generate_fn or _generate_views
+        self._scenes: dict[int, object] = {}  # id(frame) -> SceneDesc of the cached generated frames
+        self._file_scene: tuple | None = None  # (frame, SceneDesc) of the last opened dataset view
 
     def generated(self, spec: GeneratorSpec) -> RGBDFrame:
         if spec.mode not in MODES:
@@ -69,20 +71,38 @@ class SceneSources:
         with self._lock:
             views = self._cache.get(key)
             if views is None:
-                views = self._generate(spec.mode, int(spec.seed))
+                out = self._generate(spec.mode, int(spec.seed))
+                desc, views = out if isinstance(out, tuple) else (None, out)  # test generators give frames only
                 self._cache[key] = views
+                if desc is not None:
+                    self._scenes.update({id(f): desc for f in views})
                 while len(self._cache) > self._cache_size:
-                    self._cache.popitem(last=False)
+                    for f in self._cache.popitem(last=False)[1]:
+                        self._scenes.pop(id(f), None)
             self._cache.move_to_end(key)
         if not 0 <= spec.view < len(views):
             raise FrameError(f"view {spec.view} out of range: this scene has {len(views)} views")
         return views[spec.view]
 
-    @staticmethod
-    def open_path(path: str | Path) -> RGBDFrame:
+    def open_path(self, path: str | Path) -> RGBDFrame:
         from ..io import load_frame
 
-        return load_frame(Path(path))
+        frame = load_frame(Path(path))
+        scene_json = Path(path).parent / "scene.json"  # a view of a generated dataset
+        if frame.camera_pose is not None and scene_json.is_file():
+            from ..scene import SceneDesc
+
+            try:
+                self._file_scene = (frame, SceneDesc.load(scene_json))
+            except Exception:  # a broken scene.json only disables the simulation
+                self._file_scene = None
+        return frame
+
+    def scene_of(self, frame: RGBDFrame):
+        """The SceneDesc a frame was rendered from, or None (uploads, real and recorded frames)."""
+        if self._file_scene is not None and self._file_scene[0] is frame:
+            return self._file_scene[1]
+        return self._scenes.get(id(frame))
 
     @staticmethod
     def open_bytes(name: str, content: bytes) -> RGBDFrame:

@@ -102,3 +102,34 @@ def selection_markdown(sel, n_grasps: int, tolerance: tuple[float, float]) -> st
         rows.append("| nearest GT grasp | no ground truth |")
     pose_txt = "\n".join("    " + " ".join(f"{v:+.4f}" for v in r) for r in sel.pose)
     return "\n".join(rows) + "\n\npose (camera frame):\n\n" + pose_txt
+
+
+def trial_markdown(r, index: int) -> str:
+    """Simulation tab after *Try in simulation*: the outcome of grasp ``index`` and what happened."""
+    what = {
+        "success": "held after lifting 10 cm and holding 1 s",
+        "empty": "the fingers closed on nothing",
+        "slip": "grasped, then dropped while lifting or holding",
+        "collision_pregrasp": f"the hand hits {r.contact_body} already at the pregrasp (5 cm back)",
+        "collision_approach": f"the hand hits {r.contact_body} while moving in",
+    }[r.outcome]
+    return (f"**grasp #{index}: {r.outcome}** &mdash; {what}.\n\n"
+            f"opened to {100 * r.opening:.1f} cm, final gap {100 * r.gap:.1f} cm; {r.sim_steps} physics steps, "
+            f"{r.wall_ms:.0f} ms. Playing back in the 3D view.")
+
+
+def ssr_markdown(results, metrics, tolerance, ms: float) -> str:
+    """Simulation tab after *Try all shown*: SSR beside GSR / GCR / OSR and the outcome breakdown."""
+    from ..trial import outcome_counts
+    from .colors import outcome_legend
+
+    n = len(results)
+    c = outcome_counts(results)
+    ssr = c["success"] / n if n else float("nan")
+    rows = ["| SSR | GSR | GCR | OSR |", "|---|---|---|---|"]
+    g = (fmt_pct(metrics.gsr), fmt_pct(metrics.gcr), fmt_pct(metrics.osr)) if metrics is not None else ("n/a",) * 3
+    rows.append(f"| {fmt_pct(ssr)} | {' | '.join(g)} |")
+    tol = f" (GSR / GCR / OSR at {tolerance_label(*tolerance)})" if metrics is not None else " (no ground truth)"
+    breakdown = ", ".join(f"{k} {v}" for k, v in c.items())
+    return (f"**{c['success']} of {n} shown grasps succeed in simulation**{tol}\n\n" + "\n".join(rows)
+            + f"\n\n{breakdown}; {ms / 1e3:.1f} s for {n} trials.\n\n" + outcome_legend())
