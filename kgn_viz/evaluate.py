@@ -196,7 +196,7 @@ def real_frame_report(frame, grasps, surface_tol: float = 0.02, match=(0.02, 30.
     from scipy.spatial import cKDTree
 
     from .conventions import depth_to_points
-    from .io import reference_grasps
+    from .reference import reference_grasps
     from .metrics import compute_metrics
     from .types import GroundTruth
 

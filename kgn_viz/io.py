@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .reference import reference_grasps  # noqa: F401  (re-exported: it used to live here)
 from .types import FrameError, RGBDFrame
 
 DEFAULT_DEPTH_SCALE = 0.001  # metres per 16-bit depth unit (millimetres)
@@ -201,7 +202,7 @@ def save_frame(
         return path
     if k.kind == "rrd":
         try:
-            from .io_rrd import save_rrd  # optional: the rerun owner's writer
+            from .recording import save_rrd  # lazy: rerun is only needed for .rrd files
         except ImportError:
             raise FrameError(
                 f"{path.name}: .rrd files are written by kgn_viz.recording.Recorder; "
@@ -249,34 +250,6 @@ def _demo_label(p: Path, root: Path) -> str:
     sub = p.parent.relative_to(root).as_posix()
     where = "" if sub == "." else f" ({sub})"
     return f"KGN demo frame {m.group(2)}{where}" if m else f"KGN demo: {p.relative_to(root).as_posix()}"
-
-
-def reference_grasps(frame: RGBDFrame, kpt_type: str = "box"):
-    """``frame.reference`` (KGN demo predictions) as :class:`~kgn_viz.types.Grasps`, or None.
-
-    Keypoints, centers and orientation classes are the projections of the stored poses with
-    ``frame.K``; scores are ``center_scores`` and missing per-grasp arrays become NaN.
-    """
-    from .keypoints import orientation_class, project_centers, project_keypoints
-    from .types import Grasps
-
-    ref = frame.reference or {}
-    if "grasp_pose_pred_cam" not in ref:
-        return None
-    poses = np.asarray(ref["grasp_pose_pred_cam"], dtype=np.float64)
-    n = len(poses)
-
-    def col(key):
-        return np.asarray(ref[key], dtype=np.float64).reshape(n) if key in ref else np.full(n, np.nan)
-
-    kpts = project_keypoints(poses, frame.K, kpt_type) if n else np.zeros((0, 4, 2))
-    return Grasps(
-        poses=poses, widths=col("widths"), scores=col("center_scores"),
-        classes=orientation_class(kpts).astype(int) if n else np.zeros(0, int),
-        reproj_errors=col("reproj_errors"), keypoints=kpts,
-        centers=project_centers(poses, frame.K) if n else np.zeros((0, 2)),
-        counts={"shown": n},
-    )
 
 
 def find_demo_dir() -> Path | None:

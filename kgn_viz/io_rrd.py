@@ -287,12 +287,3 @@ def load_rrd(path: str | Path, frame_index: int | None = None) -> RGBDFrame:
     if timeline is not None and at is not None and at != _NEG_INF:
         meta["rrd_time"] = {timeline: int(at)}
     return RGBDFrame(rgb=rgb, depth=depth_m, K=K, gt=gt, name=frame_name, meta=meta)
-
-
-def save_rrd(frame: RGBDFrame, path: str | Path) -> Path:
-    """Write one frame as a small recording that :func:`load_rrd` reads back exactly."""
-    from .recording import Recorder
-
-    with Recorder(path, source=frame.name) as rec:
-        rec.log_frame(frame, None, frame_index=0)
-    return Path(path)

@@ -7,12 +7,9 @@ all objects with a matched prediction / all objects with GT, each summed over vi
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import numpy as np
-
-if TYPE_CHECKING:  # metrics imports this module for ``rate``
-    from .metrics import Metrics
 
 COUNT_KEYS = ("n_pred", "n_pred_matched", "n_gt", "n_gt_matched", "n_objects", "n_objects_success")
 
@@ -60,8 +57,8 @@ class Pool:
         for k, v in counts.items():
             self.c[i][k] += int(v)
 
-    def add_metrics(self, ms: Sequence["Metrics"]) -> None:
-        """One view: ``compute_metrics_multi``'s result (one Metrics per tolerance)."""
+    def add_metrics(self, ms: Sequence) -> None:
+        """One view: ``compute_metrics_multi``'s result (one ``metrics.Metrics`` per tolerance)."""
         for i, m in enumerate(ms):
             self.add(i, **{k: getattr(m, k) for k in COUNT_KEYS})
 

@@ -28,6 +28,7 @@ from .ports import free_port
 from . import blueprint as bp
 from .keypoints import project_keypoints
 from .rates import tolerance_label
+from .reference import reference_grasps
 from .style import (
     GT_COLOR, KEYPOINT_COLORS, KEYPOINT_EDGES, KEYPOINT_LABELS, PRED_SHAPE, REF_COLOR, grasp_colors, gt_colors,
     heatmap_rgba,
@@ -376,14 +377,9 @@ class Recorder:
             )
         else:
             rec.log(bp.GRASPS_GT, rr.Clear(recursive=False))
-        ref = None
-        if frame.reference:
-            from .io import reference_grasps  # the KGN demo's own stored predictions
-
-            ref = reference_grasps(frame)
+        ref = reference_grasps(frame)  # the KGN demo's own stored predictions
         if ref is not None and len(ref):
-            rec.log(bp.GRASPS_REF, rr.LineStrips3D(gripper_segments(ref.poses, np.nan_to_num(ref.widths, nan=0.08)),
-                                                   colors=REF_COLOR, radii=0.001))
+            rec.log(bp.GRASPS_REF, rr.LineStrips3D(gripper_segments(ref.poses, ref.widths), colors=REF_COLOR, radii=0.001))
         else:
             rec.log(bp.GRASPS_REF, rr.Clear(recursive=False))
         self._heat_peak = float(np.nanmax(raw.hm)) if raw is not None and np.size(raw.hm) else None
@@ -391,7 +387,7 @@ class Recorder:
             # Max over classes; colours span 0..peak so a weak network's structure shows (the
             # absolute scores are in the stack and the peak in the parameter text).
             peak = np.asarray(raw.hm, dtype=np.float32).max(axis=0)
-            rec.log(bp.HEATMAP, rr.Image(heatmap_rgba(peak, (W, H), normalize=True), color_model="RGBA", draw_order=1.0))
+            rec.log(bp.HEATMAP, rr.Image(heatmap_rgba(peak, (W, H), normalize=True, smooth=False), color_model="RGBA", draw_order=1.0))
             if self.heatmap_stack:
                 # float16: hover precision of 1e-3 is plenty and halves the bytes.
                 rec.log(bp.HEATMAP_STACK, rr.Tensor(np.asarray(raw.hm, dtype=np.float16),
@@ -522,66 +518,8 @@ class Recorder:
         return "\n".join(lines) + "\n"
 
 
-# ------------------------------------------------------------------------------- the example
-EXAMPLE_STEPS = (
-    ("paper defaults", {}),
-    ("threshold 0.5", {"threshold": 0.5}),
-    ("threshold 0.1", {"threshold": 0.1}),
-    ("top-k 20", {"topk": 20}),
-    ("EPNP (biased with 4 points)", {"solver": "EPNP"}),
-    ("tetra keypoints, P3P", {"keypoint_type": "tetra", "solver": "P3P"}),
-    ("tail keypoints, IPPE", {"keypoint_type": "tail", "solver": "IPPE"}),
-    ("box, depth refinement (paper, surface)", {"depth_refine": "surface"}),
-    ("box, learned depth refinement", {"depth_refine": "learned"}),
-)
-
-
-def write_example(path: str | Path = RECORDINGS_DIR / "example.rrd", checkpoint=None, views: int = 2,
-                  seed: int = 7) -> Path:
-    """Record the shipped example: generator views, each decoded with the slider moves above.
-
-    Raw outputs come from the network when a checkpoint loads, else from the encoded ground
-    truth (an oracle network); the recording's note says which.
-    """
-    from .decode import decode, oracle_outputs
-    from .metrics import compute_metrics
-    from .scene import generate_scene
-
-    _, frames = generate_scene(seed=seed, index=0, mode="single", density=(10, 30), n_views=views)
-    forward, kind = None, "oracle (ground truth encoded as network outputs; no checkpoint loaded)"
-    try:
-        from .predictor import DEFAULT_CHECKPOINT, Predictor
-
-        pred = Predictor.load(checkpoint or DEFAULT_CHECKPOINT)
-        forward, kind = pred.forward, f"network ({Path(checkpoint or DEFAULT_CHECKPOINT).name})"
-    except Exception:
-        pass
-    path = Path(path)
-    if path.exists():
-        path.unlink()
-    d, theta = 0.02, 30.0
-    with Recorder(path, source="example") as rec:
-        rec.log_note(
-            "## kgn-viz example recording\n\n"
-            f"Generator scene (seed {seed}, single object), {views} views; raw outputs: {kind}.\n\n"
-            "Scrub the **decode** timeline to replay slider moves: "
-            + "; ".join(f"{i}: {label}" for i, (label, _) in enumerate(EXAMPLE_STEPS))
-            + f". Metrics at ({d * 100:g} cm, {theta:g} deg). Predictions: green = matched, red = not; "
-            "ground truth: light blue = covered by a prediction, blue = not.\n"
-        )
-        for i, f in enumerate(frames):
-            raw = forward(f) if forward is not None else oracle_outputs(f, 4)
-            rec.log_frame(f, raw, i)
-            for _, change in EXAMPLE_STEPS:
-                params = DecodeParams(**change)
-                g = decode(raw, f, params)
-                rec.log_decode(f, g, params, compute_metrics(g.poses, f.gt, d, theta))
-    return path
-
-
-if __name__ == "__main__":  # python -m kgn_viz.recording [PATH [CHECKPOINT]]: (re)write the example
-    import sys
-
-    out = write_example(*(sys.argv[1:2] or [RECORDINGS_DIR / "example.rrd"]),
-                        checkpoint=sys.argv[2] if len(sys.argv) > 2 else None)
-    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB)")
+def save_rrd(frame: RGBDFrame, path: str | Path) -> Path:
+    """Write one frame as a small recording that :func:`kgn_viz.io_rrd.load_rrd` reads back exactly."""
+    with Recorder(path, source=frame.name) as rec:
+        rec.log_frame(frame, None, frame_index=0)
+    return Path(path)

@@ -91,17 +91,19 @@ HEAT_LUT = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORM
 HEAT_ALPHA = 0.65  # opacity at score 1
 
 
-def heatmap_rgba(m: np.ndarray, size: tuple[int, int], normalize: bool = False) -> np.ndarray:
+def heatmap_rgba(m: np.ndarray, size: tuple[int, int], normalize: bool = False, smooth: bool = True) -> np.ndarray:
     """One (h, w) score map in [0, 1] -> (H, W, 4) uint8 inferno RGBA at ``size = (W, H)``.
 
     Alpha grows as score**0.35, so low-score areas keep the image visible while the colour
     scale stays absolute. ``normalize`` spans the colours over [0, peak] (peak >= 0.05) so a
     weak network's structure still shows (the recordings keep the absolute scores beside it).
+    ``smooth=False`` upsamples nearest-neighbour: the recordings use it, as blocky maps
+    compress far better (the example .rrd: 0.77 MB against 1.10 MB bilinear).
     """
     m = np.clip(np.nan_to_num(np.asarray(m, dtype=np.float32)), 0.0, 1.0)
     if normalize:
         m = m / max(float(m.max()), 0.05)
-    m = np.clip(cv2.resize(m, tuple(size), interpolation=cv2.INTER_LINEAR), 0.0, 1.0)
+    m = np.clip(cv2.resize(m, tuple(size), interpolation=cv2.INTER_LINEAR if smooth else cv2.INTER_NEAREST), 0.0, 1.0)
     rgba = np.empty(m.shape + (4,), np.uint8)
     rgba[..., :3] = HEAT_LUT[(m * 255).astype(np.uint8)]
     rgba[..., 3] = np.round(255.0 * HEAT_ALPHA * np.power(m, 0.35)).astype(np.uint8)

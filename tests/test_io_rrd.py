@@ -8,8 +8,8 @@ import rerun as rr
 
 from kgn_viz.conventions import DEFAULT_K
 from kgn_viz.io import find_demo_dir, load_frame
-from kgn_viz.io_rrd import load_rrd, save_rrd
-from kgn_viz.recording import Recorder
+from kgn_viz.io_rrd import load_rrd
+from kgn_viz.recording import Recorder, save_rrd
 from kgn_viz.types import DecodeParams, FrameError, GroundTruth, Grasps, RawOutputs, RGBDFrame
 
 W, H = 160, 120
@@ -165,7 +165,7 @@ def test_jpeg_rgb_option_keeps_depth_exact(tmp_path):
 
 @pytest.mark.skipif(find_demo_dir() is None, reason="KGN demo frames not found (set KGN_VIZ_DEMO_DIR)")
 def test_kgn_demo_frame_records_its_reference_grasps(tmp_path):
-    from kgn_viz.io import reference_grasps
+    from kgn_viz.reference import reference_grasps
     from kgn_viz.recording import gripper_segments
     from rerun.chunk import RrdReader
 

@@ -392,7 +392,7 @@ def test_recording_heatmap_is_the_apps_colouring(recorded):
     path, frame, raw, computed, data, reader = recorded
     row = _rows_with(data, bp.HEATMAP, "Image:buffer")[0]
     img = np.asarray(row["Image:buffer"].to_pylist()[0], np.uint8).reshape(H, W, 4)
-    np.testing.assert_array_equal(img, style.heatmap_rgba(raw.hm.max(axis=0), (W, H), normalize=True))
+    np.testing.assert_array_equal(img, style.heatmap_rgba(raw.hm.max(axis=0), (W, H), normalize=True, smooth=False))
 
 
 def test_predict_and_eval_commands_write_recordings(tmp_path):

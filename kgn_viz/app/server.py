@@ -22,6 +22,7 @@ import viser
 
 from ..keypoints import project_keypoints
 from ..rates import tolerance_label
+from ..reference import reference_grasps
 from ..types import DecodeParams, FrameError, RGBDFrame
 from . import colors as C
 from . import text
@@ -552,14 +553,11 @@ class KgnApp:
             self.layers.gt.clear()
 
     def _render_reference(self) -> None:
-        ref = self.state.frame.reference
-        poses = None if not ref else ref.get("grasp_pose_pred_cam", ref.get("poses"))
-        if poses is None:
+        ref = reference_grasps(self.state.frame)
+        if ref is None or not len(ref):
             self.layers.ref.clear()
             return
-        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
-        widths = np.asarray(ref.get("widths", np.full(len(poses), 0.05)), dtype=np.float64).reshape(-1)
-        self.layers.ref.update(poses, widths, np.tile(C.REF_COLOR, (len(poses), 1)), self.panels.display.style.value)
+        self.layers.ref.update(ref.poses, ref.widths, np.tile(C.REF_COLOR, (len(ref), 1)), self.panels.display.style.value)
 
     def _render_visibility(self) -> None:
         P, L = self.panels.display, self.layers
