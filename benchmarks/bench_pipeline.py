@@ -45,11 +45,11 @@ def main() -> None:
         rng.uniform(0.5, 1.0, (480, 640)).astype(np.float32),
         DEFAULT_K,
     )
-    demo = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "kgn_demo"
     try:  # a real frame if available: more realistic heatmaps
-        from kgn_viz.io import load_frame
+        from kgn_viz.io import find_demo_dir, load_frame
 
-        if (demo / "color_img_0.png").is_file():
+        demo = find_demo_dir()
+        if demo is not None and (demo / "color_img_0.png").is_file():
             frame = load_frame(demo / "color_img_0.png")
     except Exception:
         pass

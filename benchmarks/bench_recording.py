@@ -40,9 +40,9 @@ def main() -> None:
 
     t0 = time.perf_counter()
     if a.source == "demo":
-        from kgn_viz.io import load_frame
+        from kgn_viz.io import find_demo_dir, load_frame
 
-        demo = Path(__file__).resolve().parents[2] / "shared" / "data" / "kgn_demo"
+        demo = find_demo_dir()
         frames = [load_frame(demo / f"color_img_{i}.png") for i in range(2)]
         print(f"real KGN demo frames: {len(frames)} (no ground truth)")
     else:

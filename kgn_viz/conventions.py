@@ -168,9 +168,9 @@ def depth_to_points(
     return pts, cols
 
 
-# Default intrinsics: RealSense D435 at 640 x 480 (DESIGN.md).
+# Default intrinsics: RealSense D435 at 640 x 480 (docs/conventions.md).
 DEFAULT_K = np.array(
     [[616.365, 0.0, 310.259], [0.0, 616.203, 236.600], [0.0, 0.0, 1.0]], dtype=np.float64
 )
 DEFAULT_SIZE = (640, 480)  # (width, height)
-OUTPUT_STRIDE = 4  # network output pixel = 4 network-input pixels (DESIGN.md)
+OUTPUT_STRIDE = 4  # network output pixel = 4 network-input pixels (docs/conventions.md)

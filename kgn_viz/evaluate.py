@@ -19,7 +19,7 @@ from .metrics import TOLERANCES, compute_metrics_multi
 from .rates import COUNT_KEYS, Pool, pct, tolerance_label
 from .types import DecodeParams
 
-# DESIGN.md / the paper (DLA-34, GTX 1080): GSR / GCR / OSR % per tolerance.
+# docs/conventions.md / the paper (DLA-34, GTX 1080): GSR / GCR / OSR % per tolerance.
 PAPER = {
     "single": [(55.5, 42.9, 97.0), (78.5, 63.3, 99.6), (86.9, 73.2, 99.9)],
     "multi": [(10.8, 5.48, 28.7), (30.6, 18.7, 51.8), (49.6, 33.8, 62.4)],

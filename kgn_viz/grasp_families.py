@@ -10,7 +10,7 @@ by pi only gives the 180-degree twin (the same grasp) the range is [0, pi).
 Widths are the object's extent along the closing axis (gripper-agnostic: they may
 exceed the Panda's 8 cm stroke).
 
-Families (DESIGN.md table):
+Families (docs/conventions.md table):
 - cuboid: per face, approach along the inward face normal, close along either other
   axis, translate along the remaining one (no rotation samples: 12 x n_t grasps).
 - cylinder (tube): rim pinches from top and bottom (rotate about the axis); side

@@ -38,6 +38,7 @@ DEFAULT_DEPTH_SCALE = 0.001  # metres per 16-bit depth unit (millimetres)
 MAX_BYTES = 200 * 1024 * 1024  # per input file, checked before reading
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEMO_ENV = "KGN_VIZ_DEMO_DIR"
+DEMO_DIR = REPO_ROOT / "assets" / "kgn_demo"  # two frames of the original KGN demo (see its NOTICE.md)
 
 COLOR_EXTS = (".png", ".jpg", ".jpeg")
 DEMO_PREDICTION_KEYS = ("grasp_pose_pred_cam", "widths", "reproj_errors", "center_scores")
@@ -234,8 +235,8 @@ def load_bytes(name: str, data: bytes, max_bytes: int | None = MAX_BYTES, **opts
 def list_sources(recordings_dir: str | Path | None = None, demo_dir: str | Path | None = None) -> list[tuple[str, Path]]:
     """Openable frames: files in the repo's ``recordings/`` and the KGN demo frames.
 
-    The demo folder is ``$KGN_VIZ_DEMO_DIR`` if set, else ``<repo>/../shared/data/kgn_demo``
-    (or ``<repo>/data/kgn_demo``). Missing folders give no entries. Labels are for a dropdown.
+    The demo folder is ``$KGN_VIZ_DEMO_DIR`` if set, else the two frames shipped in
+    ``<repo>/assets/kgn_demo``. Missing folders give no entries. Labels are for a dropdown.
     """
     rec = Path(recordings_dir) if recordings_dir is not None else REPO_ROOT / "recordings"
     out = [(f"recordings/{p.relative_to(rec).as_posix()}", p) for p in _scan(rec)]
@@ -253,10 +254,10 @@ def _demo_label(p: Path, root: Path) -> str:
 
 
 def find_demo_dir() -> Path | None:
+    """``$KGN_VIZ_DEMO_DIR``, else the repository's ``assets/kgn_demo``; None if it is not a folder."""
     env = os.environ.get(DEMO_ENV)
-    cands = [Path(env).expanduser()] if env else [REPO_ROOT.parent / "shared" / "data" / "kgn_demo",
-                                                  REPO_ROOT / "data" / "kgn_demo"]
-    return next((c for c in cands if c.is_dir()), None)
+    d = Path(env).expanduser() if env else DEMO_DIR
+    return d if d.is_dir() else None
 
 
 def _scan(root: Path) -> list[Path]:

@@ -1,6 +1,6 @@
 """The three KGN keypoint sets (gripper frame), their projection, and orientation classes.
 
-Point order is the order the network predicts (DESIGN.md table). l is a canonical
+Point order is the order the network predicts (docs/conventions.md table). l is a canonical
 distance independent of the open width.
 """
 
@@ -17,7 +17,7 @@ CLASS_WIDTH_DEG = 180.0 / NUM_CLASSES
 
 
 def keypoints_3d(kpt_type: str, scale: float = KPT_SCALE) -> np.ndarray:
-    """(4, 3) gripper-frame keypoints of a set, in DESIGN.md order."""
+    """(4, 3) gripper-frame keypoints of a set, in docs/conventions.md order."""
     l = scale
     s2, s3 = np.sqrt(2.0) / 2.0, np.sqrt(3.0) / 2.0
     sets = {

@@ -1,7 +1,7 @@
 """The KGN network in plain PyTorch (no compiled extensions, no torchvision).
 
 RGB-D early fusion: the input is 4 channels (RGB in [0, 1] standardised, depth in metres
-standardised), the output is at stride 4 of the network input. Heads (DESIGN.md):
+standardised), the output is at stride 4 of the network input. Heads (docs/conventions.md):
 
 - ``hm``  (M = 9): center heatmap per orientation class, sigmoid (bias init -2.19 as CenterNet)
 - ``reg`` (2): subpixel center offset, output pixels

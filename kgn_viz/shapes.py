@@ -3,7 +3,7 @@
 Every mesh is expressed in its *object frame*: origin at the centre of mass, z the
 symmetry axis (tubes, rings, sticks, bowls open towards +z). The pybullet body uses the
 same vertices with no inertial offset, so the body's base pose *is* the object pose.
-Size ranges follow DESIGN.md (metres).
+Size ranges follow docs/conventions.md (metres).
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ class ShapeParams:
 
 
 def sample_shape(kind: str, rng: np.random.Generator) -> ShapeParams:
-    """Random size (DESIGN.md ranges) and a saturated random colour."""
+    """Random size (docs/conventions.md ranges) and a saturated random colour."""
     u = rng.uniform
     if kind == "cuboid":
         dims = {"x": u(0.04, 0.12), "y": u(0.04, 0.12), "z": u(0.04, 0.12)}

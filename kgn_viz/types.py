@@ -1,4 +1,4 @@
-"""Typed dataclasses at the seams of the pipeline (DESIGN.md data flow).
+"""Typed dataclasses at the seams of the pipeline (docs/conventions.md data flow).
 
 source -> RGBDFrame -> RawOutputs (cached) -> Detections -> Grasps -> Metrics
 """

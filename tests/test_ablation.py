@@ -21,7 +21,7 @@ from kgn_viz.keypoints import KEYPOINT_TYPES
 from kgn_viz.pnp import SOLVERS, solver_support
 from kgn_viz.types import DecodeParams, GroundTruth, RGBDFrame
 
-EXACT = {  # DESIGN.md: exact for every set they accept
+EXACT = {  # docs/conventions.md: exact for every set they accept
     "IPPE": ("box", "tail"),
     "P3P": KEYPOINT_TYPES,
     "AP3P": KEYPOINT_TYPES,
@@ -112,7 +112,7 @@ def test_oracle_zero_noise_exact_and_errors_grow(views):
         assert r0 < r4, (t, s)
     for t in ("box", "tail"):
         assert by[(t, "IPPE", 4.0)].gsr_avg < by[(t, "IPPE", 0.0)].gsr_avg
-    # EPNP with four points is biased even without noise (DESIGN.md): the oracle must show it
+    # EPNP with four points is biased even without noise (docs/conventions.md): the oracle must show it
     assert by[("box", "EPNP", 0.0)].t_err_cm_median > 10 * by[("box", "IPPE", 0.0)].t_err_cm_median
 
 

@@ -354,12 +354,13 @@ def test_list_sources_absent_folders(tmp_path, monkeypatch):
     assert list_sources(recordings_dir=tmp_path / "missing") == []
 
 
-@needs_demo
-def test_list_sources_default_finds_demo(monkeypatch):
+def test_list_sources_default_finds_the_shipped_demo(monkeypatch):
+    """The repository stands alone: its own assets/kgn_demo feeds the app's file list."""
     monkeypatch.delenv("KGN_VIZ_DEMO_DIR", raising=False)
     labels = dict(list_sources())
-    assert labels["KGN demo frame 0"].name == "color_img_0.png"
+    assert labels["KGN demo frame 0"] == kio.REPO_ROOT / "assets" / "kgn_demo" / "color_img_0.png"
     assert labels["KGN demo frame 1"].name == "color_img_1.png"
+    assert (kio.REPO_ROOT / "assets" / "kgn_demo" / "NOTICE.md").is_file()  # origin and licence
 
 
 # ------------------------------------------------------------------------------------ bad input

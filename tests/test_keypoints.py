@@ -1,4 +1,4 @@
-"""Keypoint sets (DESIGN.md table), projection, orientation classes, left/right canonicalisation."""
+"""Keypoint sets (docs/conventions.md table), projection, orientation classes, left/right canonicalisation."""
 
 from __future__ import annotations
 

@@ -9,6 +9,7 @@ import torch
 
 from kgn_viz.conventions import DEFAULT_K
 from kgn_viz.decode import decode
+from kgn_viz.io import find_demo_dir
 from kgn_viz.io_npz import save_npz
 from kgn_viz.keypoints import KEYPOINT_TYPES, NUM_CLASSES
 from kgn_viz.model import build_model
@@ -103,10 +104,10 @@ def test_predict_and_eval_commands(ckpt, tmp_path):
     assert res["fps"] > 0
 
 
-DEMO = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "kgn_demo"
+DEMO = find_demo_dir() or Path("assets/kgn_demo")
 
 
-@pytest.mark.skipif(not (DEMO / "color_img_0.png").exists(), reason="KGN demo frames (../shared/data/kgn_demo) not present")
+@pytest.mark.skipif(not (DEMO / "color_img_0.png").exists(), reason="KGN demo frames (assets/kgn_demo) not present")
 def test_predict_report_on_real_demo_frame(tmp_path):
     """--report on a real frame: counts where grasps land and compares with the stored reference."""
     from typer.testing import CliRunner
