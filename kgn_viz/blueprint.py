@@ -28,6 +28,8 @@ change), so scrubbing ``decode`` replays how a slider moved the result.
 
 from __future__ import annotations
 
+import rerun.blueprint as rrb
+
 CAMERA = "world/camera"
 RGB = f"{CAMERA}/rgb"
 DEPTH = f"{CAMERA}/depth"
@@ -51,8 +53,6 @@ DECODE_TIMELINE = "decode"
 
 def default_blueprint():
     """Image with keypoints, heatmap over the image, 3D scene, metrics/counts over time."""
-    import rerun.blueprint as rrb
-
     image_view = rrb.Spatial2DView(
         name="RGB + keypoints",
         origin=CAMERA,

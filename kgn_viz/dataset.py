@@ -22,6 +22,7 @@ import numpy as np
 
 from .grasp_families import TEST_DENSITY, TRAIN_DENSITY
 from .io_npz import save_npz
+from .scene import SceneDesc
 from .types import RGBDFrame
 
 SPLIT_FILE = "split.json"
@@ -101,6 +102,4 @@ def list_views(root: str | Path, split: str = "train") -> list[Path]:
 
 
 def load_scene_desc(root: str | Path, name: str):
-    from .scene import SceneDesc
-
     return SceneDesc.load(Path(root) / name / SCENE_FILE)

@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .keypoints import NUM_CLASSES, orientation_class
+from .keypoints import KEYPOINT_TYPES, NUM_CLASSES, orientation_class
+from .pnp import check_solver, solve_batch
 from .refine import refine_translations, surface_depth, window_radius
 from .types import DecodeParams, Detections, Grasps, RawOutputs, RGBDFrame
 
@@ -81,8 +82,6 @@ def detect(raw: RawOutputs, params: DecodeParams) -> Detections:
 
 def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams) -> Grasps:
     """Detections -> PnP -> (depth refinement) -> ranked 6-DoF grasps in the camera frame."""
-    from .pnp import check_solver, solve_batch
-
     check_solver(params.keypoint_type, params.solver)
     if params.rank not in ("score", "reproj"):
         raise ValueError(f"rank must be 'score' or 'reproj', got {params.rank!r}")
@@ -133,7 +132,7 @@ def oracle_outputs(frame: RGBDFrame, stride: int = 8) -> RawOutputs:
     (pixel, class), peak suppression, top-k) with exact keypoints; ``dz`` comes from the
     frame's depth. A frame without ground truth gives empty outputs, not an error.
     """
-    from .targets import encode_targets
+    from .targets import encode_targets  # lazy: targets imports torch (~8 s here), decode must not
 
     W, H = frame.size
     gt = frame.gt
@@ -152,8 +151,6 @@ def raw_from_targets(t: dict[str, np.ndarray], scale: float) -> RawOutputs:
 
     Heatmap = the target heatmap; reg/kpt/w hold the target values at the target pixels.
     """
-    from .keypoints import KEYPOINT_TYPES
-
     M, H, W = t["hm"].shape
     n = int(t["count"])
     ind, cls = t["ind"][:n], t["cls"][:n]

@@ -14,10 +14,16 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from scipy.spatial import cKDTree
+from tqdm import tqdm
 
-from .metrics import TOLERANCES, compute_metrics_multi
+from .conventions import TWIN_FLIP, depth_to_points, geodesic_angle
+from .decode import decode
+from .io_npz import load_npz
+from .metrics import TOLERANCES, compute_metrics, compute_metrics_multi
 from .rates import COUNT_KEYS, Pool, pct, tolerance_label
-from .types import DecodeParams
+from .reference import reference_grasps
+from .types import DecodeParams, GroundTruth
 
 # docs/conventions.md / the paper (DLA-34, GTX 1080): GSR / GCR / OSR % per tolerance.
 PAPER = {
@@ -40,11 +46,6 @@ def evaluate(
     ``recorder`` (a :class:`kgn_viz.recording.Recorder`, optional) logs every view as one frame
     with its decode and the metrics at the middle tolerance.
     """
-    from tqdm import tqdm
-
-    from .decode import decode
-    from .io_npz import load_npz
-
     nt = len(tolerances)
     overall = Pool(nt)
     per_type: dict[str, Pool] = {}
@@ -193,13 +194,6 @@ def real_frame_report(frame, grasps, surface_tol: float = 0.02, match=(0.02, 30.
     nearest reference translation distance and the rotation distance to that same reference
     (twin-aware), and GSR/GCR-style rates treating the reference as ground truth at ``match``.
     """
-    from scipy.spatial import cKDTree
-
-    from .conventions import depth_to_points
-    from .reference import reference_grasps
-    from .metrics import compute_metrics
-    from .types import GroundTruth
-
     pts, _ = depth_to_points(frame.depth, frame.K, stride=2)
     pts = pts[(pts[:, 2] > 0.1) & (pts[:, 2] < 3.0)].astype(np.float64)
     n, d = fit_table_plane(pts)
@@ -226,7 +220,6 @@ def real_frame_report(frame, grasps, surface_tol: float = 0.02, match=(0.02, 30.
             m = compute_metrics(grasps.poses, gt, *match)
             dt = np.linalg.norm(c[:, None] - rc[None], axis=-1)
             j = dt.argmin(1)
-            from .conventions import TWIN_FLIP, geodesic_angle
 
             R, Rr = grasps.poses[:, :3, :3], ref.poses[j, :3, :3]
             rot = np.degrees(np.minimum(geodesic_angle(R, Rr), geodesic_angle(R, Rr @ TWIN_FLIP[:3, :3])))

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+import pybullet_data  # ships the Franka Panda (BSD/Apache licensed meshes)
 
 PANDA_MAX_WIDTH = 0.08  # metres: two fingers of 0..0.04 m each
 
@@ -67,8 +68,6 @@ def _check_width(width: float) -> float:
 
 
 def _meshes_dir() -> Path:
-    import pybullet_data  # ships the Franka Panda (BSD/Apache licensed meshes)
-
     return Path(pybullet_data.getDataPath()) / "franka_panda" / "meshes" / "visual"
 
 

@@ -1,6 +1,6 @@
 """RGB-D files: load and save an :class:`RGBDFrame`, format chosen by path.
 
-Formats (README "RGB-D file formats" has the full description):
+Formats (docs/formats.md has the full description):
 
 * ``<name>.npz`` -- our own per-view format (:mod:`kgn_viz.io_npz`); the only one that keeps
   ground truth and segmentation.
@@ -29,9 +29,11 @@ import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from .reference import reference_grasps  # noqa: F401  (re-exported: it used to live here)
+from .io_npz import load_npz, save_npz
 from .types import FrameError, RGBDFrame
 
 DEFAULT_DEPTH_SCALE = 0.001  # metres per 16-bit depth unit (millimetres)
@@ -184,8 +186,6 @@ def save_frame(
     path = Path(path).expanduser()
     k = _classify(path, index, for_save=True)
     if k.kind == "npz":
-        from .io_npz import save_npz
-
         meta = {a: b for a, b in frame.meta.items() if a not in _FORMAT_KEYS}
         return save_npz(replace(frame, meta=meta), k.path)
     if k.kind == "demo":
@@ -203,7 +203,7 @@ def save_frame(
         return path
     if k.kind == "rrd":
         try:
-            from .recording import save_rrd  # lazy: rerun is only needed for .rrd files
+            from .recording import save_rrd  # lazy: rerun (~2 s to import) only for .rrd files
         except ImportError:
             raise FrameError(
                 f"{path.name}: .rrd files are written by kgn_viz.recording.Recorder; "
@@ -308,8 +308,6 @@ def _fields(frame: RGBDFrame) -> dict:
 
 # ----------------------------------------------------------------------------------- readers
 def _load_npz(path: Path, max_bytes) -> RGBDFrame:
-    from .io_npz import load_npz
-
     _check_file(path, max_bytes)
     _check_zip_members(path, max_bytes)
     frame = load_npz(path)
@@ -333,8 +331,6 @@ def _check_zip_members(path: Path, max_bytes) -> None:
 
 
 def _read_image(path: Path, max_bytes, what: str):
-    import cv2
-
     _check_file(path, max_bytes, what)
     buf = np.fromfile(path, dtype=np.uint8)
     img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
@@ -344,8 +340,6 @@ def _read_image(path: Path, max_bytes, what: str):
 
 
 def _read_color(path: Path, max_bytes) -> np.ndarray:
-    import cv2
-
     img = _read_image(path, max_bytes, " (colour image)")
     if img.dtype != np.uint8:
         raise FrameError(f"{path.name}: colour image must be 8-bit, got {img.dtype}")
@@ -380,8 +374,6 @@ def _read_npy(path: Path, max_bytes) -> np.ndarray:
 
 
 def _load_demo(folder: Path, i: int, max_bytes) -> RGBDFrame:
-    import cv2  # noqa: F401  (fail early with the real ImportError if OpenCV is missing)
-
     names = {s: folder / f"{s}_{i}{e}" for s, e in _DEMO_EXT.items()}
     if not folder.is_dir():
         raise FrameError(f"{folder.name}: folder not found ({folder})")
@@ -541,7 +533,7 @@ def _parse_intrinsics(src, max_bytes, fname: str = "intrinsics") -> tuple[np.nda
 def _load_rrd(path: Path, max_bytes) -> RGBDFrame:
     _check_file(path, max_bytes)
     try:
-        from .io_rrd import load_rrd
+        from .io_rrd import load_rrd  # lazy: rerun (~2 s to import) only for .rrd files
     except ImportError as e:
         raise FrameError(f"{path.name}: .rrd support is not available (kgn_viz.io_rrd could not be imported: {e})") from None
     try:
@@ -586,8 +578,6 @@ def _load_zip(path: Path, depth_scale, intrinsics, max_bytes, index) -> RGBDFram
 # ----------------------------------------------------------------------------------- writers
 def _save_trio(frame: RGBDFrame, color: Path, depth_p: Path, json_p: Path, depth_scale: float,
                jpeg_quality: int, manifest: bool) -> None:
-    import cv2
-
     if not (math.isfinite(depth_scale) and depth_scale > 0):
         raise FrameError(f"depth_scale must be a positive number of metres per unit, got {depth_scale}")
     units = np.rint(frame.depth.astype(np.float64) / depth_scale)
@@ -612,8 +602,6 @@ def _save_trio(frame: RGBDFrame, color: Path, depth_p: Path, json_p: Path, depth
 
 
 def _save_demo(frame: RGBDFrame, folder: Path, i: int) -> Path:
-    import cv2
-
     folder.mkdir(parents=True, exist_ok=True)
     color = folder / f"color_img_{i}.png"
     if not cv2.imwrite(str(color), cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR)):

@@ -16,7 +16,10 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
+import pyarrow as pa
+from rerun.chunk import RrdReader
 
 from . import blueprint as bp
 from .types import FrameError, GroundTruth, RGBDFrame
@@ -54,9 +57,6 @@ def _cell(col, i):
 
 def _read_store(path: Path) -> tuple[dict[str, list[tuple[dict, bytes, dict]]], set[str]]:
     """entity -> list of (times per timeline, row id, {component: arrow cell}); all timelines."""
-    import pyarrow as pa
-    from rerun.chunk import RrdReader
-
     try:
         with warnings.catch_warnings():  # a file still being written has no footer yet: fine here
             warnings.simplefilter("ignore")
@@ -168,7 +168,6 @@ def _rgb_from(ent: str, row: _Row, name: str) -> np.ndarray:
         elif model in ("BGR", "BGRA"):
             img = img[..., 2::-1]
         return np.ascontiguousarray(img[..., :3])
-    import cv2  # EncodedImage (JPEG / PNG)
 
     blob = np.frombuffer(memoryview(row.values["EncodedImage:blob"][0].values.to_numpy(zero_copy_only=False)), np.uint8)
     bgr = cv2.imdecode(blob, cv2.IMREAD_COLOR)

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import cv2
 import numpy as np
 import torch
 import torch.nn as nn
@@ -270,8 +271,6 @@ def prepare_frame(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, config: Mod
     half-pixel term into ``reg``/``kpt`` so RawOutputs keep the plain u = u_out * scale.
     Depth uses nearest-neighbour so missing (0) pixels are not blended into real ones.
     """
-    import cv2
-
     H, W = depth.shape
     iw, ih, s = input_size((W, H), config)
     if (iw, ih) == (W, H):

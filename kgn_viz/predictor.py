@@ -14,6 +14,7 @@ import torch
 
 from .keypoints import KEYPOINT_TYPES
 from .model import KGN, OUTPUT_STRIDE, ModelConfig, numpy_outputs, pad_to_multiple, prepare_frame
+from .refine import require_dz
 from .types import RawOutputs, RGBDFrame
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -55,8 +56,6 @@ class Predictor:
 
     def check_params(self, params) -> None:
         """ValueError when this network cannot serve the decode parameters (``refine.require_dz``)."""
-        from .refine import require_dz
-
         require_dz(params.depth_refine, self.config.dz_head)
 
     def forward(self, frame: RGBDFrame) -> RawOutputs:

@@ -18,21 +18,26 @@ from __future__ import annotations
 import re
 import threading
 import uuid
+from dataclasses import asdict
 from datetime import datetime
 from pathlib import Path
 from urllib.parse import quote
 
 import numpy as np
+import pyarrow as pa
+import rerun as rr
+from rerun.components.annotation_context import AnnotationContextBatch
 
-from .ports import free_port
 from . import blueprint as bp
 from .keypoints import project_keypoints
+from .ports import free_port
 from .rates import tolerance_label
 from .reference import reference_grasps
 from .style import (
     GT_COLOR, KEYPOINT_COLORS, KEYPOINT_EDGES, KEYPOINT_LABELS, PRED_SHAPE, REF_COLOR, grasp_colors, gt_colors,
     heatmap_rgba,
 )
+from .gripper import PANDA_MAX_WIDTH, light_gripper_lines
 from .types import DecodeParams, Grasps, RawOutputs, RGBDFrame
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -105,8 +110,6 @@ _WEB_PORT: int | None = None  # one bundled web-viewer HTTP server per process s
 
 def _ensure_web_viewer(web_port: int | None, connect_to: str) -> int:
     """Start rerun's bundled web viewer once per process; the ?url= query picks the stream."""
-    import rerun as rr
-
     global _WEB_PORT
     with _WEB_LOCK:
         if _WEB_PORT is None:
@@ -135,9 +138,6 @@ def _annotation_context(role: str, kpt_type: str, capacity: int, color):
     ctx = _CONTEXT_CACHE.get(key)
     if ctx is not None:
         return ctx
-    import pyarrow as pa
-    import rerun as rr
-    from rerun.components.annotation_context import AnnotationContextBatch
 
     kpa = [{"id": k, "label": KEYPOINT_LABELS[k], "color": _rgba_u32(KEYPOINT_COLORS[k])} for k in range(4)]
     con = [{"keypoint0": a, "keypoint1": b} for a, b in KEYPOINT_EDGES[kpt_type]]
@@ -174,8 +174,6 @@ def _gripper_affine() -> tuple[np.ndarray, np.ndarray] | None:
     fingers at +-w/2), which lets a whole batch of widths be built in one numpy expression."""
     global _GRIPPER_AFFINE
     if _GRIPPER_AFFINE is None:
-        from .gripper import PANDA_MAX_WIDTH, light_gripper_lines
-
         L0 = light_gripper_lines(0.0)
         dL = (light_gripper_lines(PANDA_MAX_WIDTH) - L0) / PANDA_MAX_WIDTH
         ok = np.allclose(light_gripper_lines(0.031), L0 + 0.031 * dL, atol=1e-12)
@@ -194,7 +192,6 @@ def gripper_segments(poses: np.ndarray, widths: np.ndarray) -> np.ndarray:
     if dL is not None:
         seg = L0[None] + w[:, None, None, None] * dL[None]  # (N, S, 2, 3)
     else:  # not affine: fall back to one call per grasp
-        from .gripper import light_gripper_lines
 
         seg = np.stack([light_gripper_lines(x) for x in w])
     out = np.einsum("nij,nspj->nspi", poses[:, :3, :3], seg) + poses[:, None, None, :3, 3]
@@ -230,8 +227,6 @@ class Recorder:
         heatmap_stack: bool = True,
         rgb_jpeg_quality: int | None = None,
     ) -> None:
-        import rerun as rr
-
         self.source = str(source)
         self.path = Path(path) if path is not None else default_rrd_path(self.source)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -307,8 +302,6 @@ class Recorder:
 
     def log_note(self, text: str) -> None:
         """A static markdown note about the session (what produced it, how to read it)."""
-        import rerun as rr
-
         with self._lock:
             if not self._closed:
                 self.rec.log(bp.NOTES, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
@@ -330,8 +323,6 @@ class Recorder:
             self._log_frame(frame, raw, frame_index)
 
     def _log_frame(self, frame: RGBDFrame, raw: RawOutputs | None, frame_index: int | None) -> None:
-        import rerun as rr
-
         fi = self._frame_index + 1 if frame_index is None else int(frame_index)
         self._frame_index = fi
         self._frame = frame
@@ -434,8 +425,6 @@ class Recorder:
         self._ctx_sent[entity] = (kpt_type, cap)
 
     def _log_keypoints(self, entity: str, role: str, kpts: np.ndarray, kpt_type: str, color) -> None:
-        import rerun as rr
-
         kpts = np.asarray(kpts, dtype=np.float32).reshape(-1, 4, 2)
         n = len(kpts)
         self._send_context(entity, role, kpt_type, n, color)
@@ -451,8 +440,6 @@ class Recorder:
         )
 
     def _log_decode(self, frame: RGBDFrame, grasps: Grasps, params: DecodeParams, metrics, tolerance) -> None:
-        import rerun as rr
-
         rec = self.rec
         kpt_type = params.keypoint_type
         n = len(grasps)
@@ -502,8 +489,6 @@ class Recorder:
                                            media_type=rr.MediaType.MARKDOWN))
 
     def _params_markdown(self, frame, params, values, counts, tolerance) -> str:
-        from dataclasses import asdict
-
         lines = [f"### {self.source}: frame {self._frame_index} `{frame.name}`, decode step {self._step}", "",
                  "| parameter | value |", "|---|---|"]
         lines += [f"| {k} | {_fmt(v)} |" for k, v in asdict(params).items()]

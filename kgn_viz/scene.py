@@ -24,9 +24,14 @@ import json
 from dataclasses import dataclass, field
 
 import numpy as np
+import pybullet as p
 
-from .conventions import DEFAULT_K, DEFAULT_SIZE, OPENGL_FROM_OPENCV, invert_pose, make_pose, project_points
+from .conventions import (
+    DEFAULT_K, DEFAULT_SIZE, OPENGL_FROM_OPENCV, invert_pose, make_pose, matrix_to_quat_wxyz, project_points,
+    quat_wxyz_to_matrix, rotation_from_axis_angle, wxyz_to_xyzw,
+)
 from .grasp_families import TRAIN_DENSITY, GraspSet, grasp_families
+from .gripper import collision_boxes
 from .shapes import SHAPES, ShapeParams, bounding_radius, make_mesh, sample_shape
 from .types import GroundTruth, RGBDFrame
 
@@ -179,22 +184,16 @@ _CLIENT: int | None = None
 def get_client() -> int:
     """This process's pybullet DIRECT client (connected once, reset between scenes)."""
     global _CLIENT
-    import pybullet as p
-
     if _CLIENT is None or not p.isConnected(_CLIENT):
         _CLIENT = p.connect(p.DIRECT)
     return _CLIENT
 
 
 def _quat_xyzw(R: np.ndarray) -> list[float]:
-    from .conventions import matrix_to_quat_wxyz, wxyz_to_xyzw
-
     return wxyz_to_xyzw(matrix_to_quat_wxyz(R)).tolist()
 
 
 def _pose_from_pb(pos, orn) -> np.ndarray:
-    import pybullet as p
-
     R = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
     return make_pose(R, np.array(pos))
 
@@ -203,8 +202,6 @@ class _World:
     """Bodies of one scene in a pybullet client: table + objects (body id -> object index)."""
 
     def __init__(self, client: int) -> None:
-        import pybullet as p
-
         self.p = p
         self.cid = client
         p.resetSimulation(physicsClientId=client)
@@ -291,14 +288,11 @@ class _World:
 # --------------------------------------------------------------------------- placement
 def _random_rotation(rng: np.random.Generator) -> np.ndarray:
     q = rng.normal(size=4)
-    from .conventions import quat_wxyz_to_matrix
 
     return quat_wxyz_to_matrix(q / np.linalg.norm(q))
 
 
 def _rot(axis, angle) -> np.ndarray:
-    from .conventions import rotation_from_axis_angle
-
     return rotation_from_axis_angle(np.asarray(axis, float), np.asarray(angle, float))
 
 
@@ -403,12 +397,12 @@ def build_scene(
         xy = [rng.uniform(-SINGLE_XY, SINGLE_XY, 2)]
     else:
         xy = place_xy([bounding_radius(s) for s in params], rng)
-    for s, p in zip(params, xy):
+    for s, at in zip(params, xy):
         m = make_mesh(s)
         R = initial_orientation(s.kind, rng)
         if mode == "multi":  # random yaw before the drop (single mode yaws after settling)
             R = _rot([0, 0, 1], rng.uniform(0, 2 * np.pi)) @ R
-        world.add_object(s, _drop_pose(m, R, p), dynamic=True)
+        world.add_object(s, _drop_pose(m, R, at), dynamic=True)
     steps = world.settle()
     objects = []
     for i, s in enumerate(params):
@@ -446,8 +440,6 @@ def _box_corners(half: np.ndarray) -> np.ndarray:
 
 def gripper_boxes_world(poses: np.ndarray, widths: np.ndarray):
     """Collision boxes of grasps: (half (N, B, 3), T_world_box (N, B, 4, 4))."""
-    from .gripper import collision_boxes
-
     halves, Ts = [], []
     for w in widths:
         bx = collision_boxes(float(w))
@@ -474,7 +466,6 @@ def _object_collision(world_grasps: list[GraspSet], desc: SceneDesc, client: int
     out = [np.zeros(len(g), bool) for g in world_grasps]
     if n_obj < 2 or not any(len(g) for g in world_grasps):
         return out
-    import pybullet as p
 
     cid = get_client() if client is None else client
     # Static collision copies: convex shapes as their hull, hollow ones as concave meshes

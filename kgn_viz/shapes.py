@@ -8,6 +8,7 @@ Size ranges follow docs/conventions.md (metres).
 
 from __future__ import annotations
 
+import colorsys
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -57,7 +58,6 @@ def sample_shape(kind: str, rng: np.random.Generator) -> ShapeParams:
         raise ValueError(f"unknown shape {kind!r}; choose one of {SHAPES}")
     # HSV with high saturation/value so objects stand out from the grey table.
     h, s, v = u(0, 1), u(0.5, 1.0), u(0.6, 1.0)
-    import colorsys
 
     color = tuple(float(c) for c in colorsys.hsv_to_rgb(h, s, v))
     return ShapeParams(kind, {k: float(x) for k, x in dims.items()}, color)

@@ -27,9 +27,13 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
+from tqdm import tqdm
 
+from .dataset import list_views
+from .io_npz import load_npz
 from .model import KGN, OUTPUT_STRIDE, ModelConfig, get_config, prepare_frame
 from .targets import MAX_GRASPS, collate, encode_targets, kgn_loss
 
@@ -43,10 +47,6 @@ MIRROR_Y = np.diag([1.0, -1.0, 1.0, 1.0])  # gripper plane-normal mirror (grippe
 
 def build_cache(views: list[Path], config: ModelConfig, path: Path, progress: bool = True) -> Path:
     """Decode views once into one uncompressed .npz at network-input resolution."""
-    from tqdm import tqdm
-
-    from .io_npz import load_npz
-
     rgbs, depths, Ks, poses, widths, offsets, names = [], [], [], [], [], [0], []
     for v in tqdm(views, desc="cache", disable=not progress, mininterval=5):
         f = load_npz(v)
@@ -112,8 +112,6 @@ def mirror_K(K: np.ndarray, width: int) -> np.ndarray:
 
 def augment(rgb, depth, K, poses, aug: AugConfig | None, rng: np.random.Generator):
     """One training view -> (rgb, depth, K, poses) after crop/scale/flip/jitter/noise."""
-    import cv2
-
     depth = depth.astype(np.float32)
     if aug is None:
         return rgb, depth, K, poses
@@ -242,10 +240,6 @@ def export_weights(src: Path, dst: Path) -> Path:
 
 def train(cfg: TrainConfig) -> dict:
     """Train and return a summary (final losses, wall time, checkpoint paths)."""
-    from tqdm import tqdm
-
-    from .dataset import list_views
-
     # --- distributed setup (torchrun sets these); gloo works on CPU
     ddp = int(os.environ.get("WORLD_SIZE", "1")) > 1
     rank, world = 0, 1

@@ -12,6 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..conventions import DEFAULT_K, DEFAULT_SIZE
+from ..decode import oracle_outputs
+from ..predictor import DEFAULT_CHECKPOINT, Predictor
 from ..types import RawOutputs, RGBDFrame
 
 ORACLE_STRIDE = 4
@@ -19,8 +22,6 @@ ORACLE_STRIDE = 4
 
 def oracle_forward(frame: RGBDFrame) -> RawOutputs:
     """RawOutputs encoding the frame's ground truth (deterministic; ``decode.oracle_outputs``)."""
-    from ..decode import oracle_outputs
-
     t0 = time.perf_counter()
     raw = oracle_outputs(frame, ORACLE_STRIDE)
     raw.forward_ms = (time.perf_counter() - t0) * 1e3
@@ -34,9 +35,6 @@ def load_network(checkpoint: str | Path | None = None, warmup: bool = True):
     seconds (kernel selection), which would otherwise land on the first real frame. The
     app does this while the start scene is being generated.
     """
-    from ..conventions import DEFAULT_K, DEFAULT_SIZE
-    from ..predictor import DEFAULT_CHECKPOINT, Predictor
-
     path = Path(checkpoint) if checkpoint else Path(DEFAULT_CHECKPOINT)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")

@@ -16,7 +16,9 @@ from typing import Callable
 import numpy as np
 
 from ..conventions import depth_to_points, matrix_to_quat_wxyz
+from ..gripper import light_gripper, mesh_gripper, over_stroke
 from ..types import RGBDFrame
+from .colors import OVER_STROKE, SELECTED
 
 STYLES = ("light", "mesh")
 MAX_WIDTH_DRAWN = 0.25
@@ -45,8 +47,6 @@ def shade_for_3d(colors: np.ndarray) -> np.ndarray:
 
 
 def _mesh_for(style: str, width: float):
-    from ..gripper import light_gripper, mesh_gripper
-
     return light_gripper(width) if style == "light" else mesh_gripper(width, mark_over_stroke=False)
 
 
@@ -168,8 +168,6 @@ class GripperLayer:
                 h.remove()
             self.handles = {}
             self.style = style
-        from ..gripper import over_stroke
-        from .colors import OVER_STROKE
 
         # Widths beyond the Panda's stroke are drawn anyway, with dark fingers to mark them.
         C_fingers = np.where(np.asarray(over_stroke(W), bool).reshape(-1, 1), shade_for_3d(OVER_STROKE), C).astype(np.uint8)
@@ -270,8 +268,6 @@ class SceneLayers:
 
     def set_selected(self, pose: np.ndarray | None, width: float = 0.0, style: str = "light") -> None:
         """Highlight one grasp (drawn slightly larger, in the selection colour)."""
-        from .colors import SELECTED
-
         if pose is None or not np.all(np.isfinite(pose)):
             if self.selected is not None:
                 self.selected.visible = False

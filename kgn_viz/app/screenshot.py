@@ -10,8 +10,13 @@ closes viser's "software WebGL" notice and saves a PNG. Never downloads a browse
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
+
+from playwright.sync_api import Error as PlaywrightError, sync_playwright
+
+from ..browser import launch_chromium
+from ..ports import free_port
+from .server import KgnApp
 
 
 def main() -> None:
@@ -30,12 +35,6 @@ def main() -> None:
     ap.add_argument("--ablate", action="store_true", help="run the Ablation tab's sweep first")
     ap.add_argument("--size", default="1600x1000")
     a = ap.parse_args()
-
-    from playwright.sync_api import sync_playwright
-
-    from ..browser import launch_chromium
-    from ..ports import free_port
-    from .server import KgnApp
 
     app = KgnApp(port=free_port(), checkpoint=a.checkpoint, scene=a.scene, rrd="off", verbose=True).start(background=True)
     try:
@@ -71,8 +70,12 @@ def main() -> None:
             )
             page.wait_for_timeout(2500)
             notice = page.get_by_text("Software WebGL rendering detected")
-            if notice.count():
-                notice.first.locator("xpath=ancestor::div[contains(@class,'Notification-root')]").locator("button").first.click()
+            try:  # the notice may close itself (or be re-rendered) while we reach for it
+                if notice.count():
+                    notice.first.locator("xpath=ancestor::div[contains(@class,'Notification-root')]").locator(
+                        "button").first.click(timeout=5_000)
+            except PlaywrightError:
+                pass
             if a.tab:
                 page.get_by_role("tab", name=a.tab).click()
             page.wait_for_timeout(2500)

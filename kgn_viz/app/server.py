@@ -122,7 +122,7 @@ class KgnApp:
             if self._network is not None:
                 return
             try:
-                from .models import load_network
+                from .models import load_network  # lazy: torch (~8 s) loads here, beside the first scene
 
                 self._network = load_network(self.checkpoint)
             except Exception as e:  # no checkpoint yet: fall back to the oracle, say so
@@ -184,7 +184,7 @@ class KgnApp:
 
     def _forward_fn(self):
         if self.panels.kgn.pred_source.value == PREDICTION_SOURCES[1]:
-            from .models import oracle_forward
+            from .models import oracle_forward  # lazy: app.models imports torch
 
             return oracle_forward
         return self._network
@@ -365,7 +365,7 @@ class KgnApp:
 
     def run_ablation(self) -> list:
         """Every valid keypoint type x solver pair on the current frame's cached outputs."""
-        from ..ablation import ablate_frame, plot_rows
+        from ..ablation import ablate_frame, plot_rows  # lazy: matplotlib + rerun (~4 s), only for this tab
 
         s, A = self.state, self.panels.ablation_tab
         if s.raw is None or s.frame is None:
@@ -454,7 +454,7 @@ class KgnApp:
             return
         if self.recorder is not None:
             return
-        from ..recording import Recorder
+        from ..recording import Recorder  # lazy: rerun (~2 s) only once recording is switched on
 
         path = None if self.rrd in (None, "off", "auto") else self.rrd
         src = re.sub(r"[^A-Za-z0-9_.-]+", "_", self.state.source_label or "app").strip("_") or "app"

@@ -7,6 +7,9 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..grasp_families import TEST_DENSITY
+from ..io import list_sources, load_bytes, load_frame
+from ..scene import generate_scene
 from ..types import FrameError, RGBDFrame
 
 MODES = ("single", "multi")
@@ -46,9 +49,6 @@ def parse_scene_arg(s: str | None) -> GeneratorSpec | Path:
 
 def _generate_views(mode: str, seed: int) -> list[RGBDFrame]:
     """All camera views of one generated scene, with test-density ground truth (10 x 30)."""
-    from ..grasp_families import TEST_DENSITY
-    from ..scene import generate_scene
-
     _, frames = generate_scene(seed=int(seed), index=0, mode=mode, density=TEST_DENSITY, name=f"{mode}_seed{seed}")
     return list(frames)
 
@@ -80,14 +80,10 @@ class SceneSources:
 
     @staticmethod
     def open_path(path: str | Path) -> RGBDFrame:
-        from ..io import load_frame
-
         return load_frame(Path(path))
 
     @staticmethod
     def open_bytes(name: str, content: bytes) -> RGBDFrame:
-        from ..io import load_bytes
-
         if not content:
             raise FrameError(f"{name}: the uploaded file is empty")
         return load_bytes(name, content)
@@ -95,6 +91,4 @@ class SceneSources:
     @staticmethod
     def listed() -> dict[str, Path]:
         """label -> path of openable files in recordings/ and the demo folder (kgn_viz.io)."""
-        from ..io import list_sources
-
         return {label: Path(p) for label, p in list_sources()}

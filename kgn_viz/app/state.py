@@ -16,6 +16,11 @@ from typing import Callable
 
 import numpy as np
 
+from ..decode import decode
+from ..metrics import TOLERANCES, compute_metrics
+from ..pnp import check_solver
+from ..pnp import solver_support as _support
+from ..refine import require_dz
 from ..types import DecodeParams, FrameError, Grasps, RawOutputs, RGBDFrame
 
 ForwardFn = Callable[[RGBDFrame], RawOutputs]
@@ -26,28 +31,12 @@ SOLVER_PREFERENCE = ("IPPE", "P3P", "AP3P", "SQPNP", "ITERATIVE", "IPPE_SQUARE",
 RANKINGS = ("score", "reproj")
 
 
-def _default_decode() -> DecodeFn:
-    from ..decode import decode
-
-    return decode
-
-
-def _default_metrics():
-    from ..metrics import compute_metrics
-
-    return compute_metrics
-
-
 def tolerances() -> tuple[tuple[float, float], ...]:
-    from ..metrics import TOLERANCES
-
     return tuple(TOLERANCES)
 
 
 def solver_support(kpt_type: str) -> dict[str, str | None]:
     """solver -> None if usable with ``kpt_type`` else the reason (kgn_viz.pnp)."""
-    from ..pnp import solver_support as _support
-
     return dict(_support(kpt_type))
 
 
@@ -129,15 +118,11 @@ class AppState:
     # ---- helpers -------------------------------------------------------------------------
     @property
     def decode_fn(self) -> DecodeFn:
-        if self._decode is None:
-            self._decode = _default_decode()
-        return self._decode
+        return self._decode or decode
 
     @property
     def metrics_fn(self):
-        if self._metrics is None:
-            self._metrics = _default_metrics()
-        return self._metrics
+        return self._metrics or compute_metrics
 
     @property
     def tolerance(self) -> tuple[float, float]:
@@ -179,9 +164,6 @@ class AppState:
         Returns human-readable notes (e.g. the solver was switched because the new
         keypoint set cannot use it). An explicit invalid solver raises SolverError.
         """
-        from ..pnp import check_solver
-        from ..refine import require_dz
-
         notes: list[str] = []
         with self.lock:
             new = self.params.with_(**changes)

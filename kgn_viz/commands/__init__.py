@@ -1,4 +1,9 @@
-"""The CLI's subcommands; each module has ``register(app)``. Options shared by several live here."""
+"""The CLI's subcommands; each module has ``register(app)``. Options shared by several live here.
+
+Command bodies import the package's heavy parts (torch ~8 s to import here, rerun ~2 s,
+pybullet, viser) inside the command, the one place lazy imports are the rule: `kgn-viz --help`
+and each command start without the others' dependencies (kgn_viz/cli.py registers all six).
+"""
 
 from __future__ import annotations
 

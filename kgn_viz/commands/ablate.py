@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Optional
 
@@ -33,8 +34,6 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Every valid (keypoint type, solver) pair: GSR/GCR/OSR per tolerance and averaged,
         pose errors, PnP failures. One network forward per view; every pair decodes the cached outputs."""
-        import time
-
         from kgn_viz import ablation
         from kgn_viz.dataset import list_views
         from kgn_viz.types import DecodeParams

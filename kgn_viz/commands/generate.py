@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import time
 from pathlib import Path
 
+import numpy as np
 import typer
 
 # Set by the worker initialiser: one pybullet client per process, reset between scenes.
@@ -20,10 +23,6 @@ def _init_worker(job: dict) -> None:
 
 def _run_scene(task: tuple[int, str]) -> tuple[int, int, float]:
     """Generate and write one scene; returns (index, number of GT grasps in view 0, seconds)."""
-    import time
-
-    import numpy as np
-
     from kgn_viz.dataset import density_for, scene_name, write_scene
     from kgn_viz.scene import generate_scene
 
@@ -46,10 +45,6 @@ def generate_dataset(
     progress: bool = True,
 ) -> dict:
     """Library entry point of the command (tests call it directly). Returns split meta."""
-    import multiprocessing as mp
-    import time
-
-    import numpy as np
     from tqdm import tqdm
 
     from kgn_viz.conventions import DEFAULT_K, DEFAULT_SIZE

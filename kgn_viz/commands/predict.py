@@ -8,12 +8,11 @@ from typing import Optional
 
 import typer
 
+import numpy as np
 from kgn_viz.commands import check_network, refine_option
 
 
 def grasps_to_json(grasps, frame, params, raw) -> dict:
-    import numpy as np
-
     rows = []
     for i in range(len(grasps)):
         rows.append(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Optional
 
@@ -31,8 +32,6 @@ def register(app: typer.Typer) -> None:
         progress: bool = typer.Option(True, "--progress/--no-progress"),
     ) -> None:
         """Train with the paper's losses (focal + L1, weights 1/1/1/10, + dz 10), checkpoints and resume."""
-        import os
-
         # On a shared CPU, spinning OpenMP workers slow every step 2-3x; must be set before torch loads.
         os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
         from kgn_viz.model import CONFIGS
