@@ -33,6 +33,8 @@ seconds of simulated time) replays a grasp trial.
 
 from __future__ import annotations
 
+import rerun.blueprint as rrb
+
 CAMERA = "world/camera"
 RGB = f"{CAMERA}/rgb"
 DEPTH = f"{CAMERA}/depth"
@@ -59,8 +61,6 @@ TRIAL_TIMELINE = "trial"
 
 def default_blueprint():
     """Image with keypoints, heatmap over the image, 3D scene, metrics/counts over time."""
-    import rerun.blueprint as rrb
-
     image_view = rrb.Spatial2DView(
         name="RGB + keypoints",
         origin=CAMERA,

@@ -15,12 +15,18 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from scipy.spatial import cKDTree
+from tqdm import tqdm
 
-from .metrics import TOLERANCES, Metrics, compute_metrics_multi
+from .conventions import TWIN_FLIP, depth_to_points, geodesic_angle
+from .decode import decode
+from .io_npz import load_npz
+from .metrics import TOLERANCES, Metrics, compute_metrics, compute_metrics_multi
 from .rates import COUNT_KEYS, Pool, pct, tolerance_label
-from .types import DecodeParams
+from .reference import reference_grasps
+from .types import DecodeParams, GroundTruth
 
-# DESIGN.md / the paper (DLA-34, GTX 1080): GSR / GCR / OSR % per tolerance.
+# docs/conventions.md / the paper (DLA-34, GTX 1080): GSR / GCR / OSR % per tolerance.
 PAPER = {
     "single": [(55.5, 42.9, 97.0), (78.5, 63.3, 99.6), (86.9, 73.2, 99.9)],
     "multi": [(10.8, 5.48, 28.7), (30.6, 18.7, 51.8), (49.6, 33.8, 62.4)],
@@ -68,9 +74,6 @@ def _sim_view(path, frame, g, ms, sim):
 def evaluate_view(path, predictor, params: DecodeParams, tolerances=TOLERANCES, recorder=None,
                   frame_index: int = 0, sim=None) -> ViewResult:
     """Network + decode + PnP + metrics on one view file; pybullet trials too when ``sim`` (a SimJob)."""
-    from .decode import decode
-    from .io_npz import load_npz
-
     frame = load_npz(path)
     t0 = time.perf_counter()
     raw = predictor.forward(frame)
@@ -163,7 +166,6 @@ def evaluate(
     with its decode and the metrics at the middle tolerance. ``kgn_viz.eval_tasks`` runs the
     same per-view step on a backend (processes or Ray) and pools it the same way.
     """
-    from tqdm import tqdm
 
     results = [
         evaluate_view(path, predictor, params, tolerances, recorder, i, sim)
@@ -280,13 +282,6 @@ def real_frame_report(frame, grasps, surface_tol: float = 0.02, match=(0.02, 30.
     nearest reference translation distance and the rotation distance to that same reference
     (twin-aware), and GSR/GCR-style rates treating the reference as ground truth at ``match``.
     """
-    from scipy.spatial import cKDTree
-
-    from .conventions import depth_to_points
-    from .io import reference_grasps
-    from .metrics import compute_metrics
-    from .types import GroundTruth
-
     pts, _ = depth_to_points(frame.depth, frame.K, stride=2)
     pts = pts[(pts[:, 2] > 0.1) & (pts[:, 2] < 3.0)].astype(np.float64)
     n, d = fit_table_plane(pts)
@@ -313,7 +308,6 @@ def real_frame_report(frame, grasps, surface_tol: float = 0.02, match=(0.02, 30.
             m = compute_metrics(grasps.poses, gt, *match)
             dt = np.linalg.norm(c[:, None] - rc[None], axis=-1)
             j = dt.argmin(1)
-            from .conventions import TWIN_FLIP, geodesic_angle
 
             R, Rr = grasps.poses[:, :3, :3], ref.poses[j, :3, :3]
             rot = np.degrees(np.minimum(geodesic_angle(R, Rr), geodesic_angle(R, Rr @ TWIN_FLIP[:3, :3])))

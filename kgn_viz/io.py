@@ -1,6 +1,6 @@
 """RGB-D files: load and save an :class:`RGBDFrame`, format chosen by path.
 
-Formats (README "RGB-D file formats" has the full description):
+Formats (docs/formats.md has the full description):
 
 * ``<name>.npz`` -- our own per-view format (:mod:`kgn_viz.io_npz`); the only one that keeps
   ground truth and segmentation.
@@ -31,11 +31,14 @@ import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 
+from .io_npz import load_npz, save_npz
 from .limits import (DEFAULT_LIMITS, Limits, check_archive, check_frame, check_pixels, image_header_size,
                      npy_header_shape, size_text)
 from .paths import recordings_dir as recordings_dir_default
+from .reference import reference_grasps  # noqa: F401  (re-exported: it used to live here)
 from .types import FrameError, RGBDFrame
 
 DEFAULT_DEPTH_SCALE = 0.001  # metres per 16-bit depth unit (millimetres)
@@ -43,6 +46,7 @@ MAX_BYTES = DEFAULT_LIMITS.max_file_bytes  # per input file, checked before read
 UPLOAD_NAME_CHARS = 100  # longest file name an upload is stored under
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEMO_ENV = "KGN_VIZ_DEMO_DIR"
+DEMO_DIR = REPO_ROOT / "assets" / "kgn_demo"  # two frames of the original KGN demo (see its NOTICE.md)
 
 COLOR_EXTS = (".png", ".jpg", ".jpeg")
 DEMO_PREDICTION_KEYS = ("grasp_pose_pred_cam", "widths", "reproj_errors", "center_scores")
@@ -192,8 +196,6 @@ def save_frame(
     path = Path(path).expanduser()
     k = _classify(path, index, for_save=True)
     if k.kind == "npz":
-        from .io_npz import save_npz
-
         meta = {a: b for a, b in frame.meta.items() if a not in _FORMAT_KEYS}
         return save_npz(replace(frame, meta=meta), k.path)
     if k.kind == "demo":
@@ -211,7 +213,7 @@ def save_frame(
         return path
     if k.kind == "rrd":
         try:
-            from .io_rrd import save_rrd  # optional: the rerun owner's writer
+            from .recording import save_rrd  # lazy: rerun (~2 s to import) only for .rrd files
         except ImportError:
             raise FrameError(
                 f"{path.name}: .rrd files are written by kgn_viz.recording.Recorder; "
@@ -281,9 +283,8 @@ def list_sources(recordings_dir: str | Path | None = None, demo_dir: str | Path 
     """Openable frames: files in ``recordings/`` (newest first) and the KGN demo frames.
 
     ``recordings/`` is :func:`kgn_viz.paths.recordings_dir` (under the working directory) by
-    default. The demo folder is ``$KGN_VIZ_DEMO_DIR`` if set, else
-    ``<repo>/../shared/data/kgn_demo`` (or ``<repo>/data/kgn_demo``). Missing folders give no
-    entries. Labels are for a dropdown.
+    default. The demo folder is ``$KGN_VIZ_DEMO_DIR`` if set, else the two frames shipped in
+    ``<repo>/assets/kgn_demo``. Missing folders give no entries. Labels are for a dropdown.
     """
     rec = Path(recordings_dir) if recordings_dir is not None else recordings_dir_default()
     out = [(f"recordings/{p.relative_to(rec).as_posix()}", p) for p in _newest_first(_scan(rec))]
@@ -309,39 +310,11 @@ def _demo_label(p: Path, root: Path) -> str:
     return f"KGN demo frame {m.group(2)}{where}" if m else f"KGN demo: {p.relative_to(root).as_posix()}"
 
 
-def reference_grasps(frame: RGBDFrame, kpt_type: str = "box"):
-    """``frame.reference`` (KGN demo predictions) as :class:`~kgn_viz.types.Grasps`, or None.
-
-    Keypoints, centers and orientation classes are the projections of the stored poses with
-    ``frame.K``; scores are ``center_scores`` and missing per-grasp arrays become NaN.
-    """
-    from .keypoints import orientation_class, project_centers, project_keypoints
-    from .types import Grasps
-
-    ref = frame.reference or {}
-    if "grasp_pose_pred_cam" not in ref:
-        return None
-    poses = np.asarray(ref["grasp_pose_pred_cam"], dtype=np.float64)
-    n = len(poses)
-
-    def col(key):
-        return np.asarray(ref[key], dtype=np.float64).reshape(n) if key in ref else np.full(n, np.nan)
-
-    kpts = project_keypoints(poses, frame.K, kpt_type) if n else np.zeros((0, 4, 2))
-    return Grasps(
-        poses=poses, widths=col("widths"), scores=col("center_scores"),
-        classes=orientation_class(kpts).astype(int) if n else np.zeros(0, int),
-        reproj_errors=col("reproj_errors"), keypoints=kpts,
-        centers=project_centers(poses, frame.K) if n else np.zeros((0, 2)),
-        counts={"shown": n},
-    )
-
-
 def find_demo_dir() -> Path | None:
+    """``$KGN_VIZ_DEMO_DIR``, else the repository's ``assets/kgn_demo``; None if it is not a folder."""
     env = os.environ.get(DEMO_ENV)
-    cands = [Path(env).expanduser()] if env else [REPO_ROOT.parent / "shared" / "data" / "kgn_demo",
-                                                  REPO_ROOT / "data" / "kgn_demo"]
-    return next((c for c in cands if c.is_dir()), None)
+    d = Path(env).expanduser() if env else DEMO_DIR
+    return d if d.is_dir() else None
 
 
 def _scan(root: Path) -> list[Path]:
@@ -392,8 +365,6 @@ def _fields(frame: RGBDFrame) -> dict:
 
 # ----------------------------------------------------------------------------------- readers
 def _load_npz(path: Path, max_bytes, lim: Limits) -> RGBDFrame:
-    from .io_npz import load_npz
-
     _check_file(path, max_bytes)
     _check_zip_members(path, max_bytes, lim, image_member="rgb.npy")
     frame = load_npz(path)
@@ -423,8 +394,6 @@ def _check_zip_members(path: Path, max_bytes, lim: Limits, image_member: str | N
 
 
 def _read_image(path: Path, max_bytes, what: str, lim: Limits):
-    import cv2
-
     _check_file(path, max_bytes, what)
     size = image_header_size(path)  # the pixel limit is checked before decoding
     if size is not None:
@@ -437,8 +406,6 @@ def _read_image(path: Path, max_bytes, what: str, lim: Limits):
 
 
 def _read_color(path: Path, max_bytes, lim: Limits) -> np.ndarray:
-    import cv2
-
     img = _read_image(path, max_bytes, " (colour image)", lim)
     if img.dtype != np.uint8:
         raise FrameError(f"{path.name}: colour image must be 8-bit, got {img.dtype}")
@@ -477,8 +444,6 @@ def _read_npy(path: Path, max_bytes, lim: Limits) -> np.ndarray:
 
 
 def _load_demo(folder: Path, i: int, max_bytes, lim: Limits) -> RGBDFrame:
-    import cv2  # noqa: F401  (fail early with the real ImportError if OpenCV is missing)
-
     names = {s: folder / f"{s}_{i}{e}" for s, e in _DEMO_EXT.items()}
     if not folder.is_dir():
         raise FrameError(f"{folder.name}: folder not found ({folder})")
@@ -653,7 +618,7 @@ def _parse_intrinsics(src, max_bytes, fname: str = "intrinsics") -> tuple[np.nda
 def _load_rrd(path: Path, max_bytes, lim: Limits) -> RGBDFrame:
     _check_file(path, max_bytes)
     try:
-        from .io_rrd import load_rrd
+        from .io_rrd import load_rrd  # lazy: rerun (~2 s to import) only for .rrd files
     except ImportError as e:
         raise FrameError(f"{path.name}: .rrd support is not available (kgn_viz.io_rrd could not be imported: {e})") from None
     try:
@@ -705,8 +670,6 @@ def _load_zip(path: Path, depth_scale, intrinsics, max_bytes, index, lim: Limits
 # ----------------------------------------------------------------------------------- writers
 def _save_trio(frame: RGBDFrame, color: Path, depth_p: Path, json_p: Path, depth_scale: float,
                jpeg_quality: int, manifest: bool) -> None:
-    import cv2
-
     if not (math.isfinite(depth_scale) and depth_scale > 0):
         raise FrameError(f"depth_scale must be a positive number of metres per unit, got {depth_scale}")
     units = np.rint(frame.depth.astype(np.float64) / depth_scale)
@@ -731,8 +694,6 @@ def _save_trio(frame: RGBDFrame, color: Path, depth_p: Path, json_p: Path, depth
 
 
 def _save_demo(frame: RGBDFrame, folder: Path, i: int) -> Path:
-    import cv2
-
     folder.mkdir(parents=True, exist_ok=True)
     color = folder / f"color_img_{i}.png"
     if not cv2.imwrite(str(color), cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR)):

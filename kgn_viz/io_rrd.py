@@ -17,7 +17,10 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
+import pyarrow as pa
+from rerun.chunk import RrdReader
 
 from . import blueprint as bp
 from .limits import DEFAULT_LIMITS, Limits, check_pixels, image_header_size
@@ -56,9 +59,6 @@ def _cell(col, i):
 
 def _read_store(path: Path) -> tuple[dict[str, list[tuple[dict, bytes, dict]]], set[str]]:
     """entity -> list of (times per timeline, row id, {component: arrow cell}); all timelines."""
-    import pyarrow as pa
-    from rerun.chunk import RrdReader
-
     try:
         with warnings.catch_warnings():  # a file still being written has no footer yet: fine here
             warnings.simplefilter("ignore")
@@ -171,7 +171,6 @@ def _rgb_from(ent: str, row: _Row, name: str, lim: Limits) -> np.ndarray:
         elif model in ("BGR", "BGRA"):
             img = img[..., 2::-1]
         return np.ascontiguousarray(img[..., :3])
-    import cv2  # EncodedImage (JPEG / PNG)
 
     blob = np.frombuffer(memoryview(row.values["EncodedImage:blob"][0].values.to_numpy(zero_copy_only=False)), np.uint8)
     size = image_header_size(io.BytesIO(blob.tobytes()))  # the pixel limit before decoding
@@ -297,12 +296,3 @@ def load_rrd(path: str | Path, frame_index: int | None = None, limits: Limits | 
         return RGBDFrame(rgb=rgb, depth=depth_m, K=K, gt=gt, name=frame_name, meta=meta)
     except FrameError as e:  # name the file in validation messages
         raise FrameError(f"{name}: {e}") from None
-
-
-def save_rrd(frame: RGBDFrame, path: str | Path) -> Path:
-    """Write one frame as a small recording that :func:`load_rrd` reads back exactly."""
-    from .recording import Recorder
-
-    with Recorder(path, source=frame.name) as rec:
-        rec.log_frame(frame, None, frame_index=0)
-    return Path(path)

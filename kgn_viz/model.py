@@ -1,7 +1,7 @@
 """The KGN network in plain PyTorch (no compiled extensions, no torchvision).
 
 RGB-D early fusion: the input is 4 channels (RGB in [0, 1] standardised, depth in metres
-standardised), the output is at stride 4 of the network input. Heads (DESIGN.md):
+standardised), the output is at stride 4 of the network input. Heads (docs/conventions.md):
 
 - ``hm``  (M = 9): center heatmap per orientation class, sigmoid (bias init -2.19 as CenterNet)
 - ``reg`` (2): subpixel center offset, output pixels
@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import cv2
 import numpy as np
 import torch
 import torch.nn as nn
@@ -301,8 +302,6 @@ def prepare_frame(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, config: Mod
     the config's working range (``kgn_viz.depth_range``) is applied here, the one path of
     both training and inference.
     """
-    import cv2
-
     H, W = depth.shape
     depth = apply_working_range(depth, config.depth_range)
     iw, ih, s = input_size((W, H), config)

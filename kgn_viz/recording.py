@@ -18,20 +18,26 @@ from __future__ import annotations
 import re
 import threading
 import uuid
+from dataclasses import asdict
 from datetime import datetime
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import rerun as rr
+from rerun.components.annotation_context import AnnotationContextBatch
 
-from .ports import free_port
 from . import blueprint as bp
 from .keypoints import project_keypoints
 from .paths import recordings_dir
+from .ports import free_port
 from .rates import tolerance_label
+from .reference import reference_grasps
 from .style import (
     GT_COLOR, KEYPOINT_COLORS, KEYPOINT_EDGES, KEYPOINT_LABELS, PRED_SHAPE, REF_COLOR, grasp_colors, gt_colors,
     heatmap_rgba,
 )
+from .gripper import PANDA_MAX_WIDTH, light_gripper_lines
 from .types import DecodeParams, Grasps, RawOutputs, RGBDFrame
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -118,9 +124,6 @@ def _annotation_context(role: str, kpt_type: str, capacity: int, color):
     ctx = _CONTEXT_CACHE.get(key)
     if ctx is not None:
         return ctx
-    import pyarrow as pa
-    import rerun as rr
-    from rerun.components.annotation_context import AnnotationContextBatch
 
     kpa = [{"id": k, "label": KEYPOINT_LABELS[k], "color": _rgba_u32(KEYPOINT_COLORS[k])} for k in range(4)]
     con = [{"keypoint0": a, "keypoint1": b} for a, b in KEYPOINT_EDGES[kpt_type]]
@@ -157,8 +160,6 @@ def _gripper_affine() -> tuple[np.ndarray, np.ndarray] | None:
     fingers at +-w/2), which lets a whole batch of widths be built in one numpy expression."""
     global _GRIPPER_AFFINE
     if _GRIPPER_AFFINE is None:
-        from .gripper import PANDA_MAX_WIDTH, light_gripper_lines
-
         L0 = light_gripper_lines(0.0)
         dL = (light_gripper_lines(PANDA_MAX_WIDTH) - L0) / PANDA_MAX_WIDTH
         ok = np.allclose(light_gripper_lines(0.031), L0 + 0.031 * dL, atol=1e-12)
@@ -177,7 +178,6 @@ def gripper_segments(poses: np.ndarray, widths: np.ndarray) -> np.ndarray:
     if dL is not None:
         seg = L0[None] + w[:, None, None, None] * dL[None]  # (N, S, 2, 3)
     else:  # not affine: fall back to one call per grasp
-        from .gripper import light_gripper_lines
 
         seg = np.stack([light_gripper_lines(x) for x in w])
     out = np.einsum("nij,nspj->nspi", poses[:, :3, :3], seg) + poses[:, None, None, :3, 3]
@@ -234,8 +234,6 @@ class Recorder:
         max_bytes: int | None = None,
         web_host: str = "127.0.0.1",
     ) -> None:
-        import rerun as rr
-
         self.source = str(source)
         self.max_bytes = max_bytes
         self.web_host = web_host
@@ -398,8 +396,6 @@ class Recorder:
 
     def log_note(self, text: str) -> None:
         """A static markdown note about the session (what produced it, how to read it)."""
-        import rerun as rr
-
         with self._lock:
             if self._active():
                 self.rec.log(bp.NOTES, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
@@ -431,8 +427,6 @@ class Recorder:
             self._check_cap()
 
     def _log_frame(self, frame: RGBDFrame, raw: RawOutputs | None, frame_index: int | None) -> None:
-        import rerun as rr
-
         fi = self._frame_index + 1 if frame_index is None else int(frame_index)
         self._frame_index = fi
         self._frame = frame
@@ -480,14 +474,9 @@ class Recorder:
             )
         else:
             rec.log(bp.GRASPS_GT, rr.Clear(recursive=False))
-        ref = None
-        if frame.reference:
-            from .io import reference_grasps  # the KGN demo's own stored predictions
-
-            ref = reference_grasps(frame)
+        ref = reference_grasps(frame)  # the KGN demo's own stored predictions
         if ref is not None and len(ref):
-            rec.log(bp.GRASPS_REF, rr.LineStrips3D(gripper_segments(ref.poses, np.nan_to_num(ref.widths, nan=0.08)),
-                                                   colors=REF_COLOR, radii=0.001))
+            rec.log(bp.GRASPS_REF, rr.LineStrips3D(gripper_segments(ref.poses, ref.widths), colors=REF_COLOR, radii=0.001))
         else:
             rec.log(bp.GRASPS_REF, rr.Clear(recursive=False))
         self._heat_peak = float(np.nanmax(raw.hm)) if raw is not None and np.size(raw.hm) else None
@@ -495,7 +484,7 @@ class Recorder:
             # Max over classes; colours span 0..peak so a weak network's structure shows (the
             # absolute scores are in the stack and the peak in the parameter text).
             peak = np.asarray(raw.hm, dtype=np.float32).max(axis=0)
-            rec.log(bp.HEATMAP, rr.Image(heatmap_rgba(peak, (W, H), normalize=True), color_model="RGBA", draw_order=1.0))
+            rec.log(bp.HEATMAP, rr.Image(heatmap_rgba(peak, (W, H), normalize=True, smooth=False), color_model="RGBA", draw_order=1.0))
             if self.heatmap_stack:
                 # float16: hover precision of 1e-3 is plenty and halves the bytes.
                 rec.log(bp.HEATMAP_STACK, rr.Tensor(np.asarray(raw.hm, dtype=np.float16),
@@ -544,8 +533,6 @@ class Recorder:
         self._ctx_sent[entity] = (kpt_type, cap)
 
     def _log_keypoints(self, entity: str, role: str, kpts: np.ndarray, kpt_type: str, color) -> None:
-        import rerun as rr
-
         kpts = np.asarray(kpts, dtype=np.float32).reshape(-1, 4, 2)
         n = len(kpts)
         self._send_context(entity, role, kpt_type, n, color)
@@ -561,8 +548,6 @@ class Recorder:
         )
 
     def _log_decode(self, frame: RGBDFrame, grasps: Grasps, params: DecodeParams, metrics, tolerance) -> None:
-        import rerun as rr
-
         rec = self.rec
         kpt_type = params.keypoint_type
         n = len(grasps)
@@ -612,8 +597,6 @@ class Recorder:
                                            media_type=rr.MediaType.MARKDOWN))
 
     def _params_markdown(self, frame, params, values, counts, tolerance) -> str:
-        from dataclasses import asdict
-
         lines = [f"### {self.source}: frame {self._frame_index} `{frame.name}`, decode step {self._step}", "",
                  "| parameter | value |", "|---|---|"]
         lines += [f"| {k} | {_fmt(v)} |" for k, v in asdict(params).items()]
@@ -628,66 +611,8 @@ class Recorder:
         return "\n".join(lines) + "\n"
 
 
-# ------------------------------------------------------------------------------- the example
-EXAMPLE_STEPS = (
-    ("paper defaults", {}),
-    ("threshold 0.5", {"threshold": 0.5}),
-    ("threshold 0.1", {"threshold": 0.1}),
-    ("top-k 20", {"topk": 20}),
-    ("EPNP (biased with 4 points)", {"solver": "EPNP"}),
-    ("tetra keypoints, P3P", {"keypoint_type": "tetra", "solver": "P3P"}),
-    ("tail keypoints, IPPE", {"keypoint_type": "tail", "solver": "IPPE"}),
-    ("box, depth refinement (paper, surface)", {"depth_refine": "surface"}),
-    ("box, learned depth refinement", {"depth_refine": "learned"}),
-)
-
-
-def write_example(path: str | Path = EXAMPLE_DIR / "example.rrd", checkpoint=None, views: int = 2,
-                  seed: int = 7) -> Path:
-    """Record the shipped example: generator views, each decoded with the slider moves above.
-
-    Raw outputs come from the network when a checkpoint loads, else from the encoded ground
-    truth (an oracle network); the recording's note says which.
-    """
-    from .decode import decode, oracle_outputs
-    from .metrics import compute_metrics
-    from .scene import generate_scene
-
-    _, frames = generate_scene(seed=seed, index=0, mode="single", density=(10, 30), n_views=views)
-    forward, kind = None, "oracle (ground truth encoded as network outputs; no checkpoint loaded)"
-    try:
-        from .predictor import DEFAULT_CHECKPOINT, Predictor
-
-        pred = Predictor.load(checkpoint or DEFAULT_CHECKPOINT)
-        forward, kind = pred.forward, f"network ({Path(checkpoint or DEFAULT_CHECKPOINT).name})"
-    except Exception:
-        pass
-    path = Path(path)
-    if path.exists():
-        path.unlink()
-    d, theta = 0.02, 30.0
-    with Recorder(path, source="example") as rec:
-        rec.log_note(
-            "## kgn-viz example recording\n\n"
-            f"Generator scene (seed {seed}, single object), {views} views; raw outputs: {kind}.\n\n"
-            "Scrub the **decode** timeline to replay slider moves: "
-            + "; ".join(f"{i}: {label}" for i, (label, _) in enumerate(EXAMPLE_STEPS))
-            + f". Metrics at ({d * 100:g} cm, {theta:g} deg). Predictions: green = matched, red = not; "
-            "ground truth: light blue = covered by a prediction, blue = not.\n"
-        )
-        for i, f in enumerate(frames):
-            raw = forward(f) if forward is not None else oracle_outputs(f, 4)
-            rec.log_frame(f, raw, i)
-            for _, change in EXAMPLE_STEPS:
-                params = DecodeParams(**change)
-                g = decode(raw, f, params)
-                rec.log_decode(f, g, params, compute_metrics(g.poses, f.gt, d, theta))
-    return path
-
-
-if __name__ == "__main__":  # python -m kgn_viz.recording [PATH [CHECKPOINT]]: (re)write the example
-    import sys
-
-    out = write_example(*(sys.argv[1:2] or [EXAMPLE_DIR / "example.rrd"]),
-                        checkpoint=sys.argv[2] if len(sys.argv) > 2 else None)
-    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB)")
+def save_rrd(frame: RGBDFrame, path: str | Path) -> Path:
+    """Write one frame as a small recording that :func:`kgn_viz.io_rrd.load_rrd` reads back exactly."""
+    with Recorder(path, source=frame.name) as rec:
+        rec.log_frame(frame, None, frame_index=0)
+    return Path(path)

@@ -24,9 +24,16 @@ import json
 from dataclasses import dataclass, field
 
 import numpy as np
+import pybullet as p
 
-from .conventions import DEFAULT_K, DEFAULT_SIZE, OPENGL_FROM_OPENCV, invert_pose, make_pose, project_points
+from .conventions import (
+    DEFAULT_K, DEFAULT_SIZE, OPENGL_FROM_OPENCV, invert_pose, make_pose, matrix_to_quat_wxyz, project_points,
+    quat_wxyz_to_matrix, rotation_from_axis_angle, wxyz_to_xyzw,
+)
 from .grasp_families import TRAIN_DENSITY, GraspSet, grasp_families
+from . import realism as RZ
+from .realism import Realism, add_box, sensor_depth
+from .gripper import collision_boxes
 from .shapes import SHAPES, ShapeParams, bounding_radius, make_mesh, sample_shape
 from .types import GroundTruth, RGBDFrame
 
@@ -154,8 +161,6 @@ def sample_cameras_realistic(
     """Cameras of randomised scenes (kgn_viz.realism): wider distances and elevations, jittered
     target, small roll, and a common sensor's resolution and intrinsics (unless K and size are
     given). Returns the cameras and the sensor names."""
-    from . import realism as RZ
-
     cams, names = [], []
     for _ in range(n):
         if K is None or size is None:
@@ -211,22 +216,16 @@ _CLIENT: int | None = None
 def get_client() -> int:
     """This process's pybullet DIRECT client (connected once, reset between scenes)."""
     global _CLIENT
-    import pybullet as p
-
     if _CLIENT is None or not p.isConnected(_CLIENT):
         _CLIENT = p.connect(p.DIRECT)
     return _CLIENT
 
 
 def _quat_xyzw(R: np.ndarray) -> list[float]:
-    from .conventions import matrix_to_quat_wxyz, wxyz_to_xyzw
-
     return wxyz_to_xyzw(matrix_to_quat_wxyz(R)).tolist()
 
 
 def _pose_from_pb(pos, orn) -> np.ndarray:
-    import pybullet as p
-
     R = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
     return make_pose(R, np.array(pos))
 
@@ -245,10 +244,6 @@ class _World:
 
     def __init__(self, client: int, table=None) -> None:
         """``table``: a kgn_viz.realism.BoxSpec (top at z = 0), else today's plain 1 x 1 m slab."""
-        import pybullet as p
-
-        from .realism import add_box
-
         self.p = p
         self.cid = client
         p.resetSimulation(physicsClientId=client)
@@ -267,8 +262,6 @@ class _World:
         self.static: list[int] = []  # surroundings (render only)
 
     def add_surroundings(self, boxes) -> None:
-        from .realism import add_box
-
         self.static += [add_box(self.p, self.cid, b) for b in boxes]
 
     def add_object(self, shape: ShapeParams, pose: np.ndarray, dynamic: bool) -> int:
@@ -340,14 +333,11 @@ class _World:
 # --------------------------------------------------------------------------- placement
 def _random_rotation(rng: np.random.Generator) -> np.ndarray:
     q = rng.normal(size=4)
-    from .conventions import quat_wxyz_to_matrix
 
     return quat_wxyz_to_matrix(q / np.linalg.norm(q))
 
 
 def _rot(axis, angle) -> np.ndarray:
-    from .conventions import rotation_from_axis_angle
-
     return rotation_from_axis_angle(np.asarray(axis, float), np.asarray(angle, float))
 
 
@@ -448,8 +438,6 @@ def build_scene(
     object sizes (kgn_viz.realism), recorded in ``desc.meta["realism"]``; with K or size None
     each camera gets a random common sensor.
     """
-    from . import realism as RZ
-
     if mode not in ("single", "multi"):
         raise ValueError(f"mode must be 'single' or 'multi', got {mode!r}")
     if shapes is None:
@@ -462,12 +450,12 @@ def build_scene(
         xy = place_xy(radii, rng)
     table = RZ.sample_table(rng, max(float(np.hypot(*q)) + r for q, r in zip(xy, radii))) if realism else None
     world = _World(get_client() if client is None else client, table)
-    for s, p in zip(params, xy):
+    for s, at in zip(params, xy):
         m = make_mesh(s)
         R = initial_orientation(s.kind, rng)
         if mode == "multi":  # random yaw before the drop (single mode yaws after settling)
             R = _rot([0, 0, 1], rng.uniform(0, 2 * np.pi)) @ R
-        world.add_object(s, _drop_pose(m, R, p), dynamic=True)
+        world.add_object(s, _drop_pose(m, R, at), dynamic=True)
     steps = world.settle()
     objects = []
     for i, s in enumerate(params):
@@ -501,8 +489,6 @@ def build_scene(
 
 def scene_realism(desc: SceneDesc):
     """The scene's kgn_viz.realism.Realism, or None for a clean scene."""
-    from .realism import Realism
-
     r = desc.meta.get("realism")
     return Realism.from_json(r) if r else None
 
@@ -526,8 +512,6 @@ def _box_corners(half: np.ndarray) -> np.ndarray:
 
 def gripper_boxes_world(poses: np.ndarray, widths: np.ndarray):
     """Collision boxes of grasps: (half (N, B, 3), T_world_box (N, B, 4, 4))."""
-    from .gripper import collision_boxes
-
     halves, Ts = [], []
     for w in widths:
         bx = collision_boxes(float(w))
@@ -554,7 +538,6 @@ def _object_collision(world_grasps: list[GraspSet], desc: SceneDesc, client: int
     out = [np.zeros(len(g), bool) for g in world_grasps]
     if n_obj < 2 or not any(len(g) for g in world_grasps):
         return out
-    import pybullet as p
 
     cid = get_client() if client is None else client
     # Static collision copies: convex shapes as their hull, hollow ones as concave meshes
@@ -637,8 +620,6 @@ def scene_ground_truth(desc: SceneDesc, camera_pose, density=TRAIN_DENSITY, clie
 
 def render_views(desc: SceneDesc, world: _World, density=TRAIN_DENSITY, client: int | None = None) -> list[RGBDFrame]:
     """Render every camera of a scene and attach its ground truth (camera frame)."""
-    from .realism import sensor_depth
-
     wg = world_grasps(desc, density, client if client is not None else world.cid)
     rz = scene_realism(desc)
     frames = []

@@ -3,11 +3,12 @@
 Every mesh is expressed in its *object frame*: origin at the centre of mass, z the
 symmetry axis (tubes, rings, sticks, bowls open towards +z). The pybullet body uses the
 same vertices with no inertial offset, so the body's base pose *is* the object pose.
-Size ranges follow DESIGN.md (metres).
+Size ranges follow docs/conventions.md (metres).
 """
 
 from __future__ import annotations
 
+import colorsys
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -35,7 +36,7 @@ class ShapeParams:
         return ShapeParams(d["kind"], {k: float(v) for k, v in d["dims"].items()}, tuple(d["color"]), d.get("extra", {}))
 
 
-# Size ranges (metres): DESIGN.md's, and the wider ones of randomised scenes (flatter and
+# Size ranges (metres): docs/conventions.md, and the wider ones of randomised scenes (flatter and
 # longer boxes, thinner and fatter tubes, bigger bowls), all within the closed-form families.
 SIZE_RANGES = {
     "default": {"cuboid": (0.04, 0.12), "tube_r": (0.03, 0.07), "tube_h": (0.05, 0.10), "ring_r": (0.02, 0.05),
@@ -48,7 +49,7 @@ SIZE_RANGES = {
 
 
 def sample_shape(kind: str, rng: np.random.Generator, ranges: str = "default") -> ShapeParams:
-    """Random size and colour. ``ranges="default"``: DESIGN.md sizes and saturated colours;
+    """Random size and colour. ``ranges="default"``: docs/conventions.md sizes and saturated colours;
     ``"wide"``: the randomised generator's sizes and any colour (dark, grey, white included)."""
     u = rng.uniform
     R = SIZE_RANGES[ranges]
@@ -69,7 +70,6 @@ def sample_shape(kind: str, rng: np.random.Generator, ranges: str = "default") -
         dims = {"r": r, "r_in": r / TUBE_RATIO}
     else:
         raise ValueError(f"unknown shape {kind!r}; choose one of {SHAPES}")
-    import colorsys
 
     if ranges == "default":
         # HSV with high saturation/value so objects stand out from the grey table.

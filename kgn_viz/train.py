@@ -33,9 +33,13 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
+from tqdm import tqdm
 
+from .dataset import list_views
+from .io_npz import load_npz
 from .model import KGN, OUTPUT_STRIDE, ModelConfig, get_config, input_size, prepare_frame
 from .targets import MAX_GRASPS, collate, encode_targets, kgn_loss
 
@@ -76,10 +80,6 @@ def fit_canvas(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, size: tuple[in
 
 def build_cache(views: list[Path], config: ModelConfig, path: Path, progress: bool = True) -> Path:
     """Decode views once into one uncompressed .npz at network-input resolution."""
-    from tqdm import tqdm
-
-    from .io_npz import load_npz
-
     rgbs, depths, Ks, poses, widths, offsets, names = [], [], [], [], [], [0], []
     for v in tqdm(views, desc="cache", disable=not progress, mininterval=5):
         f = load_npz(v)
@@ -144,8 +144,6 @@ def mirror_K(K: np.ndarray, width: int) -> np.ndarray:
 
 def augment(rgb, depth, K, poses, aug: AugConfig | None, rng: np.random.Generator):
     """One training view -> (rgb, depth, K, poses) after crop/scale/flip/jitter/noise."""
-    import cv2
-
     depth = depth.astype(np.float32)
     if aug is None:
         return rgb, depth, K, poses
@@ -276,10 +274,6 @@ def export_weights(src: Path, dst: Path) -> Path:
 
 def train(cfg: TrainConfig) -> dict:
     """Train and return a summary (final losses, wall time, checkpoint paths)."""
-    from tqdm import tqdm
-
-    from .dataset import list_views
-
     # --- distributed setup (torchrun sets these); gloo works on CPU
     ddp = int(os.environ.get("WORLD_SIZE", "1")) > 1
     rank, world = 0, 1

@@ -1,6 +1,6 @@
 """Grasp trials in pybullet: a free-floating hand executes one grasp in a copy of a generated scene.
 
-Protocol (VGN's pybullet protocol, DESIGN.md; every constant is a ``TrialParams`` field):
+Protocol (VGN's pybullet protocol, docs/sim_trials.md; every constant is a ``TrialParams`` field):
 
 1. the open hand is placed at a pregrasp ``pregrasp_offset`` back along the approach axis;
    any contact there ends the trial as ``collision_pregrasp``;

@@ -30,6 +30,7 @@ from ..keypoints import project_keypoints
 from ..limits import DEFAULT_LIMITS, Limits, size_text
 from ..paths import recordings_dir
 from ..rates import tolerance_label
+from ..reference import reference_grasps
 from ..types import DecodeParams, FrameError, RGBDFrame
 from . import colors as C
 from . import text, upload_guard
@@ -147,7 +148,7 @@ class KgnApp:
             if self._network is not None:
                 return
             try:
-                from .models import load_network
+                from .models import load_network  # lazy: torch (~8 s) loads here, beside the first scene
 
                 self._network = load_network(self.checkpoint)
             except Exception as e:  # no checkpoint yet: fall back to the oracle, say so
@@ -209,7 +210,7 @@ class KgnApp:
 
     def _forward_fn(self):
         if self.panels.kgn.pred_source.value == PREDICTION_SOURCES[1]:
-            from .models import oracle_forward
+            from .models import oracle_forward  # lazy: app.models imports torch
 
             return oracle_forward
         return self._network
@@ -440,7 +441,7 @@ class KgnApp:
 
     def run_ablation(self) -> list:
         """Every valid keypoint type x solver pair on the current frame's cached outputs."""
-        from ..ablation import ablate_frame, plot_rows
+        from ..ablation import ablate_frame, plot_rows  # lazy: matplotlib + rerun (~4 s), only for this tab
 
         s, A = self.state, self.panels.ablation_tab
         if s.raw is None or s.frame is None:
@@ -599,7 +600,7 @@ class KgnApp:
             raise ValueError(f"{rec.path.name} reached the recording cap of {size_text(rec.max_bytes)} "
                              "(setting recording_max_bytes); restart the app to record again")
         if rec is None:
-            from ..recording import Recorder
+            from ..recording import Recorder  # lazy: rerun (~2 s) only once recording is switched on
 
             path = None if self.rrd in (None, "off", "auto") else self.rrd
             src = re.sub(r"[^A-Za-z0-9_.-]+", "_", self.state.source_label or "app").strip("_") or "app"
@@ -730,14 +731,11 @@ class KgnApp:
             self.layers.gt.clear()
 
     def _render_reference(self) -> None:
-        ref = self.state.frame.reference
-        poses = None if not ref else ref.get("grasp_pose_pred_cam", ref.get("poses"))
-        if poses is None:
+        ref = reference_grasps(self.state.frame)
+        if ref is None or not len(ref):
             self.layers.ref.clear()
             return
-        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
-        widths = np.asarray(ref.get("widths", np.full(len(poses), 0.05)), dtype=np.float64).reshape(-1)
-        self.layers.ref.update(poses, widths, np.tile(C.REF_COLOR, (len(poses), 1)), self.panels.display.style.value)
+        self.layers.ref.update(ref.poses, ref.widths, np.tile(C.REF_COLOR, (len(ref), 1)), self.panels.display.style.value)
 
     def _render_visibility(self) -> None:
         P, L = self.panels.display, self.layers

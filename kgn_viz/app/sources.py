@@ -7,6 +7,9 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..grasp_families import TEST_DENSITY
+from ..io import list_sources, load_bytes, load_frame, upload_name
+from ..scene import SceneDesc, generate_scene
 from ..types import FrameError, RGBDFrame
 
 MODES = ("single", "multi")
@@ -46,9 +49,6 @@ def parse_scene_arg(s: str | None) -> GeneratorSpec | Path:
 
 def _generate_views(mode: str, seed: int):
     """(SceneDesc, all camera views) of one generated scene, with test-density ground truth (10 x 30)."""
-    from ..grasp_families import TEST_DENSITY
-    from ..scene import generate_scene
-
     desc, frames = generate_scene(seed=int(seed), index=0, mode=mode, density=TEST_DENSITY, name=f"{mode}_seed{seed}")
     return desc, list(frames)
 
@@ -85,13 +85,9 @@ class SceneSources:
         return views[spec.view]
 
     def open_path(self, path: str | Path, limits=None) -> RGBDFrame:
-        from ..io import load_frame
-
         frame = load_frame(Path(path), limits=limits)
         scene_json = Path(path).parent / "scene.json"  # a view of a generated dataset
         if frame.camera_pose is not None and scene_json.is_file():
-            from ..scene import SceneDesc
-
             try:
                 self._file_scene = (frame, SceneDesc.load(scene_json))
             except Exception:  # a broken scene.json only disables the simulation
@@ -106,8 +102,6 @@ class SceneSources:
 
     @staticmethod
     def open_bytes(name: str, content: bytes, limits=None) -> RGBDFrame:
-        from ..io import load_bytes, upload_name
-
         if not content:
             raise FrameError(f"{upload_name(name)[0]}: the uploaded file is empty")
         return load_bytes(name, content, limits=limits)
@@ -115,6 +109,4 @@ class SceneSources:
     @staticmethod
     def listed() -> dict[str, Path]:
         """label -> path of openable files in recordings/ and the demo folder (kgn_viz.io)."""
-        from ..io import list_sources
-
         return {label: Path(p) for label, p in list_sources()}

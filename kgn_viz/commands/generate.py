@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import time
 from pathlib import Path
 from typing import Optional
 
@@ -26,10 +27,6 @@ def _init_worker(job: dict) -> None:
 
 def _run_scene(task: tuple[int, str]) -> tuple[int, int, float]:
     """Generate and write one scene; returns (index, number of GT grasps in view 0, seconds)."""
-    import time
-
-    import numpy as np
-
     from kgn_viz.conventions import DEFAULT_K, DEFAULT_SIZE
     from kgn_viz.dataset import density_for, scene_name, write_scene
     from kgn_viz.scene import generate_scene
@@ -91,9 +88,6 @@ def generate_dataset(
     scene into ``out`` as it finishes. A scene that raises is listed in ``meta["failed"]``
     (index, scene, error), the others complete, and ``meta["complete"]`` is False.
     """
-    import time
-
-    import numpy as np
     from tqdm import tqdm
 
     from kgn_viz.conventions import DEFAULT_K, DEFAULT_SIZE

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 
 from kgn_viz.commands import (
@@ -15,8 +16,6 @@ from kgn_viz.types import TOPK_RANGE
 
 
 def grasps_to_json(grasps, frame, params, raw) -> dict:
-    import numpy as np
-
     rows = []
     for i in range(len(grasps)):
         rows.append(
