@@ -87,6 +87,7 @@ def run_phase(name: str, moves: int, every: int, scene: str, checkpoint, rrd, li
         curve = [(0, rss_mb(), app.recorder.path.stat().st_size if app.recorder else 0)]
         print(f"[{name}] predictions from {which}; {len(app.state.grasps)} grasps; two tabs connected; "
               f"RSS {curve[0][1]:.1f} MB", flush=True)
+        seen = [False] * len(pages)  # the cap's notification, per tab
         t0 = time.perf_counter()
         for i in range(1, moves + 1):
             if i % 2:
@@ -95,6 +96,7 @@ def run_phase(name: str, moves: int, every: int, scene: str, checkpoint, rrd, li
                 P.threshold.value = round(0.1 + ((i * 3) % 20) / 100, 2)
             if i % every == 0:
                 sync()
+                seen = [a or page.get_by_text("Recording stopped").count() > 0 for a, page in zip(seen, pages)]
                 gc.collect()
                 size = app.recorder.path.stat().st_size if app.recorder is not None else 0
                 if app.recorder is None and app.last_recording is not None and app.last_recording.exists():
@@ -102,7 +104,7 @@ def run_phase(name: str, moves: int, every: int, scene: str, checkpoint, rrd, li
                 curve.append((i, rss_mb(), size))
                 print(f"[{name}] move {i:5d}: RSS {curve[-1][1]:7.1f} MB  rrd {size / 1e6:7.2f} MB  "
                       f"({(time.perf_counter() - t0) / i * 1e3:.0f} ms/move)", flush=True)
-        notified = [page.get_by_text("Recording stopped").count() > 0 for page in pages]
+        notified = seen
         rec = app.recorder
         out = {"curve": curve, "notified": notified, "capped": bool(rec is not None and rec.capped),
                "path": None if rec is None else rec.path}

@@ -34,8 +34,11 @@ class Notes:
     def __init__(self, app, monkeypatch):
         self.items: list[tuple[str, str]] = []
         orig = app._notify
-        monkeypatch.setattr(app, "_notify", lambda ev, title, body, color="red": (self.items.append((title, body)),
-                                                                                  orig(ev, title, body, color)))
+        def notify(ev, title, body, color="red", **kw):
+            self.items.append((title, body))
+            orig(ev, title, body, color, **kw)
+
+        monkeypatch.setattr(app, "_notify", notify)
 
     def text(self) -> str:
         return "\n".join(f"{t}: {b}" for t, b in self.items)

@@ -286,11 +286,11 @@ class KgnApp:
                 handle.value = c
         return cast(c)
 
-    def _notify(self, event, title: str, body: str, color: str = "red") -> None:
+    def _notify(self, event, title: str, body: str, color: str = "red", auto_close: float | None = 12.0) -> None:
         client = getattr(event, "client", None)
         targets = [client] if client is not None else list(self.server.get_clients().values())
         for c in targets:
-            c.add_notification(title, body, color=color, auto_close_seconds=12.0, with_close_button=True)
+            c.add_notification(title, body, color=color, auto_close_seconds=auto_close, with_close_button=True)
 
     def _bind(self) -> None:
         self._bind_kgn(self.panels.kgn)
@@ -569,7 +569,7 @@ class KgnApp:
         R = self.panels.recording
         self._notify(None, "Recording stopped",
                      f"{rec.path.name} reached the size cap of {size_text(rec.max_bytes)} (setting recording_max_bytes) "
-                     "and was closed; the app goes on without recording", color="yellow")
+                     "and was closed; the app goes on without recording", color="yellow", auto_close=None)
         with self._programmatic():
             R.record.value = False
         R.record_path.content = f"stopped at the size cap; file: `{rec.path}`"
