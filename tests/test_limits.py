@@ -245,8 +245,9 @@ def test_tiny_image_is_refused_not_zero_grasps(tmp_path):
 
 
 def test_real_frames_pass_every_check():
-    real = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real_dev"
-    files = sorted(real.glob("*.npz")) if real.is_dir() else []
+    roots = [q / "shared" / "data" / "real_dev" for q in Path(__file__).resolve().parents]
+    real = next((r for r in roots if r.is_dir()), None)
+    files = sorted(real.glob("*.npz")) if real is not None else []
     if not files:
         pytest.skip("real_dev frames not present")
     for p in files:

@@ -535,10 +535,10 @@ class KgnApp:
             raise ValueError(f"{rec.path.name} reached the recording cap of {size_text(rec.max_bytes)} "
                              "(setting recording_max_bytes); restart the app to record again")
         if rec is None:
-            from ..recording import Recorder
+            from ..recording import Recorder, resolve_rrd_option
 
-            path = None if self.rrd in (None, "off", "auto") else self.rrd
             src = re.sub(r"[^A-Za-z0-9_.-]+", "_", self.state.source_label or "app").strip("_") or "app"
+            path = None if self.rrd in (None, "off") else resolve_rrd_option(self.rrd, src)  # a folder: a file in it
             rec = Recorder(path, source=src, max_bytes=self.limits.recording_max_bytes, web_host=self.host)
             self.recorder, self.last_recording = rec, rec.path
             if P.serve_web.value:

@@ -6,7 +6,7 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import refine_option
+from kgn_viz.commands import check_rrd_output, refine_option
 
 
 def register(app: typer.Typer) -> None:
@@ -30,4 +30,5 @@ def register(app: typer.Typer) -> None:
             parse_scene_arg(scene)  # fail before the server starts, with the reason
         except FrameError as e:
             raise typer.BadParameter(str(e), param_hint="--scene") from None
+        check_rrd_output(rrd, "app")  # a recording path that cannot be written fails now, not later
         run_app(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd, depth_refine=depth_refine)
