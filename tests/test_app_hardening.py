@@ -154,11 +154,15 @@ def test_slow_upload_does_not_hold_the_lock(app, tmp_path):
 def test_typed_slider_values_are_clamped_with_a_notification(app, monkeypatch):
     notes = Notes(app, monkeypatch)
     app.panels.topk.value = 100000
-    assert app.state.params.topk == app.panels.topk.max == app.panels.topk.value
-    assert "Top-k: 100000 is outside 1 to 300; using 300." in notes.text()
+    assert app.state.params.topk == 1000 == app.panels.topk.value
+    assert "Top-k: 100000 is outside 1 to 1000; using 1000." in notes.text()
     app.panels.threshold.value = -5.0
-    assert app.state.params.threshold == app.panels.threshold.min
-    assert "Center threshold: -5.0 is outside" in notes.text()
+    assert app.state.params.threshold == 0.0 == app.panels.threshold.value
+    assert "Center threshold: -5.0 is outside 0 to 1; using 0." in notes.text()
+    n = len(notes.items)
+    app.panels.threshold.value = 0.0  # on the way to typing 0.05: in range, no note
+    app.panels.threshold.value = 0.05
+    assert app.state.params.threshold == 0.05 and len(notes.items) == n
 
 
 # ------------------------------------------------------------------------- 3. recordings

@@ -30,7 +30,7 @@ from ..keypoints import project_keypoints
 from ..limits import DEFAULT_LIMITS, Limits, size_text
 from ..paths import recordings_dir
 from ..rates import tolerance_label
-from ..types import DecodeParams, FrameError, RGBDFrame
+from ..types import TOPK_RANGE, DecodeParams, FrameError, RGBDFrame
 from . import colors as C
 from . import text, upload_guard
 from .images import draw_keypoints, draw_selected, heatmap_channel, heatmap_overlay
@@ -272,10 +272,11 @@ class KgnApp:
             "(setting max_upload_bytes); nothing was kept (the current scene is kept)",
             color="red", auto_close_seconds=12.0, with_close_button=True)
 
-    def _typed(self, handle, label: str, cast: Callable):
-        """A slider's value, clamped to its range: its number box lets users type anything."""
+    def _typed(self, handle, label: str, cast: Callable, lo: float, hi: float):
+        """A slider's value clamped to the parameter's valid range (DecodeParams): its number
+        box lets users type anything. Not the slider's own, narrower range, which the values a
+        user passes through while typing (0 on the way to 0.05) would trip."""
         v = handle.value
-        lo, hi = handle.min, handle.max
         ok = isinstance(v, (int, float)) and math.isfinite(v)
         c = min(max(v, lo), hi) if ok else lo
         if cast is int:
@@ -316,8 +317,8 @@ class KgnApp:
 
     def _bind_kgn(self, K) -> None:
         g, change = self._guard, self._decode_change
-        K.threshold.on_update(g(change(threshold=lambda: self._typed(K.threshold, "Center threshold", float))))
-        K.topk.on_update(g(change(topk=lambda: self._typed(K.topk, "Top-k", int))))
+        K.threshold.on_update(g(change(threshold=lambda: self._typed(K.threshold, "Center threshold", float, 0.0, 1.0))))
+        K.topk.on_update(g(change(topk=lambda: self._typed(K.topk, "Top-k", int, *TOPK_RANGE))))
         K.solver.on_update(g(change(solver=lambda: K.solver.value)))
         K.orientation.on_update(g(change(orientation_check=lambda: bool(K.orientation.value))))
         K.depth_refine.on_update(g(change(depth_refine=lambda: K.depth_refine.value)))
