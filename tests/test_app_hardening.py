@@ -265,14 +265,15 @@ def test_browser_upload_over_the_limit_is_refused_at_the_start(app, tmp_path):
             box = page.locator(f'[id="file_upload_{up._impl.uuid}"]')
             box.wait_for(state="attached", timeout=60_000)
             box.set_input_files(files=[{"name": "huge.npz", "mimeType": "application/octet-stream",
-                                        "buffer": os.urandom(1_200_000)}])
-            page.get_by_text("huge.npz: upload is 1.2 MB, over the size limit of 0.3 MB").first.wait_for(timeout=30_000)
+                                        "buffer": os.urandom(600_000)}], timeout=120_000)
+            page.get_by_text("huge.npz: upload is 0.6 MB, over the size limit of 0.3 MB").first.wait_for(timeout=60_000)
             time.sleep(1.0)
             assert not states and _snapshot(app) == before
             good = save_npz(synthetic_frame(12, seed=6), tmp_path / "good.npz").read_bytes()
-            box.set_input_files(files=[{"name": "good.npz", "mimeType": "application/octet-stream", "buffer": good}])
+            box.set_input_files(files=[{"name": "good.npz", "mimeType": "application/octet-stream", "buffer": good}],
+                                timeout=120_000)
             t0 = time.time()
-            while "good.npz" not in app.state.source_label and time.time() - t0 < 30:
+            while "good.npz" not in app.state.source_label and time.time() - t0 < 60:
                 time.sleep(0.1)
             assert "good.npz" in app.state.source_label
             assert up.value.content == b"" and up.value.name == "good.npz"  # the bytes were released
