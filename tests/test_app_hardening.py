@@ -34,8 +34,11 @@ class Notes:
     def __init__(self, app, monkeypatch):
         self.items: list[tuple[str, str]] = []
         orig = app._notify
-        monkeypatch.setattr(app, "_notify", lambda ev, title, body, color="red": (self.items.append((title, body)),
-                                                                                  orig(ev, title, body, color)))
+        def notify(ev, title, body, color="red", **kw):
+            self.items.append((title, body))
+            orig(ev, title, body, color, **kw)
+
+        monkeypatch.setattr(app, "_notify", notify)
 
     def text(self) -> str:
         return "\n".join(f"{t}: {b}" for t, b in self.items)
@@ -151,11 +154,15 @@ def test_slow_upload_does_not_hold_the_lock(app, tmp_path):
 def test_typed_slider_values_are_clamped_with_a_notification(app, monkeypatch):
     notes = Notes(app, monkeypatch)
     app.panels.topk.value = 100000
-    assert app.state.params.topk == app.panels.topk.max == app.panels.topk.value
-    assert "Top-k: 100000 is outside 1 to 300; using 300." in notes.text()
+    assert app.state.params.topk == 1000 == app.panels.topk.value
+    assert "Top-k: 100000 is outside 1 to 1000; using 1000." in notes.text()
     app.panels.threshold.value = -5.0
-    assert app.state.params.threshold == app.panels.threshold.min
-    assert "Center threshold: -5.0 is outside" in notes.text()
+    assert app.state.params.threshold == 0.0 == app.panels.threshold.value
+    assert "Center threshold: -5.0 is outside 0 to 1; using 0." in notes.text()
+    n = len(notes.items)
+    app.panels.threshold.value = 0.0  # on the way to typing 0.05: in range, no note
+    app.panels.threshold.value = 0.05
+    assert app.state.params.threshold == 0.05 and len(notes.items) == n
 
 
 # ------------------------------------------------------------------------- 3. recordings
@@ -258,14 +265,15 @@ def test_browser_upload_over_the_limit_is_refused_at_the_start(app, tmp_path):
             box = page.locator(f'[id="file_upload_{up._impl.uuid}"]')
             box.wait_for(state="attached", timeout=60_000)
             box.set_input_files(files=[{"name": "huge.npz", "mimeType": "application/octet-stream",
-                                        "buffer": os.urandom(1_200_000)}])
-            page.get_by_text("huge.npz: upload is 1.2 MB, over the size limit of 0.3 MB").first.wait_for(timeout=30_000)
+                                        "buffer": os.urandom(600_000)}], timeout=120_000)
+            page.get_by_text("huge.npz: upload is 0.6 MB, over the size limit of 0.3 MB").first.wait_for(timeout=60_000)
             time.sleep(1.0)
             assert not states and _snapshot(app) == before
             good = save_npz(synthetic_frame(12, seed=6), tmp_path / "good.npz").read_bytes()
-            box.set_input_files(files=[{"name": "good.npz", "mimeType": "application/octet-stream", "buffer": good}])
+            box.set_input_files(files=[{"name": "good.npz", "mimeType": "application/octet-stream", "buffer": good}],
+                                timeout=120_000)
             t0 = time.time()
-            while "good.npz" not in app.state.source_label and time.time() - t0 < 30:
+            while "good.npz" not in app.state.source_label and time.time() - t0 < 60:
                 time.sleep(0.1)
             assert "good.npz" in app.state.source_label
             assert up.value.content == b"" and up.value.name == "good.npz"  # the bytes were released

@@ -31,7 +31,7 @@ from ..limits import DEFAULT_LIMITS, Limits, size_text
 from ..paths import recordings_dir
 from ..rates import tolerance_label
 from ..reference import reference_grasps
-from ..types import DecodeParams, FrameError, RGBDFrame
+from ..types import TOPK_RANGE, DecodeParams, FrameError, RGBDFrame
 from . import colors as C
 from . import text, upload_guard
 from .images import draw_keypoints, draw_selected, heatmap_channel, heatmap_overlay
@@ -281,10 +281,11 @@ class KgnApp:
             "(setting max_upload_bytes); nothing was kept (the current scene is kept)",
             color="red", auto_close_seconds=12.0, with_close_button=True)
 
-    def _typed(self, handle, label: str, cast: Callable):
-        """A slider's value, clamped to its range: its number box lets users type anything."""
+    def _typed(self, handle, label: str, cast: Callable, lo: float, hi: float):
+        """A slider's value clamped to the parameter's valid range (DecodeParams): its number
+        box lets users type anything. Not the slider's own, narrower range, which the values a
+        user passes through while typing (0 on the way to 0.05) would trip."""
         v = handle.value
-        lo, hi = handle.min, handle.max
         ok = isinstance(v, (int, float)) and math.isfinite(v)
         c = min(max(v, lo), hi) if ok else lo
         if cast is int:
@@ -295,11 +296,11 @@ class KgnApp:
                 handle.value = c
         return cast(c)
 
-    def _notify(self, event, title: str, body: str, color: str = "red") -> None:
+    def _notify(self, event, title: str, body: str, color: str = "red", auto_close: float | None = 12.0) -> None:
         client = getattr(event, "client", None)
         targets = [client] if client is not None else list(self.server.get_clients().values())
         for c in targets:
-            c.add_notification(title, body, color=color, auto_close_seconds=12.0, with_close_button=True)
+            c.add_notification(title, body, color=color, auto_close_seconds=auto_close, with_close_button=True)
 
     def _bind(self) -> None:
         self._bind_kgn(self.panels.kgn)
@@ -328,8 +329,8 @@ class KgnApp:
 
     def _bind_kgn(self, K) -> None:
         g, change = self._guard, self._decode_change
-        K.threshold.on_update(g(change(threshold=lambda: self._typed(K.threshold, "Center threshold", float))))
-        K.topk.on_update(g(change(topk=lambda: self._typed(K.topk, "Top-k", int))))
+        K.threshold.on_update(g(change(threshold=lambda: self._typed(K.threshold, "Center threshold", float, 0.0, 1.0))))
+        K.topk.on_update(g(change(topk=lambda: self._typed(K.topk, "Top-k", int, *TOPK_RANGE))))
         K.solver.on_update(g(change(solver=lambda: K.solver.value)))
         K.orientation.on_update(g(change(orientation_check=lambda: bool(K.orientation.value))))
         K.depth_refine.on_update(g(change(depth_refine=lambda: K.depth_refine.value)))
@@ -600,10 +601,10 @@ class KgnApp:
             raise ValueError(f"{rec.path.name} reached the recording cap of {size_text(rec.max_bytes)} "
                              "(setting recording_max_bytes); restart the app to record again")
         if rec is None:
-            from ..recording import Recorder  # lazy: rerun (~2 s) only once recording is switched on
+            from ..recording import Recorder, resolve_rrd_option  # lazy: rerun (~2 s) only once recording is switched on
 
-            path = None if self.rrd in (None, "off", "auto") else self.rrd
             src = re.sub(r"[^A-Za-z0-9_.-]+", "_", self.state.source_label or "app").strip("_") or "app"
+            path = None if self.rrd in (None, "off") else resolve_rrd_option(self.rrd, src)  # a folder: a file in it
             rec = Recorder(path, source=src, max_bytes=self.limits.recording_max_bytes, web_host=self.host)
             self.recorder, self.last_recording = rec, rec.path
             if P.serve_web.value:
@@ -634,7 +635,7 @@ class KgnApp:
         R = self.panels.recording
         self._notify(None, "Recording stopped",
                      f"{rec.path.name} reached the size cap of {size_text(rec.max_bytes)} (setting recording_max_bytes) "
-                     "and was closed; the app goes on without recording", color="yellow")
+                     "and was closed; the app goes on without recording", color="yellow", auto_close=None)
         with self._programmatic():
             R.record.value = False
         R.record_path.content = f"stopped at the size cap; file: `{rec.path}`"
