@@ -240,6 +240,9 @@ def test_metrics_panel_and_tolerance(app):
     P = app.panels
     assert "GSR" in P.metrics.content and "100.0%" in P.metrics.content
     assert "above threshold" in P.metrics.content and "valid PnP" in P.metrics.content
+    m = app.state.metrics  # the GCR note: labelled grasps vs predictions per object, from this view's counts
+    assert f"Here {m.n_gt / m.n_objects:.0f} labelled grasps per object against {m.n_pred / m.n_objects:.0f} predictions" \
+        in P.metrics.content
     P.tolerance.value = P.tolerance.options[2]
     assert app.state.tolerance == (0.03, 45.0) and "3 cm / 45 deg" in P.metrics.content
     P.tolerance.value = P.tolerance.options[0]

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..runtimes import DEFAULT_RUNTIME
 from ..types import RawOutputs, RGBDFrame
 
 ORACLE_STRIDE = 4
@@ -27,12 +28,13 @@ def oracle_forward(frame: RGBDFrame) -> RawOutputs:
     return raw
 
 
-def load_network(checkpoint: str | Path | None = None, warmup: bool = True):
+def load_network(checkpoint: str | Path | None = None, warmup: bool = True, runtime: str = DEFAULT_RUNTIME):
     """Predictor.forward for the checkpoint (kgn_viz.predictor); raises with a clear message.
 
     ``warmup`` runs one forward on a blank 640 x 480 frame: torch's first call costs
     seconds (kernel selection), which would otherwise land on the first real frame. The
-    app does this while the start scene is being generated.
+    app does this while the start scene is being generated. ``runtime``: auto | onnx | torch
+    (kgn_viz.runtimes, the CLI's default).
     """
     from ..conventions import DEFAULT_K, DEFAULT_SIZE
     from ..predictor import DEFAULT_CHECKPOINT, Predictor
@@ -40,7 +42,7 @@ def load_network(checkpoint: str | Path | None = None, warmup: bool = True):
     path = Path(checkpoint) if checkpoint else Path(DEFAULT_CHECKPOINT)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
-    pred = Predictor.load(path)
+    pred = Predictor.load(path, runtime=runtime)
     if warmup:
         W, H = DEFAULT_SIZE
         blank = RGBDFrame(np.zeros((H, W, 3), np.uint8), np.full((H, W), 0.7, np.float32), DEFAULT_K.copy(),

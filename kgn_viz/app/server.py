@@ -22,6 +22,7 @@ import viser
 
 from ..keypoints import project_keypoints
 from ..rates import tolerance_label
+from ..runtimes import DEFAULT_RUNTIME
 from ..types import DecodeParams, FrameError, RGBDFrame
 from . import colors as C
 from . import text
@@ -47,8 +48,10 @@ class KgnApp:
         sources: SceneSources | None = None,
         verbose: bool = True,
         depth_refine: str = "learned",
+        runtime: str = DEFAULT_RUNTIME,
     ) -> None:
         self.host, self.port = host, port
+        self.runtime = runtime
         self.checkpoint = checkpoint
         self.scene_arg = scene
         self.rrd = rrd
@@ -123,7 +126,7 @@ class KgnApp:
             try:
                 from .models import load_network
 
-                self._network = load_network(self.checkpoint)
+                self._network = load_network(self.checkpoint, runtime=self.runtime)
             except Exception as e:  # no checkpoint yet: fall back to the oracle, say so
                 model_box["error"] = f"{type(e).__name__}: {e}"
 
@@ -634,10 +637,10 @@ class KgnApp:
 
 
 def run_app(host: str = "127.0.0.1", port: int = 8080, checkpoint=None, scene=None, rrd="auto",
-            depth_refine: str = "learned") -> None:
+            depth_refine: str = "learned", runtime: str = DEFAULT_RUNTIME) -> None:
     """Start the app and serve until interrupted (``kgn-viz serve``)."""
     app = KgnApp(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd,
-                 depth_refine=depth_refine).start(background=True)
+                 depth_refine=depth_refine, runtime=runtime).start(background=True)
     try:
         while True:
             time.sleep(3600)

@@ -39,6 +39,16 @@ def source_info_markdown(f: RGBDFrame, label: str) -> str:
     return f"**{label}**<br>{W}x{H} &middot; {gt}{ref}"
 
 
+def gcr_note(n_pred: int, n_gt: int, n_objects: int) -> str:
+    """How to read GCR: it is bounded by detections against labelled grasps, per object."""
+    if not n_gt or not n_objects:
+        return ""
+    return (f"*GCR: the share of labelled grasps that some prediction matches. Here {n_gt / n_objects:.0f} "
+            f"labelled grasps per object against {n_pred / n_objects:.0f} predictions per object (at most one per "
+            "output cell and orientation class): few predictions keep GCR low even when all are right, "
+            "so read it together with GSR.*")
+
+
 def metrics_markdown(s) -> str:
     """Metrics tab of AppState ``s``: rates at the chosen tolerance, per object, pipeline counts."""
     c = s.counts()
@@ -47,7 +57,8 @@ def metrics_markdown(s) -> str:
         f"| above threshold (top-{s.params.topk}) | {c.get('above_threshold', 0)} |\n"
         f"| after orientation check | {c.get('after_orientation', 0)} |\n"
         f"| valid PnP | {c.get('valid_pnp', 0)} |\n"
-        f"| shown | {c.get('shown', len(s.grasps))} |\n"
+        + (f"| within max reprojection | {c['within_reproj']} |\n" if "within_reproj" in c else "")
+        + f"| shown | {c.get('shown', len(s.grasps))} |\n"
     )
     m = s.metrics
     if m is None:
@@ -57,6 +68,7 @@ def metrics_markdown(s) -> str:
         f"**At {tolerance_label(*s.tolerance)}** ({m.n_pred} predictions, {m.n_gt} GT grasps, {m.n_objects} objects)\n",
         "| | GSR | GCR | OSR |\n|---|---|---|---|",
         f"| all | {fmt_pct(m.gsr)} | {fmt_pct(m.gcr)} | {fmt_pct(m.osr)} |",
+        "\n" + gcr_note(m.n_pred, m.n_gt, m.n_objects),
     ]
     types = s.frame.gt.object_types
     po = m.per_object or {}
