@@ -25,6 +25,7 @@ import torch.nn as nn
 
 OPSET = 17
 CACHE_ENV = "KGN_VIZ_CACHE"  # overrides the cache folder (tests point it at a temp dir)
+CACHE_KEEP = 8  # newest exports kept; older ones are deleted (each is ~5 MB, one per set of weights)
 
 
 class RuntimeUnavailable(RuntimeError):
@@ -88,7 +89,9 @@ def cached_export(model: nn.Module) -> tuple[bytes, Path | None]:
     """ONNX bytes for this model from the cache, exporting (and caching if writable) when absent."""
     path = cache_dir() / f"{weights_key(model)}.onnx"
     try:
-        return path.read_bytes(), path
+        data = path.read_bytes()
+        os.utime(path)  # recently used: pruned last
+        return data, path
     except OSError:
         pass
     data = export_onnx(model)
@@ -99,7 +102,18 @@ def cached_export(model: nn.Module) -> tuple[bytes, Path | None]:
         tmp.replace(path)  # atomic: a concurrent reader never sees half a file
     except OSError:
         return data, None  # read-only home: keep it in memory
+    _prune(path.parent)
     return data, path
+
+
+def _prune(folder: Path) -> None:
+    """Delete all but the CACHE_KEEP newest exports (retrained or test checkpoints pile up otherwise)."""
+    try:
+        files = sorted(folder.glob("*.onnx"), key=lambda p: p.stat().st_mtime, reverse=True)
+        for old in files[CACHE_KEEP:]:
+            old.unlink(missing_ok=True)
+    except OSError:
+        pass  # another process pruned first; nothing to do
 
 
 class OnnxNetwork:

@@ -79,6 +79,17 @@ def test_cache_is_keyed_by_the_weights(tmp_path):
     assert _max_diff(p2.forward(frame), Predictor(m, runtime="torch").forward(frame)) < TOL
 
 
+def test_cache_keeps_the_newest_exports(monkeypatch):
+    monkeypatch.setattr(onnx_runtime, "CACHE_KEEP", 2)
+    keys = []
+    for seed in range(3):
+        torch.manual_seed(seed)
+        m = build_model("compact")
+        Predictor(m, runtime="onnx")
+        keys.append(weights_key(m))
+    assert sorted(p.stem for p in cache_dir().glob("*.onnx")) == sorted(keys[1:])
+
+
 def test_unwritable_cache_keeps_the_export_in_memory(tmp_path, monkeypatch):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
