@@ -8,12 +8,15 @@ forward = resize + input + network + output offsets (Predictor.forward); preproc
 normalise/pad (no network); decode = peak suppression, top-k, offsets, orientation check (no PnP);
 PnP = solve_batch on the 100 keypoint sets; depth = the refinement's depth lookup;
 end-to-end = forward + full decode (incl. PnP and the depth refinement, learned by default).
+Forward and end-to-end also print CPU-time medians: on the shared machine wall time = CPU time +
+waiting for a core, so CPU time is the frame rate the pipeline reaches with a core to itself.
 Threshold 0 so exactly top-k = 100 detections reach PnP (orientation check off for the same reason).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -75,39 +78,47 @@ def main() -> None:
         return float(np.median(ts)) * 1e3, out
 
     def med_pair(fa, fb, n=a.repeats):
-        """Medians of two functions timed in alternation."""
-        ta, tb = [], []
+        """Wall and CPU-time medians (ms) of two functions timed in alternation: (wall a, wall b, cpu a, cpu b).
+
+        CPU time (this process's, all threads) is what a frame costs when it has a core to itself; on the
+        shared machine the wall time is that plus waiting for a core."""
+        ts = {k: [] for k in ("wa", "wb", "ca", "cb")}
         for i in range(n + 3):
-            for fn, ts in ((fa, ta), (fb, tb)):
-                t0 = time.perf_counter()
+            for fn, w, c in ((fa, "wa", "ca"), (fb, "wb", "cb")):
+                t0, c0 = time.perf_counter(), time.process_time()
                 fn()
                 if i >= 3:
-                    ts.append(time.perf_counter() - t0)
-        return float(np.median(ta)) * 1e3, float(np.median(tb)) * 1e3
+                    ts[w].append(time.perf_counter() - t0)
+                    ts[c].append(time.process_time() - c0)
+        return tuple(float(np.median(ts[k])) * 1e3 for k in ("wa", "wb", "ca", "cb"))
 
     raw = pred.forward(frame)
-    ft_ms, fo_ms = med_pair(lambda: pred_t.forward(frame), lambda: pred.forward(frame))
+    load0 = os.getloadavg()[0]
+    ft_ms, fo_ms, ftc_ms, foc_ms = med_pair(lambda: pred_t.forward(frame), lambda: pred.forward(frame))
     pre_ms, _ = med(lambda: network_input(*prepare_frame(frame.rgb, frame.depth, frame.K, pred.config)[:2],
                                           pred.config.pad_multiple), n=a.repeats * 5)
     d_ms, det = med(lambda: detect(raw, params), n=a.repeats * 5)
     p_ms, res = med(lambda: solve_batch(det.keypoints, frame.K, a.keypoints, a.solver), n=a.repeats * 5)
     z_ms, _ = med(lambda: surface_depth(frame.depth, det.centers, window_radius(raw.scale)), n=a.repeats * 5)
     full_ms, g = med(lambda: decode(raw, frame, params), n=a.repeats * 5)
-    et_ms, eo_ms = med_pair(lambda: decode(pred_t.forward(frame), frame, params),
+    et_ms, eo_ms, etc_ms, eoc_ms = med_pair(lambda: decode(pred_t.forward(frame), frame, params),
                             lambda: decode(pred.forward(frame), frame, params))
     print(f"model {pred.config.name} ({count_parameters(model) / 1e6:.2f} M params), "
           f"input {pred.config.input_width} px wide, checkpoint {ck or 'random weights'}, {torch.get_num_threads()} threads")
     print(f"frame {frame.size[0]}x{frame.size[1]} ({frame.name}), detections {len(det)}, valid PnP {int(np.sum(res.valid))}; "
           f"runtime {pred.runtime}{' (' + pred.runtime_note + ')' if pred.runtime_note else ''}")
-    print(f"forward     median {ft_ms:7.2f} ms  PyTorch")
-    print(f"forward     median {fo_ms:7.2f} ms  {pred.runtime}  ({ft_ms / fo_ms:.2f}x)")
+    print(f"load average {load0:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (wall times include waiting for a core)")
+    print(f"forward     median {ft_ms:7.2f} ms  PyTorch       (CPU time {ftc_ms:6.2f} ms)")
+    print(f"forward     median {fo_ms:7.2f} ms  {pred.runtime:13s} (CPU time {foc_ms:6.2f} ms; {ft_ms / fo_ms:.2f}x wall)")
     print(f"preprocess  median {pre_ms:7.2f} ms  (resize + normalise/pad, part of forward)")
     print(f"decode      median {d_ms:7.2f} ms  (no PnP)")
     print(f"PnP         median {p_ms:7.2f} ms  ({a.keypoints} + {a.solver}, {len(det)} sets)")
     print(f"depth       median {z_ms:7.2f} ms  (refinement's depth lookup, {len(det)} windows)")
     print(f"decode+PnP  median {full_ms:7.2f} ms  (incl. depth refinement: {params.depth_refine})")
-    print(f"end-to-end  median {et_ms:7.2f} ms  -> {1000.0 / et_ms:.1f} FPS  PyTorch")
-    print(f"end-to-end  median {eo_ms:7.2f} ms  -> {1000.0 / eo_ms:.1f} FPS  {pred.runtime}")
+    print(f"end-to-end  median {et_ms:7.2f} ms  -> {1000.0 / et_ms:5.1f} FPS  PyTorch  "
+          f"(CPU time {etc_ms:6.2f} ms -> {1000.0 / etc_ms:5.1f} FPS on a free core)")
+    print(f"end-to-end  median {eo_ms:7.2f} ms  -> {1000.0 / eo_ms:5.1f} FPS  {pred.runtime:7s}  "
+          f"(CPU time {eoc_ms:6.2f} ms -> {1000.0 / eoc_ms:5.1f} FPS on a free core)")
 
 if __name__ == "__main__":
     main()
