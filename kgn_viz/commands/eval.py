@@ -9,8 +9,8 @@ from typing import Optional
 import typer
 
 from kgn_viz.commands import (
-    check_network, class_ratio_option, decode_params, load_predictor, max_reproj_option, nms_option, refine_option,
-    runtime_option,
+    check_network, check_output, check_rrd_output, class_ratio_option, decode_params, load_predictor,
+    max_reproj_option, nms_option, refine_option, runtime_option,
 )
 
 
@@ -35,18 +35,26 @@ def register(app: typer.Typer) -> None:
         max_views: int = typer.Option(0, "--max-views", help="Use only the first N views (0 = all)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
         rrd: str = typer.Option("off", "--rrd", help="rerun recording of every view: 'auto' (recordings/<time>_eval_<data>.rrd), a path, or 'off' (default: a full eval is hundreds of frames)."),
+        backend: str = typer.Option("local", "--backend", help="local (this process, or --workers processes) | ray (one task per view on a Ray cluster; pip install -e '.[cluster]')."),
+        workers: int = typer.Option(1, "--workers", help="Processes (local) or CPUs of the local Ray started without --address."),
+        address: Optional[str] = typer.Option(None, "--address", help="Ray cluster to join (e.g. 10.0.0.1:6379); every node must see --data and --checkpoint at the same path."),
+        sim: bool = typer.Option(False, "--sim", help="Also execute the predicted grasps with a Panda hand in pybullet (kgn_viz.trial): simulated success rate (SSR) per shape with the outcome breakdown."),
+        sim_gt: bool = typer.Option(False, "--sim-gt", help="Also execute the ground-truth grasps (checks the labels)."),
+        sim_max_grasps: int = typer.Option(20, "--sim-max-grasps", help="Trials per view and grasp set, evenly spaced over the grasps (0 = all; a test view has hundreds of ground-truth grasps)."),
     ) -> None:
         """Network + decode + PnP on every view; pooled rates at (1 cm, 20), (2 cm, 30), (3 cm, 45 deg)."""
+        from kgn_viz.backends import BackendError, make_backend
         from kgn_viz.dataset import list_views
-        from kgn_viz.evaluate import evaluate, format_table
-        from kgn_viz.pnp import SolverError, check_solver
+        from kgn_viz.eval_tasks import EvalJob, evaluate_on
+        from kgn_viz.evaluate import format_table
+        from kgn_viz.jsonout import write_json
         from kgn_viz.predictor import DEFAULT_CHECKPOINT
 
-
-        try:
-            check_solver(keypoints, solver)
-        except SolverError as e:
-            raise typer.BadParameter(str(e), param_hint="--solver") from e
+        params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
+                               orientation_check=orientation_check, depth_refine=depth_refine,
+                               nms_kernel=nms_kernel, class_ratio=class_ratio, max_reproj=max_reproj)
+        check_output(json_out, "--json")
+        check_rrd_output(rrd, f"eval_{data.name}")
         try:
             views = list_views(data, split=split)
         except Exception as e:
@@ -56,19 +64,39 @@ def register(app: typer.Typer) -> None:
         if not views:
             raise typer.BadParameter(f"no {split!r} views in {data}", param_hint="--data")
         pred = load_predictor(checkpoint, runtime)
-        params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
-                              orientation_check=orientation_check, depth_refine=depth_refine,
-                              nms_kernel=nms_kernel, class_ratio=class_ratio, max_reproj=max_reproj)
         check_network(pred, params)
+        try:
+            # spawn: this process has run torch, whose OpenMP threads do not survive a fork.
+            runner = make_backend(backend, workers, address, start_method="spawn")
+        except ValueError as e:
+            raise typer.BadParameter(str(e), param_hint="--backend") from e
+        if rrd != "off" and (backend != "local" or workers > 1):
+            raise typer.BadParameter("--rrd records in this process: use it with --backend local --workers 1",
+                                     param_hint="--rrd")
         from kgn_viz.recording import recorder_for
 
+        sim_job = None
+        if sim or sim_gt:
+            from kgn_viz.sim_eval import SimJob
+
+            sim_job = SimJob(predictions=sim, ground_truth=sim_gt, max_grasps=sim_max_grasps)
+        job = EvalJob(str((checkpoint or DEFAULT_CHECKPOINT).resolve()), params, sim=sim_job, runtime=runtime)
         rec = recorder_for(rrd, source=f"eval_{data.name}")
         try:
-            res = evaluate(views, pred, params, progress=progress, recorder=rec)
+            with runner:
+                run = evaluate_on(runner, views, job, predictor=pred, recorder=rec, progress=progress)
+        except BackendError as e:
+            raise typer.BadParameter(str(e), param_hint="--backend") from e
         finally:
             if rec is not None:
                 rec.close()
                 typer.echo(f"wrote {rec.path}")
+        if run.failed:
+            for f in run.failed:
+                typer.echo(f"  {f['view']} failed: {f['error']}", err=True)
+            typer.echo(f"{len(run.failed)} of {len(views)} view(s) failed; nothing pooled", err=True)
+            raise typer.Exit(1)
+        res = run.result
         res["data"] = str(data)
         res["split"] = split
         res["checkpoint"] = str(checkpoint or DEFAULT_CHECKPOINT)
@@ -81,6 +109,5 @@ def register(app: typer.Typer) -> None:
             paper = "multi" if multi else "single"
         typer.echo(format_table(res, None if paper == "none" else paper, title=f"{data} ({split})"))
         if json_out is not None:
-            json_out.parent.mkdir(parents=True, exist_ok=True)
-            json_out.write_text(json.dumps(res, indent=1, default=float))
+            write_json(json_out, res)
             typer.echo(f"wrote {json_out}")
