@@ -14,6 +14,7 @@ from typing import Sequence
 
 from .evaluate import ViewResult, evaluate_view, pool_views
 from .metrics import TOLERANCES
+from .runtimes import DEFAULT_RUNTIME
 from .types import DecodeParams
 
 # Per worker process: checkpoint path -> Predictor (the network is loaded once, not per view).
@@ -26,6 +27,7 @@ class EvalJob:
     params: DecodeParams = DecodeParams()
     tolerances: tuple = TOLERANCES
     sim: object | None = None  # kgn_viz.sim_eval.SimJob: pybullet trials per view (eval --sim / --sim-gt)
+    runtime: str = DEFAULT_RUNTIME  # the network's runtime in every worker (eval --runtime)
 
 
 @dataclass
@@ -34,17 +36,17 @@ class EvalRun:
     failed: list[dict] = field(default_factory=list)  # {"view": path, "error": "Type: message"}
 
 
-def _predictor(checkpoint: str):
+def _predictor(checkpoint: str, runtime: str = DEFAULT_RUNTIME):
     from .predictor import Predictor
 
     if checkpoint not in _PREDICTORS:
-        _PREDICTORS[checkpoint] = Predictor.load(checkpoint)
+        _PREDICTORS[checkpoint] = Predictor.load(checkpoint, runtime=runtime)
     return _PREDICTORS[checkpoint]
 
 
 def _view_task(job: EvalJob, recorder, item: tuple[int, str]) -> ViewResult:
     i, path = item
-    return evaluate_view(path, _predictor(job.checkpoint), job.params, job.tolerances, recorder, i, job.sim)
+    return evaluate_view(path, _predictor(job.checkpoint, job.runtime), job.params, job.tolerances, recorder, i, job.sim)
 
 
 def evaluate_on(backend, views: Sequence[Path], job: EvalJob, predictor=None, recorder=None,

@@ -31,6 +31,7 @@ from ..limits import DEFAULT_LIMITS, Limits, size_text
 from ..paths import recordings_dir
 from ..rates import tolerance_label
 from ..reference import reference_grasps
+from ..runtimes import DEFAULT_RUNTIME
 from ..types import TOPK_RANGE, DecodeParams, FrameError, RGBDFrame
 from . import colors as C
 from . import text, upload_guard
@@ -58,9 +59,11 @@ class KgnApp:
         verbose: bool = True,
         depth_refine: str = "learned",
         limits: Limits | None = None,
+        runtime: str = DEFAULT_RUNTIME,
     ) -> None:
         self.host, self.port = host, port
         self.limits = DEFAULT_LIMITS if limits is None else limits
+        self.runtime = runtime
         self.checkpoint = checkpoint
         self.scene_arg = scene
         self.rrd = rrd
@@ -150,7 +153,7 @@ class KgnApp:
             try:
                 from .models import load_network  # lazy: torch (~8 s) loads here, beside the first scene
 
-                self._network = load_network(self.checkpoint)
+                self._network = load_network(self.checkpoint, runtime=self.runtime)
             except Exception as e:  # no checkpoint yet: fall back to the oracle, say so
                 model_box["error"] = f"{type(e).__name__}: {e}"
 
@@ -811,7 +814,7 @@ class KgnApp:
 
 
 def run_app(host: str = "127.0.0.1", port: int = 8080, checkpoint=None, scene=None, rrd="auto",
-            depth_refine: str = "learned") -> None:
+            depth_refine: str = "learned", runtime: str = DEFAULT_RUNTIME) -> None:
     """Start the app and serve until interrupted (``kgn-viz serve``); SIGINT and SIGTERM both
     close the recording cleanly (its footer written, ``rerun rrd verify`` passes)."""
 
@@ -820,7 +823,7 @@ def run_app(host: str = "127.0.0.1", port: int = 8080, checkpoint=None, scene=No
 
     signal.signal(signal.SIGTERM, _terminate)
     app = KgnApp(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd,
-                 depth_refine=depth_refine).start(background=True)
+                 depth_refine=depth_refine, runtime=runtime).start(background=True)
     try:
         while True:
             time.sleep(3600)

@@ -80,7 +80,7 @@ def register(app: typer.Typer) -> None:
             from kgn_viz.sim_eval import SimJob
 
             sim_job = SimJob(predictions=sim, ground_truth=sim_gt, max_grasps=sim_max_grasps)
-        job = EvalJob(str((checkpoint or DEFAULT_CHECKPOINT).resolve()), params, sim=sim_job)
+        job = EvalJob(str((checkpoint or DEFAULT_CHECKPOINT).resolve()), params, sim=sim_job, runtime=runtime)
         rec = recorder_for(rrd, source=f"eval_{data.name}")
         try:
             with runner:
