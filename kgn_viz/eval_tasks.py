@@ -14,9 +14,10 @@ from typing import Sequence
 
 from .evaluate import ViewResult, evaluate_view, pool_views
 from .metrics import TOLERANCES
+from .runtimes import DEFAULT_RUNTIME
 from .types import DecodeParams
 
-# Per worker process: checkpoint path -> Predictor (the network is loaded once, not per view).
+# Per worker process: (checkpoint path, runtime) -> Predictor (the network is loaded once, not per view).
 _PREDICTORS: dict = {}
 
 
@@ -25,6 +26,7 @@ class EvalJob:
     checkpoint: str
     params: DecodeParams = DecodeParams()
     tolerances: tuple = TOLERANCES
+    runtime: str = DEFAULT_RUNTIME  # predictor.RUNTIMES: every worker runs the network the same way
 
 
 @dataclass
@@ -33,17 +35,18 @@ class EvalRun:
     failed: list[dict] = field(default_factory=list)  # {"view": path, "error": "Type: message"}
 
 
-def _predictor(checkpoint: str):
+def _predictor(job: EvalJob):
     from .predictor import Predictor
 
-    if checkpoint not in _PREDICTORS:
-        _PREDICTORS[checkpoint] = Predictor.load(checkpoint)
-    return _PREDICTORS[checkpoint]
+    key = (job.checkpoint, job.runtime)
+    if key not in _PREDICTORS:
+        _PREDICTORS[key] = Predictor.load(job.checkpoint, runtime=job.runtime)
+    return _PREDICTORS[key]
 
 
 def _view_task(job: EvalJob, recorder, item: tuple[int, str]) -> ViewResult:
     i, path = item
-    return evaluate_view(path, _predictor(job.checkpoint), job.params, job.tolerances, recorder, i)
+    return evaluate_view(path, _predictor(job), job.params, job.tolerances, recorder, i)
 
 
 def evaluate_on(backend, views: Sequence[Path], job: EvalJob, predictor=None, recorder=None,
@@ -56,7 +59,7 @@ def evaluate_on(backend, views: Sequence[Path], job: EvalJob, predictor=None, re
     from tqdm import tqdm
 
     if predictor is not None:
-        _PREDICTORS[job.checkpoint] = predictor
+        _PREDICTORS[(job.checkpoint, job.runtime)] = predictor
     items = [(i, str(p)) for i, p in enumerate(views)]
     results: list[ViewResult | None] = [None] * len(items)
     failed = []

@@ -8,7 +8,10 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import check_network, refine_option
+from kgn_viz.commands import (
+    check_network, class_ratio_option, decode_params, load_predictor, max_reproj_option, nms_option, refine_option,
+    runtime_option,
+)
 
 
 def register(app: typer.Typer) -> None:
@@ -24,6 +27,10 @@ def register(app: typer.Typer) -> None:
         topk: int = typer.Option(100, "--topk"),
         orientation_check: bool = typer.Option(True, "--orientation-check/--no-orientation-check"),
         depth_refine: str = refine_option(),
+        runtime: str = runtime_option(),
+        nms_kernel: int = nms_option(),
+        class_ratio: float = class_ratio_option(),
+        max_reproj: float = max_reproj_option(),
         paper: str = typer.Option("auto", "--paper", help="Paper rows to print beside ours: single | multi | auto (from the data's meta) | none."),
         max_views: int = typer.Option(0, "--max-views", help="Use only the first N views (0 = all)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
@@ -38,8 +45,7 @@ def register(app: typer.Typer) -> None:
         from kgn_viz.eval_tasks import EvalJob, evaluate_on
         from kgn_viz.evaluate import format_table
         from kgn_viz.pnp import SolverError, check_solver
-        from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
-        from kgn_viz.types import DecodeParams
+        from kgn_viz.predictor import DEFAULT_CHECKPOINT
 
         try:
             check_solver(keypoints, solver)
@@ -53,12 +59,10 @@ def register(app: typer.Typer) -> None:
             views = views[:max_views]
         if not views:
             raise typer.BadParameter(f"no {split!r} views in {data}", param_hint="--data")
-        try:
-            pred = Predictor.load(checkpoint or DEFAULT_CHECKPOINT)
-        except CheckpointError as e:
-            raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
-        params = DecodeParams(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
-                              orientation_check=orientation_check, depth_refine=depth_refine)
+        pred = load_predictor(checkpoint, runtime)
+        params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
+                              orientation_check=orientation_check, depth_refine=depth_refine,
+                              nms_kernel=nms_kernel, class_ratio=class_ratio, max_reproj=max_reproj)
         check_network(pred, params)
         try:
             # spawn: this process has run torch, whose OpenMP threads do not survive a fork.
@@ -70,7 +74,7 @@ def register(app: typer.Typer) -> None:
                                      param_hint="--rrd")
         from kgn_viz.recording import recorder_for
 
-        job = EvalJob(str((checkpoint or DEFAULT_CHECKPOINT).resolve()), params)
+        job = EvalJob(str((checkpoint or DEFAULT_CHECKPOINT).resolve()), params, runtime=runtime)
         rec = recorder_for(rrd, source=f"eval_{data.name}")
         try:
             with runner:
