@@ -16,6 +16,7 @@ import socket
 import sys
 import traceback
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
 BACKENDS = ("local", "ray")
@@ -87,6 +88,14 @@ class LocalBackend:
             pool.join()
 
 
+def _on_this_machine(address: str | None) -> bool:
+    """No address (a private local Ray) or a loopback head (`ray start --head --node-ip-address 127.0.0.1`)."""
+    if not address:
+        return True
+    host = address.split("://", 1)[-1].rpartition(":")[0]
+    return host in ("127.0.0.1", "localhost", "::1")
+
+
 def import_ray(local: bool = True):
     """``import ray`` with a clear message when the extra is missing.
 
@@ -119,6 +128,60 @@ def check_address(address: str, timeout_s: float = 5.0) -> None:
                            f"`ray start --head --port {port}` (docs/cluster.md)") from e
 
 
+def _fingerprint_probe():
+    """The function that hashes a kgn_viz tree, built here so cloudpickle ships it by value:
+    a node with other (older) kgn_viz code may not have it under any module name."""
+
+    def probe(root=None) -> tuple[str, str]:
+        import hashlib
+        import importlib.util
+        from pathlib import Path
+
+        if root is None:
+            spec = importlib.util.find_spec("kgn_viz")
+            if spec is None or not spec.origin:
+                return "", "kgn_viz not importable"
+            root = Path(spec.origin).parent
+        h = hashlib.sha256()
+        for f in sorted(Path(root).rglob("*.py")):
+            h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+        return h.hexdigest()[:16], str(root)
+
+    return probe
+
+
+def package_fingerprint() -> str:
+    """sha256 of kgn_viz's source files: equal on two machines iff they run the same code."""
+    return _fingerprint_probe()(Path(__file__).resolve().parent)[0]
+
+
+def check_same_package(expected: str | None = None, timeout_s: float = 120.0) -> int:
+    """BackendError unless every alive Ray node runs the kgn_viz this process runs.
+
+    One task pinned to each node returns that node's ``package_fingerprint``; a node with
+    other code would fail scenes one by one with confusing errors (or, worse, write other
+    data), so the command stops first and names the nodes. Returns the number of nodes.
+    """
+    ray = import_ray(local=False)
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    expected = expected or package_fingerprint()
+    probe = ray.remote(num_cpus=0)(_fingerprint_probe())
+    nodes = [n for n in ray.nodes() if n.get("Alive")]
+    refs = [probe.options(scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False)).remote()
+            for n in nodes]
+    try:
+        found = ray.get(refs, timeout=timeout_s)
+    except ray.exceptions.RayError as e:
+        raise BackendError(f"cannot import kgn_viz on every Ray node ({type(e).__name__}: {e}); "
+                           "install it on each node (docs/cluster.md)") from e
+    bad = [f"{n['NodeManagerAddress']} ({path}, {fp})" for n, (fp, path) in zip(nodes, found) if fp != expected]
+    if bad:
+        raise BackendError(f"these Ray nodes run another kgn-viz than this one ({expected}): {', '.join(bad)}; "
+                           "install the same commit on every node and restart its `ray start` (docs/cluster.md)")
+    return len(nodes)
+
+
 def start_ray(workers: int = 1, address: str | None = None) -> bool:
     """Start a local Ray with ``workers`` CPUs, or join the cluster at ``address``.
 
@@ -127,7 +190,7 @@ def start_ray(workers: int = 1, address: str | None = None) -> bool:
     """
     import logging
 
-    ray = import_ray(local=address is None)
+    ray = import_ray(local=_on_this_machine(address))
     if address:
         check_address(address)
     if ray.is_initialized():
@@ -141,6 +204,12 @@ def start_ray(workers: int = 1, address: str | None = None) -> bool:
     except (ConnectionError, RuntimeError, ValueError) as e:
         where = f"the Ray cluster at {address}" if address else "a local Ray"
         raise BackendError(f"cannot start {where}: {e}") from e
+    if address:  # a local Ray runs this interpreter's kgn_viz; a cluster's nodes may not
+        try:
+            check_same_package()
+        except BackendError:
+            ray.shutdown()
+            raise
     return True
 
 
@@ -156,7 +225,7 @@ class RayBackend:
     def __init__(self, workers: int = 1, address: str | None = None):
         self.workers, self.address = workers, address
         self._owned = False
-        import_ray(local=address is None)  # a missing extra fails here, before any output is written
+        import_ray(local=_on_this_machine(address))  # a missing extra fails here, before any output is written
 
     def __enter__(self) -> "RayBackend":
         self._owned = start_ray(self.workers, self.address)
@@ -168,7 +237,7 @@ class RayBackend:
             self._owned = False
 
     def map(self, fn: Callable, items: Iterable) -> Iterator[Outcome]:
-        ray = import_ray(local=self.address is None)
+        ray = import_ray(local=_on_this_machine(self.address))
         items = list(items)
         task = ray.remote(num_cpus=1, max_retries=0)(_call)
         fn_ref = ray.put(fn)

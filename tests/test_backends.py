@@ -9,7 +9,9 @@ import sys
 import pytest
 from typer.testing import CliRunner
 
-from kgn_viz.backends import BackendError, LocalBackend, make_backend, start_ray
+from kgn_viz.backends import (
+    BackendError, LocalBackend, check_same_package, make_backend, package_fingerprint, start_ray,
+)
 from kgn_viz.cli import app
 from kgn_viz.commands.generate import generate_dataset
 from kgn_viz.dataset import list_views, read_split, scene_complete, scene_name
@@ -97,6 +99,14 @@ def test_eval_on_ray_gives_the_numbers_of_the_local_run(ray_session, local_data,
     assert runs["local1"]["overall"][1]["n_gt"] > 0
     assert runs["local2"] == runs["local1"]
     assert runs["ray2"] == runs["local1"]
+
+
+def test_every_node_must_run_this_kgn_viz(ray_session):
+    assert check_same_package() == 1  # one task pinned to each node hashed its kgn_viz sources
+    other = "0" * 16
+    assert package_fingerprint() != other
+    with pytest.raises(BackendError, match=rf"another kgn-viz than this one \({other}\): .*{package_fingerprint()}"):
+        check_same_package(expected=other)
 
 
 def test_a_corrupt_view_fails_eval_on_ray_with_its_name(ray_session, local_data, tmp_path):
