@@ -27,6 +27,7 @@ class EvalJob:
     params: DecodeParams = DecodeParams()
     tolerances: tuple = TOLERANCES
     runtime: str = DEFAULT_RUNTIME  # predictor.RUNTIMES: every worker runs the network the same way
+    sim: object | None = None  # kgn_viz.sim_eval.SimJob: pybullet trials per view (eval --sim / --sim-gt)
 
 
 @dataclass
@@ -46,7 +47,7 @@ def _predictor(job: EvalJob):
 
 def _view_task(job: EvalJob, recorder, item: tuple[int, str]) -> ViewResult:
     i, path = item
-    return evaluate_view(path, _predictor(job), job.params, job.tolerances, recorder, i)
+    return evaluate_view(path, _predictor(job), job.params, job.tolerances, recorder, i, job.sim)
 
 
 def evaluate_on(backend, views: Sequence[Path], job: EvalJob, predictor=None, recorder=None,

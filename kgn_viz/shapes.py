@@ -35,30 +35,47 @@ class ShapeParams:
         return ShapeParams(d["kind"], {k: float(v) for k, v in d["dims"].items()}, tuple(d["color"]), d.get("extra", {}))
 
 
-def sample_shape(kind: str, rng: np.random.Generator) -> ShapeParams:
-    """Random size (DESIGN.md ranges) and a saturated random colour."""
+# Size ranges (metres): DESIGN.md's, and the wider ones of randomised scenes (flatter and
+# longer boxes, thinner and fatter tubes, bigger bowls), all within the closed-form families.
+SIZE_RANGES = {
+    "default": {"cuboid": (0.04, 0.12), "tube_r": (0.03, 0.07), "tube_h": (0.05, 0.10), "ring_r": (0.02, 0.05),
+                "ring_h": (0.008, 0.024), "stick_r": (0.005, 0.01), "stick_h": (0.05, 0.10), "sphere_r": (0.02, 0.05),
+                "bowl_r": (0.04, 0.08)},
+    "wide": {"cuboid": (0.02, 0.18), "tube_r": (0.02, 0.08), "tube_h": (0.03, 0.16), "ring_r": (0.015, 0.06),
+             "ring_h": (0.006, 0.03), "stick_r": (0.005, 0.014), "stick_h": (0.04, 0.16), "sphere_r": (0.015, 0.06),
+             "bowl_r": (0.03, 0.10)},
+}
+
+
+def sample_shape(kind: str, rng: np.random.Generator, ranges: str = "default") -> ShapeParams:
+    """Random size and colour. ``ranges="default"``: DESIGN.md sizes and saturated colours;
+    ``"wide"``: the randomised generator's sizes and any colour (dark, grey, white included)."""
     u = rng.uniform
+    R = SIZE_RANGES[ranges]
     if kind == "cuboid":
-        dims = {"x": u(0.04, 0.12), "y": u(0.04, 0.12), "z": u(0.04, 0.12)}
+        dims = {"x": u(*R["cuboid"]), "y": u(*R["cuboid"]), "z": u(*R["cuboid"])}
     elif kind == "cylinder":
-        r_in = u(0.03, 0.07)
-        dims = {"r_in": r_in, "r_out": r_in * TUBE_RATIO, "h": u(0.05, 0.10)}
+        r_in = u(*R["tube_r"])
+        dims = {"r_in": r_in, "r_out": r_in * TUBE_RATIO, "h": u(*R["tube_h"])}
     elif kind == "ring":
-        r_in = u(0.02, 0.05)
-        dims = {"r_in": r_in, "r_out": r_in * TUBE_RATIO, "h": u(0.008, 0.024)}
+        r_in = u(*R["ring_r"])
+        dims = {"r_in": r_in, "r_out": r_in * TUBE_RATIO, "h": u(*R["ring_h"])}
     elif kind == "stick":
-        dims = {"r": u(0.005, 0.01), "h": u(0.05, 0.10)}
+        dims = {"r": u(*R["stick_r"]), "h": u(*R["stick_h"])}
     elif kind == "sphere":
-        dims = {"r": u(0.02, 0.05)}
+        dims = {"r": u(*R["sphere_r"])}
     elif kind == "semi_sphere":
-        r = u(0.04, 0.08)
+        r = u(*R["bowl_r"])
         dims = {"r": r, "r_in": r / TUBE_RATIO}
     else:
         raise ValueError(f"unknown shape {kind!r}; choose one of {SHAPES}")
-    # HSV with high saturation/value so objects stand out from the grey table.
-    h, s, v = u(0, 1), u(0.5, 1.0), u(0.6, 1.0)
     import colorsys
 
+    if ranges == "default":
+        # HSV with high saturation/value so objects stand out from the grey table.
+        h, s, v = u(0, 1), u(0.5, 1.0), u(0.6, 1.0)
+    else:
+        h, s, v = u(0, 1), u(0.0, 1.0), u(0.1, 1.0)
     color = tuple(float(c) for c in colorsys.hsv_to_rgb(h, s, v))
     return ShapeParams(kind, {k: float(x) for k, x in dims.items()}, color)
 
@@ -93,6 +110,55 @@ def make_mesh(shape: ShapeParams) -> trimesh.Trimesh:
     else:
         raise ValueError(f"unknown shape {k!r}; choose one of {SHAPES}")
     return m
+
+
+def wall_boxes(shape: ShapeParams, sections: int = _SECTIONS) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """Hollow shapes as oriented boxes [(half extents (3,), T_object_box (4, 4)), ...]; None if convex.
+
+    A dynamic pybullet body collides as the convex hull of its mesh, which fills a tube's hole
+    and a bowl's inside. The walls are tiled with one box per mesh facet (tubes: one per
+    sector; bowls: sector x latitude band of make_mesh's profile), each as thick as the wall
+    and wide enough to close the gaps at the outer surface, so a finger fits into the hole.
+    Boxes rather than convex pieces: Bullet's box-box test is the cheapest contact it has.
+    ``sections`` boxes around the axis (fewer than the mesh's: flat walls, fewer contacts).
+    """
+    d = shape.dims
+    k = shape.kind
+    n = int(sections)
+    a = (np.arange(n) + 0.5) * 2 * np.pi / n
+    ca, sa = np.cos(a), np.sin(a)
+    if k in ("cylinder", "ring"):
+        r_in, r_out, h = d["r_in"], d["r_out"], d["h"]
+        half = np.array([(r_out - r_in) / 2, r_out * np.tan(np.pi / n), h / 2])
+        out = []
+        for c, s_ in zip(ca, sa):
+            R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])  # box x radial, y tangential
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R, R @ np.array([(r_in + r_out) / 2, 0.0, 0.0])
+            out.append((half.copy(), T))
+        return out
+    if k == "semi_sphere":
+        r, ri = d["r"], d["r_in"]
+        c0 = bowl_com_offset(r, ri)
+        lat = np.linspace(-np.pi / 2, 0.0, 10)  # make_mesh's profile samples
+        out = []
+        for l0, l1 in zip(lat[:-1], lat[1:]):
+            lm = (l0 + l1) / 2
+            nrm = np.array([np.cos(lm), np.sin(lm)])  # outward normal in the (rho, z) plane
+            tan = np.array([-np.sin(lm), np.cos(lm)])
+            mid = (r + ri) / 2 * nrm
+            rho_max = r * max(np.cos(l0), np.cos(l1))
+            half = np.array([(r - ri) / 2, r * np.sin((l1 - l0) / 2), max(rho_max * np.tan(np.pi / n), 1e-4)])
+            for c, s_ in zip(ca, sa):
+                radial, azim = np.array([c, s_, 0.0]), np.array([-s_, c, 0.0])
+                ex = nrm[0] * radial + nrm[1] * np.array([0.0, 0.0, 1.0])
+                ey = tan[0] * radial + tan[1] * np.array([0.0, 0.0, 1.0])
+                T = np.eye(4)
+                T[:3, 0], T[:3, 1], T[:3, 2] = ex, ey, np.cross(ex, ey)
+                T[:3, 3] = mid[0] * radial + np.array([0.0, 0.0, mid[1] + c0])
+                out.append((half.copy(), T))
+        return out
+    return None
 
 
 def bounding_radius(shape: ShapeParams) -> float:

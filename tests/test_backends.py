@@ -101,6 +101,22 @@ def test_eval_on_ray_gives_the_numbers_of_the_local_run(ray_session, local_data,
     assert runs["ray2"] == runs["local1"]
 
 
+def test_simulated_trials_on_ray_give_the_numbers_of_the_local_run(ray_session, local_data, tmp_path):
+    runs = {}
+    for backend in ("local", "ray"):
+        js = tmp_path / f"{backend}.json"
+        r = CliRunner().invoke(app, ["eval", "--data", str(local_data), "--checkpoint", str(DEFAULT_CHECKPOINT),
+                                     "--sim", "--sim-gt", "--sim-max-grasps", "2", "--json", str(js),
+                                     "--no-progress", "--backend", backend, "--workers", "2"])
+        assert r.exit_code == 0, r.output
+        runs[backend] = json.loads(js.read_text())
+        runs[backend].pop("timing_ms"), runs[backend].pop("fps")
+        for key in ("sim", "sim_gt"):  # wall-clock
+            runs[backend][key].pop("trial_ms_median")
+    assert runs["local"]["n_views"] == 4 and "sim" in runs["local"] and "sim_gt" in runs["local"]
+    assert runs["ray"] == runs["local"]
+
+
 def test_every_node_must_run_this_kgn_viz(ray_session):
     assert check_same_package() == 1  # one task pinned to each node hashed its kgn_viz sources
     other = "0" * 16

@@ -9,8 +9,8 @@ from typing import Optional
 import typer
 
 from kgn_viz.commands import (
-    check_network, class_ratio_option, decode_params, load_predictor, max_reproj_option, nms_option, refine_option,
-    runtime_option,
+    check_network, check_output, check_rrd_output, class_ratio_option, decode_params, load_predictor,
+    max_reproj_option, nms_option, refine_option, runtime_option,
 )
 
 
@@ -38,19 +38,23 @@ def register(app: typer.Typer) -> None:
         backend: str = typer.Option("local", "--backend", help="local (this process, or --workers processes) | ray (one task per view on a Ray cluster; pip install -e '.[cluster]')."),
         workers: int = typer.Option(1, "--workers", help="Processes (local) or CPUs of the local Ray started without --address."),
         address: Optional[str] = typer.Option(None, "--address", help="Ray cluster to join (e.g. 10.0.0.1:6379); every node must see --data and --checkpoint at the same path."),
+        sim: bool = typer.Option(False, "--sim", help="Also execute the predicted grasps with a Panda hand in pybullet (kgn_viz.trial): simulated success rate (SSR) per shape with the outcome breakdown."),
+        sim_gt: bool = typer.Option(False, "--sim-gt", help="Also execute the ground-truth grasps (checks the labels)."),
+        sim_max_grasps: int = typer.Option(20, "--sim-max-grasps", help="Trials per view and grasp set, evenly spaced over the grasps (0 = all; a test view has hundreds of ground-truth grasps)."),
     ) -> None:
         """Network + decode + PnP on every view; pooled rates at (1 cm, 20), (2 cm, 30), (3 cm, 45 deg)."""
         from kgn_viz.backends import BackendError, make_backend
         from kgn_viz.dataset import list_views
         from kgn_viz.eval_tasks import EvalJob, evaluate_on
         from kgn_viz.evaluate import format_table
-        from kgn_viz.pnp import SolverError, check_solver
+        from kgn_viz.jsonout import write_json
         from kgn_viz.predictor import DEFAULT_CHECKPOINT
 
-        try:
-            check_solver(keypoints, solver)
-        except SolverError as e:
-            raise typer.BadParameter(str(e), param_hint="--solver") from e
+        params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
+                               orientation_check=orientation_check, depth_refine=depth_refine,
+                               nms_kernel=nms_kernel, class_ratio=class_ratio, max_reproj=max_reproj)
+        check_output(json_out, "--json")
+        check_rrd_output(rrd, f"eval_{data.name}")
         try:
             views = list_views(data, split=split)
         except Exception as e:
@@ -60,9 +64,6 @@ def register(app: typer.Typer) -> None:
         if not views:
             raise typer.BadParameter(f"no {split!r} views in {data}", param_hint="--data")
         pred = load_predictor(checkpoint, runtime)
-        params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
-                              orientation_check=orientation_check, depth_refine=depth_refine,
-                              nms_kernel=nms_kernel, class_ratio=class_ratio, max_reproj=max_reproj)
         check_network(pred, params)
         try:
             # spawn: this process has run torch, whose OpenMP threads do not survive a fork.
@@ -74,7 +75,12 @@ def register(app: typer.Typer) -> None:
                                      param_hint="--rrd")
         from kgn_viz.recording import recorder_for
 
-        job = EvalJob(str((checkpoint or DEFAULT_CHECKPOINT).resolve()), params, runtime=runtime)
+        sim_job = None
+        if sim or sim_gt:
+            from kgn_viz.sim_eval import SimJob
+
+            sim_job = SimJob(predictions=sim, ground_truth=sim_gt, max_grasps=sim_max_grasps)
+        job = EvalJob(str((checkpoint or DEFAULT_CHECKPOINT).resolve()), params, runtime=runtime, sim=sim_job)
         rec = recorder_for(rrd, source=f"eval_{data.name}")
         try:
             with runner:
@@ -103,6 +109,5 @@ def register(app: typer.Typer) -> None:
             paper = "multi" if multi else "single"
         typer.echo(format_table(res, None if paper == "none" else paper, title=f"{data} ({split})"))
         if json_out is not None:
-            json_out.parent.mkdir(parents=True, exist_ok=True)
-            json_out.write_text(json.dumps(res, indent=1, default=float))
+            write_json(json_out, res)
             typer.echo(f"wrote {json_out}")
