@@ -1,8 +1,9 @@
 """`generate` on local processes vs a local Ray (not a test): scenes per second, Ray's overhead.
 
-Run: .venv/bin/python benchmarks/bench_backends.py [--scenes 40] [--workers 2] [--repeats 3]
+Run: .venv/bin/python benchmarks/bench_backends.py [--scenes 40] [--workers 2] [--repeats 3] [--clean]
 Prints medians over repeats (seeds 0..repeats-1, backends alternating so machine load hits
-both alike) of 640 x 480, 5-view single-object scenes written to a temporary folder:
+both alike) of 5-view single-object scenes with the command's defaults (randomised, a random
+sensor per view; --clean: plain 640 x 480 D435 scenes) written to a temporary folder:
 wall seconds, scenes per second and the median seconds one scene takes inside its worker.
 Ray's overhead per scene is (Ray wall - local wall) / scenes; the bare per-task cost is also
 measured by mapping a no-op over --noop items on each backend. Ray's start-up is timed apart
@@ -39,6 +40,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--noop", type=int, default=400)
+    ap.add_argument("--clean", action="store_true", help="no randomisation: 640 x 480 D435 scenes")
     args = ap.parse_args()
 
     t0 = time.perf_counter()
@@ -48,17 +50,19 @@ def main() -> None:
     scene_s = {"local": [], "ray": []}
     with tempfile.TemporaryDirectory() as tmp:
         for b in wall:  # warm-up: Ray workers import kgn_viz and pybullet on their first task
-            generate_dataset(f"{tmp}/warm_{b}", 2, seed=99, workers=args.workers, backend=b, progress=False)
+            generate_dataset(f"{tmp}/warm_{b}", 2, seed=99, workers=args.workers, backend=b, progress=False,
+                             clean=args.clean)
         for r in range(args.repeats):
             for b in wall:
                 meta = generate_dataset(f"{tmp}/{b}_{r}", args.scenes, seed=r, workers=args.workers, backend=b,
-                                        progress=False)
+                                        progress=False, clean=args.clean)
                 wall[b].append(meta["wall_s"])
                 scene_s[b].append(meta["median_scene_s"])
     noop_local = per_item_s(LocalBackend(args.workers), args.noop)
     noop_ray = per_item_s(RayBackend(args.workers), args.noop)
 
-    print(f"{args.scenes} single-object scenes (5 views 640x480), {args.workers} workers, "
+    kind = "clean 640x480" if args.clean else "randomised"
+    print(f"{args.scenes} single-object scenes (5 views, {kind}), {args.workers} workers, "
           f"median of {args.repeats} repeats; Ray start-up {ray_start:.1f} s (not included)")
     for b in wall:
         w = float(np.median(wall[b]))
