@@ -17,7 +17,7 @@ from .metrics import TOLERANCES
 from .runtimes import DEFAULT_RUNTIME
 from .types import DecodeParams
 
-# Per worker process: checkpoint path -> Predictor (the network is loaded once, not per view).
+# Per worker process: (checkpoint path, runtime) -> Predictor (the network is loaded once, not per view).
 _PREDICTORS: dict = {}
 
 
@@ -26,6 +26,7 @@ class EvalJob:
     checkpoint: str
     params: DecodeParams = DecodeParams()
     tolerances: tuple = TOLERANCES
+    runtime: str = DEFAULT_RUNTIME  # predictor.RUNTIMES: every worker runs the network the same way
     sim: object | None = None  # kgn_viz.sim_eval.SimJob: pybullet trials per view (eval --sim / --sim-gt)
     runtime: str = DEFAULT_RUNTIME  # the network's runtime in every worker (eval --runtime)
 
@@ -36,17 +37,18 @@ class EvalRun:
     failed: list[dict] = field(default_factory=list)  # {"view": path, "error": "Type: message"}
 
 
-def _predictor(checkpoint: str, runtime: str = DEFAULT_RUNTIME):
+def _predictor(job: EvalJob):
     from .predictor import Predictor
 
-    if checkpoint not in _PREDICTORS:
-        _PREDICTORS[checkpoint] = Predictor.load(checkpoint, runtime=runtime)
-    return _PREDICTORS[checkpoint]
+    key = (job.checkpoint, job.runtime)
+    if key not in _PREDICTORS:
+        _PREDICTORS[key] = Predictor.load(job.checkpoint, runtime=job.runtime)
+    return _PREDICTORS[key]
 
 
 def _view_task(job: EvalJob, recorder, item: tuple[int, str]) -> ViewResult:
     i, path = item
-    return evaluate_view(path, _predictor(job.checkpoint, job.runtime), job.params, job.tolerances, recorder, i, job.sim)
+    return evaluate_view(path, _predictor(job), job.params, job.tolerances, recorder, i, job.sim)
 
 
 def evaluate_on(backend, views: Sequence[Path], job: EvalJob, predictor=None, recorder=None,
@@ -59,7 +61,7 @@ def evaluate_on(backend, views: Sequence[Path], job: EvalJob, predictor=None, re
     from tqdm import tqdm
 
     if predictor is not None:
-        _PREDICTORS[job.checkpoint] = predictor
+        _PREDICTORS[(job.checkpoint, job.runtime)] = predictor
     items = [(i, str(p)) for i, p in enumerate(views)]
     results: list[ViewResult | None] = [None] * len(items)
     failed = []

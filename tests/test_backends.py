@@ -9,7 +9,9 @@ import sys
 import pytest
 from typer.testing import CliRunner
 
-from kgn_viz.backends import BackendError, LocalBackend, make_backend, start_ray
+from kgn_viz.backends import (
+    BackendError, LocalBackend, check_same_package, make_backend, package_fingerprint, start_ray,
+)
 from kgn_viz.cli import app
 from kgn_viz.commands.generate import generate_dataset
 from kgn_viz.dataset import list_views, read_split, scene_complete, scene_name
@@ -97,6 +99,30 @@ def test_eval_on_ray_gives_the_numbers_of_the_local_run(ray_session, local_data,
     assert runs["local1"]["overall"][1]["n_gt"] > 0
     assert runs["local2"] == runs["local1"]
     assert runs["ray2"] == runs["local1"]
+
+
+def test_simulated_trials_on_ray_give_the_numbers_of_the_local_run(ray_session, local_data, tmp_path):
+    runs = {}
+    for backend in ("local", "ray"):
+        js = tmp_path / f"{backend}.json"
+        r = CliRunner().invoke(app, ["eval", "--data", str(local_data), "--checkpoint", str(DEFAULT_CHECKPOINT),
+                                     "--sim", "--sim-gt", "--sim-max-grasps", "2", "--json", str(js),
+                                     "--no-progress", "--backend", backend, "--workers", "2"])
+        assert r.exit_code == 0, r.output
+        runs[backend] = json.loads(js.read_text())
+        runs[backend].pop("timing_ms"), runs[backend].pop("fps")
+        for key in ("sim", "sim_gt"):  # wall-clock
+            runs[backend][key].pop("trial_ms_median")
+    assert runs["local"]["n_views"] == 4 and "sim" in runs["local"] and "sim_gt" in runs["local"]
+    assert runs["ray"] == runs["local"]
+
+
+def test_every_node_must_run_this_kgn_viz(ray_session):
+    assert check_same_package() == 1  # one task pinned to each node hashed its kgn_viz sources
+    other = "0" * 16
+    assert package_fingerprint() != other
+    with pytest.raises(BackendError, match=rf"another kgn-viz than this one \({other}\): .*{package_fingerprint()}"):
+        check_same_package(expected=other)
 
 
 def test_a_corrupt_view_fails_eval_on_ray_with_its_name(ray_session, local_data, tmp_path):
