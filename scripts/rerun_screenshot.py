@@ -15,9 +15,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from playwright.sync_api import sync_playwright
-
-from kgn_viz.browser import launch_chromium
+from kgn_viz.browser import screenshot
 from kgn_viz.decode import decode, oracle_outputs
 from kgn_viz.io import find_demo_dir, load_frame
 from kgn_viz.metrics import compute_metrics
@@ -55,15 +53,8 @@ def main() -> None:
         rec.log_frame(frame, raw, 0)
         rec.log_decode(frame, g, params, m)
         rec.flush()
-        w, h = (int(v) for v in a.size.split("x"))
-        with sync_playwright() as p:
-            b = launch_chromium(p)
-            page = b.new_page(viewport={"width": w, "height": h})
-            page.goto(rec.web_url)
-            page.wait_for_timeout(a.wait_ms)
-            Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=a.out)
-            b.close()
+        # the viewer renders in software WebGL here: give it time, and the capture too
+        screenshot(rec.web_url, a.out, a.size, lambda page: page.wait_for_timeout(a.wait_ms), timeout_ms=180_000)
         rec.close()
     print(f"saved {a.out}: {frame.name}, {len(g)} grasps")
 

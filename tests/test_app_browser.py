@@ -228,17 +228,26 @@ def test_click_gripper_shows_details(page, app):
     wait_until(lambda: app.state.params.topk == 100)
 
 
+def _settled_pred_count(app) -> int:
+    """Predicted grippers drawn once the callback in flight is done: it holds the state lock
+    from setting the parameter to the last draw, so params can change before the redraw."""
+    with app.state.lock:
+        return app.drawn_counts()["pred"]
+
+
 def test_second_tab_sees_same_state(browser, page, app):
     P = app.panels
     set_slider(page, P.topk, 5)
     wait_until(lambda: app.state.params.topk == 5)
     second = open_page(browser, app)
     try:
-        wait_drawn(second, app.drawn_counts()["pred"])
+        wait_drawn(second, _settled_pred_count(app))
         assert slider_input(second, P.topk).input_value() == "5"
         set_slider(second, P.topk, 2)  # the second tab drives, the first follows
         wait_until(lambda: app.state.params.topk == 2)
-        wait_drawn(page, len(app.state.grasps))
+        n = _settled_pred_count(app)
+        wait_drawn(page, n)
+        wait_drawn(second, n)
         assert drawn(page) == drawn(second) == app.drawn_counts()["pred"]
         page.wait_for_function(f"() => document.querySelector('[id=\"{P.topk._impl.uuid}\"]') !== null")
         wait_until(lambda: slider_input(page, P.topk).input_value() == "2", timeout=10)

@@ -10,11 +10,10 @@ closes viser's "software WebGL" notice and saves a PNG. Never downloads a browse
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from playwright.sync_api import Error as PlaywrightError, sync_playwright
+from playwright.sync_api import Error as PlaywrightError
 
-from ..browser import launch_chromium
+from ..browser import screenshot
 from ..ports import free_port
 from .server import KgnApp
 
@@ -58,11 +57,8 @@ def main() -> None:
         if a.ablate:
             with app.state.lock:
                 app.run_ablation()
-        w, h = (int(v) for v in a.size.split("x"))
-        with sync_playwright() as p:
-            b = launch_chromium(p)
-            page = b.new_page(viewport={"width": w, "height": h})
-            page.goto(app.url)
+
+        def prepare(page) -> None:
             page.wait_for_function(
                 "() => window.__viserSceneTree && Object.keys(window.__viserSceneTree.getState())"
                 ".some(k => k.startsWith('/scene/pred/') || k.startsWith('/scene/cloud'))",
@@ -79,9 +75,8 @@ def main() -> None:
             if a.tab:
                 page.get_by_role("tab", name=a.tab).click()
             page.wait_for_timeout(2500)
-            Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=a.out)
-            b.close()
+
+        screenshot(app.url, a.out, a.size, prepare)
         print(f"saved {a.out}; {len(app.state.grasps)} grasps shown, source {app.state.source_label}")
     finally:
         app.stop()
