@@ -28,7 +28,6 @@ class EvalJob:
     tolerances: tuple = TOLERANCES
     runtime: str = DEFAULT_RUNTIME  # predictor.RUNTIMES: every worker runs the network the same way
     sim: object | None = None  # kgn_viz.sim_eval.SimJob: pybullet trials per view (eval --sim / --sim-gt)
-    runtime: str = DEFAULT_RUNTIME  # the network's runtime in every worker (eval --runtime)
 
 
 @dataclass
