@@ -11,19 +11,28 @@
 5. Optional depth scale refinement (``kgn_viz.refine``): "surface" puts the center on the
    observed depth D(center) (the paper), "learned" at D(center) + the ``dz`` head; the
    translation moves along its camera ray; dropped when there is no valid depth there.
-6. Width from ``w`` of that class at the center; rank by score (descending) or by
+6. Workspace filter (``kgn_viz.workspace``, ``DecodeParams.workspace``): fit the table plane
+   to the depth image, drop centers beyond the range, below or too high above the plane, or
+   whose pixel sees the table itself.
+7. Width from ``w`` of that class at the center; rank by score (descending) or by
    reprojection error (ascending).
 
-``counts``: above_threshold, after_orientation, valid_pnp, shown.
+``counts``: above_threshold, after_orientation, valid_pnp, then with the workspace filter
+table_plane (1 found, 0 none: the plane rules passed everything) and the removals per rule
+(``workspace.RULE_KEYS``), and shown.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from .conventions import pixels_to_points
 from .keypoints import NUM_CLASSES, orientation_class
 from .refine import refine_translations, surface_depth, window_radius
 from .types import DecodeParams, Detections, Grasps, RawOutputs, RGBDFrame
+from .workspace import RULE_KEYS, TablePlane, fit_table_plane, workspace_mask
+
+_NO_PLANE = object()  # decode(plane=...) default: fit the plane here
 
 
 def peak_mask(hm: np.ndarray) -> np.ndarray:
@@ -79,18 +88,33 @@ def detect(raw: RawOutputs, params: DecodeParams) -> Detections:
     return det
 
 
-def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams) -> Grasps:
-    """Detections -> PnP -> (depth refinement) -> ranked 6-DoF grasps in the camera frame."""
+def frame_plane(frame: RGBDFrame, params: DecodeParams) -> TablePlane | None:
+    """The table plane the workspace filter uses for this frame (None: filter off or no plane)."""
+    return fit_table_plane(frame.depth, frame.K, params.max_range) if params.workspace else None
+
+
+def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, plane=_NO_PLANE) -> Grasps:
+    """Detections -> PnP -> (depth refinement) -> workspace filter -> ranked 6-DoF grasps (camera frame).
+
+    ``plane``: a precomputed ``frame_plane(frame, params)`` (callers that re-decode one frame
+    often); by default it is fitted here.
+    """
     from .pnp import check_solver, solve_batch
 
     check_solver(params.keypoint_type, params.solver)
     if params.rank not in ("score", "reproj"):
         raise ValueError(f"rank must be 'score' or 'reproj', got {params.rank!r}")
+    if params.workspace and plane is _NO_PLANE:
+        plane = frame_plane(frame, params)
+    plane = plane if params.workspace else None
     det = detect(raw, params)
     counts = dict(det.counts)
     if len(det) == 0:
         g = Grasps.empty()
-        g.counts = counts
+        if params.workspace:
+            counts.pop("shown")
+            counts.update(table_plane=int(plane is not None), **dict.fromkeys(RULE_KEYS, 0), shown=0)
+        g.counts, g.plane = counts, plane
         return g
     res = solve_batch(det.keypoints, frame.K, params.keypoint_type, params.solver)
     ok = np.asarray(res.valid, bool)
@@ -98,9 +122,16 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams) -> Grasps:
     poses = np.asarray(res.poses)[ok].copy()
     reproj = np.asarray(res.reproj_errors)[ok]
     det = _subset(det, ok)
+    D = surface_depth(frame.depth, det.centers, window_radius(raw.scale))
     if params.depth_refine != "off" and len(poses):
-        D = surface_depth(frame.depth, det.centers, window_radius(raw.scale))
         poses[:, :3, 3], keep = refine_translations(poses[:, :3, 3], D, det.dz, params.depth_refine)
+        poses, reproj, det, D = poses[keep], reproj[keep], _subset(det, keep), D[keep]
+    if params.workspace:
+        surface = pixels_to_points(det.centers, np.where(D > 0, D, np.nan), frame.K)
+        keep, removed = workspace_mask(poses[:, :3, 3], surface, plane, params.max_range, params.min_height,
+                                       params.max_height, params.min_surface_height)
+        counts.pop("shown")
+        counts.update(table_plane=int(plane is not None), **removed)
         poses, reproj, det = poses[keep], reproj[keep], _subset(det, keep)
     order = np.argsort(-det.scores, kind="stable") if params.rank == "score" else np.argsort(reproj, kind="stable")
     counts["shown"] = len(order)
@@ -113,6 +144,7 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams) -> Grasps:
         keypoints=det.keypoints[order],
         centers=det.centers[order],
         counts=counts,
+        plane=plane,
     )
 
 

@@ -149,7 +149,8 @@ def format_table(res: dict, paper_key: str | None = "single", title: str = "") -
     lines.append(
         f"{res['n_views']} views; {p['keypoint_type']} + {p['solver']}, threshold {p['threshold']}, "
         f"top-k {p['topk']}, orientation check {'on' if p['orientation_check'] else 'off'}, "
-        f"depth refinement {p['depth_refine']}. Rates pooled over views.\n"
+        f"depth refinement {p['depth_refine']}, workspace filter {'on' if p.get('workspace') else 'off'}. "
+        "Rates pooled over views.\n"
     )
     lines.append("| tolerance | GSR % | GCR % | OSR % | paper GSR / GCR / OSR % |")
     lines.append("|---|---|---|---|---|")
@@ -186,84 +187,3 @@ def format_table(res: dict, paper_key: str | None = "single", title: str = "") -
             "Mean detections per view: " + ", ".join(f"{k} {v:.1f}" for k, v in c.items()) + "."
         )
     return "\n".join(lines) + "\n"
-
-
-# ----------------------------------------------------------------------------- real frames
-
-
-def fit_table_plane(points: np.ndarray, iters: int = 300, tol: float = 0.01, seed: int = 0):
-    """RANSAC plane (n, d) with n.p + d = 0 for the dominant plane (the table), n towards the camera."""
-    rng = np.random.default_rng(seed)
-    P = points[rng.choice(len(points), min(len(points), 20000), replace=False)]
-    best, best_n = None, -1
-    for _ in range(iters):
-        a, b, c = P[rng.choice(len(P), 3, replace=False)]
-        n = np.cross(b - a, c - a)
-        norm = np.linalg.norm(n)
-        if norm < 1e-9:
-            continue
-        n = n / norm
-        d = -n @ a
-        cnt = int((np.abs(P @ n + d) < tol).sum())
-        if cnt > best_n:
-            best, best_n = (n, d), cnt
-    n, d = best
-    if d < 0:  # camera (origin) on the positive side: n.0 + d > 0
-        n, d = -n, -d
-    return n, d
-
-
-def real_frame_report(frame, grasps, surface_tol: float = 0.02, match=(0.02, 30.0)) -> dict:
-    """Where predicted grasps land on a real frame and how close they are to its stored predictions.
-
-    on_surface: grasp center within ``surface_tol`` of the observed point cloud;
-    on_object: within ``surface_tol`` of a point more than 1 cm above the table plane (RANSAC).
-    Versus the reference (the original KGN's predictions stored with the frame): per grasp the
-    nearest reference translation distance and the rotation distance to that same reference
-    (twin-aware), and GSR/GCR-style rates treating the reference as ground truth at ``match``.
-    """
-    from scipy.spatial import cKDTree
-
-    from .conventions import depth_to_points
-    from .io import reference_grasps
-    from .metrics import compute_metrics
-    from .types import GroundTruth
-
-    pts, _ = depth_to_points(frame.depth, frame.K, stride=2)
-    pts = pts[(pts[:, 2] > 0.1) & (pts[:, 2] < 3.0)].astype(np.float64)
-    n, d = fit_table_plane(pts)
-    height = pts @ n + d
-    obj = pts[height > 0.01]
-    c = grasps.poses[:, :3, 3] if len(grasps) else np.zeros((0, 3))
-    d_surf = cKDTree(pts).query(c)[0] if len(c) else np.zeros(0)
-    d_obj = cKDTree(obj).query(c)[0] if len(c) and len(obj) else np.full(len(c), np.inf)
-    out = {
-        "frame": frame.name,
-        "n_grasps": int(len(grasps)),
-        "counts": grasps.counts,
-        "on_surface": int((d_surf <= surface_tol).sum()),
-        "on_object": int((d_obj <= surface_tol).sum()),
-        "center_to_surface_median_m": float(np.median(d_surf)) if len(c) else float("nan"),
-    }
-    ref = reference_grasps(frame)
-    if ref is not None and len(ref):
-        out["n_reference"] = int(len(ref))
-        rc = ref.poses[:, :3, 3]
-        out["reference_on_object"] = int((cKDTree(obj).query(rc)[0] <= surface_tol).sum()) if len(obj) else 0
-        if len(c):
-            gt = GroundTruth(ref.poses, np.nan_to_num(ref.widths), np.zeros(len(ref), np.int64), ["reference"])
-            m = compute_metrics(grasps.poses, gt, *match)
-            dt = np.linalg.norm(c[:, None] - rc[None], axis=-1)
-            j = dt.argmin(1)
-            from .conventions import TWIN_FLIP, geodesic_angle
-
-            R, Rr = grasps.poses[:, :3, :3], ref.poses[j, :3, :3]
-            rot = np.degrees(np.minimum(geodesic_angle(R, Rr), geodesic_angle(R, Rr @ TWIN_FLIP[:3, :3])))
-            out.update(
-                nearest_ref_t_median_m=float(np.median(dt[np.arange(len(c)), j])),
-                nearest_ref_rot_median_deg=float(np.median(rot)),
-                match_tolerance=list(match),
-                frac_pred_matching_ref=float(m.gsr),
-                frac_ref_covered=float(m.gcr),
-            )
-    return out

@@ -244,6 +244,11 @@ def list_sources(recordings_dir: str | Path | None = None, demo_dir: str | Path 
     return out
 
 
+def find_frames(root: str | Path) -> list[Path]:
+    """Every openable frame under a folder (any supported format; a KGN demo frame once, as its colour image)."""
+    return _scan(Path(root))
+
+
 def _demo_label(p: Path, root: Path) -> str:
     m = _DEMO_RE.match(p.name)
     sub = p.parent.relative_to(root).as_posix()

@@ -6,10 +6,14 @@ source -> RGBDFrame -> RawOutputs (cached) -> Detections -> Grasps -> Metrics
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .refine import check_mode
+
+if TYPE_CHECKING:
+    from .workspace import TablePlane
 
 
 class FrameError(ValueError):
@@ -108,11 +112,24 @@ class DecodeParams:
     keypoint_type: str = "box"
     solver: str = "IPPE"
     orientation_check: bool = True
-    depth_refine: str = "off"  # "off", "surface" (paper) or "learned" (surface + dz head); see refine.py
+    # "off", "surface" (paper) or "learned" (surface + dz head); see refine.py. Learned is the one
+    # default that meets the simulation targets (docs/real_frames.md has the measurements).
+    depth_refine: str = "learned"
     rank: str = "score"  # "score" or "reproj" (reprojection error, ascending)
+    # Workspace filter (kgn_viz.workspace): grasp centers beyond max_range (m from the camera), below
+    # min_height or above max_height (m above the fitted table plane), or whose pixel sees a surface
+    # less than min_surface_height above the plane (the table itself) are dropped.
+    workspace: bool = True
+    max_range: float = 1.5
+    min_height: float = 0.0
+    max_height: float = 0.35
+    min_surface_height: float = 0.005
 
     def __post_init__(self):
         object.__setattr__(self, "depth_refine", check_mode(self.depth_refine))  # True -> "surface"
+        if self.max_range <= 0 or self.max_height <= self.min_height:
+            raise ValueError(f"workspace limits need max_range > 0 and max_height > min_height, got "
+                             f"max_range {self.max_range}, min_height {self.min_height}, max_height {self.max_height}")
 
     def with_(self, **kw) -> "DecodeParams":
         return replace(self, **kw)
@@ -163,6 +180,7 @@ class Grasps:
     keypoints: np.ndarray  # (N, 4, 2) the detected 2D keypoints the pose came from
     centers: np.ndarray  # (N, 2) px
     counts: dict[str, int] = field(default_factory=dict)
+    plane: TablePlane | None = None  # the table plane the workspace filter used (None: off or no plane)
 
     def __len__(self) -> int:
         return len(self.poses)
@@ -175,5 +193,5 @@ class Grasps:
     def subset(self, idx) -> "Grasps":
         return Grasps(
             self.poses[idx], self.widths[idx], self.scores[idx], self.classes[idx],
-            self.reproj_errors[idx], self.keypoints[idx], self.centers[idx], dict(self.counts),
+            self.reproj_errors[idx], self.keypoints[idx], self.centers[idx], dict(self.counts), self.plane,
         )

@@ -21,6 +21,9 @@ from kgn_viz.keypoints import KEYPOINT_TYPES
 from kgn_viz.pnp import SOLVERS, solver_support
 from kgn_viz.types import DecodeParams, GroundTruth, RGBDFrame
 
+# Decode geometry only: these outputs have no dz head and these frames no table plane.
+BARE = DecodeParams(depth_refine="off", workspace=False)
+
 EXACT = {  # DESIGN.md: exact for every set they accept
     "IPPE": ("box", "tail"),
     "P3P": KEYPOINT_TYPES,
@@ -135,7 +138,7 @@ def test_ablate_frame_on_gt_encoded_outputs():
     rng = np.random.default_rng(5)
     frame = _fake_frame(rng, n=60)
     raw = _raw_from_gt(frame)
-    rows = ablation.ablate_frame(raw, frame, DecodeParams(threshold=0.5, topk=100))
+    rows = ablation.ablate_frame(raw, frame, BARE.with_(threshold=0.5, topk=100))
     pairs = [(r.keypoint_type, r.solver) for r in rows]
     assert len(pairs) == len(set(pairs)) == len(KEYPOINT_TYPES) * len(SOLVERS)
     assert {p for p, r in zip(pairs, rows) if r.skipped is None} == _valid_pairs()
@@ -164,7 +167,7 @@ def test_ablate_frame_without_ground_truth_still_counts():
     frame = _fake_frame(rng, n=30)
     raw = _raw_from_gt(frame)
     bare = RGBDFrame(rgb=frame.rgb, depth=frame.depth, K=frame.K)
-    rows = ablation.ablate_frame(raw, bare, DecodeParams())
+    rows = ablation.ablate_frame(raw, bare, BARE)
     r = next(r for r in rows if r.pair == ("box", "IPPE"))
     assert r.n_pred > 0 and r.n_gt == 0 and math.isnan(r.gsr_avg)
     assert r.reproj_px_median < 0.05
@@ -182,10 +185,10 @@ def test_network_sweep_pools_views_and_reports(views, tmp_path):
         calls.append(frame.name)
         return raws[frame.name]
 
-    rows, timing = ablation.run_network(paths, forward, DecodeParams(threshold=0.5), progress=False)
+    rows, timing = ablation.run_network(paths, forward, BARE.with_(threshold=0.5), progress=False)
     assert len(calls) == len(paths)  # one forward per view, whatever the grid size
     by = {r.pair: r for r in rows}
-    single = [ablation.ablate_frame(raws[f.name], f, DecodeParams(threshold=0.5)) for f in frames.values()]
+    single = [ablation.ablate_frame(raws[f.name], f, BARE.with_(threshold=0.5)) for f in frames.values()]
     # pooling: totals are the sums over views
     for pair in [("box", "IPPE"), ("tetra", "EPNP")]:
         per = [next(r for r in s if r.pair == pair) for s in single]
@@ -244,7 +247,7 @@ def test_cli_oracle_and_network(views, tmp_path):
     ckpt = save_checkpoint(tmp_path / "rand.pt", build_model("compact"))
     out = tmp_path / "net"
     res = runner.invoke(app, ["ablate", "--data", str(d), "--checkpoint", str(ckpt), "--threshold", "0",
-                              "--out", str(out), "--no-progress"])
+                              "--no-workspace", "--out", str(out), "--no-progress"])  # flat frames: no table
     assert res.exit_code == 0, res.output
     rows = ablation.read_csv(out / "network.csv")
     assert {r.pair for r in rows if r.skipped is None} == _valid_pairs()
@@ -261,7 +264,8 @@ def test_cli_oracle_and_network(views, tmp_path):
 
     # the decode's own ceiling: GT-encoded outputs, exact solvers recover every detection
     out = tmp_path / "gt"
-    res = runner.invoke(app, ["ablate", "--data", str(d), "--gt-outputs", "4", "--out", str(out), "--rrd", "off", "--no-progress"])
+    res = runner.invoke(app, ["ablate", "--data", str(d), "--gt-outputs", "4", "--no-workspace", "--out", str(out),
+                              "--rrd", "off", "--no-progress"])
     assert res.exit_code == 0, res.output
     by = {r.pair: r for r in ablation.read_csv(out / "gt_outputs.csv")}
     assert by[("box", "IPPE")].n_pred > 30 and by[("box", "IPPE")].gsr[0] >= 0.95

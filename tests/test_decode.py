@@ -13,6 +13,9 @@ from kgn_viz.types import DecodeParams, GroundTruth, RGBDFrame
 
 from test_targets import random_grasps
 
+# Decode geometry only: these outputs have no dz head and these frames no table plane.
+BARE = DecodeParams(depth_refine="off", workspace=False)
+
 
 def _frame(depth=0.8):
     return RGBDFrame(np.zeros((480, 640, 3), np.uint8), np.full((480, 640), depth, np.float32), DEFAULT_K)
@@ -40,7 +43,7 @@ def _match(pred, gt):
 def test_targets_decode_back_to_ground_truth(kpt_type, solver):
     poses, widths, t, raw = _roundtrip()
     n = int(t["count"])
-    params = DecodeParams(threshold=0.3, topk=500, keypoint_type=kpt_type, solver=solver)
+    params = BARE.with_(threshold=0.3, topk=500, keypoint_type=kpt_type, solver=solver)
     g = decode(raw, _frame(), params)
     assert g.counts["above_threshold"] == n
     assert g.counts["after_orientation"] == n
@@ -58,13 +61,13 @@ def test_topk_threshold_and_ranking():
     poses, widths, t, raw = _roundtrip(1)
     rng = np.random.default_rng(0)
     raw.hm = raw.hm * rng.uniform(0.35, 1.0, raw.hm.shape).astype(np.float32)
-    g = decode(raw, _frame(), DecodeParams(topk=10))
+    g = decode(raw, _frame(), BARE.with_(topk=10))
     assert g.counts["above_threshold"] <= 10 and len(g) <= 10
     assert np.all(np.diff(g.scores) <= 0)
-    gr = decode(raw, _frame(), DecodeParams(topk=10, rank="reproj"))
+    gr = decode(raw, _frame(), BARE.with_(topk=10, rank="reproj"))
     assert np.all(np.diff(gr.reproj_errors) >= 0)
-    hi = detect(raw, DecodeParams(threshold=0.99, topk=500))
-    lo = detect(raw, DecodeParams(threshold=0.3, topk=500))
+    hi = detect(raw, BARE.with_(threshold=0.99, topk=500))
+    lo = detect(raw, BARE.with_(threshold=0.3, topk=500))
     assert len(hi) < len(lo)
 
 
@@ -78,8 +81,8 @@ def test_orientation_check_drops_inconsistent_channels():
     k = raw.kpt["box"].reshape(9, 8, *raw.hm.shape[1:])
     k[c2, :, y, x] = k[c, :, y, x]
     raw.hm[c2, y, x] = 0.9
-    on = detect(raw, DecodeParams(topk=1000, orientation_check=True))
-    off = detect(raw, DecodeParams(topk=1000, orientation_check=False))
+    on = detect(raw, BARE.with_(topk=1000, orientation_check=True))
+    off = detect(raw, BARE.with_(topk=1000, orientation_check=False))
     assert off.counts["after_orientation"] > on.counts["after_orientation"]
     assert on.counts["after_orientation"] <= n
 
@@ -88,11 +91,11 @@ def test_surface_refinement_sets_planar_depth_along_the_ray_and_drops_missing_de
     poses, widths, t, raw = _roundtrip(3)
     f = _frame(depth=0.7)
     f.depth[:, :320] = 0.0  # left half missing
-    g = decode(raw, f, DecodeParams(topk=500, depth_refine="surface"))
+    g = decode(raw, f, DecodeParams(topk=500, depth_refine="surface", workspace=False))
     r = window_radius(raw.scale)
     assert len(g) > 0 and np.all(g.centers[:, 0] >= 319.5 - r - 1)
     assert np.allclose(g.poses[:, 2, 3], 0.7)  # planar depth: z = D, not |t| = D
-    g0 = decode(raw, f, DecodeParams(topk=500, depth_refine="off"))
+    g0 = decode(raw, f, DecodeParams(topk=500, depth_refine="off", workspace=False))
     assert len(g0) > len(g)
     # the translation only moves along its camera ray
     same = np.isin(g0.centers[:, 0], g.centers[:, 0])
@@ -112,7 +115,7 @@ def test_learned_refinement_recovers_centers_behind_the_surface():
     raw = oracle_outputs(f, 8)
     assert raw.dz is not None
     for mode in ("learned", "surface"):
-        g = decode(raw, f, DecodeParams(topk=500, depth_refine=mode))
+        g = decode(raw, f, DecodeParams(topk=500, depth_refine=mode, workspace=False))
         dt, _ = _match(g.poses, poses)
         if mode == "learned":
             assert len(g) > 0 and dt.max() < 2e-3
@@ -144,13 +147,13 @@ def test_refine_translations_and_surface_depth():
 def test_invalid_solver_is_a_clear_error():
     _, _, _, raw = _roundtrip(4)
     with pytest.raises(SolverError, match="IPPE"):
-        decode(raw, _frame(), DecodeParams(keypoint_type="tetra", solver="IPPE"))
+        decode(raw, _frame(), BARE.with_(keypoint_type="tetra", solver="IPPE"))
 
 
 def test_empty_heatmap_gives_no_grasps():
     _, _, _, raw = _roundtrip(5)
     raw.hm[:] = 0.01
-    g = decode(raw, _frame(), DecodeParams())
+    g = decode(raw, _frame(), BARE)
     assert len(g) == 0 and g.counts["above_threshold"] == 0 and g.counts["shown"] == 0
 
 

@@ -9,6 +9,7 @@ import torch
 
 from kgn_viz.conventions import DEFAULT_K
 from kgn_viz.decode import decode
+from kgn_viz.io import find_demo_dir
 from kgn_viz.io_npz import save_npz
 from kgn_viz.keypoints import KEYPOINT_TYPES, NUM_CLASSES
 from kgn_viz.model import build_model
@@ -103,10 +104,39 @@ def test_predict_and_eval_commands(ckpt, tmp_path):
     assert res["fps"] > 0
 
 
-DEMO = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "kgn_demo"
+def test_eval_real_reports_grasps_on_objects(ckpt, tmp_path):
+    """eval --real on a folder of frames without labels: a row per frame, pooled figures, JSON."""
+    from typer.testing import CliRunner
+
+    from kgn_viz.cli import app
+
+    real = tmp_path / "real"
+    for i in range(2):
+        f = sphere_frame(np.random.default_rng(10 + i), size=(640, 480))
+        f.gt = None  # real frames carry no labels
+        save_npz(f, real / f"frame_{i}.npz")
+    out = tmp_path / "real.json"
+    r = CliRunner().invoke(app, ["eval", "--real", str(real), "--checkpoint", str(ckpt), "--json", str(out), "--no-progress"])
+    assert r.exit_code == 0, r.output
+    res = json.loads(out.read_text())
+    assert len(res["rows"]) == 2
+    for row in res["rows"]:
+        assert 0 <= row["on_object"] <= row["n_grasps"] and row["object_pixels"] in ("seg", "plane")
+    q = res["pooled"]
+    assert q["frames"] == 2 and q["grasps"] == sum(row["n_grasps"] for row in res["rows"])
+    assert q["on_object"] == sum(row["on_object"] for row in res["rows"])
+    assert "Pooled:" in r.output and "| frame |" in r.output
+    wide = {"COLUMNS": "250"}  # error boxes unwrapped
+    r = CliRunner().invoke(app, ["eval", "--real", str(tmp_path / "nowhere"), "--checkpoint", str(ckpt)], env=wide)
+    assert r.exit_code != 0 and "not a folder" in r.output
+    r = CliRunner().invoke(app, ["eval", "--checkpoint", str(ckpt)], env=wide)
+    assert r.exit_code != 0 and "--data" in r.output and "--real" in r.output
 
 
-@pytest.mark.skipif(not (DEMO / "color_img_0.png").exists(), reason="KGN demo frames (../shared/data/kgn_demo) not present")
+DEMO = find_demo_dir()
+
+
+@pytest.mark.skipif(DEMO is None, reason="KGN demo frames not found (set KGN_VIZ_DEMO_DIR)")
 def test_predict_report_on_real_demo_frame(tmp_path):
     """--report on a real frame: counts where grasps land and compares with the stored reference."""
     from typer.testing import CliRunner
@@ -118,6 +148,6 @@ def test_predict_report_on_real_demo_frame(tmp_path):
     assert r.exit_code == 0, r.output
     rep = json.loads(out.read_text())["report"]
     assert rep["n_reference"] == 69  # the original implementation's stored predictions on frame 0
-    assert 0 <= rep["on_object"] <= rep["n_grasps"] and 0 <= rep["on_surface"] <= rep["n_grasps"]
-    if rep["n_grasps"]:
-        assert 0.0 <= rep["frac_pred_matching_ref"] <= 1.0 and rep["nearest_ref_t_median_m"] >= 0.0
+    assert 0 <= rep["on_object"] <= rep["n_grasps"] and rep["table_plane"] and rep["object_pixels"] == "plane"
+    assert set(rep["reference_matched"]) == {"2cm_30deg", "3cm_45deg"}
+    assert all(0.0 <= v <= 1.0 for v in rep["reference_matched"].values())

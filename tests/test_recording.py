@@ -34,6 +34,9 @@ from kgn_viz.recording import (
 from kgn_viz.targets import encode_targets
 from kgn_viz.types import DecodeParams, GroundTruth, Grasps, RGBDFrame
 
+# Decode geometry only: these outputs have no dz head and these frames no table plane.
+BARE = DecodeParams(depth_refine="off", workspace=False)
+
 W, H, STRIDE = 320, 240, 4
 K = DEFAULT_K * np.array([[0.5], [0.5], [1.0]])  # DEFAULT_K at half resolution
 
@@ -101,10 +104,10 @@ def _record(tmp_path, steps):
 
 
 STEPS = [
-    (DecodeParams(), False),
-    (DecodeParams(topk=10), False),
-    (DecodeParams(keypoint_type="tetra", solver="P3P"), False),
-    (DecodeParams(keypoint_type="tetra", solver="P3P"), True),
+    (BARE, False),
+    (BARE.with_(topk=10), False),
+    (BARE.with_(keypoint_type="tetra", solver="P3P"), False),
+    (BARE.with_(keypoint_type="tetra", solver="P3P"), True),
 ]
 
 
@@ -245,8 +248,8 @@ def test_frames_and_decode_timelines(tmp_path):
     with Recorder(path, source="two", blueprint=False) as rec:
         rec.log_frame(f0, raw0)  # frame 0
         for _ in range(3):
-            rec.log_decode(f0, decode(raw0, f0, DecodeParams()), DecodeParams())  # steps 0, 1, 2
-        rec.log_decode(f1, decode(raw1, f1, DecodeParams()), DecodeParams())  # unseen frame: logged first
+            rec.log_decode(f0, decode(raw0, f0, BARE), BARE)  # steps 0, 1, 2
+        rec.log_decode(f1, decode(raw1, f1, BARE), BARE)  # unseen frame: logged first
         assert rec.frame_index == 1 and rec.step == 3
     data, reader = _read(path)
     assert reader.blueprints() == []
@@ -271,7 +274,7 @@ def test_frame_without_ground_truth(tmp_path):
     g = Grasps.empty()
     with Recorder(tmp_path / "nogt.rrd", source="x") as rec:
         rec.log_frame(f, None, 0)
-        rec.log_decode(f, g, DecodeParams(), None)
+        rec.log_decode(f, g, BARE, None)
     data, _ = _read(tmp_path / "nogt.rrd")
     assert bp.KPTS_PRED in data and "metrics/gsr" not in data and "counts/n_gt" not in data
     assert any("Clear:is_recursive" in r for r in data[bp.GRASPS_GT])
@@ -284,7 +287,7 @@ def test_closed_recorder_ignores_logs(tmp_path):
     rec.close()
     size = (tmp_path / "c.rrd").stat().st_size
     rec.log_frame(f, raw, 1)
-    rec.log_decode(f, Grasps.empty(), DecodeParams())
+    rec.log_decode(f, Grasps.empty(), BARE)
     rec.close()
     assert rec.closed and (tmp_path / "c.rrd").stat().st_size == size
 
@@ -322,7 +325,7 @@ def test_served_web_viewer_loads_the_live_recording(tmp_path):
     try:
         assert rec.web_url.startswith("http://127.0.0.1:") and "url=rerun%2Bhttp" in rec.web_url
         rec.log_frame(f, raw, 0)
-        rec.log_decode(f, decode(raw, f, DecodeParams()), DecodeParams())
+        rec.log_decode(f, decode(raw, f, BARE), BARE)
         rec.flush()
         with sync_playwright() as p:
             browser = launch_chromium(p)
@@ -350,11 +353,11 @@ def test_concurrent_callers_are_serialised(tmp_path):
     import threading
 
     f, raw = _scene(0)
-    g = decode(raw, f, DecodeParams(topk=5))
+    g = decode(raw, f, BARE.with_(topk=5))
     path = tmp_path / "threads.rrd"
     with Recorder(path, source="threads", blueprint=False) as rec:
         rec.log_frame(f, raw, 0)
-        workers = [threading.Thread(target=lambda: [rec.log_decode(f, g, DecodeParams(topk=5)) for _ in range(15)])
+        workers = [threading.Thread(target=lambda: [rec.log_decode(f, g, BARE.with_(topk=5)) for _ in range(15)])
                    for _ in range(3)]
         for w in workers:
             w.start()

@@ -5,9 +5,12 @@ from __future__ import annotations
 import typer
 
 from kgn_viz.refine import check_mode
+from kgn_viz.types import DecodeParams
+
+DEFAULTS = DecodeParams()  # the one set of decode defaults: every command and the app start from it
 
 
-def refine_option(default: str = "off"):
+def refine_option(default: str = DEFAULTS.depth_refine):
     """``--depth-refine off|surface|learned`` (serve, predict, eval, ablate)."""
     return typer.Option(
         default, "--depth-refine",
@@ -30,3 +33,36 @@ def check_network(predictor, params) -> None:
         predictor.check_params(params)
     except ValueError as e:
         raise typer.BadParameter(str(e), param_hint="--depth-refine") from e
+
+
+def workspace_option():
+    """``--workspace/--no-workspace``: the table-plane workspace filter (serve, predict, eval, ablate)."""
+    return typer.Option(
+        DEFAULTS.workspace, "--workspace/--no-workspace",
+        help="Workspace filter: fit the table plane to the depth image and drop grasps beyond --max-range, "
+        "below --min-height or above --max-height (metres above the plane). Without a dominant plane only the range rule applies.",
+    )
+
+
+def max_range_option():
+    return typer.Option(DEFAULTS.max_range, "--max-range", help="Workspace filter: drop grasp centers farther than this from the camera (m).")
+
+
+def min_height_option():
+    return typer.Option(DEFAULTS.min_height, "--min-height", help="Workspace filter: drop grasp centers lower than this above the table plane (m; negative = a margin below it).")
+
+
+def max_height_option():
+    return typer.Option(DEFAULTS.max_height, "--max-height", help="Workspace filter: drop grasp centers higher than this above the table plane (m).")
+
+
+def min_surface_height_option():
+    return typer.Option(DEFAULTS.min_surface_height, "--min-surface-height", help="Workspace filter: drop grasps whose center pixel sees a surface lower than this above the table plane (m): grasps fired on the table itself.")
+
+
+def decode_params(**kw) -> DecodeParams:
+    """DecodeParams from CLI values; a bad combination is a BadParameter naming it."""
+    try:
+        return DecodeParams(**kw)
+    except ValueError as e:
+        raise typer.BadParameter(str(e)) from e

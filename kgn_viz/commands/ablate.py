@@ -8,7 +8,8 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import check_network, refine_option
+from kgn_viz.commands import (DEFAULTS, check_network, decode_params, max_height_option, max_range_option,
+                              min_height_option, min_surface_height_option, refine_option, workspace_option)
 
 
 def register(app: typer.Typer) -> None:
@@ -23,9 +24,14 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="Oracle: noise / subsampling seed."),
         max_grasps: int = typer.Option(64, "--max-grasps", help="Oracle: GT grasps recovered per view (subsampled; 0 = all)."),
         max_views: int = typer.Option(0, "--max-views", help="Use only the first N views (0 = all)."),
-        threshold: float = typer.Option(0.3, "--threshold", help="Center heatmap threshold (paper 0.3)."),
-        topk: int = typer.Option(100, "--topk", help="Top-k detections (paper 100)."),
+        threshold: float = typer.Option(DEFAULTS.threshold, "--threshold", help="Center heatmap threshold (paper 0.3)."),
+        topk: int = typer.Option(DEFAULTS.topk, "--topk", help="Top-k detections (paper 100)."),
         depth_refine: str = refine_option(),
+        workspace: bool = workspace_option(),
+        max_range: float = max_range_option(),
+        min_height: float = min_height_option(),
+        max_height: float = max_height_option(),
+        min_surface_height: float = min_surface_height_option(),
         gt_outputs: int = typer.Option(0, "--gt-outputs", help="Network mode without a network: decode GT-encoded outputs at this stride in frame pixels (8 = the compact model's grid); the decode's own ceiling. 0 = off."),
         rrd: str = typer.Option("", "--rrd", help="rerun recording path, or 'off' (default: OUT/<mode>.rrd)."),
         name: str = typer.Option("", "--name", help="File stem for the results (default: network | oracle)."),
@@ -37,7 +43,6 @@ def register(app: typer.Typer) -> None:
 
         from kgn_viz import ablation
         from kgn_viz.dataset import list_views
-        from kgn_viz.types import DecodeParams
 
         t_start = time.perf_counter()
         try:
@@ -79,7 +84,9 @@ def register(app: typer.Typer) -> None:
                     raise typer.BadParameter(f"checkpoint {ckpt} does not exist", param_hint="--checkpoint")
                 predictor = Predictor.load(ckpt)
                 forward = predictor.forward
-            params = DecodeParams(threshold=threshold, topk=topk, depth_refine=depth_refine)
+            params = decode_params(threshold=threshold, topk=topk, depth_refine=depth_refine, workspace=workspace,
+                                   max_range=max_range, min_height=min_height, max_height=max_height,
+                                   min_surface_height=min_surface_height)
             if gt_outputs <= 0:
                 check_network(predictor, params)
             history = ablation.RunningHistory() if rec is not None else None
@@ -88,7 +95,8 @@ def register(app: typer.Typer) -> None:
                 history.send(rec)
             notes = [
                 f"Network: checkpoint `{ckpt}`, {timing['n_views']} views of `{data}` ({split}); "
-                f"threshold {threshold}, top-k {topk}, depth refinement {depth_refine}; "
+                f"threshold {threshold}, top-k {topk}, depth refinement {depth_refine}, "
+                f"workspace filter {'on' if workspace else 'off'}; "
                 "one forward per view, every pair decoded from the same outputs.",
                 "Rates pooled over views. Pose errors: predictions matched at the loosest tolerance vs their nearest GT grasp. "
                 "PnP fail: detections PnP rejected / detections that reached PnP.",

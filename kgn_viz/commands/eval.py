@@ -4,42 +4,58 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
+from typing import List, Optional
 
 import typer
 
-from kgn_viz.commands import check_network, refine_option
+from kgn_viz.commands import (DEFAULTS, check_network, decode_params, max_height_option, max_range_option,
+                              min_height_option, min_surface_height_option, refine_option, workspace_option)
 
 
 def register(app: typer.Typer) -> None:
     @app.command("eval")
     def eval_(
-        data: Path = typer.Option(..., "--data", help="Dataset folder written by `kgn-viz generate` (has split.json)."),
+        data: Optional[Path] = typer.Option(None, "--data", help="Dataset folder written by `kgn-viz generate` (has split.json)."),
+        real: Optional[List[Path]] = typer.Option(None, "--real", help="Folder of real frames without grasp labels (any supported format; repeatable): per frame the grasps and the share on an object, pooled figures."),
         checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Network checkpoint (default assets/kgn.pt)."),
         json_out: Optional[Path] = typer.Option(None, "--json", help="Write every number (and per-view rows) here."),
         split: str = typer.Option("test", "--split", help="test | all | train"),
-        keypoints: str = typer.Option("box", "--keypoints"),
-        solver: str = typer.Option("IPPE", "--solver"),
-        threshold: float = typer.Option(0.3, "--threshold"),
-        topk: int = typer.Option(100, "--topk"),
-        orientation_check: bool = typer.Option(True, "--orientation-check/--no-orientation-check"),
+        keypoints: str = typer.Option(DEFAULTS.keypoint_type, "--keypoints"),
+        solver: str = typer.Option(DEFAULTS.solver, "--solver"),
+        threshold: float = typer.Option(DEFAULTS.threshold, "--threshold"),
+        topk: int = typer.Option(DEFAULTS.topk, "--topk"),
+        orientation_check: bool = typer.Option(DEFAULTS.orientation_check, "--orientation-check/--no-orientation-check"),
         depth_refine: str = refine_option(),
+        workspace: bool = workspace_option(),
+        max_range: float = max_range_option(),
+        min_height: float = min_height_option(),
+        max_height: float = max_height_option(),
+        min_surface_height: float = min_surface_height_option(),
         paper: str = typer.Option("auto", "--paper", help="Paper rows to print beside ours: single | multi | auto (from the data's meta) | none."),
         max_views: int = typer.Option(0, "--max-views", help="Use only the first N views (0 = all)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
         rrd: str = typer.Option("off", "--rrd", help="rerun recording of every view: 'auto' (recordings/<time>_eval_<data>.rrd), a path, or 'off' (default: a full eval is hundreds of frames)."),
     ) -> None:
-        """Network + decode + PnP on every view; pooled rates at (1 cm, 20), (2 cm, 30), (3 cm, 45 deg)."""
+        """Network + decode + PnP on every view; pooled rates at (1 cm, 20), (2 cm, 30), (3 cm, 45 deg).
+        With --real: where the grasps land on real frames (on an object or not), no labels needed."""
         from kgn_viz.dataset import list_views
         from kgn_viz.evaluate import evaluate, format_table
         from kgn_viz.pnp import SolverError, check_solver
         from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
-        from kgn_viz.types import DecodeParams
 
         try:
             check_solver(keypoints, solver)
         except SolverError as e:
             raise typer.BadParameter(str(e), param_hint="--solver") from e
+        params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
+                               orientation_check=orientation_check, depth_refine=depth_refine, workspace=workspace,
+                               max_range=max_range, min_height=min_height, max_height=max_height,
+                               min_surface_height=min_surface_height)
+        if (data is None) == (not real):
+            raise typer.BadParameter("give either --data (a generated dataset) or --real (folders of real frames)")
+        if real:
+            _eval_real(real, checkpoint, params, json_out, progress)
+            return
         try:
             views = list_views(data, split=split)
         except Exception as e:
@@ -52,8 +68,6 @@ def register(app: typer.Typer) -> None:
             pred = Predictor.load(checkpoint or DEFAULT_CHECKPOINT)
         except CheckpointError as e:
             raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
-        params = DecodeParams(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
-                              orientation_check=orientation_check, depth_refine=depth_refine)
         check_network(pred, params)
         from kgn_viz.recording import recorder_for
 
@@ -79,3 +93,33 @@ def register(app: typer.Typer) -> None:
             json_out.parent.mkdir(parents=True, exist_ok=True)
             json_out.write_text(json.dumps(res, indent=1, default=float))
             typer.echo(f"wrote {json_out}")
+
+
+def _eval_real(folders: list[Path], checkpoint: Optional[Path], params, json_out: Optional[Path], progress: bool) -> None:
+    """--real: the on-object report over every frame in the folders, printed as a table (and JSON)."""
+    from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
+    from kgn_viz.real_frames import format_real_table, frames_in, real_report
+    from kgn_viz.types import FrameError
+
+    for d in folders:
+        if not d.is_dir():
+            raise typer.BadParameter(f"{d} is not a folder", param_hint="--real")
+    paths = frames_in(folders)
+    if not paths:
+        raise typer.BadParameter(f"no openable frames in {', '.join(map(str, folders))}", param_hint="--real")
+    try:
+        pred = Predictor.load(checkpoint or DEFAULT_CHECKPOINT)
+    except CheckpointError as e:
+        raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
+    check_network(pred, params)
+    try:
+        res = real_report(paths, pred, params, progress=progress)
+    except FrameError as e:
+        raise typer.BadParameter(str(e), param_hint="--real") from e
+    res["folders"] = [str(d) for d in folders]
+    res["checkpoint"] = str(checkpoint or DEFAULT_CHECKPOINT)
+    typer.echo(format_real_table(res))
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(json.dumps(res, indent=1, default=float))
+        typer.echo(f"wrote {json_out}")

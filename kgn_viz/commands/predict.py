@@ -8,11 +8,14 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import check_network, refine_option
+from kgn_viz.commands import (DEFAULTS, check_network, decode_params, max_height_option, max_range_option,
+                              min_height_option, min_surface_height_option, refine_option, workspace_option)
 
 
 def grasps_to_json(grasps, frame, params, raw) -> dict:
     import numpy as np
+
+    from kgn_viz.workspace import plane_json
 
     rows = []
     for i in range(len(grasps)):
@@ -32,6 +35,7 @@ def grasps_to_json(grasps, frame, params, raw) -> dict:
         "K": np.asarray(frame.K).tolist(),
         "params": {k: getattr(params, k) for k in params.__dataclass_fields__},
         "counts": grasps.counts,
+        "table_plane": plane_json(grasps.plane),
         "forward_ms": raw.forward_ms,
         "frame_convention": "camera frame, OpenCV (x right, y down, z forward); gripper: +x approach, z closing",
         "grasps": rows,
@@ -44,26 +48,34 @@ def register(app: typer.Typer) -> None:
         input: Path = typer.Argument(..., help="RGB-D file: our .npz, a KGN demo folder/file, colour+depth PNG, .rrd ..."),
         json_out: Optional[Path] = typer.Option(None, "--json", help="Write the grasps here (default: print a summary only)."),
         checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Network checkpoint (default assets/kgn.pt)."),
-        keypoints: str = typer.Option("box", "--keypoints", help="box | tetra | tail"),
-        solver: str = typer.Option("IPPE", "--solver", help="ITERATIVE | EPNP | P3P | AP3P | IPPE | IPPE_SQUARE | SQPNP"),
-        threshold: float = typer.Option(0.3, "--threshold"),
-        topk: int = typer.Option(100, "--topk"),
-        orientation_check: bool = typer.Option(True, "--orientation-check/--no-orientation-check"),
+        keypoints: str = typer.Option(DEFAULTS.keypoint_type, "--keypoints", help="box | tetra | tail"),
+        solver: str = typer.Option(DEFAULTS.solver, "--solver", help="ITERATIVE | EPNP | P3P | AP3P | IPPE | IPPE_SQUARE | SQPNP"),
+        threshold: float = typer.Option(DEFAULTS.threshold, "--threshold"),
+        topk: int = typer.Option(DEFAULTS.topk, "--topk"),
+        orientation_check: bool = typer.Option(DEFAULTS.orientation_check, "--orientation-check/--no-orientation-check"),
         depth_refine: str = refine_option(),
-        rank: str = typer.Option("score", "--rank", help="score | reproj"),
+        workspace: bool = workspace_option(),
+        max_range: float = max_range_option(),
+        min_height: float = min_height_option(),
+        max_height: float = max_height_option(),
+        min_surface_height: float = min_surface_height_option(),
+        rank: str = typer.Option(DEFAULTS.rank, "--rank", help="score | reproj"),
         index: Optional[int] = typer.Option(None, "--index", help="Frame index for a KGN demo folder."),
         rrd: str = typer.Option("auto", "--rrd", help="rerun recording: 'auto' (recordings/<time>_<input>.rrd), a path, or 'off'."),
-        report: bool = typer.Option(False, "--report", help="Also say where the grasps land (on the observed surface / on objects) and how close they are to the file's stored reference predictions (KGN demo frames)."),
+        report: bool = typer.Option(False, "--report", help="Also say where the grasps land (how many on an object, as `eval --real` counts) and how many of the file's stored reference predictions they match (KGN demo frames)."),
     ) -> None:
         """Grasps with pose (4x4, camera frame), width, score, orientation class, reprojection error."""
         from kgn_viz.decode import decode
         from kgn_viz.io import load_frame
         from kgn_viz.pnp import SolverError, check_solver
         from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
-        from kgn_viz.types import DecodeParams, FrameError
+        from kgn_viz.types import FrameError
+        from kgn_viz.workspace import describe
 
-        params = DecodeParams(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
-                              orientation_check=orientation_check, depth_refine=depth_refine, rank=rank)
+        params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
+                               orientation_check=orientation_check, depth_refine=depth_refine, rank=rank,
+                               workspace=workspace, max_range=max_range, min_height=min_height, max_height=max_height,
+                               min_surface_height=min_surface_height)
         try:
             check_solver(keypoints, solver)
         except SolverError as e:
@@ -85,11 +97,13 @@ def register(app: typer.Typer) -> None:
             f"{c.get('after_orientation', 0)} orientation-consistent, {c.get('valid_pnp', 0)} valid PnP); "
             f"forward {raw.forward_ms:.0f} ms"
         )
+        if describe(c):
+            typer.echo(describe(c))
         out = grasps_to_json(grasps, frame, params, raw)
         if report:
-            from kgn_viz.evaluate import real_frame_report
+            from kgn_viz.real_frames import frame_report
 
-            out["report"] = real_frame_report(frame, grasps)
+            out["report"] = frame_report(frame, grasps)
             typer.echo(json.dumps(out["report"], indent=1))
         if json_out is not None:
             json_out.parent.mkdir(parents=True, exist_ok=True)
