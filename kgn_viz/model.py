@@ -232,11 +232,20 @@ def input_size(frame_size: tuple[int, int], config: ModelConfig) -> tuple[int, i
     """Network input (width, height) for a frame (W, H) and the frame-px per input-px factor.
 
     The frame is resized to ``input_width`` keeping the aspect ratio; the height is rounded
-    to an integer (any size works: ``pad_to_multiple`` pads afterwards).
+    to an integer (any size works: ``pad_to_multiple`` pads afterwards), so the vertical
+    factor ``H / height`` can differ slightly from the horizontal one (516 x 386 -> 320 x 239:
+    1.6125 vs 1.6151); ``input_affine`` keeps both exactly.
     """
     W, H = frame_size
     s = W / config.input_width
     return config.input_width, int(round(H / s)), s
+
+
+def input_affine(frame_size: tuple[int, int], in_size: tuple[int, int]) -> np.ndarray:
+    """3 x 3 map from frame pixels to network-input pixels of cv2.resize (pixel-center aligned):
+    u_in = (u + 0.5) / sx - 0.5, v_in = (v + 0.5) / sy - 0.5, sx = W / w_in, sy = H / h_in."""
+    sx, sy = frame_size[0] / in_size[0], frame_size[1] / in_size[1]
+    return np.array([[1 / sx, 0, 0.5 / sx - 0.5], [0, 1 / sy, 0.5 / sy - 0.5], [0, 0, 1]])
 
 
 def pad_to_multiple(x: torch.Tensor, m: int) -> torch.Tensor:
@@ -265,10 +274,11 @@ def numpy_outputs(out: dict[str, torch.Tensor], h: int, w: int) -> dict[str, np.
 def prepare_frame(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, config: ModelConfig):
     """Resize a frame to the network input: (rgb_in uint8, depth_in float32, K_in, s).
 
-    ``s`` is frame pixels per input pixel. cv2.resize uses pixel-center alignment, so the
-    exact map is u_in = (u + 0.5) / s - 0.5; ``K_in`` encodes it, and the predictor folds the
-    half-pixel term into ``reg``/``kpt`` so RawOutputs keep the plain u = u_out * scale.
-    Depth uses nearest-neighbour so missing (0) pixels are not blended into real ones.
+    ``s`` is frame pixels per input pixel (horizontal). cv2.resize uses pixel-center
+    alignment, per axis; ``K_in`` = ``input_affine`` @ K encodes it exactly, and the predictor
+    folds the half-pixel terms (and a rounded height's vertical factor) into ``reg``/``kpt``
+    so RawOutputs keep the plain u = u_out * scale. Depth uses nearest-neighbour so missing (0)
+    pixels are not blended into real ones.
     """
     import cv2
 
@@ -278,5 +288,4 @@ def prepare_frame(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, config: Mod
         return rgb, depth.astype(np.float32), np.asarray(K, np.float64).copy(), 1.0
     rgb_in = cv2.resize(rgb, (iw, ih), interpolation=cv2.INTER_AREA)
     depth_in = cv2.resize(depth.astype(np.float32), (iw, ih), interpolation=cv2.INTER_NEAREST)
-    A = np.array([[1 / s, 0, 0.5 / s - 0.5], [0, 1 / s, 0.5 / s - 0.5], [0, 0, 1]])
-    return rgb_in, depth_in, A @ np.asarray(K, np.float64), s
+    return rgb_in, depth_in, input_affine((W, H), (iw, ih)) @ np.asarray(K, np.float64), s

@@ -62,7 +62,7 @@ class Predictor:
     def forward(self, frame: RGBDFrame) -> RawOutputs:
         """Network forward on one frame; outputs in output pixels with u_frame = u_out * scale."""
         t0 = time.perf_counter()
-        rgb, depth, _, s = prepare_frame(frame.rgb, frame.depth, frame.K, self.config)
+        rgb, depth, _, _ = prepare_frame(frame.rgb, frame.depth, frame.K, self.config)
         h, w = depth.shape
         with torch.inference_mode():
             x = self.model.normalise(
@@ -72,13 +72,31 @@ class Predictor:
             x = pad_to_multiple(x, self.config.pad_multiple)
             oh, ow = -(-h // OUTPUT_STRIDE), -(-w // OUTPUT_STRIDE)
             out = numpy_outputs(self.model(x), oh, ow)
-        scale = OUTPUT_STRIDE * s
-        # cv2.resize's pixel-center alignment: u_frame = (u_in + 0.5) s - 0.5. Fold the
-        # constant into the offsets so u_frame = (int center + offset) * scale exactly.
-        shift = np.float32((0.5 * s - 0.5) / scale)
-        reg = out["reg"] + shift
-        kpt = {t: out[f"kpt_{t}"] + shift for t in KEYPOINT_TYPES}
-        return RawOutputs(
-            hm=out["hm"], reg=reg, w=out["w"], kpt=kpt, scale=float(scale),
-            forward_ms=(time.perf_counter() - t0) * 1000.0, dz=out.get("dz"),
-        )
+        raw = frame_outputs(out, frame.size[0] / w, frame.size[1] / h)
+        raw.forward_ms = (time.perf_counter() - t0) * 1000.0
+        return raw
+
+
+def frame_outputs(out: dict[str, np.ndarray], sx: float, sy: float) -> RawOutputs:
+    """Network outputs (output pixels of the resized input) -> RawOutputs with u_frame = u * scale exactly.
+
+    cv2.resize maps input pixel u_in to frame pixel (u_in + 0.5) sx - 0.5 (and v likewise with
+    sy), and u_in = OUTPUT_STRIDE * u_out. With scale = OUTPUT_STRIDE * sx for both axes, an
+    offset o at integer output row y becomes a o + (a - 1) y + (0.5 sy - 0.5) / scale vertically
+    (a = sy / sx; 1 unless the input height was rounded) and o + (0.5 sx - 0.5) / scale
+    horizontally: every center and keypoint lands on its exact frame pixel.
+    """
+    scale = OUTPUT_STRIDE * sx
+    a = sy / sx
+    rows = np.arange(out["reg"].shape[1], dtype=np.float64)[:, None]
+    dx = np.float32((0.5 * sx - 0.5) / scale)
+    dy = ((a - 1.0) * rows + (0.5 * sy - 0.5) / scale).astype(np.float32)  # (h, 1), per output row
+
+    def fold(off: np.ndarray) -> np.ndarray:  # (C, h, w), channels alternate x, y
+        res = off.astype(np.float32, copy=True)
+        res[0::2] += dx
+        res[1::2] = np.float32(a) * res[1::2] + dy
+        return res
+
+    kpt = {t: fold(out[f"kpt_{t}"]) for t in KEYPOINT_TYPES}
+    return RawOutputs(hm=out["hm"], reg=fold(out["reg"]), w=out["w"], kpt=kpt, scale=float(scale), dz=out.get("dz"))
