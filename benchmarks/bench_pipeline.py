@@ -4,8 +4,9 @@
 
 forward = resize + network (torch.inference_mode, 1 thread as the Predictor); decode = peak suppression,
 top-k, offsets, orientation check (no PnP); PnP = solve_batch on the 100 keypoint sets;
-end-to-end = forward + full decode (incl. PnP and the depth refinement, learned by default). Threshold 0 so exactly top-k = 100
-detections reach PnP (orientation check off for the same reason).
+plane = the workspace filter's table-plane fit (RANSAC on the depth image); end-to-end = forward + full decode
+(incl. PnP, the depth refinement and the workspace filter with its plane fit: the default decode). Threshold 0 so
+exactly top-k = 100 detections reach PnP (orientation check off for the same reason).
 """
 
 from __future__ import annotations
@@ -25,13 +26,15 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="torch threads (Predictor default: 1)")
     ap.add_argument("--solver", default="IPPE")
     ap.add_argument("--keypoints", default="box")
-    ap.add_argument("--depth-refine", default="learned", help="off | surface | learned (the app's default)")
+    ap.add_argument("--depth-refine", default=None, help="off | surface | learned (default: DecodeParams' default)")
+    ap.add_argument("--workspace", action=argparse.BooleanOptionalAction, default=None,
+                    help="workspace filter (default: DecodeParams' default, on)")
     a = ap.parse_args()
 
     import torch
 
     from kgn_viz.conventions import DEFAULT_K
-    from kgn_viz.decode import decode, detect
+    from kgn_viz.decode import decode, detect, frame_plane
     from kgn_viz.model import build_model, count_parameters
     from kgn_viz.pnp import solve_batch
     from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
@@ -45,17 +48,17 @@ def main() -> None:
         rng.uniform(0.5, 1.0, (480, 640)).astype(np.float32),
         DEFAULT_K,
     )
-    demo = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "kgn_demo"
-    try:  # a real frame if available: more realistic heatmaps
-        from kgn_viz.io import load_frame
+    from kgn_viz.io import find_demo_dir, load_frame
 
-        if (demo / "color_img_0.png").is_file():
-            frame = load_frame(demo / "color_img_0.png")
-    except Exception:
-        pass
-    refine = a.depth_refine if (a.depth_refine != "learned" or pred.config.dz_head) else "surface"
+    demo = find_demo_dir()  # a real frame if available ($KGN_VIZ_DEMO_DIR): real heatmaps and a real table
+    if demo is not None and (demo / "color_img_0.png").is_file():
+        frame = load_frame(demo / "color_img_0.png")
+    base = DecodeParams()
+    refine = a.depth_refine or base.depth_refine
+    refine = refine if (refine != "learned" or pred.config.dz_head) else "surface"
+    ws = base.workspace if a.workspace is None else a.workspace
     params = DecodeParams(threshold=0.0, topk=100, keypoint_type=a.keypoints, solver=a.solver, orientation_check=False,
-                          depth_refine=refine)
+                          depth_refine=refine, workspace=ws)
 
     def med(fn, n=a.repeats):
         for _ in range(3):
@@ -70,6 +73,7 @@ def main() -> None:
     f_ms, raw = med(lambda: pred.forward(frame))
     d_ms, det = med(lambda: detect(raw, params), n=a.repeats * 5)
     p_ms, res = med(lambda: solve_batch(det.keypoints, frame.K, a.keypoints, a.solver), n=a.repeats * 5)
+    pl_ms, plane = med(lambda: frame_plane(frame, params.with_(workspace=True)), n=a.repeats * 5)
     full_ms, g = med(lambda: decode(raw, frame, params), n=a.repeats * 5)
     e_ms, _ = med(lambda: decode(pred.forward(frame), frame, params))
     print(f"model {pred.config.name} ({count_parameters(pred.model) / 1e6:.2f} M params), "
@@ -78,7 +82,9 @@ def main() -> None:
     print(f"forward     median {f_ms:7.2f} ms")
     print(f"decode      median {d_ms:7.2f} ms  (no PnP)")
     print(f"PnP         median {p_ms:7.2f} ms  ({a.keypoints} + {a.solver}, {len(det)} sets)")
-    print(f"decode+PnP  median {full_ms:7.2f} ms  (incl. depth refinement: {params.depth_refine})")
+    print(f"plane fit   median {pl_ms:7.2f} ms  ({'table plane found' if plane is not None else 'no dominant plane'})")
+    print(f"decode+PnP  median {full_ms:7.2f} ms  (incl. depth refinement: {params.depth_refine}, "
+          f"workspace filter: {'on' if params.workspace else 'off'}; {len(g)} grasps kept)")
     print(f"end-to-end  median {e_ms:7.2f} ms  -> {1000.0 / e_ms:.1f} FPS")
 
 
