@@ -49,6 +49,9 @@ class GroundTruth:
         return len(self.poses)
 
 
+CAMERA_POSE_KEY = "T_world_cam"  # the one meta key for a frame's camera pose
+
+
 @dataclass
 class RGBDFrame:
     """One RGB-D view. Everything downstream of a source sees only this type."""
@@ -69,6 +72,16 @@ class RGBDFrame:
     def size(self) -> tuple[int, int]:
         """(width, height)."""
         return self.rgb.shape[1], self.rgb.shape[0]
+
+    @property
+    def camera_pose(self) -> np.ndarray | None:
+        """``meta["T_world_cam"]`` (4, 4), the camera pose in a z-up world (the generator
+        writes it), or None when the frame has none or it is not a finite 4x4."""
+        T = (self.meta or {}).get(CAMERA_POSE_KEY)
+        if T is None:
+            return None
+        T = np.asarray(T, dtype=np.float64)
+        return T.reshape(4, 4) if T.size == 16 and np.all(np.isfinite(T)) else None
 
     def validate(self) -> None:
         rgb, depth, K = self.rgb, self.depth, self.K
@@ -116,6 +129,9 @@ class DecodeParams:
     # default that meets the simulation targets (docs/real_frames.md has the measurements).
     depth_refine: str = "learned"
     rank: str = "score"  # "score" or "reproj" (reprojection error, ascending)
+    nms_kernel: int = 3  # peak suppression window per class channel (odd; 1 = none); decode.peak_mask
+    class_ratio: float = 0.0  # also other classes at a peak's location scoring >= ratio * peak (0 = off)
+    max_reproj: float = 0.0  # drop grasps whose PnP reprojection error exceeds this many frame px (0 = off)
     # Workspace filter (kgn_viz.workspace): grasp centers beyond max_range (m from the camera), below
     # min_height or above max_height (m above the fitted table plane), or whose pixel sees a surface
     # less than min_surface_height above the plane (the table itself) are dropped.
@@ -127,6 +143,12 @@ class DecodeParams:
 
     def __post_init__(self):
         object.__setattr__(self, "depth_refine", check_mode(self.depth_refine))  # True -> "surface"
+        if self.nms_kernel < 1 or self.nms_kernel % 2 == 0:
+            raise ValueError(f"nms_kernel must be an odd number >= 1, got {self.nms_kernel}")
+        if not 0.0 <= self.class_ratio <= 1.0:
+            raise ValueError(f"class_ratio must be in [0, 1], got {self.class_ratio}")
+        if not self.max_reproj >= 0:
+            raise ValueError(f"max_reproj must be >= 0 px (0 = off), got {self.max_reproj}")
         if self.max_range <= 0 or self.max_height <= self.min_height:
             raise ValueError(f"workspace limits need max_range > 0 and max_height > min_height, got "
                              f"max_range {self.max_range}, min_height {self.min_height}, max_height {self.max_height}")

@@ -8,8 +8,9 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import (DEFAULTS, check_network, decode_params, max_height_option, max_range_option,
-                              min_height_option, min_surface_height_option, refine_option, workspace_option)
+from kgn_viz.commands import (DEFAULTS, check_network, decode_params, load_predictor, max_height_option,
+                              max_range_option, min_height_option, min_surface_height_option, refine_option,
+                              runtime_option, workspace_option)
 
 
 def register(app: typer.Typer) -> None:
@@ -27,6 +28,7 @@ def register(app: typer.Typer) -> None:
         threshold: float = typer.Option(DEFAULTS.threshold, "--threshold", help="Center heatmap threshold (paper 0.3)."),
         topk: int = typer.Option(DEFAULTS.topk, "--topk", help="Top-k detections (paper 100)."),
         depth_refine: str = refine_option(),
+        runtime: str = runtime_option(),
         workspace: bool = workspace_option(),
         max_range: float = max_range_option(),
         min_height: float = min_height_option(),
@@ -77,12 +79,12 @@ def register(app: typer.Typer) -> None:
             if gt_outputs > 0:
                 forward, ckpt = ablation.gt_forward(gt_outputs), f"none: GT-encoded outputs, stride {gt_outputs} px"
             else:
-                from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
+                from kgn_viz.predictor import DEFAULT_CHECKPOINT
 
                 ckpt = checkpoint or DEFAULT_CHECKPOINT
                 if not Path(ckpt).exists():
                     raise typer.BadParameter(f"checkpoint {ckpt} does not exist", param_hint="--checkpoint")
-                predictor = Predictor.load(ckpt)
+                predictor = load_predictor(ckpt, runtime)
                 forward = predictor.forward
             params = decode_params(threshold=threshold, topk=topk, depth_refine=depth_refine, workspace=workspace,
                                    max_range=max_range, min_height=min_height, max_height=max_height,

@@ -8,8 +8,11 @@ from typing import List, Optional
 
 import typer
 
-from kgn_viz.commands import (DEFAULTS, check_network, decode_params, max_height_option, max_range_option,
-                              min_height_option, min_surface_height_option, refine_option, workspace_option)
+from kgn_viz.commands import (
+    DEFAULTS, check_network, class_ratio_option, decode_params, load_predictor, max_height_option, max_range_option,
+    max_reproj_option, min_height_option, min_surface_height_option, nms_option, refine_option, runtime_option,
+    workspace_option,
+)
 
 
 def register(app: typer.Typer) -> None:
@@ -26,6 +29,10 @@ def register(app: typer.Typer) -> None:
         topk: int = typer.Option(DEFAULTS.topk, "--topk"),
         orientation_check: bool = typer.Option(DEFAULTS.orientation_check, "--orientation-check/--no-orientation-check"),
         depth_refine: str = refine_option(),
+        runtime: str = runtime_option(),
+        nms_kernel: int = nms_option(),
+        class_ratio: float = class_ratio_option(),
+        max_reproj: float = max_reproj_option(),
         workspace: bool = workspace_option(),
         max_range: float = max_range_option(),
         min_height: float = min_height_option(),
@@ -41,20 +48,21 @@ def register(app: typer.Typer) -> None:
         from kgn_viz.dataset import list_views
         from kgn_viz.evaluate import evaluate, format_table
         from kgn_viz.pnp import SolverError, check_solver
-        from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
+        from kgn_viz.predictor import DEFAULT_CHECKPOINT
 
         try:
             check_solver(keypoints, solver)
         except SolverError as e:
             raise typer.BadParameter(str(e), param_hint="--solver") from e
         params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
-                               orientation_check=orientation_check, depth_refine=depth_refine, workspace=workspace,
+                               orientation_check=orientation_check, depth_refine=depth_refine,
+                               nms_kernel=nms_kernel, class_ratio=class_ratio, max_reproj=max_reproj, workspace=workspace,
                                max_range=max_range, min_height=min_height, max_height=max_height,
                                min_surface_height=min_surface_height)
         if (data is None) == (not real):
             raise typer.BadParameter("give either --data (a generated dataset) or --real (folders of real frames)")
         if real:
-            _eval_real(real, checkpoint, params, json_out, progress)
+            _eval_real(real, checkpoint, runtime, params, json_out, progress)
             return
         try:
             views = list_views(data, split=split)
@@ -64,10 +72,7 @@ def register(app: typer.Typer) -> None:
             views = views[:max_views]
         if not views:
             raise typer.BadParameter(f"no {split!r} views in {data}", param_hint="--data")
-        try:
-            pred = Predictor.load(checkpoint or DEFAULT_CHECKPOINT)
-        except CheckpointError as e:
-            raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
+        pred = load_predictor(checkpoint, runtime)
         check_network(pred, params)
         from kgn_viz.recording import recorder_for
 
@@ -95,9 +100,10 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"wrote {json_out}")
 
 
-def _eval_real(folders: list[Path], checkpoint: Optional[Path], params, json_out: Optional[Path], progress: bool) -> None:
+def _eval_real(folders: list[Path], checkpoint: Optional[Path], runtime: str, params, json_out: Optional[Path],
+               progress: bool) -> None:
     """--real: the on-object report over every frame in the folders, printed as a table (and JSON)."""
-    from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
+    from kgn_viz.predictor import DEFAULT_CHECKPOINT
     from kgn_viz.real_frames import format_real_table, frames_in, real_report
     from kgn_viz.types import FrameError
 
@@ -107,10 +113,7 @@ def _eval_real(folders: list[Path], checkpoint: Optional[Path], params, json_out
     paths = frames_in(folders)
     if not paths:
         raise typer.BadParameter(f"no openable frames in {', '.join(map(str, folders))}", param_hint="--real")
-    try:
-        pred = Predictor.load(checkpoint or DEFAULT_CHECKPOINT)
-    except CheckpointError as e:
-        raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
+    pred = load_predictor(checkpoint, runtime)
     check_network(pred, params)
     try:
         res = real_report(paths, pred, params, progress=progress)

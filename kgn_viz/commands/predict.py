@@ -8,8 +8,11 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import (DEFAULTS, check_network, decode_params, max_height_option, max_range_option,
-                              min_height_option, min_surface_height_option, refine_option, workspace_option)
+from kgn_viz.commands import (
+    DEFAULTS, check_network, class_ratio_option, decode_params, load_predictor, max_height_option, max_range_option,
+    max_reproj_option, min_height_option, min_surface_height_option, nms_option, refine_option, runtime_option,
+    workspace_option,
+)
 
 
 def grasps_to_json(grasps, frame, params, raw) -> dict:
@@ -54,6 +57,10 @@ def register(app: typer.Typer) -> None:
         topk: int = typer.Option(DEFAULTS.topk, "--topk"),
         orientation_check: bool = typer.Option(DEFAULTS.orientation_check, "--orientation-check/--no-orientation-check"),
         depth_refine: str = refine_option(),
+        runtime: str = runtime_option(),
+        nms_kernel: int = nms_option(),
+        class_ratio: float = class_ratio_option(),
+        max_reproj: float = max_reproj_option(),
         workspace: bool = workspace_option(),
         max_range: float = max_range_option(),
         min_height: float = min_height_option(),
@@ -68,12 +75,12 @@ def register(app: typer.Typer) -> None:
         from kgn_viz.decode import decode
         from kgn_viz.io import load_frame
         from kgn_viz.pnp import SolverError, check_solver
-        from kgn_viz.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
         from kgn_viz.types import FrameError
         from kgn_viz.workspace import describe
 
         params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
                                orientation_check=orientation_check, depth_refine=depth_refine, rank=rank,
+                               nms_kernel=nms_kernel, class_ratio=class_ratio, max_reproj=max_reproj,
                                workspace=workspace, max_range=max_range, min_height=min_height, max_height=max_height,
                                min_surface_height=min_surface_height)
         try:
@@ -84,10 +91,7 @@ def register(app: typer.Typer) -> None:
             frame = load_frame(input, index=index) if index is not None else load_frame(input)
         except FrameError as e:
             raise typer.BadParameter(str(e), param_hint="INPUT") from e
-        try:
-            pred = Predictor.load(checkpoint or DEFAULT_CHECKPOINT)
-        except CheckpointError as e:
-            raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
+        pred = load_predictor(checkpoint, runtime)
         check_network(pred, params)
         raw = pred.forward(frame)
         grasps = decode(raw, frame, params)
