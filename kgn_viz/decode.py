@@ -32,11 +32,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .conventions import pixels_to_points
 from .keypoints import NUM_CLASSES, orientation_class
 from .refine import refine_translations, surface_depth, window_radius
 from .types import DecodeParams, Detections, Grasps, RawOutputs, RGBDFrame
-from .workspace import RULE_KEYS, TablePlane, fit_table_plane, workspace_mask
+from .workspace import RULE_KEYS, TablePlane, fit_table_plane, window_heights, workspace_mask
 
 _NO_PLANE = object()  # decode(plane=...) default: fit the plane here
 
@@ -156,12 +155,13 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, plane=_NO_PL
         fit = reproj <= params.max_reproj
         poses, reproj, det = poses[fit], reproj[fit], _subset(det, fit)
         counts["within_reproj"] = int(fit.sum())
-    D = surface_depth(frame.depth, det.centers, window_radius(raw.scale))
     if params.depth_refine != "off" and len(poses):
+        D = surface_depth(frame.depth, det.centers, window_radius(raw.scale))
         poses[:, :3, 3], keep = refine_translations(poses[:, :3, 3], D, det.dz, params.depth_refine)
-        poses, reproj, det, D = poses[keep], reproj[keep], _subset(det, keep), D[keep]
+        poses, reproj, det = poses[keep], reproj[keep], _subset(det, keep)
     if params.workspace:
-        surface = pixels_to_points(det.centers, np.where(D > 0, D, np.nan), frame.K)
+        surface = None if plane is None else window_heights(frame.depth, frame.K, det.centers,
+                                                            window_radius(raw.scale), plane)
         keep, removed = workspace_mask(poses[:, :3, 3], surface, plane, params.max_range, params.min_height,
                                        params.max_height, params.min_surface_height)
         counts.pop("shown")

@@ -20,7 +20,7 @@ from typing import Sequence
 import numpy as np
 
 from .conventions import pixels_to_points, project_points
-from .refine import surface_depth
+from .refine import surface_depth, window_pixels
 from .types import DecodeParams, Grasps, RGBDFrame
 from .workspace import RULE_KEYS, TablePlane, fit_table_plane
 
@@ -51,10 +51,7 @@ def on_object(grasps: Grasps, frame: RGBDFrame, mask: np.ndarray) -> np.ndarray:
         return np.zeros(0, bool)
     uv = project_points(t, frame.K)
     H, W = mask.shape
-    d = np.arange(-WINDOW_RADIUS, WINDOW_RADIUS + 1)
-    u = np.clip(np.round(uv[:, 0]).astype(np.int64)[:, None] + d, 0, W - 1)
-    v = np.clip(np.round(uv[:, 1]).astype(np.int64)[:, None] + d, 0, H - 1)
-    hit = mask[v[:, :, None], u[:, None, :]].reshape(len(t), -1).any(1)
+    hit = mask[window_pixels(mask.shape, uv, WINDOW_RADIUS)].any(1)
     inside = (uv[:, 0] > -0.5) & (uv[:, 0] < W - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < H - 0.5)
     D = surface_depth(frame.depth, uv, WINDOW_RADIUS)
     z = t[:, 2]

@@ -55,16 +55,24 @@ def window_radius(scale: float) -> int:
     return int(round(WINDOW_INPUT_PX * scale / OUTPUT_STRIDE))
 
 
+def window_pixels(shape: tuple[int, int], uv: np.ndarray, radius: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column indices (N, S*S) of the (2r+1)^2 window around each pixel uv (N, 2), clipped to the image."""
+    uv = np.asarray(uv, np.float64).reshape(-1, 2)
+    H, W = shape
+    d = np.arange(-radius, radius + 1)
+    u = np.clip(np.round(uv[:, 0]).astype(np.int64)[:, None] + d[None], 0, W - 1)  # (N, S)
+    v = np.clip(np.round(uv[:, 1]).astype(np.int64)[:, None] + d[None], 0, H - 1)
+    S = len(d)
+    return np.repeat(v, S, axis=1), np.tile(u, (1, S))
+
+
 def surface_depth(depth: np.ndarray, uv: np.ndarray, radius: int) -> np.ndarray:
     """Median valid (> 0) depth in a (2r+1)^2 window around each pixel uv (N, 2); 0 if none."""
     uv = np.asarray(uv, np.float64).reshape(-1, 2)
     if len(uv) == 0:
         return np.zeros(0)
-    H, W = depth.shape
-    d = np.arange(-radius, radius + 1)
-    u = np.clip(np.round(uv[:, 0]).astype(np.int64)[:, None] + d[None], 0, W - 1)  # (N, S)
-    v = np.clip(np.round(uv[:, 1]).astype(np.int64)[:, None] + d[None], 0, H - 1)
-    win = depth[v[:, :, None], u[:, None, :]].reshape(len(uv), -1).astype(np.float64)  # (N, S*S)
+    v, u = window_pixels(depth.shape, uv, radius)
+    win = depth[v, u].astype(np.float64)  # (N, S*S)
     # nanmedian of the valid pixels, vectorised (np.nanmedian goes through masked arrays, ~6x
     # slower here): missing pixels sort last as inf, the median sits at the middle of the n valid.
     n = (win > 0).sum(axis=1)

@@ -9,11 +9,13 @@ largest plane among the points within ``max_range``. A grasp is kept when its ce
 - at least ``min_height`` above the plane (a negative value is a margin below it: sensor
   noise and a refined center lying on the table's surface), and
 - at most ``max_height`` above it, and
-- over an object: the observed surface under its center pixel (the window-median depth the
-  refinement reads) lies at least ``min_surface_height`` above the plane. A grasp whose center
-  pixel sees the table itself fires on the table (table edges, texture), whatever its depth.
-  Ground-truth grasps in our renders have their center pixel on the object (the lowest grasp
-  centers, flat rings and sticks, are 8 mm above the table, the surface under them higher).
+- over an object: some observed surface in the depth window around its center pixel (the
+  window the refinement reads) lies at least ``min_surface_height`` above the plane. A grasp
+  whose whole window sees the table fires on the table (table edges, texture), whatever its
+  depth. The highest point of the window, not its median, so thin objects (a ring's tube, a
+  stick) that fill less than half the window keep their grasps. Ground-truth grasps in our
+  renders sit over their object (the lowest centers, flat rings and sticks, are 8 mm above the
+  table, the surface under them higher).
 
 Without a dominant plane (fewer than ``MIN_INLIER_FRACTION`` of the in-range points on the
 best plane) the plane rules are skipped and only the range rule applies; the counts say so.
@@ -31,6 +33,7 @@ import cv2
 import numpy as np
 
 from .conventions import pixels_to_points
+from .refine import window_pixels
 
 RANSAC_ITERS = 128
 RANSAC_TOL = 0.01  # metres from the plane to count as an inlier
@@ -119,12 +122,21 @@ def fit_table_plane(depth: np.ndarray, K: np.ndarray, max_range: float = 1.5, se
     return TablePlane(n, d, frac, len(P))
 
 
+def window_heights(depth: np.ndarray, K: np.ndarray, uv: np.ndarray, radius: int, plane: TablePlane) -> np.ndarray:
+    """Highest observed point above the plane in the depth window around each pixel uv (N, 2); NaN without depth."""
+    v, u = window_pixels(depth.shape, uv, radius)
+    z = depth[v, u].astype(np.float64)
+    h = plane.height(pixels_to_points(np.stack([u, v], -1).astype(np.float64), z, K))
+    h = np.where(z > 0, h, -np.inf).max(axis=1) if h.size else np.zeros(len(v))
+    return np.where(np.isfinite(h), h, np.nan)
+
+
 def workspace_mask(centers: np.ndarray, surface: np.ndarray | None, plane: TablePlane | None, max_range: float,
                    min_height: float, max_height: float, min_surface_height: float) -> tuple[np.ndarray, dict[str, int]]:
     """Keep mask for grasp centers (N, 3) and the number each rule removed (``RULE_KEYS``).
 
-    ``surface``: (N, 3) observed points under the centers' pixels, rows of NaN where the depth
-    has none (that rule then keeps the grasp); None skips the rule.
+    ``surface``: (N,) ``window_heights`` under the centers' pixels, NaN where the depth has
+    none (that rule then keeps the grasp); None skips the rule.
     """
     t = np.asarray(centers, np.float64).reshape(-1, 3)
     far = np.linalg.norm(t, axis=1) > max_range
@@ -135,7 +147,7 @@ def workspace_mask(centers: np.ndarray, surface: np.ndarray | None, plane: Table
         high = ~far & ~below & (h > max_height)
         if surface is not None:
             with np.errstate(invalid="ignore"):
-                table = ~(far | below | high) & (plane.height(surface) < min_surface_height)
+                table = ~(far | below | high) & (np.asarray(surface) < min_surface_height)
     rules = (far, below, high, table)
     counts = {k: int(r.sum()) for k, r in zip(RULE_KEYS, rules)}
     return ~np.any(rules, axis=0), counts

@@ -403,3 +403,20 @@ def test_ablation_panel_runs_every_pair_and_jumps(app):
     app.panels.ablate_apply.value = True
     assert (app.state.params.keypoint_type, app.state.params.solver) == ("tetra", "P3P")
     assert app.panels.kpt_type.value == "tetra" and app.panels.solver.value == "P3P"
+
+
+def test_workspace_filter_toggle_and_its_counts_in_metrics():
+    """The app's workspace toggle re-decodes; the Metrics tab lists what each rule removed."""
+    from kgn_viz.app.text import metrics_markdown
+
+    st = AppState(forward=oracle_forward)
+    st.set_frame(synthetic_frame(40, seed=3))
+    assert st.params.workspace and st.grasps.plane is not None  # the synthetic table at 0.7 m
+    c = st.counts()
+    assert c["table_plane"] == 1 and all(k in c for k in ("ws_beyond_range", "ws_below_plane", "ws_on_table"))
+    md = metrics_markdown(st)
+    assert "workspace: table plane | found" in md and "removed, on the table" in md
+    n_on = len(st.grasps)
+    st.set_params(workspace=False)
+    assert st.grasps.plane is None and "table_plane" not in st.counts() and len(st.grasps) >= n_on
+    assert "workspace" not in metrics_markdown(st)

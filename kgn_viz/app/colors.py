@@ -7,7 +7,7 @@ import numpy as np
 from ..keypoints import NUM_CLASSES, class_range_deg
 from ..rates import tolerance_label
 from ..style import (  # noqa: F401  (re-exported: the app's modules read colours from here)
-    CLASS_COLORS, COLOR_MODES, GT_COLOR, GT_MATCHED, MATCHED, NO_GT, OVER_STROKE, REF_COLOR, SELECTED,
+    CLASS_COLORS, COLOR_MODES, GT_COLOR, GT_MATCHED, MATCHED, NO_GT, OVER_STROKE, PLANE_COLOR, REF_COLOR, SELECTED,
     UNMATCHED, grasp_colors, gt_colors, score_colors,
 )
 

@@ -47,6 +47,7 @@ class KgnPanel:
     solver_note: viser.GuiMarkdownHandle
     orientation: viser.GuiCheckboxHandle
     depth_refine: viser.GuiDropdownHandle[str]
+    workspace: viser.GuiCheckboxHandle
     rank: viser.GuiDropdownHandle[str]
     timing: viser.GuiMarkdownHandle
 
@@ -58,6 +59,7 @@ class DisplayPanel:
     show_pred: viser.GuiCheckboxHandle
     show_gt: viser.GuiCheckboxHandle
     show_ref: viser.GuiCheckboxHandle
+    show_plane: viser.GuiCheckboxHandle
     color_by: viser.GuiDropdownHandle[str]
     style: viser.GuiDropdownHandle[str]
     gt_max: viser.GuiSliderHandle[int]
@@ -157,6 +159,10 @@ def build_kgn(gui: viser.GuiApi, params: DecodeParams, solvers: list[str], note:
             solver_note=gui.add_markdown(note),
             orientation=gui.add_checkbox("Orientation check", initial_value=params.orientation_check),
             depth_refine=gui.add_dropdown("Depth refinement", REFINE_MODES, initial_value=params.depth_refine),
+            workspace=gui.add_checkbox(
+                "Workspace filter", initial_value=params.workspace,
+                hint="Fit the table plane to the depth; drop grasps beyond range, below or high above it, or on it",
+            ),
             rank=gui.add_dropdown("Ranking", RANKINGS, initial_value=params.rank),
             timing=gui.add_markdown(""),
         )
@@ -170,6 +176,7 @@ def build_display(gui: viser.GuiApi) -> DisplayPanel:
             show_pred=gui.add_checkbox("Predicted grippers", initial_value=True),
             show_gt=gui.add_checkbox("Ground-truth grippers", initial_value=False),
             show_ref=gui.add_checkbox("Reference predictions", initial_value=True),
+            show_plane=gui.add_checkbox("Table plane (workspace filter)", initial_value=False),
             color_by=gui.add_dropdown("Colour by", COLOR_MODES, initial_value="score"),
             style=gui.add_dropdown("Gripper style", STYLES, initial_value="light"),
             gt_max=gui.add_slider("Ground truth drawn (max)", min=0, max=3000, step=50, initial_value=300),

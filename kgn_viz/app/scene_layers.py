@@ -17,6 +17,7 @@ import numpy as np
 
 from ..conventions import depth_to_points, matrix_to_quat_wxyz
 from ..types import RGBDFrame
+from ..workspace import TablePlane, plane_corners
 
 STYLES = ("light", "mesh")
 MAX_WIDTH_DRAWN = 0.25
@@ -207,6 +208,17 @@ class GripperLayer:
         self.update(np.zeros((0, 4, 4)), np.zeros(0), np.zeros((0, 3)), self.style or "light")
 
 
+def plane_grid(corners: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """An n x n grid of quads (two triangles each) spanning the four corners (4, 3) of a square."""
+    s = np.linspace(0.0, 1.0, n + 1)
+    a, b = np.meshgrid(s, s, indexing="ij")
+    c0, c1, _, c3 = corners
+    verts = c0 + a[..., None] * (c1 - c0) + b[..., None] * (c3 - c0)
+    i = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)[:-1, :-1].reshape(-1)
+    faces = np.concatenate([np.stack([i, i + n + 1, i + n + 2], -1), np.stack([i, i + n + 2, i + 1], -1)])
+    return verts.reshape(-1, 3).astype(np.float32), faces.astype(np.uint32)
+
+
 class SceneLayers:
     """All 3D nodes of the app."""
 
@@ -223,6 +235,9 @@ class SceneLayers:
         self.selected = None
         self._sel_key = None
         self._scene_key = None
+        self.plane = None  # the workspace filter's table plane, a translucent square
+        self.cloud_center = np.array([0.0, 0.0, 0.7])
+        self._plane_key = None
 
     def set_frame(self, frame: RGBDFrame, stride: int = 2, point_size: float = 0.002) -> None:
         """Point cloud and camera frustum of a new frame; re-aims clients' cameras."""
@@ -251,6 +266,7 @@ class SceneLayers:
         # Aim at the median of the points from an oblique viewpoint beside and above the
         # frame's camera, so the frustum (and its image) does not cover the scene.
         c_cam = np.median(pts, axis=0).astype(np.float64) if len(pts) else np.array([0.0, 0.0, 0.7])
+        self.cloud_center = c_cam  # camera frame; where the table-plane square is drawn
         look = T[:3, :3] @ c_cam + T[:3, 3]
         v = T[:3, 3] - look
         dist = float(np.linalg.norm(v)) or 0.7
@@ -267,6 +283,28 @@ class SceneLayers:
                 client.camera.position = eye
                 client.camera.look_at = look
         self._scene_key = scene_key
+
+    def set_plane(self, plane: TablePlane | None, around: np.ndarray, half_size: float = 0.4) -> None:
+        """Draw the fitted table plane as a wireframe square around ``around`` (camera frame); hide it for None.
+
+        Wireframe, opaque: a translucent surface made SwiftShader (software WebGL) stall the page."""
+        from .colors import PLANE_COLOR
+
+        if plane is None:
+            if self.plane is not None:
+                self.plane.visible = False
+            return
+        key = (tuple(np.round(plane.normal, 6)), round(plane.d, 6), tuple(np.round(around, 3)))
+        if key != self._plane_key:
+            if self.plane is not None:
+                self.plane.remove()
+            verts, faces = plane_grid(plane_corners(plane, around, half_size), 8)
+            self.plane = self.server.scene.add_mesh_simple(
+                "/scene/table_plane", verts, faces, color=tuple(int(c) for c in PLANE_COLOR), wireframe=True,
+                side="double", cast_shadow=False, receive_shadow=False,
+            )
+            self._plane_key = key
+        self.plane.visible = True
 
     def set_selected(self, pose: np.ndarray | None, width: float = 0.0, style: str = "light") -> None:
         """Highlight one grasp (drawn slightly larger, in the selection colour)."""

@@ -46,7 +46,8 @@ class KgnApp:
         forward: Callable | None = None,
         sources: SceneSources | None = None,
         verbose: bool = True,
-        depth_refine: str = "learned",
+        depth_refine: str = DecodeParams.depth_refine,
+        workspace: bool = DecodeParams.workspace,
     ) -> None:
         self.host, self.port = host, port
         self.checkpoint = checkpoint
@@ -55,8 +56,8 @@ class KgnApp:
         self.verbose = verbose
         self._network = forward  # injected forward (tests) or loaded Predictor.forward
         self.sources = sources or SceneSources()
-        # learned refinement is the most accurate; outputs without a dz head fall back to surface
-        self.state = AppState(forward=None, params=DecodeParams(depth_refine=depth_refine))
+        # the CLI's decode defaults (DecodeParams); outputs without a dz head fall back to surface
+        self.state = AppState(forward=None, params=DecodeParams(depth_refine=depth_refine, workspace=workspace))
         self.ready = threading.Event()
         self.t_start = time.perf_counter()
         self.t_first_grasps: float | None = None
@@ -257,6 +258,7 @@ class KgnApp:
         K.solver.on_update(g(change(solver=lambda: K.solver.value)))
         K.orientation.on_update(g(change(orientation_check=lambda: bool(K.orientation.value))))
         K.depth_refine.on_update(g(change(depth_refine=lambda: K.depth_refine.value)))
+        K.workspace.on_update(g(change(workspace=lambda: bool(K.workspace.value))))
         K.rank.on_update(g(change(rank=lambda: K.rank.value)))
         K.kpt_type.on_update(g(change(keypoint_type=lambda: K.kpt_type.value)))
 
@@ -280,7 +282,7 @@ class KgnApp:
         for h in (D.color_by, D.style, D.gt_max, P.images_tab.show_gt_kpts):
             h.on_update(g(lambda _e: self._render(decode=True)))
         P.images_tab.heatmap_choice.on_update(g(lambda _e: self._render_images()))
-        for h in (D.show_cloud, D.show_camera, D.show_pred, D.show_gt, D.show_ref):
+        for h in (D.show_cloud, D.show_camera, D.show_pred, D.show_gt, D.show_ref, D.show_plane):
             h.on_update(g(lambda _e: self._render_visibility()))
 
     def _bind_source(self, S) -> None:
@@ -509,6 +511,7 @@ class KgnApp:
                 self._render_reference()
             if decode:
                 self._render_grasps()
+                self.layers.set_plane(self.state.grasps.plane, self.layers.cloud_center)
                 self._render_panels_text()
                 self._render_images()
                 self._render_selection(images=False)
@@ -570,6 +573,8 @@ class KgnApp:
         L.pred.visible = bool(P.show_pred.value)
         L.gt.visible = bool(P.show_gt.value)
         L.ref.visible = bool(P.show_ref.value)
+        if L.plane is not None:
+            L.plane.visible = bool(P.show_plane.value) and self.state.grasps.plane is not None
 
     def _render_source_info(self) -> None:
         self.panels.source.source_info.content = text.source_info_markdown(self.state.frame, self.state.source_label)
@@ -584,6 +589,7 @@ class KgnApp:
             K.solver.value = p.solver
             K.kpt_type.value = p.keypoint_type
             K.depth_refine.value = p.depth_refine
+            K.workspace.value = p.workspace
         K.solver_note.content = solver_note(p.keypoint_type)
         D.legend.content = C.legend_markdown(D.color_by.value, s.frame.gt is not None, p.threshold, s.tolerance)
         self.panels.metrics_tab.metrics.content = text.metrics_markdown(s)
@@ -634,10 +640,10 @@ class KgnApp:
 
 
 def run_app(host: str = "127.0.0.1", port: int = 8080, checkpoint=None, scene=None, rrd="auto",
-            depth_refine: str = "learned") -> None:
+            depth_refine: str = DecodeParams.depth_refine, workspace: bool = DecodeParams.workspace) -> None:
     """Start the app and serve until interrupted (``kgn-viz serve``)."""
     app = KgnApp(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd,
-                 depth_refine=depth_refine).start(background=True)
+                 depth_refine=depth_refine, workspace=workspace).start(background=True)
     try:
         while True:
             time.sleep(3600)

@@ -7,6 +7,7 @@ import numpy as np
 from ..keypoints import class_range_deg
 from ..rates import pct, tolerance_label
 from ..types import RGBDFrame
+from ..workspace import RULE_KEYS, RULE_LABELS
 
 
 def fmt_pct(x) -> str:
@@ -39,6 +40,15 @@ def source_info_markdown(f: RGBDFrame, label: str) -> str:
     return f"**{label}**<br>{W}x{H} &middot; {gt}{ref}"
 
 
+def workspace_rows(c: dict) -> str:
+    """Pipeline-table rows of the workspace filter: what each rule removed ('' when it is off)."""
+    if "table_plane" not in c:
+        return ""
+    rows = "".join(f"| workspace: removed, {RULE_LABELS[k]} | {c.get(k, 0)} |\n" for k in RULE_KEYS)
+    plane = "found" if c["table_plane"] else "none dominant (plane rules skipped)"
+    return f"| workspace: table plane | {plane} |\n" + rows
+
+
 def metrics_markdown(s) -> str:
     """Metrics tab of AppState ``s``: rates at the chosen tolerance, per object, pipeline counts."""
     c = s.counts()
@@ -47,7 +57,9 @@ def metrics_markdown(s) -> str:
         f"| above threshold (top-{s.params.topk}) | {c.get('above_threshold', 0)} |\n"
         f"| after orientation check | {c.get('after_orientation', 0)} |\n"
         f"| valid PnP | {c.get('valid_pnp', 0)} |\n"
-        f"| shown | {c.get('shown', len(s.grasps))} |\n"
+        + (f"| within reprojection cap | {c['within_reproj']} |\n" if "within_reproj" in c else "")
+        + workspace_rows(c)
+        + f"| shown | {c.get('shown', len(s.grasps))} |\n"
     )
     m = s.metrics
     if m is None:

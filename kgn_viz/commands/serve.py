@@ -6,7 +6,7 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import refine_option
+from kgn_viz.commands import refine_option, workspace_option
 
 
 def register(app: typer.Typer) -> None:
@@ -19,7 +19,8 @@ def register(app: typer.Typer) -> None:
             None, help="Start scene: an RGB-D file, or single[:SEED[:VIEW]] / multi[:SEED[:VIEW]] (default single:0:0)."
         ),
         rrd: str = typer.Option("auto", help="Recording: 'auto' (recordings/<time>_<source>.rrd), 'off', or a path."),
-        depth_refine: str = refine_option("learned"),
+        depth_refine: str = refine_option(),
+        workspace: bool = workspace_option(),
     ) -> None:
         """Start the KGN viewer in the browser: live decode, predicted vs ground-truth grippers, metrics."""
         from kgn_viz.app.server import run_app
@@ -30,4 +31,5 @@ def register(app: typer.Typer) -> None:
             parse_scene_arg(scene)  # fail before the server starts, with the reason
         except FrameError as e:
             raise typer.BadParameter(str(e), param_hint="--scene") from None
-        run_app(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd, depth_refine=depth_refine)
+        run_app(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd, depth_refine=depth_refine,
+                workspace=workspace)
