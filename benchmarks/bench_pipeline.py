@@ -9,12 +9,15 @@ normalise/pad (no network); decode = peak suppression, top-k, offsets, orientati
 PnP = solve_batch on the 100 keypoint sets; depth = the refinement's depth lookup;
 plane = the workspace filter's table-plane fit (RANSAC on the depth image); end-to-end = forward +
 full decode (incl. PnP, the depth refinement and the workspace filter with its plane fit: the default decode).
+Forward and end-to-end also print CPU-time medians: on the shared machine wall time = CPU time +
+waiting for a core, so CPU time is the frame rate the pipeline reaches with a core to itself.
 Threshold 0 so exactly top-k = 100 detections reach PnP (orientation check off for the same reason).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -39,7 +42,6 @@ def main() -> None:
 
     from kgn_viz.conventions import DEFAULT_K
     from kgn_viz.decode import decode, detect, frame_plane
-    from kgn_viz.io import find_demo_dir, load_frame
     from kgn_viz.model import build_model, count_parameters, network_input, prepare_frame
     from kgn_viz.pnp import solve_batch
     from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
@@ -56,9 +58,14 @@ def main() -> None:
         rng.uniform(0.5, 1.0, (480, 640)).astype(np.float32),
         DEFAULT_K,
     )
-    demo = find_demo_dir()  # a real frame if available ($KGN_VIZ_DEMO_DIR): real heatmaps and a real table
-    if demo is not None and (demo / "color_img_0.png").is_file():
-        frame = load_frame(demo / "color_img_0.png")
+    try:  # a real frame if available: more realistic heatmaps
+        from kgn_viz.io import find_demo_dir, load_frame
+
+        demo = find_demo_dir()
+        if demo is not None and (demo / "color_img_0.png").is_file():
+            frame = load_frame(demo / "color_img_0.png")
+    except Exception:
+        pass
     base = DecodeParams()
     refine = a.depth_refine or base.depth_refine
     refine = refine if (refine != "learned" or pred.config.dz_head) else "surface"
@@ -77,18 +84,23 @@ def main() -> None:
         return float(np.median(ts)) * 1e3, out
 
     def med_pair(fa, fb, n=a.repeats):
-        """Medians of two functions timed in alternation."""
-        ta, tb = [], []
+        """Wall and CPU-time medians (ms) of two functions timed in alternation: (wall a, wall b, cpu a, cpu b).
+
+        CPU time (this process's, all threads) is what a frame costs when it has a core to itself; on the
+        shared machine the wall time is that plus waiting for a core."""
+        ts = {k: [] for k in ("wa", "wb", "ca", "cb")}
         for i in range(n + 3):
-            for fn, ts in ((fa, ta), (fb, tb)):
-                t0 = time.perf_counter()
+            for fn, w, c in ((fa, "wa", "ca"), (fb, "wb", "cb")):
+                t0, c0 = time.perf_counter(), time.process_time()
                 fn()
                 if i >= 3:
-                    ts.append(time.perf_counter() - t0)
-        return float(np.median(ta)) * 1e3, float(np.median(tb)) * 1e3
+                    ts[w].append(time.perf_counter() - t0)
+                    ts[c].append(time.process_time() - c0)
+        return tuple(float(np.median(ts[k])) * 1e3 for k in ("wa", "wb", "ca", "cb"))
 
     raw = pred.forward(frame)
-    ft_ms, fo_ms = med_pair(lambda: pred_t.forward(frame), lambda: pred.forward(frame))
+    load0 = os.getloadavg()[0]
+    ft_ms, fo_ms, ftc_ms, foc_ms = med_pair(lambda: pred_t.forward(frame), lambda: pred.forward(frame))
     pre_ms, _ = med(lambda: network_input(*prepare_frame(frame.rgb, frame.depth, frame.K, pred.config)[:2],
                                           pred.config.pad_multiple), n=a.repeats * 5)
     d_ms, det = med(lambda: detect(raw, params), n=a.repeats * 5)
@@ -96,14 +108,15 @@ def main() -> None:
     z_ms, _ = med(lambda: surface_depth(frame.depth, det.centers, window_radius(raw.scale)), n=a.repeats * 5)
     pl_ms, plane = med(lambda: frame_plane(frame, params.with_(workspace=True)), n=a.repeats * 5)
     full_ms, g = med(lambda: decode(raw, frame, params), n=a.repeats * 5)
-    et_ms, eo_ms = med_pair(lambda: decode(pred_t.forward(frame), frame, params),
+    et_ms, eo_ms, etc_ms, eoc_ms = med_pair(lambda: decode(pred_t.forward(frame), frame, params),
                             lambda: decode(pred.forward(frame), frame, params))
     print(f"model {pred.config.name} ({count_parameters(model) / 1e6:.2f} M params), "
           f"input {pred.config.input_width} px wide, checkpoint {ck or 'random weights'}, {torch.get_num_threads()} threads")
     print(f"frame {frame.size[0]}x{frame.size[1]} ({frame.name}), detections {len(det)}, valid PnP {int(np.sum(res.valid))}; "
           f"runtime {pred.runtime}{' (' + pred.runtime_note + ')' if pred.runtime_note else ''}")
-    print(f"forward     median {ft_ms:7.2f} ms  PyTorch")
-    print(f"forward     median {fo_ms:7.2f} ms  {pred.runtime}  ({ft_ms / fo_ms:.2f}x)")
+    print(f"load average {load0:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (wall times include waiting for a core)")
+    print(f"forward     median {ft_ms:7.2f} ms  PyTorch       (CPU time {ftc_ms:6.2f} ms)")
+    print(f"forward     median {fo_ms:7.2f} ms  {pred.runtime:13s} (CPU time {foc_ms:6.2f} ms; {ft_ms / fo_ms:.2f}x wall)")
     print(f"preprocess  median {pre_ms:7.2f} ms  (resize + normalise/pad, part of forward)")
     print(f"decode      median {d_ms:7.2f} ms  (no PnP)")
     print(f"PnP         median {p_ms:7.2f} ms  ({a.keypoints} + {a.solver}, {len(det)} sets)")
@@ -111,8 +124,10 @@ def main() -> None:
     print(f"plane fit   median {pl_ms:7.2f} ms  ({'table plane found' if plane is not None else 'no dominant plane'})")
     print(f"decode+PnP  median {full_ms:7.2f} ms  (incl. depth refinement: {params.depth_refine}, "
           f"workspace filter: {'on' if params.workspace else 'off'}; {len(g)} grasps kept)")
-    print(f"end-to-end  median {et_ms:7.2f} ms  -> {1000.0 / et_ms:.1f} FPS  PyTorch")
-    print(f"end-to-end  median {eo_ms:7.2f} ms  -> {1000.0 / eo_ms:.1f} FPS  {pred.runtime}")
+    print(f"end-to-end  median {et_ms:7.2f} ms  -> {1000.0 / et_ms:5.1f} FPS  PyTorch  "
+          f"(CPU time {etc_ms:6.2f} ms -> {1000.0 / etc_ms:5.1f} FPS on a free core)")
+    print(f"end-to-end  median {eo_ms:7.2f} ms  -> {1000.0 / eo_ms:5.1f} FPS  {pred.runtime:7s}  "
+          f"(CPU time {eoc_ms:6.2f} ms -> {1000.0 / eoc_ms:5.1f} FPS on a free core)")
 
 if __name__ == "__main__":
     main()

@@ -10,16 +10,20 @@ excluded; FPS = 1000 / median end-to-end ms.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from tqdm import tqdm
 
-from .metrics import TOLERANCES, compute_metrics_multi
+from .decode import decode
+from .io_npz import load_npz
+from .metrics import TOLERANCES, Metrics, compute_metrics_multi
 from .rates import COUNT_KEYS, Pool, pct, tolerance_label
 from .types import DecodeParams
 
-# DESIGN.md / the paper (DLA-34, GTX 1080): GSR / GCR / OSR % per tolerance.
+# docs/conventions.md / the paper (DLA-34, GTX 1080): GSR / GCR / OSR % per tolerance.
 PAPER = {
     "single": [(55.5, 42.9, 97.0), (78.5, 63.3, 99.6), (86.9, 73.2, 99.9)],
     "multi": [(10.8, 5.48, 28.7), (30.6, 18.7, 51.8), (49.6, 33.8, 62.4)],
@@ -27,58 +31,87 @@ PAPER = {
     "fps": 9.29,
 }
 SMALL_OBJECTS = ("stick", "ring")
-def evaluate(
-    views: Sequence[Path],
-    predictor,
-    params: DecodeParams = DecodeParams(),
-    tolerances=TOLERANCES,
-    progress: bool = True,
-    recorder=None,
-) -> dict:
-    """Run the network + decode on every view and pool the metrics. Returns a JSON-able dict.
 
-    ``recorder`` (a :class:`kgn_viz.recording.Recorder`, optional) logs every view as one frame
-    with its decode and the metrics at the middle tolerance.
-    """
-    from tqdm import tqdm
 
-    from .decode import decode
-    from .io_npz import load_npz
+@dataclass
+class ViewResult:
+    """One view's decode counts, metrics per tolerance and timings: the unit a backend returns."""
 
+    view: str  # "<scene>/<view stem>"
+    n_pred: int
+    metrics: list[Metrics]
+    counts: dict
+    forward_ms: float
+    decode_ms: float
+    sim: object | None = None  # kgn_viz.sim_eval.SimViewResult of the predictions (eval --sim)
+    sim_gt: object | None = None  # the same for the ground-truth grasps (eval --sim-gt)
+
+
+def _sim_view(path, frame, g, ms, sim):
+    """Trials of this view's predictions and/or ground truth (``sim``: a SimJob)."""
+    from .sim_eval import sim_view
+
+    T = frame.camera_pose
+    if T is None:
+        raise ValueError(f"{path}: no T_world_cam in the view's meta, so its grasps cannot be placed in the scene")
+    gt = frame.gt
+    types = gt.object_types if gt is not None else []
+    name = lambda oid: types[oid] if 0 <= oid < len(types) else "unassigned"  # noqa: E731
+    pred = gt_res = None
+    if sim.predictions:
+        m = ms[len(ms) // 2] if ms else None
+        shapes = [name(int(o)) for o in m.pred_object] if m is not None and len(m.pred_object) == len(g) else ["unassigned"] * len(g)
+        matched = m.pred_matched if m is not None else None
+        pred = sim_view(path, g.poses, g.widths, shapes, T, sim, matched)
+    if sim.ground_truth and gt is not None:
+        gt_res = sim_view(path, gt.poses, gt.widths, [name(int(o)) for o in gt.object_ids], T, sim)
+    return pred, gt_res
+
+
+def evaluate_view(path, predictor, params: DecodeParams, tolerances=TOLERANCES, recorder=None,
+                  frame_index: int = 0, sim=None) -> ViewResult:
+    """Network + decode + PnP + metrics on one view file; pybullet trials too when ``sim`` (a SimJob)."""
+    frame = load_npz(path)
+    t0 = time.perf_counter()
+    raw = predictor.forward(frame)
+    t1 = time.perf_counter()
+    g = decode(raw, frame, params)
+    t2 = time.perf_counter()
+    ms = compute_metrics_multi(g.poses, frame.gt, tolerances)
+    if recorder is not None:
+        recorder.log_frame(frame, raw, frame_index=frame_index)
+        recorder.log_decode(frame, g, params, ms[len(ms) // 2] if ms else None)
+    sim_pred, sim_gt = _sim_view(path, frame, g, ms, sim) if sim is not None else (None, None)
+    return ViewResult(f"{Path(path).parent.name}/{Path(path).stem}", len(g), ms, dict(g.counts),
+                      (t1 - t0) * 1e3, (t2 - t1) * 1e3, sim_pred, sim_gt)
+
+
+def pool_views(results: Sequence[ViewResult], params: DecodeParams = DecodeParams(), tolerances=TOLERANCES) -> dict:
+    """Pool per-view results (in view order) into the JSON-able result of :func:`evaluate`."""
     nt = len(tolerances)
     overall = Pool(nt)
     per_type: dict[str, Pool] = {}
     per_view = []
-    fwd_ms, dec_ms, e2e_ms, counts_sum = [], [], [], {}
-    for path in tqdm(views, desc="eval", disable=not progress, mininterval=5):
-        frame = load_npz(path)
-        t0 = time.perf_counter()
-        raw = predictor.forward(frame)
-        t1 = time.perf_counter()
-        g = decode(raw, frame, params)
-        t2 = time.perf_counter()
-        fwd_ms.append((t1 - t0) * 1e3)
-        dec_ms.append((t2 - t1) * 1e3)
-        e2e_ms.append((t2 - t0) * 1e3)
-        for k, v in g.counts.items():
+    counts_sum: dict = {}
+    for r in results:
+        for k, v in r.counts.items():
             counts_sum[k] = counts_sum.get(k, 0) + v
-        ms = compute_metrics_multi(g.poses, frame.gt, tolerances)
-        if recorder is not None:
-            recorder.log_frame(frame, raw, frame_index=len(per_view))
-            recorder.log_decode(frame, g, params, ms[len(ms) // 2] if ms else None)
-        row = {"view": f"{Path(path).parent.name}/{Path(path).stem}", "n_pred": len(g)}
-        overall.add_metrics(ms)
-        for i, m in enumerate(ms):
+        row = {"view": r.view, "n_pred": r.n_pred}
+        overall.add_metrics(r.metrics)
+        for i, m in enumerate(r.metrics):
             for typ, s in m.per_type.items():
                 per_type.setdefault(typ, Pool(nt)).add(i, **{k: s[k] for k in COUNT_KEYS})
             row[f"tol{i}"] = {"gsr": m.gsr, "gcr": m.gcr, "osr": m.osr}
         per_view.append(row)
+    fwd_ms = [r.forward_ms for r in results]
+    dec_ms = [r.decode_ms for r in results]
+    e2e_ms = [r.forward_ms + r.decode_ms for r in results]
 
     def view_mean(i: int, key: str) -> float:
         v = np.array([r[f"tol{i}"][key] for r in per_view], float)
         return float(np.nanmean(v)) if np.any(np.isfinite(v)) else float("nan")
 
-    n = len(views)
+    n = len(results)
     types = {t: p.rates() for t, p in sorted(per_type.items())}
     small = {}
     for t in SMALL_OBJECTS:
@@ -88,7 +121,15 @@ def evaluate(
                 "osr": float(np.nanmean([r["osr"] for r in types[t]])),
             }
     med = float(np.median(e2e_ms)) if e2e_ms else float("nan")
+    sims = {}
+    for key, attr in (("sim", "sim"), ("sim_gt", "sim_gt")):
+        vr = [getattr(r, attr) for r in results if getattr(r, attr) is not None]
+        if vr:
+            from .sim_eval import pool_sim
+
+            sims[key] = pool_sim(vr)
     return {
+        **sims,
         "params": {k: getattr(params, k) for k in params.__dataclass_fields__},
         "tolerances": [list(t) for t in tolerances],
         "n_views": n,
@@ -105,6 +146,29 @@ def evaluate(
         "fps": 1000.0 / med if med == med and med > 0 else float("nan"),
         "per_view": per_view,
     }
+
+
+def evaluate(
+    views: Sequence[Path],
+    predictor,
+    params: DecodeParams = DecodeParams(),
+    tolerances=TOLERANCES,
+    progress: bool = True,
+    recorder=None,
+    sim=None,
+) -> dict:
+    """Run the network + decode on every view (in this process) and pool the metrics.
+
+    ``recorder`` (a :class:`kgn_viz.recording.Recorder`, optional) logs every view as one frame
+    with its decode and the metrics at the middle tolerance. ``kgn_viz.eval_tasks`` runs the
+    same per-view step on a backend (processes or Ray) and pools it the same way.
+    """
+
+    results = [
+        evaluate_view(path, predictor, params, tolerances, recorder, i, sim)
+        for i, path in enumerate(tqdm(views, desc="eval", disable=not progress, mininterval=5))
+    ]
+    return pool_views(results, params, tolerances)
 
 
 def _pct(x: float) -> str:
@@ -164,4 +228,19 @@ def format_table(res: dict, paper_key: str | None = "single", title: str = "") -
         lines.append(
             "Mean detections per view: " + ", ".join(f"{k} {v:.1f}" for k, v in c.items()) + "."
         )
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n" + format_sim_tables(res)
+
+
+def format_sim_tables(res: dict) -> str:
+    """The simulated success tables of ``eval --sim`` / ``--sim-gt`` (empty when not run)."""
+    from .sim_eval import format_sim_table
+
+    out = ""
+    if "sim" in res:
+        mid = len(res["tolerances"]) // 2
+        gsr = {t: rows[mid]["gsr"] for t, rows in res["per_type"].items()}
+        gsr["all"] = res["overall"][mid]["gsr"]
+        out += "\n" + format_sim_table(res["sim"], "Simulated success of the predictions (pybullet trials):", gsr)
+    if "sim_gt" in res:
+        out += "\n" + format_sim_table(res["sim_gt"], "Simulated success of the ground-truth grasps (label check):")
+    return out

@@ -1,7 +1,7 @@
 """The KGN network in plain PyTorch (no compiled extensions, no torchvision).
 
 RGB-D early fusion: the input is 4 channels (RGB in [0, 1] standardised, depth in metres
-standardised), the output is at stride 4 of the network input. Heads (DESIGN.md):
+standardised), the output is at stride 4 of the network input. Heads (docs/conventions.md):
 
 - ``hm``  (M = 9): center heatmap per orientation class, sigmoid (bias init -2.19 as CenterNet)
 - ``reg`` (2): subpixel center offset, output pixels
@@ -29,12 +29,14 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import cv2
 import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
 from .conventions import OUTPUT_STRIDE  # re-exported: the stride lives with the conventions
+from .depth_range import WORKING_RANGE, apply_working_range
 from .keypoints import KEYPOINT_TYPES, NUM_CLASSES
 
 # Input normalisation (fixed constants so a checkpoint is self-contained).
@@ -52,14 +54,23 @@ class ModelConfig:
     head_conv: int = 32  # hidden channels of each head (paper: 256)
     pad_multiple: int = 16  # input padded to a multiple of this (the encoder's total stride)
     dz_head: bool = False  # checkpoints saved before the dz head have configs without it
+    # Depth outside (lo, hi) metres is missing for the network (kgn_viz.depth_range); None in
+    # checkpoints saved before the rule, which keep seeing every depth.
+    depth_range: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.depth_range is not None:  # a checkpoint's JSON/pickle may hold a list
+            object.__setattr__(self, "depth_range", tuple(float(v) for v in self.depth_range))
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
 CONFIGS = {
-    "compact": ModelConfig("compact", input_width=320, head_conv=32, pad_multiple=16, dz_head=True),
-    "dla34": ModelConfig("dla34", input_width=640, head_conv=256, pad_multiple=32, dz_head=True),
+    "compact": ModelConfig("compact", input_width=320, head_conv=32, pad_multiple=16, dz_head=True,
+                           depth_range=WORKING_RANGE),
+    "dla34": ModelConfig("dla34", input_width=640, head_conv=256, pad_multiple=32, dz_head=True,
+                         depth_range=WORKING_RANGE),
 }
 
 
@@ -297,14 +308,15 @@ def prepare_frame(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, config: Mod
     alignment, per axis; ``K_in`` = ``input_affine`` @ K encodes it exactly, and the predictor
     folds the half-pixel terms (and a rounded height's vertical factor) into ``reg``/``kpt``
     so RawOutputs keep the plain u = u_out * scale. Depth uses nearest-neighbour so missing (0)
-    pixels are not blended into real ones.
+    pixels are not blended into real ones, and
+    the config's working range (``kgn_viz.depth_range``) is applied here, the one path of
+    both training and inference.
     """
-    import cv2
-
     H, W = depth.shape
+    depth = apply_working_range(depth, config.depth_range)
     iw, ih, s = input_size((W, H), config)
     if (iw, ih) == (W, H):
-        return rgb, depth.astype(np.float32), np.asarray(K, np.float64).copy(), 1.0
+        return rgb, depth, np.asarray(K, np.float64).copy(), 1.0
     rgb_in = cv2.resize(rgb, (iw, ih), interpolation=cv2.INTER_AREA)
     depth_in = cv2.resize(depth.astype(np.float32), (iw, ih), interpolation=cv2.INTER_NEAREST)
     return rgb_in, depth_in, input_affine((W, H), (iw, ih)) @ np.asarray(K, np.float64), s

@@ -18,6 +18,7 @@ import torch
 from .keypoints import KEYPOINT_TYPES
 from .model import KGN, OUTPUT_STRIDE, ModelConfig, network_input, numpy_outputs, prepare_frame
 from .onnx_runtime import OnnxNetwork, RuntimeUnavailable
+from .refine import require_dz
 from .runtimes import DEFAULT_RUNTIME, check_runtime
 from .types import RawOutputs, RGBDFrame
 
@@ -77,8 +78,6 @@ class Predictor:
 
     def check_params(self, params) -> None:
         """ValueError when this network cannot serve the decode parameters (``refine.require_dz``)."""
-        from .refine import require_dz
-
         require_dz(params.depth_refine, self.config.dz_head)
 
     def forward(self, frame: RGBDFrame) -> RawOutputs:

@@ -60,7 +60,7 @@ def on_object(grasps: Grasps, frame: RGBDFrame, mask: np.ndarray) -> np.ndarray:
 
 def frame_report(frame: RGBDFrame, grasps: Grasps, plane: TablePlane | None = None) -> dict:
     """One frame's row: grasps, how many on an object, the filter's counts, reference matches."""
-    from .io import reference_grasps
+    from .reference import reference_grasps
     from .metrics import compute_metrics
     from .types import GroundTruth
 

@@ -18,24 +18,30 @@ from __future__ import annotations
 import re
 import threading
 import uuid
+from dataclasses import asdict
 from datetime import datetime
 from pathlib import Path
-from urllib.parse import quote
 
 import numpy as np
+import pyarrow as pa
+import rerun as rr
+from rerun.components.annotation_context import AnnotationContextBatch
 
-from .ports import free_port
 from . import blueprint as bp
 from .keypoints import project_keypoints
+from .paths import recordings_dir
+from .ports import free_port
 from .rates import tolerance_label
+from .reference import reference_grasps
 from .style import (
     GT_COLOR, KEYPOINT_COLORS, KEYPOINT_EDGES, KEYPOINT_LABELS, PRED_SHAPE, REF_COLOR, grasp_colors, gt_colors,
     heatmap_rgba,
 )
+from .gripper import PANDA_MAX_WIDTH, light_gripper_lines
 from .types import DecodeParams, Grasps, RawOutputs, RGBDFrame
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-RECORDINGS_DIR = REPO_ROOT / "recordings"
+EXAMPLE_DIR = REPO_ROOT / "recordings"  # the shipped example recording (a repository file)
 APPLICATION_ID = "kgn-viz"
 OFF_VALUES = frozenset({"off", "none", "no", "false", "0", "disable", "disabled"})
 
@@ -59,8 +65,9 @@ def _slug(text: str, limit: int = 40) -> str:
 
 
 def default_rrd_path(source: str, directory: str | Path | None = None, when: datetime | None = None) -> Path:
-    """``recordings/<YYYYmmdd-HHMMSS>_<source>.rrd`` (a numeric suffix keeps names unique)."""
-    d = Path(directory) if directory is not None else RECORDINGS_DIR
+    """``recordings/<YYYYmmdd-HHMMSS>_<source>.rrd`` under the working directory
+    (:func:`kgn_viz.paths.recordings_dir`; a numeric suffix keeps names unique)."""
+    d = Path(directory) if directory is not None else recordings_dir()
     src = Path(str(source)).stem if ("/" in str(source) or "\\" in str(source)) else str(source)
     base = f"{(when or datetime.now()).strftime('%Y%m%d-%H%M%S')}_{_slug(src)}"
     path = d / f"{base}.rrd"
@@ -98,23 +105,6 @@ def recorder_for(rrd_option: str | Path | None, source: str, serve_web: bool = F
 
 
 # ----------------------------------------------------------------------------------- helpers
-_WEB_LOCK = threading.Lock()
-_WEB_PORT: int | None = None  # one bundled web-viewer HTTP server per process serves every Recorder
-
-
-def _ensure_web_viewer(web_port: int | None, connect_to: str) -> int:
-    """Start rerun's bundled web viewer once per process; the ?url= query picks the stream."""
-    import rerun as rr
-
-    global _WEB_PORT
-    with _WEB_LOCK:
-        if _WEB_PORT is None:
-            port = web_port or free_port()
-            rr.serve_web_viewer(web_port=port, open_browser=False, connect_to=connect_to)
-            _WEB_PORT = port
-        return _WEB_PORT
-
-
 def _rgba_u32(c) -> int:
     a = c[3] if len(c) > 3 else 255
     return (int(c[0]) << 24) | (int(c[1]) << 16) | (int(c[2]) << 8) | int(a)
@@ -134,9 +124,6 @@ def _annotation_context(role: str, kpt_type: str, capacity: int, color):
     ctx = _CONTEXT_CACHE.get(key)
     if ctx is not None:
         return ctx
-    import pyarrow as pa
-    import rerun as rr
-    from rerun.components.annotation_context import AnnotationContextBatch
 
     kpa = [{"id": k, "label": KEYPOINT_LABELS[k], "color": _rgba_u32(KEYPOINT_COLORS[k])} for k in range(4)]
     con = [{"keypoint0": a, "keypoint1": b} for a, b in KEYPOINT_EDGES[kpt_type]]
@@ -173,8 +160,6 @@ def _gripper_affine() -> tuple[np.ndarray, np.ndarray] | None:
     fingers at +-w/2), which lets a whole batch of widths be built in one numpy expression."""
     global _GRIPPER_AFFINE
     if _GRIPPER_AFFINE is None:
-        from .gripper import PANDA_MAX_WIDTH, light_gripper_lines
-
         L0 = light_gripper_lines(0.0)
         dL = (light_gripper_lines(PANDA_MAX_WIDTH) - L0) / PANDA_MAX_WIDTH
         ok = np.allclose(light_gripper_lines(0.031), L0 + 0.031 * dL, atol=1e-12)
@@ -193,7 +178,6 @@ def gripper_segments(poses: np.ndarray, widths: np.ndarray) -> np.ndarray:
     if dL is not None:
         seg = L0[None] + w[:, None, None, None] * dL[None]  # (N, S, 2, 3)
     else:  # not affine: fall back to one call per grasp
-        from .gripper import light_gripper_lines
 
         seg = np.stack([light_gripper_lines(x) for x in w])
     out = np.einsum("nij,nspj->nspi", poses[:, :3, :3], seg) + poses[:, None, None, :3, 3]
@@ -207,14 +191,33 @@ def _fmt(v) -> str:
 
 
 # ------------------------------------------------------------------------------------ Recorder
+class _Streams:
+    """Several RecordingStreams behind one: each call goes to all (the file, and the live
+    stream while the web viewer is on)."""
+
+    def __init__(self, *streams) -> None:
+        self.streams = list(streams)
+
+    def __getattr__(self, name):
+        def call(*a, **kw):
+            out = None
+            for s in self.streams:
+                out = getattr(s, name)(*a, **kw)
+            return out
+        return call
+
+
 class Recorder:
     """Writes one kgn-viz session to ``path`` (an .rrd file) and optionally streams it live.
 
     ``path=None`` picks ``recordings/<YYYYmmdd-HHMMSS>_<source>.rrd``. RGB is lossless unless
-    ``rgb_jpeg_quality`` is set; depth is always float32 metres. With ``serve_web=True``
-    the same data is also served over gRPC on localhost and rerun's bundled web viewer is
-    started once per process; :attr:`web_url` is the link to open. Thread-safe (viser calls
-    back from worker threads).
+    ``rgb_jpeg_quality`` is set; depth is always float32 metres. ``max_bytes`` caps the file:
+    once it is reached the file is finalised and :attr:`capped` is set (later logs are
+    dropped). :attr:`paused` drops logs without closing the file (the app's Record toggle).
+    With ``serve_web=True`` (or :meth:`start_web`) the same data is also streamed over gRPC
+    and shown by rerun's web viewer, both listening on ``web_host`` (127.0.0.1); :attr:`web_url`
+    is the link to open, :meth:`stop_web` stops both. Thread-safe (viser calls back from
+    worker threads).
     """
 
     def __init__(
@@ -228,31 +231,29 @@ class Recorder:
         grpc_port: int | None = None,
         heatmap_stack: bool = True,
         rgb_jpeg_quality: int | None = None,
+        max_bytes: int | None = None,
+        web_host: str = "127.0.0.1",
     ) -> None:
-        import rerun as rr
-
         self.source = str(source)
+        self.max_bytes = max_bytes
+        self.web_host = web_host
+        self.paused = False
+        self.capped = False
+        self._logs_since_flush = 0
+        self._web_port, self._grpc_port = web_port, grpc_port
+        self._web = None  # (gRPC stream, WebViewer) while serving
         self.path = Path(path) if path is not None else default_rrd_path(self.source)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.heatmap_stack = heatmap_stack
         self.rgb_jpeg_quality = rgb_jpeg_quality  # None: lossless RGB; else JPEG (long sessions)
         self.recording_id = str(uuid.uuid4())
-        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=self.recording_id)
+        self._file = self._stream(rr.FileSink(str(self.path)), blueprint)
+        self.rec = _Streams(self._file)
         self.grpc_url: str | None = None
         self.web_url: str | None = None
-        sinks = [rr.FileSink(str(self.path))]
-        if serve_web:
-            server = rr.GrpcServerSink(bind_ip="127.0.0.1", port=grpc_port or free_port())
-            sinks.append(server)
-            self.grpc_url = server.uri
-        self.rec.set_sinks(*sinks)
-        if blueprint:
-            # Sent as data of its own so it lands in the .rrd file and on the live stream.
-            self.rec.send_blueprint(bp.default_blueprint(), make_active=True, make_default=True)
-        if serve_web:
-            port = _ensure_web_viewer(web_port, self.grpc_url)
-            self.web_url = f"http://127.0.0.1:{port}/?url={quote(self.grpc_url, safe='')}"
-        self.rec.send_recording_name(f"{self.source} {datetime.now():%Y-%m-%d %H:%M:%S}")
+        self._blueprint = blueprint
+        self._raw: RawOutputs | None = None
+        self._last_decode: tuple | None = None  # log_decode's arguments, replayed to a new live stream
 
         self._lock = threading.Lock()
         self._closed = False
@@ -263,6 +264,92 @@ class Recorder:
         self._gt_kpt_type: str | None = None  # keypoint type the current GT keypoints were drawn in
         self._heat_peak: float | None = None  # the current frame's heatmap maximum
         self._ctx_sent: dict[str, tuple] = {}  # entity -> (kpt_type, capacity) last sent
+        if serve_web:
+            self.start_web()
+
+    def _stream(self, sink, blueprint: bool):
+        import rerun as rr
+
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=self.recording_id)
+        rec.set_sinks(sink)
+        if blueprint:
+            # Sent as data of its own so it lands in the .rrd file and on the live stream.
+            rec.send_blueprint(bp.default_blueprint(), make_active=True, make_default=True)
+        rec.send_recording_name(f"{self.source} {datetime.now():%Y-%m-%d %H:%M:%S}")
+        return rec
+
+    # -------------------------------------------------------------------- live web viewer
+    def start_web(self) -> str:
+        """Stream to a gRPC server and start rerun's web viewer, both on ``web_host``; the
+        current frame and decode are replayed so the viewer opens on them. Returns the URL."""
+        import rerun as rr
+
+        from .rerun_web import WebViewer
+
+        with self._lock:
+            if self._web is not None:
+                return self.web_url
+            sink = rr.GrpcServerSink(bind_ip=self.web_host, port=self._grpc_port or free_port(),
+                                     server_memory_limit="256MiB")
+            live = self._stream(sink, self._blueprint)
+            viewer = WebViewer(sink.uri, host=self.web_host, port=self._web_port).start()
+            self._web = (live, viewer)
+            self.grpc_url, self.web_url = sink.uri, viewer.url
+            if self._frame is not None and self._active():
+                file_only, self.rec = self.rec, _Streams(live)
+                try:  # the live stream only: the file already has them
+                    sent, self._ctx_sent, gt_type = self._ctx_sent, {}, self._gt_kpt_type
+                    fi, step, fdt, last = self._frame_index, self._step, self._frame_decode_time, self._last_decode
+                    self._log_frame(self._frame, self._raw, fi)
+                    if last is not None:
+                        self._set_time(fi, step)
+                        self._log_decode(*last)
+                    self._frame_index, self._step, self._gt_kpt_type = fi, step, gt_type
+                    self._frame_decode_time, self._last_decode = fdt, last
+                    self._ctx_sent = {k: v for k, v in sent.items() if self._ctx_sent.get(k) == v}
+                finally:
+                    self.rec = file_only
+            self.rec = _Streams(self._file, live)
+            return self.web_url
+
+    def stop_web(self) -> None:
+        """Stop the live stream's gRPC server and the web viewer process (the file goes on)."""
+        with self._lock:
+            web, self._web = self._web, None
+            self.rec = _Streams(self._file)
+            self.grpc_url = self.web_url = None
+        if web is not None:
+            live, viewer = web
+            viewer.stop()
+            live.disconnect()
+
+    @property
+    def web_viewer(self):
+        return None if self._web is None else self._web[1]
+
+    def _active(self) -> bool:
+        return not (self._closed or self.paused or self.capped)
+
+    def _check_cap(self) -> None:
+        """Finalise the file once it reaches ``max_bytes`` (it may overshoot by what one log adds)."""
+        if self.max_bytes is None or self.capped:
+            return
+        try:
+            size = self.path.stat().st_size
+            self._logs_since_flush += 1
+            # rerun writes in the background: near the cap (or every 16 logs) flush first so the
+            # size on disk is the real one and the cap is not overshot by the buffered data.
+            if size >= self.max_bytes // 2 or self._logs_since_flush >= 16:
+                self._file.flush(timeout_sec=10.0)
+                self._logs_since_flush = 0
+                size = self.path.stat().st_size
+        except OSError:
+            return
+        if size >= self.max_bytes:
+            self.capped = True
+            self._file.flush(timeout_sec=10.0)
+            self._file.disconnect()
+            self.rec = _Streams(*([] if self._web is None else [self._web[0]]))
 
     # -------------------------------------------------------------------- context / lifecycle
     def __enter__(self) -> "Recorder":
@@ -285,8 +372,8 @@ class Recorder:
         return self._step
 
     def flush(self) -> None:
-        if not self._closed:
-            self.rec.flush(timeout_sec=10.0)
+        if not self._closed and not self.capped:
+            self._file.flush(timeout_sec=10.0)
 
     def bytes_written(self) -> int:
         """Size of the .rrd file so far (flushes first)."""
@@ -294,23 +381,33 @@ class Recorder:
         return self.path.stat().st_size if self.path.exists() else 0
 
     def close(self) -> None:
-        """Flush and finalise the file (writes the footer); stops the live stream."""
+        """Flush and finalise the file (writes the footer); stops the live stream and viewer."""
+        self.stop_web()
         with self._lock:
             if self._closed:
                 return
             self._closed = True
+            if self.capped:
+                return  # finalised when the cap was reached
             try:
-                self.rec.flush(timeout_sec=10.0)
+                self._file.flush(timeout_sec=10.0)
             finally:
-                self.rec.disconnect()
+                self._file.disconnect()
 
     def log_note(self, text: str) -> None:
         """A static markdown note about the session (what produced it, how to read it)."""
-        import rerun as rr
+        with self._lock:
+            if self._active():
+                self.rec.log(bp.NOTES, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+                self._check_cap()
+
+    def log_trial(self, result, desc, label: str = "") -> None:
+        """A pybullet trial (kgn_viz.trial.TrialResult in ``desc``'s scene) on the ``trial`` timeline."""
+        from .trial_rrd import log_trial
 
         with self._lock:
             if not self._closed:
-                self.rec.log(bp.NOTES, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+                log_trial(self.rec, result, desc, label)
 
     def _set_time(self, frame_index: int, decode_step: int) -> None:
         self.rec.set_time(bp.FRAME_TIMELINE, sequence=int(frame_index))
@@ -324,16 +421,17 @@ class Recorder:
         is stamped on the ``decode`` timeline at the next decode step so it shows there too.
         """
         with self._lock:
-            if self._closed:
+            if not self._active():
                 return
             self._log_frame(frame, raw, frame_index)
+            self._check_cap()
 
     def _log_frame(self, frame: RGBDFrame, raw: RawOutputs | None, frame_index: int | None) -> None:
-        import rerun as rr
-
         fi = self._frame_index + 1 if frame_index is None else int(frame_index)
         self._frame_index = fi
         self._frame = frame
+        self._raw = raw
+        self._last_decode = None
         self._frame_decode_time = self._step + 1
         self._gt_kpt_type = None
         self._set_time(fi, self._frame_decode_time)
@@ -376,14 +474,9 @@ class Recorder:
             )
         else:
             rec.log(bp.GRASPS_GT, rr.Clear(recursive=False))
-        ref = None
-        if frame.reference:
-            from .io import reference_grasps  # the KGN demo's own stored predictions
-
-            ref = reference_grasps(frame)
+        ref = reference_grasps(frame)  # the KGN demo's own stored predictions
         if ref is not None and len(ref):
-            rec.log(bp.GRASPS_REF, rr.LineStrips3D(gripper_segments(ref.poses, np.nan_to_num(ref.widths, nan=0.08)),
-                                                   colors=REF_COLOR, radii=0.001))
+            rec.log(bp.GRASPS_REF, rr.LineStrips3D(gripper_segments(ref.poses, ref.widths), colors=REF_COLOR, radii=0.001))
         else:
             rec.log(bp.GRASPS_REF, rr.Clear(recursive=False))
         self._heat_peak = float(np.nanmax(raw.hm)) if raw is not None and np.size(raw.hm) else None
@@ -391,7 +484,7 @@ class Recorder:
             # Max over classes; colours span 0..peak so a weak network's structure shows (the
             # absolute scores are in the stack and the peak in the parameter text).
             peak = np.asarray(raw.hm, dtype=np.float32).max(axis=0)
-            rec.log(bp.HEATMAP, rr.Image(heatmap_rgba(peak, (W, H), normalize=True), color_model="RGBA", draw_order=1.0))
+            rec.log(bp.HEATMAP, rr.Image(heatmap_rgba(peak, (W, H), normalize=True, smooth=False), color_model="RGBA", draw_order=1.0))
             if self.heatmap_stack:
                 # float16: hover precision of 1e-3 is plenty and halves the bytes.
                 rec.log(bp.HEATMAP_STACK, rr.Tensor(np.asarray(raw.hm, dtype=np.float16),
@@ -419,7 +512,7 @@ class Recorder:
         is only written into the parameter text. Returns the step used.
         """
         with self._lock:
-            if self._closed:
+            if not self._active():
                 return self._step
             if self._frame is not frame:
                 self._log_frame(frame, None, None)
@@ -427,6 +520,8 @@ class Recorder:
             self._step = max(self._step, s)
             self._set_time(self._frame_index, s)
             self._log_decode(frame, grasps, params, metrics, tolerance)
+            self._last_decode = (frame, grasps, params, metrics, tolerance)
+            self._check_cap()
             return s
 
     def _send_context(self, entity: str, role: str, kpt_type: str, n: int, color) -> None:
@@ -438,8 +533,6 @@ class Recorder:
         self._ctx_sent[entity] = (kpt_type, cap)
 
     def _log_keypoints(self, entity: str, role: str, kpts: np.ndarray, kpt_type: str, color) -> None:
-        import rerun as rr
-
         kpts = np.asarray(kpts, dtype=np.float32).reshape(-1, 4, 2)
         n = len(kpts)
         self._send_context(entity, role, kpt_type, n, color)
@@ -455,8 +548,6 @@ class Recorder:
         )
 
     def _log_decode(self, frame: RGBDFrame, grasps: Grasps, params: DecodeParams, metrics, tolerance) -> None:
-        import rerun as rr
-
         rec = self.rec
         kpt_type = params.keypoint_type
         n = len(grasps)
@@ -506,8 +597,6 @@ class Recorder:
                                            media_type=rr.MediaType.MARKDOWN))
 
     def _params_markdown(self, frame, params, values, counts, tolerance) -> str:
-        from dataclasses import asdict
-
         lines = [f"### {self.source}: frame {self._frame_index} `{frame.name}`, decode step {self._step}", "",
                  "| parameter | value |", "|---|---|"]
         lines += [f"| {k} | {_fmt(v)} |" for k, v in asdict(params).items()]
@@ -522,66 +611,8 @@ class Recorder:
         return "\n".join(lines) + "\n"
 
 
-# ------------------------------------------------------------------------------- the example
-EXAMPLE_STEPS = (
-    ("paper defaults", {}),
-    ("threshold 0.5", {"threshold": 0.5}),
-    ("threshold 0.1", {"threshold": 0.1}),
-    ("top-k 20", {"topk": 20}),
-    ("EPNP (biased with 4 points)", {"solver": "EPNP"}),
-    ("tetra keypoints, P3P", {"keypoint_type": "tetra", "solver": "P3P"}),
-    ("tail keypoints, IPPE", {"keypoint_type": "tail", "solver": "IPPE"}),
-    ("box, depth refinement (paper, surface)", {"depth_refine": "surface"}),
-    ("box, learned depth refinement", {"depth_refine": "learned"}),
-)
-
-
-def write_example(path: str | Path = RECORDINGS_DIR / "example.rrd", checkpoint=None, views: int = 2,
-                  seed: int = 7) -> Path:
-    """Record the shipped example: generator views, each decoded with the slider moves above.
-
-    Raw outputs come from the network when a checkpoint loads, else from the encoded ground
-    truth (an oracle network); the recording's note says which.
-    """
-    from .decode import decode, oracle_outputs
-    from .metrics import compute_metrics
-    from .scene import generate_scene
-
-    _, frames = generate_scene(seed=seed, index=0, mode="single", density=(10, 30), n_views=views)
-    forward, kind = None, "oracle (ground truth encoded as network outputs; no checkpoint loaded)"
-    try:
-        from .predictor import DEFAULT_CHECKPOINT, Predictor
-
-        pred = Predictor.load(checkpoint or DEFAULT_CHECKPOINT)
-        forward, kind = pred.forward, f"network ({Path(checkpoint or DEFAULT_CHECKPOINT).name})"
-    except Exception:
-        pass
-    path = Path(path)
-    if path.exists():
-        path.unlink()
-    d, theta = 0.02, 30.0
-    with Recorder(path, source="example") as rec:
-        rec.log_note(
-            "## kgn-viz example recording\n\n"
-            f"Generator scene (seed {seed}, single object), {views} views; raw outputs: {kind}.\n\n"
-            "Scrub the **decode** timeline to replay slider moves: "
-            + "; ".join(f"{i}: {label}" for i, (label, _) in enumerate(EXAMPLE_STEPS))
-            + f". Metrics at ({d * 100:g} cm, {theta:g} deg). Predictions: green = matched, red = not; "
-            "ground truth: light blue = covered by a prediction, blue = not.\n"
-        )
-        for i, f in enumerate(frames):
-            raw = forward(f) if forward is not None else oracle_outputs(f, 4)
-            rec.log_frame(f, raw, i)
-            for _, change in EXAMPLE_STEPS:
-                params = DecodeParams(**change)
-                g = decode(raw, f, params)
-                rec.log_decode(f, g, params, compute_metrics(g.poses, f.gt, d, theta))
-    return path
-
-
-if __name__ == "__main__":  # python -m kgn_viz.recording [PATH [CHECKPOINT]]: (re)write the example
-    import sys
-
-    out = write_example(*(sys.argv[1:2] or [RECORDINGS_DIR / "example.rrd"]),
-                        checkpoint=sys.argv[2] if len(sys.argv) > 2 else None)
-    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB)")
+def save_rrd(frame: RGBDFrame, path: str | Path) -> Path:
+    """Write one frame as a small recording that :func:`kgn_viz.io_rrd.load_rrd` reads back exactly."""
+    with Recorder(path, source=frame.name) as rec:
+        rec.log_frame(frame, None, frame_index=0)
+    return Path(path)

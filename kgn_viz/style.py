@@ -12,7 +12,7 @@ import numpy as np
 from .keypoints import NUM_CLASSES
 
 # ------------------------------------------------------------------------------ grasps
-COLOR_MODES = ("score", "match", "class")
+COLOR_MODES = ("score", "match", "class", "simulation")
 
 MATCHED = np.array([40, 200, 80], dtype=np.uint8)  # prediction within tolerance of a GT grasp
 UNMATCHED = np.array([230, 50, 50], dtype=np.uint8)
@@ -23,6 +23,15 @@ REF_COLOR = np.array([255, 110, 0], dtype=np.uint8)  # the KGN demo's stored pre
 SELECTED = np.array([255, 230, 0], dtype=np.uint8)
 PLANE_COLOR = np.array([150, 90, 220], dtype=np.uint8)  # the workspace filter's fitted table plane
 OVER_STROKE = np.array([35, 35, 35], dtype=np.uint8)  # fingers of grasps wider than the Panda's 8 cm
+# pybullet trial outcomes (kgn_viz.trial.OUTCOMES) and grasps not tried yet
+OUTCOME_COLORS = {
+    "success": np.array([40, 200, 80], dtype=np.uint8),
+    "empty": np.array([120, 160, 220], dtype=np.uint8),
+    "slip": np.array([250, 170, 30], dtype=np.uint8),
+    "collision_pregrasp": np.array([150, 30, 160], dtype=np.uint8),
+    "collision_approach": np.array([230, 50, 50], dtype=np.uint8),
+}
+NOT_TRIED = np.array([160, 160, 160], dtype=np.uint8)
 
 # Nine well-separated hues for the orientation classes (tab10 minus grey).
 CLASS_COLORS = np.array(
@@ -53,9 +62,14 @@ def score_colors(scores: np.ndarray, lo: float = 0.0, hi: float = 1.0) -> np.nda
     return ((1 - f) * _VIRIDIS[i] + f * _VIRIDIS[i + 1]).round().astype(np.uint8)
 
 
-def grasp_colors(mode: str, scores, classes, matched=None, lo: float = 0.0) -> np.ndarray:
-    """Per-grasp colours (N, 3) uint8. ``matched`` is None when the frame has no ground truth."""
+def grasp_colors(mode: str, scores, classes, matched=None, lo: float = 0.0, outcomes=None) -> np.ndarray:
+    """Per-grasp colours (N, 3) uint8. ``matched`` is None when the frame has no ground truth;
+    ``outcomes`` (mode "simulation"): one trial outcome or None (not tried) per grasp."""
     n = len(scores)
+    if mode == "simulation":
+        if outcomes is None or len(outcomes) != n:
+            return np.tile(NOT_TRIED, (n, 1))
+        return np.array([OUTCOME_COLORS.get(o, NOT_TRIED) for o in outcomes], dtype=np.uint8).reshape(n, 3)
     if mode == "score":
         return score_colors(scores, lo=lo)
     if mode == "class":
@@ -92,17 +106,19 @@ HEAT_LUT = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORM
 HEAT_ALPHA = 0.65  # opacity at score 1
 
 
-def heatmap_rgba(m: np.ndarray, size: tuple[int, int], normalize: bool = False) -> np.ndarray:
+def heatmap_rgba(m: np.ndarray, size: tuple[int, int], normalize: bool = False, smooth: bool = True) -> np.ndarray:
     """One (h, w) score map in [0, 1] -> (H, W, 4) uint8 inferno RGBA at ``size = (W, H)``.
 
     Alpha grows as score**0.35, so low-score areas keep the image visible while the colour
     scale stays absolute. ``normalize`` spans the colours over [0, peak] (peak >= 0.05) so a
     weak network's structure still shows (the recordings keep the absolute scores beside it).
+    ``smooth=False`` upsamples nearest-neighbour: the recordings use it, as blocky maps
+    compress far better (the example .rrd: 0.77 MB against 1.10 MB bilinear).
     """
     m = np.clip(np.nan_to_num(np.asarray(m, dtype=np.float32)), 0.0, 1.0)
     if normalize:
         m = m / max(float(m.max()), 0.05)
-    m = np.clip(cv2.resize(m, tuple(size), interpolation=cv2.INTER_LINEAR), 0.0, 1.0)
+    m = np.clip(cv2.resize(m, tuple(size), interpolation=cv2.INTER_LINEAR if smooth else cv2.INTER_NEAREST), 0.0, 1.0)
     rgba = np.empty(m.shape + (4,), np.uint8)
     rgba[..., :3] = HEAT_LUT[(m * 255).astype(np.uint8)]
     rgba[..., 3] = np.round(255.0 * HEAT_ALPHA * np.power(m, 0.35)).astype(np.uint8)

@@ -9,7 +9,7 @@ Each --config is a comma-separated list of DecodeParams fields over the eval def
 threshold 0.3, top-k 100, learned depth refinement); the table prints GSR / GCR / OSR pooled over
 views (kgn_viz.evaluate.evaluate, the same numbers `kgn-viz eval` prints) at the three tolerances.
 With --real FILES (real RGB-D frames, measuring only) it prints instead, per config, the grasps on
-those frames and how many land on an object / on the observed surface (kgn_viz.evaluate.real_frame_report)
+those frames and how many land on an object / on the observed surface (kgn_viz.real_frames.frame_report)
 and, on frames with the original KGN's stored predictions, the share matching them at (2 cm, 30 deg).
 """
 
@@ -22,7 +22,8 @@ from pathlib import Path
 
 from kgn_viz.dataset import list_views
 from kgn_viz.decode import decode
-from kgn_viz.evaluate import PAPER, evaluate, real_frame_report
+from kgn_viz.evaluate import PAPER, evaluate
+from kgn_viz.real_frames import frame_report
 from kgn_viz.io import load_frame
 from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
 from kgn_viz.types import DecodeParams
@@ -105,18 +106,18 @@ def real_frames(a) -> None:
     frames = [load_frame(p) for p in a.real]
     raws = [pred.forward(f) for f in frames]
     print(f"{len(frames)} real frames: " + ", ".join(f.name for f in frames))
-    print(f"{'config':42s} {'grasps':>6s} {'on object':>10s} {'on surface':>10s} {'match KGN ref':>14s}")
+    print(f"{'config':42s} {'grasps':>6s} {'on object':>10s} {'KGN ref matched (2 cm, 30 deg)':>14s}")
     for text in a.config or DEFAULT_CONFIGS:
         params = parse_config(text, base)
-        n = obj = surf = ref_n = ref_m = 0
+        n = obj = ref_n = ref_m = 0
         for f, raw in zip(frames, raws):
-            r = real_frame_report(f, decode(raw, f, params))
-            n, obj, surf = n + r["n_grasps"], obj + r["on_object"], surf + r["on_surface"]
-            if "frac_pred_matching_ref" in r:
-                ref_n += r["n_grasps"]
-                ref_m += round(r["frac_pred_matching_ref"] * r["n_grasps"])
+            r = frame_report(f, decode(raw, f, params))
+            n, obj = n + r["n_grasps"], obj + (r["on_object"] or 0)
+            if "n_reference" in r:
+                ref_n += r["n_reference"]
+                ref_m += round(r["reference_matched"]["2cm_30deg"] * r["n_reference"])
         pct = lambda k, d: f"{100 * k / d:5.1f} %" if d else "  n/a"  # noqa: E731
-        print(f"{text or 'default':42s} {n:6d} {pct(obj, n):>10s} {pct(surf, n):>10s} {pct(ref_m, ref_n):>14s}", flush=True)
+        print(f"{text or 'default':42s} {n:6d} {pct(obj, n):>10s} {pct(ref_m, ref_n):>14s}", flush=True)
 
 
 if __name__ == "__main__":

@@ -240,6 +240,9 @@ def test_metrics_panel_and_tolerance(app):
     P = app.panels
     assert "GSR" in P.metrics.content and "100.0%" in P.metrics.content
     assert "above threshold" in P.metrics.content and "valid PnP" in P.metrics.content
+    m = app.state.metrics  # the GCR note: labelled grasps vs predictions per object, from this view's counts
+    assert f"Here {m.n_gt / m.n_objects:.0f} labelled grasps per object against {m.n_pred / m.n_objects:.0f} predictions" \
+        in P.metrics.content
     P.tolerance.value = P.tolerance.options[2]
     assert app.state.tolerance == (0.03, 45.0) and "3 cm / 45 deg" in P.metrics.content
     P.tolerance.value = P.tolerance.options[0]
@@ -337,11 +340,18 @@ def test_recording_toggle_writes_rrd(app, tmp_path):
         P.topk.value = 11
         P.topk.value = 12
         assert rec.step >= step0 + 2  # one decode step per slider change
-        P.record.value = False
-        assert app.recorder is None and "session.rrd" in P.record_path.content
+        P.record.value = False  # pauses: the same file goes on when ticked again
+        assert app.recorder is rec and rec.paused and "session.rrd" in P.record_path.content
+        P.topk.value = 13
+        assert rec.step == step0 + 2
+        P.record.value = True
+        assert app.recorder is rec and not rec.paused and rec.step > step0 + 2
         assert (tmp_path / "session.rrd").stat().st_size > 10_000
     finally:
         P.record.value = False
+        if app.recorder is not None:
+            app.recorder.close()
+        app.recorder = None
         app.rrd = "off"
 
 

@@ -133,10 +133,10 @@ def test_eval_real_reports_grasps_on_objects(ckpt, tmp_path):
     assert r.exit_code != 0 and "--data" in r.output and "--real" in r.output
 
 
-DEMO = find_demo_dir()
+DEMO = find_demo_dir() or Path("assets/kgn_demo")
 
 
-@pytest.mark.skipif(DEMO is None, reason="KGN demo frames not found (set KGN_VIZ_DEMO_DIR)")
+@pytest.mark.skipif(not (DEMO / "color_img_0.png").exists(), reason="KGN demo frames (assets/kgn_demo) not present")
 def test_predict_report_on_real_demo_frame(tmp_path):
     """--report on a real frame: counts where grasps land and compares with the stored reference."""
     from typer.testing import CliRunner

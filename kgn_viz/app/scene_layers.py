@@ -16,8 +16,11 @@ from typing import Callable
 import numpy as np
 
 from ..conventions import depth_to_points, matrix_to_quat_wxyz
+from ..limits import DEFAULT_LIMITS
+from ..gripper import light_gripper, mesh_gripper, over_stroke
 from ..types import RGBDFrame
 from ..workspace import TablePlane, plane_corners
+from .colors import OVER_STROKE, SELECTED
 
 STYLES = ("light", "mesh")
 MAX_WIDTH_DRAWN = 0.25
@@ -46,8 +49,6 @@ def shade_for_3d(colors: np.ndarray) -> np.ndarray:
 
 
 def _mesh_for(style: str, width: float):
-    from ..gripper import light_gripper, mesh_gripper
-
     return light_gripper(width) if style == "light" else mesh_gripper(width, mark_over_stroke=False)
 
 
@@ -169,8 +170,6 @@ class GripperLayer:
                 h.remove()
             self.handles = {}
             self.style = style
-        from ..gripper import over_stroke
-        from .colors import OVER_STROKE
 
         # Widths beyond the Panda's stroke are drawn anyway, with dark fingers to mark them.
         C_fingers = np.where(np.asarray(over_stroke(W), bool).reshape(-1, 1), shade_for_3d(OVER_STROKE), C).astype(np.uint8)
@@ -239,13 +238,22 @@ class SceneLayers:
         self.cloud_center = np.array([0.0, 0.0, 0.7])
         self._plane_key = None
 
-    def set_frame(self, frame: RGBDFrame, stride: int = 2, point_size: float = 0.002) -> None:
-        """Point cloud and camera frustum of a new frame; re-aims clients' cameras."""
+    def set_frame(self, frame: RGBDFrame, stride: int = 2, point_size: float = 0.002,
+                  max_points: int = DEFAULT_LIMITS.browser_points) -> None:
+        """Point cloud and camera frustum of a new frame; re-aims clients' cameras.
+
+        The cloud sent to every tab holds at most ``max_points`` points whatever the frame
+        size (a coarser stride for large frames, then an even subsample)."""
         scene = self.server.scene
         T = world_from_camera(frame)
         self.root.wxyz = matrix_to_quat_wxyz(T[:3, :3])
         self.root.position = T[:3, 3]
+        W, H = frame.size
+        stride = max(stride, int(np.ceil(np.sqrt(W * H / max(max_points, 1)))))
         pts, cols = depth_to_points(frame.depth, frame.K, frame.rgb, stride=stride)
+        if len(pts) > max_points:
+            keep = np.linspace(0, len(pts) - 1, max_points).astype(np.int64)
+            pts, cols = pts[keep], cols[keep]
         if self.cloud is None:
             self.cloud = scene.add_point_cloud(
                 "/scene/cloud", pts, cols, point_size=point_size, precision="float32", point_shading="flat"
@@ -253,7 +261,6 @@ class SceneLayers:
         else:
             self.cloud.points = pts
             self.cloud.colors = cols
-        W, H = frame.size
         fy = frame.K[1, 1]
         fov = 2.0 * np.arctan2(H / 2.0, fy)
         small = frame.rgb[::4, ::4]
@@ -308,8 +315,6 @@ class SceneLayers:
 
     def set_selected(self, pose: np.ndarray | None, width: float = 0.0, style: str = "light") -> None:
         """Highlight one grasp (drawn slightly larger, in the selection colour)."""
-        from .colors import SELECTED
-
         if pose is None or not np.all(np.isfinite(pose)):
             if self.selected is not None:
                 self.selected.visible = False

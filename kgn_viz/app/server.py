@@ -3,12 +3,17 @@
 GUI handles and scene nodes live on the server (``server.gui`` / ``server.scene``), so
 every connected tab shows the same state. Callbacks run in viser's thread pool; each one
 takes ``state.lock`` for the whole mutate-and-draw step, so two tabs moving sliders at
-once are serialised and the scene always matches ``state``.
+once are serialised and the scene always matches ``state``. Opening a file or an upload is
+the exception: unpacking it and the network's forward run outside the lock and only the
+swap to the new state holds it, so other tabs are not frozen meanwhile. Limits (upload
+size, point budget, recording cap) are :class:`kgn_viz.limits.Limits` (docs/limits.md).
 """
 
 from __future__ import annotations
 
+import math
 import re
+import signal
 import threading
 import time
 import traceback
@@ -20,14 +25,20 @@ import cv2
 import numpy as np
 import viser
 
+from ..io import upload_name
 from ..keypoints import project_keypoints
+from ..limits import DEFAULT_LIMITS, Limits, size_text
+from ..paths import recordings_dir
 from ..rates import tolerance_label
-from ..types import DecodeParams, FrameError, RGBDFrame
+from ..reference import reference_grasps
+from ..runtimes import DEFAULT_RUNTIME
+from ..types import TOPK_RANGE, DecodeParams, FrameError, RGBDFrame
 from . import colors as C
-from . import text
+from . import text, upload_guard
 from .images import draw_keypoints, draw_selected, heatmap_channel, heatmap_overlay
 from .panels import NO_FILE, PREDICTION_SOURCES, Panels, build_panels
 from .scene_layers import SceneLayers
+from .simulation import NO_SCENE, SimScene, Simulator
 from .sources import GeneratorSpec, SceneSources, parse_scene_arg
 from .state import AppState, solver_note, tolerances, valid_solvers
 
@@ -48,8 +59,12 @@ class KgnApp:
         verbose: bool = True,
         depth_refine: str = DecodeParams.depth_refine,
         workspace: bool = DecodeParams.workspace,
+        limits: Limits | None = None,
+        runtime: str = DEFAULT_RUNTIME,
     ) -> None:
         self.host, self.port = host, port
+        self.limits = DEFAULT_LIMITS if limits is None else limits
+        self.runtime = runtime
         self.checkpoint = checkpoint
         self.scene_arg = scene
         self.rrd = rrd
@@ -63,7 +78,10 @@ class KgnApp:
         self.t_first_grasps: float | None = None
         self.last_update_ms = 0.0
         self.draw_ms = 0.0
-        self.recorder = None
+        self.recorder = None  # one Recorder per app session; the Record toggle pauses it
+        self.last_recording: Path | None = None
+        self._cap_notified = False
+        self._typed_notes: list[str] = []  # typed slider values that were clamped
         self.record_error: str | None = None
         self._syncing = False  # set while the app itself assigns handle values (see _programmatic)
         self._files: dict[str, Path] = {}
@@ -77,11 +95,16 @@ class KgnApp:
         self.panels: Panels | None = None
         self.layers: SceneLayers | None = None
         self.model_note = ""
+        self.simulator: Simulator | None = None
+        self.sim_scene = SimScene(None, None, NO_SCENE)
+        self._sim_outcomes: tuple | None = None  # ((frame_index, decode_step), [outcome per shown grasp])
+        self.last_trial = None  # the last TrialResult played back
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, background: bool = True) -> "KgnApp":
         self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
         self.port = self.server.get_port()
+        upload_guard.install(self.server, self.limits.max_upload_bytes, self._upload_refused)
         try:
             self._files = self.sources.listed()
         except Exception:  # a broken recordings folder must not stop the app
@@ -90,10 +113,15 @@ class KgnApp:
         ok, _ = valid_solvers(p.keypoint_type)
         self.panels = build_panels(self.server, p, ok, solver_note(p.keypoint_type), tolerances(), list(self._files))
         self.layers = SceneLayers(self.server, on_pick=self._on_pick)
+        self.simulator = Simulator(self.server)
         self._bind()
         self.server.on_client_connect(self._on_connect)
         if self.verbose:
             print(f"kgn-viz app: open http://{self.host}:{self.port} in a browser", flush=True)
+            if self.rrd not in (None, "off"):
+                where = recordings_dir() if self.rrd == "auto" else Path(self.rrd)
+                print(f"kgn-viz app: recording to {where} (one .rrd per session, capped at "
+                      f"{size_text(self.limits.recording_max_bytes)})", flush=True)
         if background:
             threading.Thread(target=self._boot, name="kgn-boot", daemon=True).start()
         else:
@@ -105,6 +133,8 @@ class KgnApp:
         return f"http://{self.host}:{self.port}"
 
     def stop(self) -> None:
+        if self.simulator is not None:
+            self.simulator.close()
         if self.recorder is not None:
             try:
                 self.recorder.close()
@@ -122,9 +152,9 @@ class KgnApp:
             if self._network is not None:
                 return
             try:
-                from .models import load_network
+                from .models import load_network  # lazy: torch (~8 s) loads here, beside the first scene
 
-                self._network = load_network(self.checkpoint)
+                self._network = load_network(self.checkpoint, runtime=self.runtime)
             except Exception as e:  # no checkpoint yet: fall back to the oracle, say so
                 model_box["error"] = f"{type(e).__name__}: {e}"
 
@@ -184,7 +214,7 @@ class KgnApp:
 
     def _forward_fn(self):
         if self.panels.kgn.pred_source.value == PREDICTION_SOURCES[1]:
-            from .models import oracle_forward
+            from .models import oracle_forward  # lazy: app.models imports torch
 
             return oracle_forward
         return self._network
@@ -227,11 +257,54 @@ class KgnApp:
 
         return wrapped
 
-    def _notify(self, event, title: str, body: str, color: str = "red") -> None:
+    def _guard_unlocked(self, fn: Callable) -> Callable:
+        """Like :meth:`_guard` for callbacks whose slow part (opening a file, the network's
+        forward) must not hold the state lock; ``fn`` takes the lock to swap the state in."""
+
+        def wrapped(event) -> None:
+            with self.state.lock:  # the app's own assignments happen under the lock
+                if self._syncing:
+                    return
+            try:
+                fn(event)
+            except Exception as e:
+                traceback.print_exc()
+                self._notify(event, "Error", f"{type(e).__name__}: {e}", color="red")
+
+        return wrapped
+
+    def _upload_refused(self, client_id: int, filename: str, size: int) -> None:
+        """upload_guard: an upload over the size limit, refused before its bytes were kept."""
+        shown, _ = upload_name(filename)
+        client = self.server.get_clients().get(client_id)
+        if client is None:
+            return
+        client.add_notification(
+            f"Could not open upload {shown}",
+            f"{shown}: upload is {size_text(size)}, over the size limit of {size_text(self.limits.max_upload_bytes)} "
+            "(setting max_upload_bytes); nothing was kept (the current scene is kept)",
+            color="red", auto_close_seconds=12.0, with_close_button=True)
+
+    def _typed(self, handle, label: str, cast: Callable, lo: float, hi: float):
+        """A slider's value clamped to the parameter's valid range (DecodeParams): its number
+        box lets users type anything. Not the slider's own, narrower range, which the values a
+        user passes through while typing (0 on the way to 0.05) would trip."""
+        v = handle.value
+        ok = isinstance(v, (int, float)) and math.isfinite(v)
+        c = min(max(v, lo), hi) if ok else lo
+        if cast is int:
+            c = int(round(c))
+        if not ok or c != v:
+            self._typed_notes.append(f"{label}: {v!r} is outside {lo:g} to {hi:g}; using {c:g}.")
+            with self._programmatic():
+                handle.value = c
+        return cast(c)
+
+    def _notify(self, event, title: str, body: str, color: str = "red", auto_close: float | None = 12.0) -> None:
         client = getattr(event, "client", None)
         targets = [client] if client is not None else list(self.server.get_clients().values())
         for c in targets:
-            c.add_notification(title, body, color=color, auto_close_seconds=12.0, with_close_button=True)
+            c.add_notification(title, body, color=color, auto_close_seconds=auto_close, with_close_button=True)
 
     def _bind(self) -> None:
         self._bind_kgn(self.panels.kgn)
@@ -239,12 +312,19 @@ class KgnApp:
         self._bind_source(self.panels.source)
         self._bind_side(self.panels)
         self._bind_recording(self.panels.recording)
+        T = self.panels.simulation_tab
+        T.try_selected.on_click(self._guard(lambda _e: self.try_selected()))
+        T.try_all.on_click(self._guard(lambda _e: self.try_all()))
 
     def _decode_change(self, **kw_from_event: Callable[[], object]) -> Callable:
         """Callback that applies decode settings read from the widgets, then redraws."""
 
         def cb(event) -> None:
-            notes = self.state.set_params(**{k: f() for k, f in kw_from_event.items()})
+            self._typed_notes.clear()
+            kw = {k: f() for k, f in kw_from_event.items()}
+            if self._typed_notes:
+                self._notify(event, "Value out of range", " ".join(self._typed_notes), color="yellow")
+            notes = self.state.set_params(**kw)
             if notes:
                 self._notify(event, "PnP solver", " ".join(notes), color="yellow")
             self._render(decode=True)
@@ -253,8 +333,8 @@ class KgnApp:
 
     def _bind_kgn(self, K) -> None:
         g, change = self._guard, self._decode_change
-        K.threshold.on_update(g(change(threshold=lambda: float(K.threshold.value))))
-        K.topk.on_update(g(change(topk=lambda: int(K.topk.value))))
+        K.threshold.on_update(g(change(threshold=lambda: self._typed(K.threshold, "Center threshold", float, 0.0, 1.0))))
+        K.topk.on_update(g(change(topk=lambda: self._typed(K.topk, "Top-k", int, *TOPK_RANGE))))
         K.solver.on_update(g(change(solver=lambda: K.solver.value)))
         K.orientation.on_update(g(change(orientation_check=lambda: bool(K.orientation.value))))
         K.depth_refine.on_update(g(change(depth_refine=lambda: K.depth_refine.value)))
@@ -303,7 +383,7 @@ class KgnApp:
             self._load_generated()
 
         @S.file.on_update
-        @g
+        @self._guard_unlocked
         def _(event) -> None:
             label = S.file.value
             if label == NO_FILE:
@@ -311,7 +391,7 @@ class KgnApp:
             path = self._files.get(label)
             if path is None:
                 raise FrameError(f"{label}: not in the file list any more (press Refresh)")
-            self._load_or_keep(event, lambda: self.sources.open_path(path), label)
+            self._load_or_keep(event, lambda: self.sources.open_path(path, self.limits), label)
 
         @S.refresh_files.on_click
         @g
@@ -319,11 +399,14 @@ class KgnApp:
             self._refresh_files()
 
         @S.upload.on_upload
-        @g
+        @self._guard_unlocked
         def _(event) -> None:
-            f = event.target.value
-            if self.open_upload(f.name, f.content, event):
-                with self._programmatic():
+            name, content = event.target.value.name, event.target.value.content
+            upload_guard.release(event.target)  # viser would keep the bytes as the button's value
+            ok = self.open_upload(name, content, event)
+            del content
+            if ok:
+                with self.state.lock, self._programmatic():
                     S.file.value = NO_FILE
 
     def _bind_side(self, P: Panels) -> None:
@@ -360,13 +443,11 @@ class KgnApp:
         @R.serve_web.on_update
         @g
         def _(event) -> None:
-            if self.recorder is not None or R.record.value:
-                self._set_recording(False)
-                self._set_recording(True)
+            self._set_web(bool(R.serve_web.value))
 
     def run_ablation(self) -> list:
         """Every valid keypoint type x solver pair on the current frame's cached outputs."""
-        from ..ablation import ablate_frame, plot_rows
+        from ..ablation import ablate_frame, plot_rows  # lazy: matplotlib + rerun (~4 s), only for this tab
 
         s, A = self.state, self.panels.ablation_tab
         if s.raw is None or s.frame is None:
@@ -397,10 +478,64 @@ class KgnApp:
             self.state.select(index)
             self._render_selection()
 
-    def open_upload(self, name: str, content: bytes, event=None) -> bool:
-        """Open uploaded bytes; on failure notify and keep the current scene. Returns success."""
+    def try_selected(self, background: bool = True):
+        """*Try in simulation*: run the selected grasp in pybullet and play it back."""
         with self.state.lock:
-            return self._load_or_keep(event, lambda: self.sources.open_bytes(name, content), f"upload {name}")
+            sel = self.state.selected
+            if not self.sim_scene.ok:
+                raise ValueError(f"cannot simulate: {self.sim_scene.reason}")
+            if sel is None:
+                raise ValueError("select a grasp first (click a predicted gripper)")
+            r = self.simulator.run(self.sim_scene, sel.pose[None], [sel.width])[0]
+            self.last_trial = r
+            self.panels.simulation_tab.sim_result.content = text.trial_markdown(r, sel.index)
+            if self.recorder is not None:
+                self.recorder.log_trial(r, self.sim_scene.desc, f"grasp #{sel.index}")
+            self.simulator.play(self.sim_scene, r, background=background)
+            return r
+
+    def try_all(self) -> list:
+        """*Try all shown*: every shown grasp in pybullet; grippers coloured by outcome, SSR shown."""
+        with self.state.lock:
+            s = self.state
+            if not self.sim_scene.ok:
+                raise ValueError(f"cannot simulate: {self.sim_scene.reason}")
+            t0 = time.perf_counter()
+            res = self.simulator.run(self.sim_scene, s.grasps.poses, s.grasps.widths)
+            self._sim_outcomes = ((s.frame_index, s.decode_step), [r.outcome for r in res])
+            self.panels.simulation_tab.sim_result.content = text.ssr_markdown(res, s.metrics, s.tolerance,
+                                                                              (time.perf_counter() - t0) * 1e3)
+            with self._programmatic():
+                self.panels.display.color_by.value = "simulation"
+            self._render(decode=True)
+            return res
+
+    def _update_sim_scene(self) -> None:
+        """Enable the simulation buttons for frames with a scene, else say why not."""
+        f = self.state.frame
+        desc = self.sources.scene_of(f) if f is not None else None
+        T = f.camera_pose if f is not None else None
+        reason = "" if desc is not None and T is not None else NO_SCENE
+        self.sim_scene = SimScene(desc, T, reason)
+        self._sim_outcomes = None
+        self.simulator.clear()
+        P = self.panels.simulation_tab
+        P.try_selected.disabled = P.try_all.disabled = not self.sim_scene.ok
+        P.sim_result.content = ("Select a grasp, then try it in simulation." if self.sim_scene.ok
+                                else f"Simulation unavailable: {reason}.")
+
+    def _shown_outcomes(self):
+        """Trial outcomes of the shown grasps when they were tried at the current decode, else None."""
+        s = self.state
+        o = self._sim_outcomes
+        return o[1] if o is not None and o[0] == (s.frame_index, s.decode_step) else None
+
+    def open_upload(self, name: str, content: bytes, event=None) -> bool:
+        """Open uploaded bytes; on failure notify (naming the upload, never a server path) and
+        keep the current scene. Returns success. Unpacking and the forward run outside the lock."""
+        shown, _ = upload_name(name)
+        return self._load_or_keep(event, lambda: self.sources.open_bytes(name, content, self.limits),
+                                  f"upload {shown}", upload=True)
 
     # ------------------------------------------------------------------ loading
     def _load_generated(self) -> None:
@@ -410,20 +545,32 @@ class KgnApp:
             with self._programmatic():  # so choosing the same file again reloads it
                 self.panels.source.file.value = NO_FILE
 
-    def _load_or_keep(self, event, get_frame: Callable[[], RGBDFrame], label: str) -> bool:
+    def _load_or_keep(self, event, get_frame: Callable[[], RGBDFrame], label: str, upload: bool = False) -> bool:
+        """Open a frame and show it; on failure notify and keep the current scene.
+
+        Opening (reading, unpacking) and the network's forward run before the lock is taken;
+        only the swap to the new state and the redraw hold it."""
         try:
             frame = get_frame()
+            outputs = self.state.run_forward(frame, label)
         except Exception as e:  # FrameError and anything a broken file throws
-            msg = str(e) if isinstance(e, FrameError) else f"{type(e).__name__}: {e}"
+            if isinstance(e, FrameError):
+                msg = str(e)
+            else:  # an unexpected error's text may hold server paths: uploads get its type only
+                msg = f"could not be read ({type(e).__name__})" if upload else f"{type(e).__name__}: {e}"
             self._notify(event, f"Could not open {label}", msg + " (the current scene is kept)")
-            self._render_status()
+            with self.state.lock:
+                if self.state.frame is not None:
+                    self._render_status()
             return False
-        self._load(frame, label)
+        with self.state.lock:
+            self._load(frame, label, outputs)
         return True
 
-    def _load(self, frame: RGBDFrame, label: str) -> None:
-        self.state.set_frame(frame, label)  # on a model failure the state keeps the previous frame
+    def _load(self, frame: RGBDFrame, label: str, outputs=None) -> None:
+        self.state.set_frame(frame, label, outputs)  # on a model failure the state keeps the previous frame
         self._gt_key = self._hm_key = None
+        self._update_sim_scene()
         self._render(frame=True, decode=True)
         if self.recorder is not None:
             self._log_frame()
@@ -442,35 +589,69 @@ class KgnApp:
 
     # ------------------------------------------------------------------ recording (rerun)
     def _set_recording(self, on: bool) -> None:
+        """The Record toggle: the first tick opens the session's one file; later ticks pause
+        and resume it."""
         P = self.panels.recording
+        rec = self.recorder
         if not on:
-            if self.recorder is not None:
-                path = self.recorder.path
-                self.recorder.close()
-                self.recorder = None
-                P.record_path.content = f"stopped; last file: `{path}`"
-            else:
+            if rec is not None and not rec.capped:
+                rec.paused = True
+                P.record_path.content = f"paused; file: `{rec.path}` (tick Record to resume it)"
+            elif rec is None:
                 P.record_path.content = "not recording"
-            P.web_link.content = ""
             return
-        if self.recorder is not None:
-            return
-        from ..recording import Recorder
+        if rec is not None and rec.capped:
+            with self._programmatic():
+                P.record.value = False
+            raise ValueError(f"{rec.path.name} reached the recording cap of {size_text(rec.max_bytes)} "
+                             "(setting recording_max_bytes); restart the app to record again")
+        if rec is None:
+            from ..recording import Recorder, resolve_rrd_option  # lazy: rerun (~2 s) only once recording is switched on
 
-        path = None if self.rrd in (None, "off", "auto") else self.rrd
-        src = re.sub(r"[^A-Za-z0-9_.-]+", "_", self.state.source_label or "app").strip("_") or "app"
-        self.recorder = Recorder(path, source=src, serve_web=bool(P.serve_web.value))
-        P.record_path.content = f"recording to `{self.recorder.path}`"
-        url = getattr(self.recorder, "web_url", None)
-        P.web_link.content = f"[open the live rerun viewer]({url})" if url else ""
+            src = re.sub(r"[^A-Za-z0-9_.-]+", "_", self.state.source_label or "app").strip("_") or "app"
+            path = None if self.rrd in (None, "off") else resolve_rrd_option(self.rrd, src)  # a folder: a file in it
+            rec = Recorder(path, source=src, max_bytes=self.limits.recording_max_bytes, web_host=self.host)
+            self.recorder, self.last_recording = rec, rec.path
+            if P.serve_web.value:
+                self._set_web(True)
+        rec.paused = False
+        P.record_path.content = f"recording to `{rec.path}` (stops at {size_text(rec.max_bytes)})"
         if self.state.frame is not None:
             self._log_frame()
+
+    def _set_web(self, on: bool) -> None:
+        """Rerun's web viewer for the session's recording, on the app's own host; off stops it."""
+        P, rec = self.panels.recording, self.recorder
+        if not on:
+            if rec is not None:
+                rec.stop_web()
+            P.web_link.content = ""
+            return
+        if rec is None or rec.capped:
+            P.web_link.content = "tick *Record to .rrd* to stream to the rerun web viewer"
+            return
+        P.web_link.content = f"[open the live rerun viewer]({rec.start_web()})"
+
+    def _check_cap(self) -> None:
+        rec = self.recorder
+        if rec is None or not rec.capped or self._cap_notified:
+            return
+        self._cap_notified = True
+        R = self.panels.recording
+        self._notify(None, "Recording stopped",
+                     f"{rec.path.name} reached the size cap of {size_text(rec.max_bytes)} (setting recording_max_bytes) "
+                     "and was closed; the app goes on without recording", color="yellow", auto_close=None)
+        with self._programmatic():
+            R.record.value = False
+        R.record_path.content = f"stopped at the size cap; file: `{rec.path}`"
+        R.web_link.content = ""
 
     def _log_frame(self) -> None:
         s = self.state
         try:
             self.recorder.log_frame(s.frame, s.raw, frame_index=s.frame_index)
             self._log_decode()
+            self._check_cap()
         except Exception as e:
             traceback.print_exc()
             self.panels.recording.record_path.content = f"recording failed: {e}"
@@ -481,6 +662,7 @@ class KgnApp:
             return
         try:
             self.recorder.log_decode(s.frame, s.grasps, s.params, s.metrics, step=s.decode_step, tolerance=s.tolerance)
+            self._check_cap()
         except Exception as e:
             traceback.print_exc()
             self.panels.recording.record_path.content = f"recording failed: {e}"
@@ -506,7 +688,7 @@ class KgnApp:
         t0 = time.perf_counter()
         with self.server.atomic():
             if frame:
-                self.layers.set_frame(self.state.frame)
+                self.layers.set_frame(self.state.frame, max_points=self.limits.browser_points)
                 self._render_source_info()
                 self._render_reference()
             if decode:
@@ -525,7 +707,8 @@ class KgnApp:
     def _pred_colors(self) -> np.ndarray:
         s, g = self.state, self.state.grasps
         matched = s.metrics.pred_matched if s.metrics is not None else None
-        return C.grasp_colors(self.panels.display.color_by.value, g.scores, g.classes, matched, lo=s.params.threshold)
+        return C.grasp_colors(self.panels.display.color_by.value, g.scores, g.classes, matched, lo=s.params.threshold,
+                              outcomes=self._shown_outcomes())
 
     def _gt_subset(self) -> np.ndarray:
         gt = self.state.frame.gt
@@ -555,14 +738,11 @@ class KgnApp:
             self.layers.gt.clear()
 
     def _render_reference(self) -> None:
-        ref = self.state.frame.reference
-        poses = None if not ref else ref.get("grasp_pose_pred_cam", ref.get("poses"))
-        if poses is None:
+        ref = reference_grasps(self.state.frame)
+        if ref is None or not len(ref):
             self.layers.ref.clear()
             return
-        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
-        widths = np.asarray(ref.get("widths", np.full(len(poses), 0.05)), dtype=np.float64).reshape(-1)
-        self.layers.ref.update(poses, widths, np.tile(C.REF_COLOR, (len(poses), 1)), self.panels.display.style.value)
+        self.layers.ref.update(ref.poses, ref.widths, np.tile(C.REF_COLOR, (len(ref), 1)), self.panels.display.style.value)
 
     def _render_visibility(self) -> None:
         P, L = self.panels.display, self.layers
@@ -640,10 +820,17 @@ class KgnApp:
 
 
 def run_app(host: str = "127.0.0.1", port: int = 8080, checkpoint=None, scene=None, rrd="auto",
-            depth_refine: str = DecodeParams.depth_refine, workspace: bool = DecodeParams.workspace) -> None:
-    """Start the app and serve until interrupted (``kgn-viz serve``)."""
+            depth_refine: str = DecodeParams.depth_refine, workspace: bool = DecodeParams.workspace,
+            runtime: str = DEFAULT_RUNTIME) -> None:
+    """Start the app and serve until interrupted (``kgn-viz serve``); SIGINT and SIGTERM both
+    close the recording cleanly (its footer written, ``rerun rrd verify`` passes)."""
+
+    def _terminate(signum, _frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _terminate)
     app = KgnApp(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd,
-                 depth_refine=depth_refine, workspace=workspace).start(background=True)
+                 depth_refine=depth_refine, workspace=workspace, runtime=runtime).start(background=True)
     try:
         while True:
             time.sleep(3600)

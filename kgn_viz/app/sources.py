@@ -7,6 +7,9 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..grasp_families import TEST_DENSITY
+from ..io import list_sources, load_bytes, load_frame, upload_name
+from ..scene import SceneDesc, generate_scene
 from ..types import FrameError, RGBDFrame
 
 MODES = ("single", "multi")
@@ -44,13 +47,10 @@ def parse_scene_arg(s: str | None) -> GeneratorSpec | Path:
     return p
 
 
-def _generate_views(mode: str, seed: int) -> list[RGBDFrame]:
-    """All camera views of one generated scene, with test-density ground truth (10 x 30)."""
-    from ..grasp_families import TEST_DENSITY
-    from ..scene import generate_scene
-
-    _, frames = generate_scene(seed=int(seed), index=0, mode=mode, density=TEST_DENSITY, name=f"{mode}_seed{seed}")
-    return list(frames)
+def _generate_views(mode: str, seed: int):
+    """(SceneDesc, all camera views) of one generated scene, with test-density ground truth (10 x 30)."""
+    desc, frames = generate_scene(seed=int(seed), index=0, mode=mode, density=TEST_DENSITY, name=f"{mode}_seed{seed}")
+    return desc, list(frames)
 
 
 class SceneSources:
@@ -61,6 +61,8 @@ class SceneSources:
         self._cache_size = cache_size
         self._lock = threading.Lock()
         self._generate = generate_fn or _generate_views
+        self._scenes: dict[int, object] = {}  # id(frame) -> SceneDesc of the cached generated frames
+        self._file_scene: tuple | None = None  # (frame, SceneDesc) of the last opened dataset view
 
     def generated(self, spec: GeneratorSpec) -> RGBDFrame:
         if spec.mode not in MODES:
@@ -69,32 +71,42 @@ class SceneSources:
         with self._lock:
             views = self._cache.get(key)
             if views is None:
-                views = self._generate(spec.mode, int(spec.seed))
+                out = self._generate(spec.mode, int(spec.seed))
+                desc, views = out if isinstance(out, tuple) else (None, out)  # test generators give frames only
                 self._cache[key] = views
+                if desc is not None:
+                    self._scenes.update({id(f): desc for f in views})
                 while len(self._cache) > self._cache_size:
-                    self._cache.popitem(last=False)
+                    for f in self._cache.popitem(last=False)[1]:
+                        self._scenes.pop(id(f), None)
             self._cache.move_to_end(key)
         if not 0 <= spec.view < len(views):
             raise FrameError(f"view {spec.view} out of range: this scene has {len(views)} views")
         return views[spec.view]
 
+    def open_path(self, path: str | Path, limits=None) -> RGBDFrame:
+        frame = load_frame(Path(path), limits=limits)
+        scene_json = Path(path).parent / "scene.json"  # a view of a generated dataset
+        if frame.camera_pose is not None and scene_json.is_file():
+            try:
+                self._file_scene = (frame, SceneDesc.load(scene_json))
+            except Exception:  # a broken scene.json only disables the simulation
+                self._file_scene = None
+        return frame
+
+    def scene_of(self, frame: RGBDFrame):
+        """The SceneDesc a frame was rendered from, or None (uploads, real and recorded frames)."""
+        if self._file_scene is not None and self._file_scene[0] is frame:
+            return self._file_scene[1]
+        return self._scenes.get(id(frame))
+
     @staticmethod
-    def open_path(path: str | Path) -> RGBDFrame:
-        from ..io import load_frame
-
-        return load_frame(Path(path))
-
-    @staticmethod
-    def open_bytes(name: str, content: bytes) -> RGBDFrame:
-        from ..io import load_bytes
-
+    def open_bytes(name: str, content: bytes, limits=None) -> RGBDFrame:
         if not content:
-            raise FrameError(f"{name}: the uploaded file is empty")
-        return load_bytes(name, content)
+            raise FrameError(f"{upload_name(name)[0]}: the uploaded file is empty")
+        return load_bytes(name, content, limits=limits)
 
     @staticmethod
     def listed() -> dict[str, Path]:
         """label -> path of openable files in recordings/ and the demo folder (kgn_viz.io)."""
-        from ..io import list_sources
-
         return {label: Path(p) for label, p in list_sources()}

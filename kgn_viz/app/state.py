@@ -16,6 +16,11 @@ from typing import Callable
 
 import numpy as np
 
+from ..decode import decode
+from ..metrics import TOLERANCES, compute_metrics
+from ..pnp import check_solver
+from ..pnp import solver_support as _support
+from ..refine import require_dz
 from ..types import DecodeParams, FrameError, Grasps, RawOutputs, RGBDFrame
 
 ForwardFn = Callable[[RGBDFrame], RawOutputs]
@@ -26,28 +31,12 @@ SOLVER_PREFERENCE = ("IPPE", "P3P", "AP3P", "SQPNP", "ITERATIVE", "IPPE_SQUARE",
 RANKINGS = ("score", "reproj")
 
 
-def _default_decode() -> DecodeFn:
-    from ..decode import decode
-
-    return decode
-
-
-def _default_metrics():
-    from ..metrics import compute_metrics
-
-    return compute_metrics
-
-
 def tolerances() -> tuple[tuple[float, float], ...]:
-    from ..metrics import TOLERANCES
-
     return tuple(TOLERANCES)
 
 
 def solver_support(kpt_type: str) -> dict[str, str | None]:
     """solver -> None if usable with ``kpt_type`` else the reason (kgn_viz.pnp)."""
-    from ..pnp import solver_support as _support
-
     return dict(_support(kpt_type))
 
 
@@ -97,6 +86,15 @@ class Stats:
     metrics_ms: float = 0.0
 
 
+@dataclass(frozen=True)
+class Outputs:
+    """A frame's network outputs computed outside the lock (AppState.run_forward)."""
+
+    forward: object
+    raw: RawOutputs | None
+    forward_ms: float
+
+
 class AppState:
     """The app's single source of truth. Viser-free so it can be unit-tested."""
 
@@ -129,44 +127,53 @@ class AppState:
     # ---- helpers -------------------------------------------------------------------------
     @property
     def decode_fn(self) -> DecodeFn:
-        if self._decode is None:
-            self._decode = _default_decode()
-        return self._decode
+        return self._decode or decode
 
     @property
     def metrics_fn(self):
-        if self._metrics is None:
-            self._metrics = _default_metrics()
-        return self._metrics
+        return self._metrics or compute_metrics
 
     @property
     def tolerance(self) -> tuple[float, float]:
         return tolerances()[self.tolerance_index]
 
     # ---- mutations -----------------------------------------------------------------------
-    def set_frame(self, frame: RGBDFrame, label: str = "") -> None:
-        """New frame: run the network once, cache its outputs, decode.
+    def run_forward(self, frame: RGBDFrame, label: str = "") -> "Outputs":
+        """The network on ``frame``; takes no lock, so the slow forward never blocks other
+        callers (pass the result to :meth:`set_frame`). FrameError when the model fails."""
+        if not isinstance(frame, RGBDFrame):
+            raise FrameError(f"expected an RGBDFrame, got {type(frame).__name__}")
+        fwd = self.forward
+        if fwd is None:
+            return Outputs(None, None, 0.0)
+        t0 = time.perf_counter()
+        try:
+            raw = fwd(frame)
+        except Exception as e:
+            raise FrameError(f"{label or frame.name}: the model failed on this frame "
+                             f"({type(e).__name__}: {e})") from e
+        return Outputs(fwd, raw, (time.perf_counter() - t0) * 1e3)
+
+    def set_frame(self, frame: RGBDFrame, label: str = "", outputs: "Outputs | None" = None) -> None:
+        """New frame: run the network once (or take ``outputs`` from :meth:`run_forward`), cache
+        its outputs, decode.
 
         If the network fails on ``frame`` the previous frame stays (re-decoded) and FrameError says why.
         """
         if not isinstance(frame, RGBDFrame):
             raise FrameError(f"expected an RGBDFrame, got {type(frame).__name__}")
         with self.lock:
-            raw = None
-            self.model_error = None
-            if self.forward is None:
-                self.model_error = "no model loaded"
-            else:
-                t0 = time.perf_counter()
+            if outputs is None or outputs.forward is not self.forward:  # none yet, or the network changed since
                 try:
-                    raw = self.forward(frame)
-                except Exception as e:
-                    # The model failed on this frame: keep (and redraw) the previous one.
-                    if self.frame is not None:
+                    outputs = self.run_forward(frame, label)
+                except FrameError:
+                    if self.frame is not None:  # keep (and redraw) the previous frame
                         self._redecode()
-                    raise FrameError(f"{label or frame.name}: the model failed on this frame "
-                                     f"({type(e).__name__}: {e})") from e
-                self.stats.forward_ms = (time.perf_counter() - t0) * 1e3
+                    raise
+            raw = outputs.raw
+            self.model_error = "no model loaded" if self.forward is None else None
+            if self.forward is not None:
+                self.stats.forward_ms = outputs.forward_ms
                 self.stats.n_forward += 1
             self.frame, self.raw, self.source_label = frame, raw, label or frame.name
             self.frame_index += 1
@@ -179,9 +186,6 @@ class AppState:
         Returns human-readable notes (e.g. the solver was switched because the new
         keypoint set cannot use it). An explicit invalid solver raises SolverError.
         """
-        from ..pnp import check_solver
-        from ..refine import require_dz
-
         notes: list[str] = []
         with self.lock:
             new = self.params.with_(**changes)

@@ -49,6 +49,16 @@ def workspace_rows(c: dict) -> str:
     return f"| workspace: table plane | {plane} |\n" + rows
 
 
+def gcr_note(n_pred: int, n_gt: int, n_objects: int) -> str:
+    """How to read GCR: it is bounded by detections against labelled grasps, per object."""
+    if not n_gt or not n_objects:
+        return ""
+    return (f"*GCR: the share of labelled grasps that some prediction matches. Here {n_gt / n_objects:.0f} "
+            f"labelled grasps per object against {n_pred / n_objects:.0f} predictions per object (at most one per "
+            "output cell and orientation class): few predictions keep GCR low even when all are right, "
+            "so read it together with GSR.*")
+
+
 def metrics_markdown(s) -> str:
     """Metrics tab of AppState ``s``: rates at the chosen tolerance, per object, pipeline counts."""
     c = s.counts()
@@ -57,7 +67,7 @@ def metrics_markdown(s) -> str:
         f"| above threshold (top-{s.params.topk}) | {c.get('above_threshold', 0)} |\n"
         f"| after orientation check | {c.get('after_orientation', 0)} |\n"
         f"| valid PnP | {c.get('valid_pnp', 0)} |\n"
-        + (f"| within reprojection cap | {c['within_reproj']} |\n" if "within_reproj" in c else "")
+        + (f"| within max reprojection | {c['within_reproj']} |\n" if "within_reproj" in c else "")
         + workspace_rows(c)
         + f"| shown | {c.get('shown', len(s.grasps))} |\n"
     )
@@ -69,6 +79,7 @@ def metrics_markdown(s) -> str:
         f"**At {tolerance_label(*s.tolerance)}** ({m.n_pred} predictions, {m.n_gt} GT grasps, {m.n_objects} objects)\n",
         "| | GSR | GCR | OSR |\n|---|---|---|---|",
         f"| all | {fmt_pct(m.gsr)} | {fmt_pct(m.gcr)} | {fmt_pct(m.osr)} |",
+        "\n" + gcr_note(m.n_pred, m.n_gt, m.n_objects),
     ]
     types = s.frame.gt.object_types
     po = m.per_object or {}
@@ -114,3 +125,34 @@ def selection_markdown(sel, n_grasps: int, tolerance: tuple[float, float]) -> st
         rows.append("| nearest GT grasp | no ground truth |")
     pose_txt = "\n".join("    " + " ".join(f"{v:+.4f}" for v in r) for r in sel.pose)
     return "\n".join(rows) + "\n\npose (camera frame):\n\n" + pose_txt
+
+
+def trial_markdown(r, index: int) -> str:
+    """Simulation tab after *Try in simulation*: the outcome of grasp ``index`` and what happened."""
+    what = {
+        "success": "held after lifting 10 cm and holding 1 s",
+        "empty": "the fingers closed on nothing",
+        "slip": "grasped, then dropped while lifting or holding",
+        "collision_pregrasp": f"the hand hits {r.contact_body} already at the pregrasp (5 cm back)",
+        "collision_approach": f"the hand hits {r.contact_body} while moving in",
+    }[r.outcome]
+    return (f"**grasp #{index}: {r.outcome}** &mdash; {what}.\n\n"
+            f"opened to {100 * r.opening:.1f} cm, final gap {100 * r.gap:.1f} cm; {r.sim_steps} physics steps, "
+            f"{r.wall_ms:.0f} ms. Playing back in the 3D view.")
+
+
+def ssr_markdown(results, metrics, tolerance, ms: float) -> str:
+    """Simulation tab after *Try all shown*: SSR beside GSR / GCR / OSR and the outcome breakdown."""
+    from ..trial import outcome_counts
+    from .colors import outcome_legend
+
+    n = len(results)
+    c = outcome_counts(results)
+    ssr = c["success"] / n if n else float("nan")
+    rows = ["| SSR | GSR | GCR | OSR |", "|---|---|---|---|"]
+    g = (fmt_pct(metrics.gsr), fmt_pct(metrics.gcr), fmt_pct(metrics.osr)) if metrics is not None else ("n/a",) * 3
+    rows.append(f"| {fmt_pct(ssr)} | {' | '.join(g)} |")
+    tol = f" (GSR / GCR / OSR at {tolerance_label(*tolerance)})" if metrics is not None else " (no ground truth)"
+    breakdown = ", ".join(f"{k} {v}" for k, v in c.items())
+    return (f"**{c['success']} of {n} shown grasps succeed in simulation**{tol}\n\n" + "\n".join(rows)
+            + f"\n\n{breakdown}; {ms / 1e3:.1f} s for {n} trials.\n\n" + outcome_legend())

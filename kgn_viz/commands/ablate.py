@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import json
+import time
 from pathlib import Path
 from typing import Optional
 
@@ -28,12 +28,12 @@ def register(app: typer.Typer) -> None:
         threshold: float = typer.Option(DEFAULTS.threshold, "--threshold", help="Center heatmap threshold (paper 0.3)."),
         topk: int = typer.Option(DEFAULTS.topk, "--topk", help="Top-k detections (paper 100)."),
         depth_refine: str = refine_option(),
-        runtime: str = runtime_option(),
         workspace: bool = workspace_option(),
         max_range: float = max_range_option(),
         min_height: float = min_height_option(),
         max_height: float = max_height_option(),
         min_surface_height: float = min_surface_height_option(),
+        runtime: str = runtime_option(),
         gt_outputs: int = typer.Option(0, "--gt-outputs", help="Network mode without a network: decode GT-encoded outputs at this stride in frame pixels (8 = the compact model's grid); the decode's own ceiling. 0 = off."),
         rrd: str = typer.Option("", "--rrd", help="rerun recording path, or 'off' (default: OUT/<mode>.rrd)."),
         name: str = typer.Option("", "--name", help="File stem for the results (default: network | oracle)."),
@@ -41,10 +41,9 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Every valid (keypoint type, solver) pair: GSR/GCR/OSR per tolerance and averaged,
         pose errors, PnP failures. One network forward per view; every pair decodes the cached outputs."""
-        import time
-
         from kgn_viz import ablation
         from kgn_viz.dataset import list_views
+        from kgn_viz.jsonout import write_json
 
         t_start = time.perf_counter()
         try:
@@ -115,7 +114,7 @@ def register(app: typer.Typer) -> None:
         md_path.write_text(md)
         png_path = out / f"{stem}.png"
         img = ablation.plot_rows(rows, png_path, title=title)
-        (out / f"{stem}_timing.json").write_text(json.dumps(timing, indent=2))
+        write_json(out / f"{stem}_timing.json", timing, indent=2)
         if rec is not None:
             ablation.log_rows(rec, rows, md, img)
             ablation.close_recording(rec)

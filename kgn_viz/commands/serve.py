@@ -6,7 +6,7 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import refine_option, workspace_option
+from kgn_viz.commands import check_rrd_output, refine_option, runtime_option, workspace_option
 
 
 def register(app: typer.Typer) -> None:
@@ -21,6 +21,7 @@ def register(app: typer.Typer) -> None:
         rrd: str = typer.Option("auto", help="Recording: 'auto' (recordings/<time>_<source>.rrd), 'off', or a path."),
         depth_refine: str = refine_option(),
         workspace: bool = workspace_option(),
+        runtime: str = runtime_option(),
     ) -> None:
         """Start the KGN viewer in the browser: live decode, predicted vs ground-truth grippers, metrics."""
         from kgn_viz.app.server import run_app
@@ -31,5 +32,6 @@ def register(app: typer.Typer) -> None:
             parse_scene_arg(scene)  # fail before the server starts, with the reason
         except FrameError as e:
             raise typer.BadParameter(str(e), param_hint="--scene") from None
-        run_app(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd, depth_refine=depth_refine,
-                workspace=workspace)
+        check_rrd_output(rrd, "app")  # a recording path that cannot be written fails now, not later
+        run_app(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd, depth_refine=depth_refine, workspace=workspace,
+                runtime=runtime)
