@@ -3,7 +3,7 @@
     .venv/bin/python -m kgn_viz.app.screenshot --out docs/screenshot.png --scene multi:0:1
 
 Starts the app in-process (no recording), waits for the first grasps, optionally applies
-settings (``--color-by``, ``--topk``, ``--show-gt``, ``--pick N``, ``--file LABEL``),
+settings (``--color-by``, ``--topk``, ``--show-gt``, ``--show-plane``, ``--pick N``, ``--file LABEL``),
 closes viser's "software WebGL" notice and saves a PNG. Never downloads a browser.
 """
 
@@ -29,6 +29,7 @@ def main() -> None:
     ap.add_argument("--topk", type=int, default=None)
     ap.add_argument("--threshold", type=float, default=None)
     ap.add_argument("--show-gt", action="store_true")
+    ap.add_argument("--show-plane", action="store_true", help="draw the workspace filter's table plane")
     ap.add_argument("--tolerance", type=int, default=None, help="index into metrics.TOLERANCES")
     ap.add_argument("--pick", type=int, default=None)
     ap.add_argument("--tab", default=None, help="right-panel tab to show (Images, Metrics, Selected grasp, Ablation)")
@@ -51,6 +52,8 @@ def main() -> None:
             P.color_by.value = a.color_by
         if a.show_gt:
             P.show_gt.value = True
+        if a.show_plane:
+            P.show_plane.value = True
         if a.tolerance is not None:
             P.tolerance.value = P.tolerance.options[a.tolerance]
         if a.pick is not None:
