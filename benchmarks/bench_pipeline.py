@@ -7,7 +7,8 @@ hits both alike), one thread each as the Predictor: PyTorch eager and ONNX Runti
 forward = resize + input + network + output offsets (Predictor.forward); preprocess = resize +
 normalise/pad (no network); decode = peak suppression, top-k, offsets, orientation check (no PnP);
 PnP = solve_batch on the 100 keypoint sets; depth = the refinement's depth lookup;
-end-to-end = forward + full decode (incl. PnP and the depth refinement, learned by default).
+plane = the workspace filter's table-plane fit (RANSAC on the depth image); end-to-end = forward +
+full decode (incl. PnP, the depth refinement and the workspace filter with its plane fit: the default decode).
 Forward and end-to-end also print CPU-time medians: on the shared machine wall time = CPU time +
 waiting for a core, so CPU time is the frame rate the pipeline reaches with a core to itself.
 Threshold 0 so exactly top-k = 100 detections reach PnP (orientation check off for the same reason).
@@ -31,14 +32,16 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="torch threads (Predictor default: 1)")
     ap.add_argument("--solver", default="IPPE")
     ap.add_argument("--keypoints", default="box")
-    ap.add_argument("--depth-refine", default="learned", help="off | surface | learned (the app's default)")
+    ap.add_argument("--depth-refine", default=None, help="off | surface | learned (default: DecodeParams' default)")
+    ap.add_argument("--workspace", action=argparse.BooleanOptionalAction, default=None,
+                    help="workspace filter (default: DecodeParams' default, on)")
     a = ap.parse_args()
     # the default install's behaviour: ONNX Runtime (auto) next to PyTorch
 
     import torch
 
     from kgn_viz.conventions import DEFAULT_K
-    from kgn_viz.decode import decode, detect
+    from kgn_viz.decode import decode, detect, frame_plane
     from kgn_viz.model import build_model, count_parameters, network_input, prepare_frame
     from kgn_viz.pnp import solve_batch
     from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
@@ -63,9 +66,12 @@ def main() -> None:
             frame = load_frame(demo / "color_img_0.png")
     except Exception:
         pass
-    refine = a.depth_refine if (a.depth_refine != "learned" or pred.config.dz_head) else "surface"
+    base = DecodeParams()
+    refine = a.depth_refine or base.depth_refine
+    refine = refine if (refine != "learned" or pred.config.dz_head) else "surface"
+    ws = base.workspace if a.workspace is None else a.workspace
     params = DecodeParams(threshold=0.0, topk=100, keypoint_type=a.keypoints, solver=a.solver, orientation_check=False,
-                          depth_refine=refine)
+                          depth_refine=refine, workspace=ws)
 
     def med(fn, n=a.repeats):
         for _ in range(3):
@@ -100,6 +106,7 @@ def main() -> None:
     d_ms, det = med(lambda: detect(raw, params), n=a.repeats * 5)
     p_ms, res = med(lambda: solve_batch(det.keypoints, frame.K, a.keypoints, a.solver), n=a.repeats * 5)
     z_ms, _ = med(lambda: surface_depth(frame.depth, det.centers, window_radius(raw.scale)), n=a.repeats * 5)
+    pl_ms, plane = med(lambda: frame_plane(frame, params.with_(workspace=True)), n=a.repeats * 5)
     full_ms, g = med(lambda: decode(raw, frame, params), n=a.repeats * 5)
     et_ms, eo_ms, etc_ms, eoc_ms = med_pair(lambda: decode(pred_t.forward(frame), frame, params),
                             lambda: decode(pred.forward(frame), frame, params))
@@ -114,7 +121,9 @@ def main() -> None:
     print(f"decode      median {d_ms:7.2f} ms  (no PnP)")
     print(f"PnP         median {p_ms:7.2f} ms  ({a.keypoints} + {a.solver}, {len(det)} sets)")
     print(f"depth       median {z_ms:7.2f} ms  (refinement's depth lookup, {len(det)} windows)")
-    print(f"decode+PnP  median {full_ms:7.2f} ms  (incl. depth refinement: {params.depth_refine})")
+    print(f"plane fit   median {pl_ms:7.2f} ms  ({'table plane found' if plane is not None else 'no dominant plane'})")
+    print(f"decode+PnP  median {full_ms:7.2f} ms  (incl. depth refinement: {params.depth_refine}, "
+          f"workspace filter: {'on' if params.workspace else 'off'}; {len(g)} grasps kept)")
     print(f"end-to-end  median {et_ms:7.2f} ms  -> {1000.0 / et_ms:5.1f} FPS  PyTorch  "
           f"(CPU time {etc_ms:6.2f} ms -> {1000.0 / etc_ms:5.1f} FPS on a free core)")
     print(f"end-to-end  median {eo_ms:7.2f} ms  -> {1000.0 / eo_ms:5.1f} FPS  {pred.runtime:7s}  "

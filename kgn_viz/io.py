@@ -294,6 +294,11 @@ def list_sources(recordings_dir: str | Path | None = None, demo_dir: str | Path 
     return out
 
 
+def find_frames(root: str | Path) -> list[Path]:
+    """Every openable frame under a folder (any supported format; a KGN demo frame once, as its colour image)."""
+    return _scan(Path(root))
+
+
 def _newest_first(paths: list[Path]) -> list[Path]:
     def mtime(p: Path) -> float:
         try:

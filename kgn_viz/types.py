@@ -8,12 +8,16 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .keypoints import KEYPOINT_TYPES
 from .pnp import SOLVERS
 from .refine import check_mode
+
+if TYPE_CHECKING:
+    from .workspace import TablePlane
 
 TOPK_RANGE = (1, 1000)  # detections kept before PnP (the paper uses 100)
 NMS_KERNEL_MAX = 99  # peak suppression window, output pixels
@@ -148,11 +152,21 @@ class DecodeParams:
     keypoint_type: str = "box"
     solver: str = "IPPE"
     orientation_check: bool = True
-    depth_refine: str = "off"  # "off", "surface" (paper) or "learned" (surface + dz head); see refine.py
+    # "off", "surface" (paper) or "learned" (surface + dz head); see refine.py. Learned is the one
+    # default that meets the simulation targets (docs/real_frames.md has the measurements).
+    depth_refine: str = "learned"
     rank: str = "score"  # "score" or "reproj" (reprojection error, ascending)
     nms_kernel: int = 3  # peak suppression window per class channel (odd; 1 = none); decode.peak_mask
     class_ratio: float = 0.0  # also other classes at a peak's location scoring >= ratio * peak (0 = off)
     max_reproj: float = 0.0  # drop grasps whose PnP reprojection error exceeds this many frame px (0 = off)
+    # Workspace filter (kgn_viz.workspace): grasp centers beyond max_range (m from the camera), below
+    # min_height or above max_height (m above the fitted table plane), or whose pixel sees a surface
+    # less than min_surface_height above the plane (the table itself) are dropped.
+    workspace: bool = True
+    max_range: float = 1.5
+    min_height: float = 0.0
+    max_height: float = 0.35
+    min_surface_height: float = 0.005
 
     def __post_init__(self):
         """Every field checked here, so the CLI, the app and library callers get the same message."""
@@ -177,6 +191,15 @@ class DecodeParams:
                             ("max_reproj", float(reproj)), ("orientation_check", bool(self.orientation_check)),
                             ("depth_refine", refine)):
             object.__setattr__(self, name, value)
+        for name, label, hi in (("max_range", "max_range (m)", 100.0), ("max_height", "max_height (m)", 10.0)):
+            object.__setattr__(self, name, float(_number(name, label, getattr(self, name), 1e-6, hi)))
+        for name, label in (("min_height", "min_height (m)"), ("min_surface_height", "min_surface_height (m)")):
+            object.__setattr__(self, name, float(_number(name, label, getattr(self, name), -10.0, 10.0)))
+        if self.max_height <= self.min_height:
+            raise ParamError("max_height", f"max_height must be above min_height, got {self.max_height:g} <= {self.min_height:g}")
+        if not isinstance(self.workspace, (bool, np.bool_)):
+            raise ParamError("workspace", f"workspace must be True or False, got {self.workspace!r}")
+        object.__setattr__(self, "workspace", bool(self.workspace))
 
     def with_(self, **kw) -> "DecodeParams":
         return replace(self, **kw)
@@ -227,6 +250,7 @@ class Grasps:
     keypoints: np.ndarray  # (N, 4, 2) the detected 2D keypoints the pose came from
     centers: np.ndarray  # (N, 2) px
     counts: dict[str, int] = field(default_factory=dict)
+    plane: TablePlane | None = None  # the table plane the workspace filter used (None: off or no plane)
 
     def __len__(self) -> int:
         return len(self.poses)
@@ -239,5 +263,5 @@ class Grasps:
     def subset(self, idx) -> "Grasps":
         return Grasps(
             self.poses[idx], self.widths[idx], self.scores[idx], self.classes[idx],
-            self.reproj_errors[idx], self.keypoints[idx], self.centers[idx], dict(self.counts),
+            self.reproj_errors[idx], self.keypoints[idx], self.centers[idx], dict(self.counts), self.plane,
         )

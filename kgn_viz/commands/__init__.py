@@ -16,7 +16,7 @@ from kgn_viz.runtimes import DEFAULT_RUNTIME, RUNTIMES
 from kgn_viz.refine import check_mode
 from kgn_viz.types import DecodeParams
 
-_D = DecodeParams()
+DEFAULTS = DecodeParams()  # the one set of decode defaults: every command and the app start from it
 
 # DecodeParams field -> the option that sets it (so a message names what the user typed).
 PARAM_OPTIONS = {"threshold": "--threshold", "topk": "--topk", "keypoint_type": "--keypoints",
@@ -25,7 +25,7 @@ PARAM_OPTIONS = {"threshold": "--threshold", "topk": "--topk", "keypoint_type": 
                  "class_ratio": "--class-ratio", "max_reproj": "--max-reproj"}
 
 
-def refine_option(default: str = "off"):
+def refine_option(default: str = DEFAULTS.depth_refine):
     """``--depth-refine off|surface|learned`` (serve, predict, eval, ablate)."""
     return typer.Option(
         default, "--depth-refine",
@@ -100,6 +100,31 @@ def check_network(predictor, params) -> None:
         raise typer.BadParameter(str(e), param_hint="--depth-refine") from e
 
 
+def workspace_option():
+    """``--workspace/--no-workspace``: the table-plane workspace filter (serve, predict, eval, ablate)."""
+    return typer.Option(
+        DEFAULTS.workspace, "--workspace/--no-workspace",
+        help="Workspace filter: fit the table plane to the depth image and drop grasps beyond --max-range, "
+        "below --min-height or above --max-height (metres above the plane). Without a dominant plane only the range rule applies.",
+    )
+
+
+def max_range_option():
+    return typer.Option(DEFAULTS.max_range, "--max-range", help="Workspace filter: drop grasp centers farther than this from the camera (m).")
+
+
+def min_height_option():
+    return typer.Option(DEFAULTS.min_height, "--min-height", help="Workspace filter: drop grasp centers lower than this above the table plane (m; negative = a margin below it).")
+
+
+def max_height_option():
+    return typer.Option(DEFAULTS.max_height, "--max-height", help="Workspace filter: drop grasp centers higher than this above the table plane (m).")
+
+
+def min_surface_height_option():
+    return typer.Option(DEFAULTS.min_surface_height, "--min-surface-height", help="Workspace filter: drop grasps whose center pixel sees a surface lower than this above the table plane (m): grasps fired on the table itself.")
+
+
 def runtime_option():
     """``--runtime auto|onnx|torch`` (serve, predict, eval, ablate): one default everywhere."""
     return typer.Option(
@@ -130,15 +155,15 @@ def load_predictor(checkpoint, runtime: str = DEFAULT_RUNTIME):
 
 def nms_option():
     """``--nms-kernel`` (predict, eval): peak suppression window; 1 keeps every cell above threshold."""
-    return typer.Option(_D.nms_kernel, "--nms-kernel", help="Peak suppression window per class (odd; 1 = none: more grasps, see docs/coverage.md).")
+    return typer.Option(DEFAULTS.nms_kernel, "--nms-kernel", help="Peak suppression window per class (odd; 1 = none: more grasps, see docs/coverage.md).")
 
 
 def class_ratio_option():
     """``--class-ratio`` (predict, eval)."""
-    return typer.Option(_D.class_ratio, "--class-ratio", help="Also keep other orientation classes at a peak's location scoring >= this x the peak (0 = off).")
+    return typer.Option(DEFAULTS.class_ratio, "--class-ratio", help="Also keep other orientation classes at a peak's location scoring >= this x the peak (0 = off).")
 
 
 def max_reproj_option():
     """``--max-reproj`` (predict, eval)."""
-    return typer.Option(_D.max_reproj, "--max-reproj", help="Drop grasps whose PnP reprojection error exceeds this (frame px; 0 = off).")
+    return typer.Option(DEFAULTS.max_reproj, "--max-reproj", help="Drop grasps whose PnP reprojection error exceeds this (frame px; 0 = off).")
 

@@ -4,29 +4,36 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
+from typing import List, Optional
 
 import typer
 
 from kgn_viz.commands import (
-    check_network, check_output, check_rrd_output, class_ratio_option, decode_params, load_predictor,
-    max_reproj_option, nms_option, refine_option, runtime_option,
+    DEFAULTS, check_network, check_output, check_rrd_output, class_ratio_option, decode_params, load_predictor,
+    max_height_option, max_range_option, max_reproj_option, min_height_option, min_surface_height_option, nms_option,
+    refine_option, runtime_option, workspace_option,
 )
 
 
 def register(app: typer.Typer) -> None:
     @app.command("eval")
     def eval_(
-        data: Path = typer.Option(..., "--data", help="Dataset folder written by `kgn-viz generate` (has split.json)."),
+        data: Optional[Path] = typer.Option(None, "--data", help="Dataset folder written by `kgn-viz generate` (has split.json)."),
+        real: Optional[List[Path]] = typer.Option(None, "--real", help="Folder of real frames without grasp labels (any supported format; repeatable): per frame the grasps and the share on an object, pooled figures."),
         checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Network checkpoint (default assets/kgn.pt)."),
         json_out: Optional[Path] = typer.Option(None, "--json", help="Write every number (and per-view rows) here."),
         split: str = typer.Option("test", "--split", help="test | all | train"),
-        keypoints: str = typer.Option("box", "--keypoints"),
-        solver: str = typer.Option("IPPE", "--solver"),
-        threshold: float = typer.Option(0.3, "--threshold"),
-        topk: int = typer.Option(100, "--topk"),
-        orientation_check: bool = typer.Option(True, "--orientation-check/--no-orientation-check"),
+        keypoints: str = typer.Option(DEFAULTS.keypoint_type, "--keypoints"),
+        solver: str = typer.Option(DEFAULTS.solver, "--solver"),
+        threshold: float = typer.Option(DEFAULTS.threshold, "--threshold"),
+        topk: int = typer.Option(DEFAULTS.topk, "--topk"),
+        orientation_check: bool = typer.Option(DEFAULTS.orientation_check, "--orientation-check/--no-orientation-check"),
         depth_refine: str = refine_option(),
+        workspace: bool = workspace_option(),
+        max_range: float = max_range_option(),
+        min_height: float = min_height_option(),
+        max_height: float = max_height_option(),
+        min_surface_height: float = min_surface_height_option(),
         runtime: str = runtime_option(),
         nms_kernel: int = nms_option(),
         class_ratio: float = class_ratio_option(),
@@ -42,7 +49,8 @@ def register(app: typer.Typer) -> None:
         sim_gt: bool = typer.Option(False, "--sim-gt", help="Also execute the ground-truth grasps (checks the labels)."),
         sim_max_grasps: int = typer.Option(20, "--sim-max-grasps", help="Trials per view and grasp set, evenly spaced over the grasps (0 = all; a test view has hundreds of ground-truth grasps)."),
     ) -> None:
-        """Network + decode + PnP on every view; pooled rates at (1 cm, 20), (2 cm, 30), (3 cm, 45 deg)."""
+        """Network + decode + PnP on every view; pooled rates at (1 cm, 20), (2 cm, 30), (3 cm, 45 deg).
+        With --real: where the grasps land on real frames (on an object or not), no labels needed."""
         from kgn_viz.backends import BackendError, make_backend
         from kgn_viz.dataset import list_views
         from kgn_viz.eval_tasks import EvalJob, evaluate_on
@@ -52,8 +60,15 @@ def register(app: typer.Typer) -> None:
 
         params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
                                orientation_check=orientation_check, depth_refine=depth_refine,
-                               nms_kernel=nms_kernel, class_ratio=class_ratio, max_reproj=max_reproj)
+                               nms_kernel=nms_kernel, class_ratio=class_ratio, max_reproj=max_reproj, workspace=workspace,
+                               max_range=max_range, min_height=min_height, max_height=max_height,
+                               min_surface_height=min_surface_height)
         check_output(json_out, "--json")
+        if (data is None) == (not real):
+            raise typer.BadParameter("give either --data (a generated dataset) or --real (folders of real frames)")
+        if real:
+            _eval_real(real, checkpoint, runtime, params, json_out, progress)
+            return
         check_rrd_output(rrd, f"eval_{data.name}")
         try:
             views = list_views(data, split=split)
@@ -111,3 +126,31 @@ def register(app: typer.Typer) -> None:
         if json_out is not None:
             write_json(json_out, res)
             typer.echo(f"wrote {json_out}")
+
+
+def _eval_real(folders: list[Path], checkpoint: Optional[Path], runtime: str, params, json_out: Optional[Path],
+               progress: bool) -> None:
+    """--real: the on-object report over every frame in the folders, printed as a table (and JSON)."""
+    from kgn_viz.predictor import DEFAULT_CHECKPOINT
+    from kgn_viz.real_frames import format_real_table, frames_in, real_report
+    from kgn_viz.types import FrameError
+
+    for d in folders:
+        if not d.is_dir():
+            raise typer.BadParameter(f"{d} is not a folder", param_hint="--real")
+    paths = frames_in(folders)
+    if not paths:
+        raise typer.BadParameter(f"no openable frames in {', '.join(map(str, folders))}", param_hint="--real")
+    pred = load_predictor(checkpoint, runtime)
+    check_network(pred, params)
+    try:
+        res = real_report(paths, pred, params, progress=progress)
+    except FrameError as e:
+        raise typer.BadParameter(str(e), param_hint="--real") from e
+    res["folders"] = [str(d) for d in folders]
+    res["checkpoint"] = str(checkpoint or DEFAULT_CHECKPOINT)
+    typer.echo(format_real_table(res))
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(json.dumps(res, indent=1, default=float))
+        typer.echo(f"wrote {json_out}")
