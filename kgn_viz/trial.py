@@ -30,8 +30,9 @@ Opening: the generator's labels are gripper-agnostic (widths up to 16 cm, the Pa
 fingers and end ``collision_approach``).
 
 Objects: the scene's own masses, inertia and friction (kgn_viz.scene constants), settled
-poses from scene.json (then ``presettle_time`` of physics, so resting bodies fall asleep and
-cost nothing until touched; they move about 1 mm onto their collision shapes), dynamic, with hollow shapes split into convex wall pieces
+poses from scene.json (after ``presettle_time`` of physics, once per scene, resting bodies are
+asleep and cost nothing until touched; they are then put back at the exact settled poses),
+dynamic, with hollow shapes split into convex wall pieces
 (kgn_viz.shapes.wall_boxes) so fingers fit into holes. One ``TrialWorld`` per scene is
 built once; every trial starts from a ``restoreState`` of its initial state, so one trial
 never changes what another starts from and the same grasp gives the same outcome.
@@ -87,7 +88,7 @@ class TrialParams:
     hand_max_force: float = 300.0  # N of the fixed constraint that carries the hand (VGN: 300)
     min_gap_fraction: float = 0.1  # of this trial's opening; a closed hand below it holds nothing
     wall_sections: int = 16  # boxes around the axis of a tube or bowl wall (the mesh has 32)
-    presettle_time: float = 2.5  # s simulated once per scene, before any trial (objects fall asleep)
+    presettle_time: float = 2.5  # s simulated once per scene so resting objects fall asleep (Bullet: 2 s)
     hand_mass: float = 0.6  # kg (palm); the constraint carries it
     finger_mass: float = 0.02  # kg per finger
     record_every: int = 4  # physics steps per recorded playback sample
@@ -194,12 +195,17 @@ class TrialWorld:
         )
         # Let the resting objects fall asleep before the first trial: Bullet leaves sleeping
         # bodies out of the solver until something touches them, so the untouched objects of
-        # a multi-object scene cost (almost) nothing. Bullet puts a body to sleep after 2 s
-        # at rest; on the way the objects settle onto their collision shapes (about 1 mm).
+        # a multi-object scene cost (almost) nothing. Bullet lets a body sleep after 2 s at rest
+        # (ACTIVATION_STATE_SLEEP alone does not), so the scene is simulated that long once.
         for b in self.bodies:
             p.changeDynamics(b, -1, activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING, physicsClientId=cid)
         for _ in range(params.steps(params.presettle_time)):
             p.stepSimulation(physicsClientId=cid)
+        # Back to the exact settled poses (the drift moved thin sticks off their labels), still asleep.
+        for b, o in zip(self.bodies, desc.objects):
+            p.resetBasePositionAndOrientation(b, o.pose[:3, 3].tolist(), _quat_xyzw(o.pose[:3, :3]), physicsClientId=cid)
+            p.resetBaseVelocity(b, [0, 0, 0], [0, 0, 0], physicsClientId=cid)
+            p.changeDynamics(b, -1, activationState=p.ACTIVATION_STATE_SLEEP, physicsClientId=cid)
         self._park_hand()
         self.state = p.saveState(physicsClientId=cid)
 

@@ -246,3 +246,45 @@ def test_second_tab_sees_same_state(browser, page, app):
     finally:
         second.close()
         set_slider(page, P.topk, 100)
+
+
+# Position of a scene node as the browser holds it (its latest pose message).
+NODE_POS_JS = """(name) => {
+  const m = window.__viserMutable; const o = m && m.nodeRefFromName[name];
+  return o ? [o.position.x, o.position.y, o.position.z] : null;
+}"""
+
+
+def test_try_in_simulation_plays_the_trial_back(page, app):
+    """The Simulation tab's button runs the selected grasp in pybullet and the browser shows the
+    hand (and the object) moving through the recorded trial."""
+    P = app.panels
+    app.pick(0)
+    page.get_by_role("tab", name="Simulation").click()
+    button = page.get_by_role("button", name="Try in simulation")
+    button.wait_for()
+    start_z = []
+    button.click()
+    page.get_by_text("grasp #0:").first.wait_for(timeout=120_000)
+    r = app.last_trial
+    assert r is not None and r.outcome in ("success", "empty", "slip", "collision_pregrasp", "collision_approach")
+    page.wait_for_function(f"() => ({NODE_POS_JS})('/sim/hand') !== null", timeout=30_000)
+    start_z.append(page.evaluate(NODE_POS_JS, "/sim/hand")[2])
+    # playback ends at the last recorded hand pose (lifted 10 cm when the grasp got that far)
+    wait_until(lambda: not app.simulator.playing.is_set(), timeout=60)
+    end = page.evaluate(NODE_POS_JS, "/sim/hand")
+    page.wait_for_function(
+        f"(z) => Math.abs(({NODE_POS_JS})('/sim/hand')[2] - z) < 1e-4", arg=float(r.hand_poses[-1][2, 3]), timeout=10_000
+    )
+    if r.outcome in ("success", "slip"):
+        assert r.hand_poses[-1][2, 3] - r.hand_poses[0][2, 3] > 0.0  # it moved during playback
+        assert abs(end[2] - start_z[0]) > 0.01 or app.simulator.played_samples > 10
+    page.screenshot(path=str(ARTIFACTS / "app_simulation.png"))
+    # Try all shown colours the grippers by outcome and puts SSR beside GSR / GCR / OSR
+    page.get_by_role("button", name="Try all shown").click()
+    page.get_by_text("shown grasps succeed in simulation").first.wait_for(timeout=300_000)
+    assert P.color_by.value == "simulation"
+    assert app._shown_outcomes() is not None and len(app._shown_outcomes()) == len(app.state.grasps)
+    page.get_by_text("SSR").first.wait_for()
+    page.screenshot(path=str(ARTIFACTS / "app_simulation_all.png"))
+    P.color_by.value = "score"

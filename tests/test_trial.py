@@ -94,9 +94,9 @@ def test_same_grasp_same_outcome_and_trajectory_and_scene_is_restored(cuboid_wor
     with TrialWorld(desc) as fresh:  # a new client gives the same motion
         c = fresh.run(poses[0], widths[0])
     assert c.outcome == a.outcome and np.allclose(a.object_poses, c.object_poses, atol=1e-6)
-    # every trial starts from the scene's settled pose (after the world's short pre-settle)
+    # every trial starts from the scene's settled pose
     assert np.array_equal(a.object_poses[0], b.object_poses[0])
-    assert np.allclose(b.object_poses[0, 0], desc.objects[0].pose, atol=2e-3)
+    assert np.allclose(b.object_poses[0, 0], desc.objects[0].pose, atol=1e-6)
 
 
 def test_tube_rim_pinch_puts_a_finger_into_the_hole():
