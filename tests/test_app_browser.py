@@ -260,7 +260,7 @@ def test_try_in_simulation_plays_the_trial_back(page, app):
     hand (and the object) moving through the recorded trial."""
     P = app.panels
     app.pick(0)
-    page.get_by_role("tab", name="Simulation").click()
+    page.get_by_role("tab", name="Selected grasp").click()
     button = page.get_by_role("button", name="Try in simulation")
     button.wait_for()
     start_z = []

@@ -259,10 +259,11 @@ def build_panels(server: viser.ViserServer, params: DecodeParams, solvers: list[
         metrics = build_metrics(gui, tolerances)
     with side.add_tab("Selected grasp"):
         selection = build_selection(gui)
+        # the side panel shows only four tab labels at its width: simulation sits with the selection
+        with gui.add_folder("Simulation (pybullet)"):
+            simulation = build_simulation(gui)
     with side.add_tab("Ablation"):
         ablation = build_ablation(gui, blank)
-    with side.add_tab("Simulation"):
-        simulation = build_simulation(gui)
     side.dock_right()
     side.set_width(420)
     server.gui.main_panel.dock_left()
