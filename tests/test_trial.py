@@ -149,3 +149,47 @@ def test_wall_boxes_fill_the_wall_and_leave_the_hole_free(shape, sections):
     # (about r (1 / cos(pi / sections) - 1), plus the bowl's latitude bands: < 1.5 mm here)
     assert not inside[sd > 0.0015].any()
     assert wall_boxes(CUBOID) is None
+
+
+def test_eval_sim_pools_trials_of_predictions_and_ground_truth(tmp_path):
+    """`eval --sim --sim-gt` path: trials per view inside evaluate, pooled per shape, tables printed."""
+    from types import SimpleNamespace
+
+    from kgn_viz.app.models import oracle_forward
+    from kgn_viz.commands.generate import generate_dataset
+    from kgn_viz.dataset import list_views
+    from kgn_viz.evaluate import evaluate, format_table
+    from kgn_viz.sim_eval import SimJob
+
+    generate_dataset(tmp_path, 1, "single", seed=3, test_fraction=1.0, views=1, progress=False)
+    views = list_views(tmp_path, "test")
+    res = evaluate(views, SimpleNamespace(forward=oracle_forward), progress=False,
+                   sim=SimJob(predictions=True, ground_truth=True, max_grasps=3))
+    for key in ("sim", "sim_gt"):
+        o = res[key]["overall"]
+        assert 0 < o["n"] <= 3 and sum(o[k] for k in OUTCOMES) == o["n"]
+        assert set(res[key]["per_type"]) <= set(res["per_type"]) | {"unassigned"}
+    ag = res["sim"]["agreement"]
+    assert sum(ag.values()) == res["sim"]["overall"]["n"]
+    txt = format_table(res)
+    assert "Simulated success of the predictions" in txt and "label check" in txt
+
+
+def test_trial_goes_to_the_rerun_trial_timeline(cuboid_world, tmp_path):
+    from rerun.chunk import RrdReader
+
+    from kgn_viz.recording import Recorder
+
+    desc, w = cuboid_world
+    poses, widths = _family(CUBOID, desc.objects[0].pose, "face+z_closex")
+    r = w.run(poses[1], widths[1])
+    path = tmp_path / "trial.rrd"
+    with Recorder(path, source="test") as rec:
+        rec.log_trial(r, desc, "grasp #1")
+    entities, n_trial_rows = set(), 0
+    for ch in RrdReader(path).stream():
+        entities.add(ch.entity_path.lstrip("/"))
+        if ch.entity_path.lstrip("/") == "world/trial/hand" and "trial" in ch.timeline_names:
+            n_trial_rows += ch.to_record_batch().num_rows
+    assert {"world/trial/hand", "world/trial/hand/left", "world/trial/object_0", "trial/outcome"} <= entities
+    assert n_trial_rows >= len(r.times)  # one hand pose per recorded sample (plus its boxes)
