@@ -105,7 +105,8 @@ def workspace_option():
     return typer.Option(
         DEFAULTS.workspace, "--workspace/--no-workspace",
         help="Workspace filter: fit the table plane to the depth image and drop grasps beyond --max-range, "
-        "below --min-height or above --max-height (metres above the plane). Without a dominant plane only the range rule applies.",
+        "below --min-height or above --max-height (metres above the plane), or over the table (--min-surface-height). "
+        "Without a dominant plane only the range rule applies.",
     )
 
 
@@ -122,7 +123,7 @@ def max_height_option():
 
 
 def min_surface_height_option():
-    return typer.Option(DEFAULTS.min_surface_height, "--min-surface-height", help="Workspace filter: drop grasps whose center pixel sees a surface lower than this above the table plane (m): grasps fired on the table itself.")
+    return typer.Option(DEFAULTS.min_surface_height, "--min-surface-height", help="Workspace filter: drop grasps whose depth window (around the center pixel) has no point this high above the table plane (m): grasps fired on the table itself.")
 
 
 def runtime_option():
