@@ -465,14 +465,14 @@ def test_pause_and_resume_keep_one_file(tmp_path):
     path = tmp_path / "session.rrd"
     with Recorder(path, source="s") as rec:
         rec.log_frame(f, raw, 0)
-        rec.log_decode(f, decode(raw, f, DecodeParams()), DecodeParams())
+        rec.log_decode(f, decode(raw, f, BARE), BARE)
         rec.paused = True
         before = rec.bytes_written()
         for k in (5, 6, 7):
-            rec.log_decode(f, decode(raw, f, DecodeParams(topk=k)), DecodeParams(topk=k))
+            rec.log_decode(f, decode(raw, f, BARE.with_(topk=k)), BARE.with_(topk=k))
         assert rec.bytes_written() == before and rec.step == 0  # nothing logged while paused
         rec.paused = False
-        rec.log_decode(f, decode(raw, f, DecodeParams(topk=9)), DecodeParams(topk=9))
+        rec.log_decode(f, decode(raw, f, BARE.with_(topk=9)), BARE.with_(topk=9))
         assert rec.step == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["session.rrd"]
     assert _verify(path).returncode == 0
@@ -487,11 +487,11 @@ def test_size_cap_finalises_the_file(tmp_path):
         steps = 0
         while not rec.capped and steps < 2000:
             k = 5 + steps % 30
-            rec.log_decode(f, decode(raw, f, DecodeParams(topk=k)), DecodeParams(topk=k))
+            rec.log_decode(f, decode(raw, f, BARE.with_(topk=k)), BARE.with_(topk=k))
             steps += 1
         assert rec.capped, f"never reached the cap after {steps} decodes ({path.stat().st_size} bytes)"
         size = path.stat().st_size
-        rec.log_decode(f, decode(raw, f, DecodeParams(topk=3)), DecodeParams(topk=3))
+        rec.log_decode(f, decode(raw, f, BARE.with_(topk=3)), BARE.with_(topk=3))
         rec.log_frame(f, raw, 1)
         assert path.stat().st_size == size  # nothing more after the cap
     assert cap <= size < cap + 300_000, size  # one decode plus the footer past the cap
@@ -514,7 +514,7 @@ def test_web_viewer_mid_session_is_loopback_and_stops(tmp_path):
     path = tmp_path / "one.rrd"
     with Recorder(path, source="s") as rec:
         rec.log_frame(f, raw, 0)
-        rec.log_decode(f, decode(raw, f, DecodeParams()), DecodeParams())
+        rec.log_decode(f, decode(raw, f, BARE), BARE)
         url = rec.start_web()
         viewer = rec.web_viewer
         assert url.startswith("http://127.0.0.1:") and viewer.running
@@ -522,13 +522,13 @@ def test_web_viewer_mid_session_is_loopback_and_stops(tmp_path):
         ports = {p for _, p in socks}
         assert viewer.port in ports and int(rec.grpc_url.rsplit(":", 1)[1].split("/")[0]) in ports
         assert all(a in ("127.0.0.1", "::1") for a, _ in socks), socks
-        rec.log_decode(f, decode(raw, f, DecodeParams(topk=7)), DecodeParams(topk=7))
+        rec.log_decode(f, decode(raw, f, BARE.with_(topk=7)), BARE.with_(topk=7))
         port = viewer.port
         rec.stop_web()
         assert not viewer.running
         with pytest.raises(OSError):
             socket.create_connection(("127.0.0.1", port), timeout=1).close()
-        rec.log_decode(f, decode(raw, f, DecodeParams(topk=8)), DecodeParams(topk=8))
+        rec.log_decode(f, decode(raw, f, BARE.with_(topk=8)), BARE.with_(topk=8))
         assert rec.step == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["one.rrd"]
     assert _verify(path).returncode == 0
