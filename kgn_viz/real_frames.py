@@ -100,7 +100,7 @@ def real_report(paths: Sequence[Path], predictor, params: DecodeParams = DecodeP
         g = decode(predictor.forward(frame), frame, params)
         e2e.append((time.perf_counter() - t0) * 1e3)
         row = frame_report(frame, g)
-        row["path"] = str(p)
+        row["path"] = f"{Path(p).parent.name}/{Path(p).name}"  # folder/file: no machine paths
         rows.append(row)
         if progress:
             print(f"{row['frame']}: {row['n_grasps']} grasps, {row['on_object']} on an object", flush=True)

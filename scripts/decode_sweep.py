@@ -1,6 +1,6 @@
 """Which decode defaults work best: depth refinement x workspace-filter settings on real and simulated frames.
 
-    .venv/bin/python scripts/decode_sweep.py --real ../shared/data/real_dev --real ../shared/data/kgn_demo \
+    .venv/bin/python scripts/decode_sweep.py --real $REAL_DEV --real $KGN_DEMO \
         --sim data/filter_test [--checkpoint assets/kgn.pt] [--out docs/eval/decode_sweep.md]
 
 One network forward per frame (cached), every setting decoded from the same outputs. Real frames:

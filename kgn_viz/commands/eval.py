@@ -131,6 +131,7 @@ def register(app: typer.Typer) -> None:
 def _eval_real(folders: list[Path], checkpoint: Optional[Path], runtime: str, params, json_out: Optional[Path],
                progress: bool) -> None:
     """--real: the on-object report over every frame in the folders, printed as a table (and JSON)."""
+    from kgn_viz.jsonout import write_json
     from kgn_viz.predictor import DEFAULT_CHECKPOINT
     from kgn_viz.real_frames import format_real_table, frames_in, real_report
     from kgn_viz.types import FrameError
@@ -147,10 +148,9 @@ def _eval_real(folders: list[Path], checkpoint: Optional[Path], runtime: str, pa
         res = real_report(paths, pred, params, progress=progress)
     except FrameError as e:
         raise typer.BadParameter(str(e), param_hint="--real") from e
-    res["folders"] = [str(d) for d in folders]
+    res["folders"] = [d.name for d in folders]  # names only: a report carries no machine's paths
     res["checkpoint"] = str(checkpoint or DEFAULT_CHECKPOINT)
     typer.echo(format_real_table(res))
     if json_out is not None:
-        json_out.parent.mkdir(parents=True, exist_ok=True)
-        json_out.write_text(json.dumps(res, indent=1, default=float))
+        write_json(json_out, res)
         typer.echo(f"wrote {json_out}")
