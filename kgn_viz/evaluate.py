@@ -49,22 +49,18 @@ class ViewResult:
 
 def _sim_view(path, frame, g, ms, sim):
     """Trials of this view's predictions and/or ground truth (``sim``: a SimJob)."""
-    from .sim_eval import sim_view
+    from .sim_eval import prediction_labels, sim_view, world_from_camera
 
-    T = frame.camera_pose
-    if T is None:
-        raise ValueError(f"{path}: no T_world_cam in the view's meta, so its grasps cannot be placed in the scene")
+    T = world_from_camera(path, frame)
     gt = frame.gt
-    types = gt.object_types if gt is not None else []
-    name = lambda oid: types[oid] if 0 <= oid < len(types) else "unassigned"  # noqa: E731
     pred = gt_res = None
     if sim.predictions:
-        m = ms[len(ms) // 2] if ms else None
-        shapes = [name(int(o)) for o in m.pred_object] if m is not None and len(m.pred_object) == len(g) else ["unassigned"] * len(g)
-        matched = m.pred_matched if m is not None else None
+        shapes, matched = prediction_labels(frame, ms, len(g))
         pred = sim_view(path, g.poses, g.widths, shapes, T, sim, matched)
     if sim.ground_truth and gt is not None:
-        gt_res = sim_view(path, gt.poses, gt.widths, [name(int(o)) for o in gt.object_ids], T, sim)
+        types = gt.object_types
+        shapes = [types[int(o)] if 0 <= int(o) < len(types) else "unassigned" for o in gt.object_ids]
+        gt_res = sim_view(path, gt.poses, gt.widths, shapes, T, sim)
     return pred, gt_res
 
 

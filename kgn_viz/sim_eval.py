@@ -74,6 +74,22 @@ def sim_view(
     return out
 
 
+def world_from_camera(view_path, frame) -> np.ndarray:
+    """The view's T_world_cam (meta camera_pose), or a ValueError naming the view."""
+    if frame.camera_pose is None:
+        raise ValueError(f"{view_path}: no T_world_cam in the view's meta, so its grasps cannot be placed in the scene")
+    return frame.camera_pose
+
+
+def prediction_labels(frame, ms, n: int) -> tuple[list[str], list[bool] | None]:
+    """Per prediction: the shape of its nearest GT object and whether it matched (middle tolerance)."""
+    types = frame.gt.object_types if frame.gt is not None else []
+    m = ms[len(ms) // 2] if ms else None
+    if m is None or len(m.pred_object) != n:
+        return ["unassigned"] * n, (m.pred_matched if m is not None else None)
+    return [types[int(o)] if 0 <= int(o) < len(types) else "unassigned" for o in m.pred_object], m.pred_matched
+
+
 def _counts(outcomes: Sequence[str]) -> dict:
     c = {o: 0 for o in OUTCOMES}
     for o in outcomes:

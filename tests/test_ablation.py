@@ -273,3 +273,46 @@ def test_cli_oracle_and_network(views, tmp_path):
 
     res = runner.invoke(app, ["ablate", "--data", str(tmp_path / "nope"), "--oracle", "--out", str(out)])
     assert res.exit_code != 0 and "split.json" in res.output
+
+
+def test_cli_network_sim_adds_ssr_per_pair(tmp_path):
+    """`ablate --sim` on a generated view: an SSR column per pair, equal to sim_view on that pair's grasps."""
+    from typer.testing import CliRunner
+
+    from kgn_viz.cli import app
+    from kgn_viz.commands import DEFAULTS
+    from kgn_viz.commands.generate import generate_dataset
+    from kgn_viz.dataset import list_views
+    from kgn_viz.decode import decode, oracle_outputs
+    from kgn_viz.io_npz import load_npz
+    from kgn_viz.sim_eval import SimJob, pool_sim, sim_view
+
+    data = tmp_path / "data"
+    generate_dataset(data, 1, "single", seed=3, test_fraction=1.0, views=2, progress=False)
+    out = tmp_path / "sim"
+    res = CliRunner().invoke(app, ["ablate", "--data", str(data), "--gt-outputs", "8", "--sim", "--sim-max-grasps", "3",
+                                   "--max-views", "1", "--out", str(out), "--rrd", "off", "--no-progress"])
+    assert res.exit_code == 0, res.output
+    rows = {r.pair: r for r in ablation.read_csv(out / "gt_outputs.csv")}
+    run = [r for r in rows.values() if r.skipped is None]
+    assert {r.pair for r in run} == _valid_pairs()
+    for r in run:
+        assert 0 < r.sim_trials <= 3 and 0.0 <= r.ssr <= 1.0, (r.pair, r.sim_trials, r.ssr)
+    assert all(r.sim_trials == 0 and math.isnan(r.ssr) for r in rows.values() if r.skipped is not None)
+    md = (out / "gt_outputs.md").read_text()
+    assert "| SSR | sim trials |" in md and "Best SSR" in md
+
+    # the same pair's grasps through sim_view directly, on their own (one world per call)
+    view = list_views(data, "test")[0]
+    frame = load_npz(view)
+    for pair in [("tetra", "P3P"), ("tail", "EPNP")]:  # exact poses, and EPNP's biased ones
+        g = decode(oracle_outputs(frame, 8), frame, DEFAULTS.with_(keypoint_type=pair[0], solver=pair[1]))
+        direct = pool_sim([sim_view(view, g.poses, g.widths, ["x"] * len(g), frame.camera_pose, SimJob(max_grasps=3))])
+        assert rows[pair].sim_trials == direct["overall"]["n"]
+        assert rows[pair].ssr == pytest.approx(direct["overall"]["ssr"]), pair
+
+    # without --sim the column is absent
+    res = CliRunner().invoke(app, ["ablate", "--data", str(data), "--gt-outputs", "8", "--max-views", "1",
+                                   "--out", str(tmp_path / "nosim"), "--rrd", "off", "--no-progress"])
+    assert res.exit_code == 0, res.output
+    assert "SSR" not in (tmp_path / "nosim" / "gt_outputs.md").read_text()

@@ -13,21 +13,32 @@ from tqdm import tqdm
 from ..decode import decode, oracle_outputs
 from ..io_npz import load_npz
 from ..metrics import TOLERANCES
+from ..rates import rate
+from ..sim_eval import SimJob, prediction_labels, sim_view, subset, world_from_camera
 from ..types import DecodeParams, RawOutputs, RGBDFrame
 from .grid import Pair, grid
 from .rows import AblationRow, _Accum, _mean, _skipped_row
 
 
 class NetworkSweep:
-    """Streaming network-mode ablation: feed (raw, frame) per view, read rows at the end."""
+    """Streaming network-mode ablation: feed (raw, frame) per view, read rows at the end.
 
-    def __init__(self, base_params: DecodeParams | None = None, pairs: Sequence[Pair] | None = None) -> None:
+    With ``sim`` (a SimJob), each pair's decoded grasps of a view are also executed in pybullet
+    (``sim_eval.sim_view``, at most ``sim.max_grasps`` per pair and view); rows then carry SSR.
+    """
+
+    def __init__(self, base_params: DecodeParams | None = None, pairs: Sequence[Pair] | None = None,
+                 sim: SimJob | None = None) -> None:
         self.base = base_params or DecodeParams()
         self.pairs = list(grid() if pairs is None else pairs)
         ntol = len(TOLERANCES)
         self.acc = {(p.keypoint_type, p.solver): _Accum(ntol) for p in self.pairs if p.valid}
+        self.sim = sim
+        self.sim_outcomes: dict[tuple[str, str], list[str]] = {k: [] for k in self.acc}
+        self.sim_s = 0.0
 
-    def add(self, raw: RawOutputs, frame: RGBDFrame) -> None:
+    def add(self, raw: RawOutputs, frame: RGBDFrame, view_path: str | None = None) -> None:
+        decoded = {}
         for (t, s), acc in self.acc.items():
             t0 = time.perf_counter()
             g = decode(raw, frame, self.base.with_(keypoint_type=t, solver=s))
@@ -36,15 +47,50 @@ class NetworkSweep:
             n_in = int(counts.get("after_orientation", len(g)))
             n_ok = int(counts.get("valid_pnp", len(g)))
             valid = np.all(np.isfinite(g.poses.reshape(len(g), -1)), axis=1) if len(g) else np.zeros(0, bool)
-            acc.add(g.poses[valid], frame.gt, n_in, max(n_in - n_ok, 0), g.reproj_errors[valid], ms)
+            metrics = acc.add(g.poses[valid], frame.gt, n_in, max(n_in - n_ok, 0), g.reproj_errors[valid], ms)
+            decoded[(t, s)] = (g.subset(valid), metrics)
+        if self.sim is not None:
+            if view_path is None:
+                raise ValueError("--sim needs the view's file (its scene.json lies beside it)")
+            t0 = time.perf_counter()
+            self._simulate(view_path, frame, decoded)
+            self.sim_s += time.perf_counter() - t0
+
+    def _simulate(self, view_path, frame: RGBDFrame, decoded: dict) -> None:
+        """Every pair's subset in one ``sim_view`` call: one pybullet world per view, not per pair.
+
+        Each trial starts from the scene's saved initial state, so the outcomes are those of
+        one ``sim_view`` call per pair (tested).
+        """
+        T = world_from_camera(view_path, frame)
+        keys, poses, widths, shapes, matched = [], [], [], [], []
+        for k, (g, metrics) in decoded.items():
+            sh, mt = prediction_labels(frame, metrics, len(g))
+            idx = subset(len(g), self.sim.max_grasps)
+            keys += [k] * len(idx)
+            poses.append(g.poses[idx])
+            widths.append(g.widths[idx])
+            shapes += [sh[i] for i in idx]
+            matched += [bool(mt[i]) if mt is not None else False for i in idx]
+        if not keys:
+            return
+        res = sim_view(view_path, np.concatenate(poses), np.concatenate(widths), shapes, T,
+                       SimJob(max_grasps=0, params=self.sim.params), matched if frame.gt is not None else None)
+        for k, o in zip(keys, res.outcomes):
+            self.sim_outcomes[k].append(o)
 
     def rows(self) -> list[AblationRow]:
         out = []
         for p in self.pairs:
             if not p.valid:
                 out.append(_skipped_row(p, "network"))
-            else:
-                out.append(self.acc[(p.keypoint_type, p.solver)].row((p.keypoint_type, p.solver), "network"))
+                continue
+            k = (p.keypoint_type, p.solver)
+            r = self.acc[k].row(k, "network")
+            if self.sim is not None:
+                o = self.sim_outcomes[k]
+                r.sim_trials, r.ssr = len(o), rate(o.count("success"), len(o))
+            out.append(r)
         return out
 
     def current_avgs(self) -> dict[tuple[str, str], tuple[float, float, float]]:
@@ -80,14 +126,16 @@ def run_network(
     progress: bool = True,
     on_view: Callable[[int, NetworkSweep], None] | None = None,
     prefetch: bool = True,
+    sim: SimJob | None = None,
 ) -> tuple[list[AblationRow], dict]:
     """Network-mode ablation over view files: one ``forward`` per view, every pair decoded.
 
     ``forward`` is typically ``Predictor.forward`` (optionally behind a cache). Loading and
     the forward of view i+1 run in a worker thread while view i is decoded (torch and
-    OpenCV release the GIL). Returns (rows, timing dict).
+    OpenCV release the GIL). ``sim``: also pybullet trials per pair (rows get SSR; the
+    timing gets ``sim_s``, not counted in ``decode_s``). Returns (rows, timing dict).
     """
-    sweep = NetworkSweep(base_params)
+    sweep = NetworkSweep(base_params, sim=sim)
     timing = {"forward_s": 0.0, "decode_s": 0.0, "load_s": 0.0}
 
     def job(path):
@@ -110,12 +158,15 @@ def run_network(
             timing["load_s"] += tl
             timing["forward_s"] += tf
             t0 = time.perf_counter()
-            sweep.add(raw, frame)
-            timing["decode_s"] += time.perf_counter() - t0
+            sim_before = sweep.sim_s
+            sweep.add(raw, frame, str(path))
+            timing["decode_s"] += time.perf_counter() - t0 - (sweep.sim_s - sim_before)
             if on_view is not None:
                 on_view(i, sweep)
             bar.update(1)
     bar.close()
+    if sim is not None:
+        timing["sim_s"] = sweep.sim_s
     timing["wall_s"] = time.perf_counter() - t_start
     timing["n_views"] = len(views)
     return sweep.rows(), timing

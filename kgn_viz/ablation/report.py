@@ -55,7 +55,9 @@ def _network_markdown(run: list[AblationRow]) -> list[str]:
         + [f"GSR {t}" for t in tl] + [f"GCR {t}" for t in tl] + [f"OSR {t}" for t in tl]
         + ["GSR avg", "GCR avg", "OSR avg", "t err med (cm)", "R err med (°)", "preds", "matched preds (avg)", "PnP fail", "reproj med (px)"]
     )
-    best = {k: max((getattr(r, k) for r in run if np.isfinite(getattr(r, k))), default=None) for k in ("gsr_avg", "gcr_avg", "osr_avg")}
+    sim = any(r.sim_trials for r in run)  # the SSR columns only after `ablate --sim`
+    head += ["SSR", "sim trials"] if sim else []
+    best = {k: max((getattr(r, k) for r in run if np.isfinite(getattr(r, k))), default=None) for k in ("gsr_avg", "gcr_avg", "osr_avg", "ssr")}
 
     def b(r, k):
         s = _pct(getattr(r, k))
@@ -68,6 +70,7 @@ def _network_markdown(run: list[AblationRow]) -> list[str]:
         matched = "-" if not np.isfinite(r.gsr_avg) else f"{r.gsr_avg * r.n_pred:.0f}"  # GSR x preds: not hidden by rejections
         cells += [_num(r.t_err_cm_median), _num(r.r_err_deg_median, "{:.1f}"), str(r.n_pred), matched,
                   f"{r.pnp_failures}/{r.n_inputs}", _num(r.reproj_px_median)]
+        cells += [b(r, "ssr"), str(r.sim_trials)] if sim else []
         out.append("| " + " | ".join(cells) + " |")
     out += [""] + _ranking_lines(run)
     return out
@@ -76,7 +79,7 @@ def _network_markdown(run: list[AblationRow]) -> list[str]:
 def _ranking_lines(run: list[AblationRow]) -> list[str]:
     """Best pair per averaged metric and where the paper's pick (box + IPPE) ranks."""
     lines = []
-    for key, name in (("gsr_avg", "GSR"), ("gcr_avg", "GCR"), ("osr_avg", "OSR")):
+    for key, name in (("gsr_avg", "GSR avg"), ("gcr_avg", "GCR avg"), ("osr_avg", "OSR avg"), ("ssr", "SSR")):
         at = [r for r in run if np.isfinite(getattr(r, key))]
         if not at:
             continue
@@ -89,7 +92,7 @@ def _ranking_lines(run: list[AblationRow]) -> list[str]:
             rank = 1 + sum(getattr(r, key) > v + 1e-12 for r in at)
             tail = f"; box + IPPE {_pct(v)} % (rank {rank} of {len(at)})"
         names = ", ".join(top[:4]) + (f" and {len(top) - 4} more (tied)" if len(top) > 4 else "")
-        lines.append(f"- Best {name} avg: **{names}** ({_pct(best)} %){tail}")
+        lines.append(f"- Best {name}: **{names}** ({_pct(best)} %){tail}")
         paper = [r for r in at if r.solver in PAPER_SOLVERS]
         if paper:
             pbest = max(getattr(r, key) for r in paper)

@@ -49,6 +49,8 @@ class AblationRow:
     n_err: int = 0  # how many poses the error statistics are over
     reproj_px_median: float = _NAN
     ms_per_view: float = _NAN  # decode + PnP (network) or PnP (oracle), per view
+    ssr: float = _NAN  # network --sim: pybullet trial successes / sim_trials, pooled over views
+    sim_trials: int = 0
 
     @property
     def pair(self) -> tuple[str, str]:
@@ -120,7 +122,8 @@ class _Accum:
         reproj: np.ndarray | None = None,
         ms: float = 0.0,
         own_errors: tuple[np.ndarray, np.ndarray] | None = None,
-    ) -> None:
+    ) -> list | None:
+        """Add one view; returns its metrics per tolerance (None without GT)."""
         self.n_views += 1
         self.n_pred += len(pred_poses)
         self.n_inputs += n_inputs
@@ -132,7 +135,7 @@ class _Accum:
             self.t_err.append(np.asarray(own_errors[0], dtype=float))
             self.r_err.append(np.asarray(own_errors[1], dtype=float))
         if gt is None:
-            return
+            return None
         ms_ = compute_metrics_multi(pred_poses, gt, TOLERANCES)  # one pairwise pass for all tolerances
         self.pool.add_metrics(ms_)
         last = ms_[-1]
@@ -140,6 +143,7 @@ class _Accum:
         if own_errors is None and pm.any():
             self.t_err.append(np.asarray(last.nearest_t_err, dtype=float)[pm])
             self.r_err.append(np.asarray(last.nearest_r_err_deg, dtype=float)[pm])
+        return ms_
 
     def rates(self) -> tuple[list[float], list[float], list[float]]:
         return self.pool.rate_lists()

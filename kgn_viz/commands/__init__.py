@@ -168,3 +168,12 @@ def max_reproj_option():
     """``--max-reproj`` (predict, eval)."""
     return typer.Option(DEFAULTS.max_reproj, "--max-reproj", help="Drop grasps whose PnP reprojection error exceeds this (frame px; 0 = off).")
 
+
+
+SIM_MAX_GRASPS = 20  # = sim_eval.SimJob.max_grasps (not imported: pybullet stays out of CLI start-up)
+
+
+def sim_max_grasps_option(extra: str = ""):
+    """``--sim-max-grasps`` (eval, ablate): trials per view and grasp set."""
+    return typer.Option(SIM_MAX_GRASPS, "--sim-max-grasps", help="Trials per view and grasp set, evenly spaced over "
+                        "the grasps (0 = all; a test view has hundreds of ground-truth grasps)." + extra)

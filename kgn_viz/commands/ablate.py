@@ -10,7 +10,7 @@ import typer
 
 from kgn_viz.commands import (DEFAULTS, check_network, decode_params, load_predictor, max_height_option,
                               max_range_option, min_height_option, min_surface_height_option, refine_option,
-                              runtime_option, workspace_option)
+                              runtime_option, sim_max_grasps_option, workspace_option)
 
 
 def register(app: typer.Typer) -> None:
@@ -35,6 +35,8 @@ def register(app: typer.Typer) -> None:
         min_surface_height: float = min_surface_height_option(),
         runtime: str = runtime_option(),
         gt_outputs: int = typer.Option(0, "--gt-outputs", help="Network mode without a network: decode GT-encoded outputs at this stride in frame pixels (8 = the compact model's grid); the decode's own ceiling. 0 = off."),
+        sim: bool = typer.Option(False, "--sim", help="Network mode: also execute each pair's decoded grasps with a Panda hand in pybullet (as `eval --sim`): an SSR column per pair. About 40 ms CPU per trial, so up to 17 pairs x --sim-max-grasps trials per view: bound the cost with --max-views and --sim-max-grasps."),
+        sim_max_grasps: int = sim_max_grasps_option(" Here per pair and view."),
         rrd: str = typer.Option("", "--rrd", help="rerun recording path, or 'off' (default: OUT/<mode>.rrd)."),
         name: str = typer.Option("", "--name", help="File stem for the results (default: network | oracle)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
@@ -54,6 +56,8 @@ def register(app: typer.Typer) -> None:
             views = views[:max_views]
         if not views:
             raise typer.BadParameter(f"no {split!r} views in {data}", param_hint="--data")
+        if sim and oracle:
+            raise typer.BadParameter("--sim runs the network's grasps: use it without --oracle", param_hint="--sim")
         mode = "oracle" if oracle else "network"
         stem = name or ("gt_outputs" if (gt_outputs > 0 and not oracle) else mode)
         out.mkdir(parents=True, exist_ok=True)
@@ -91,7 +95,18 @@ def register(app: typer.Typer) -> None:
             if gt_outputs <= 0:
                 check_network(predictor, params)
             history = ablation.RunningHistory() if rec is not None else None
-            rows, timing = ablation.run_network(views, forward, params, progress=progress, on_view=history)
+            sim_job = None
+            if sim:
+                from kgn_viz.sim_eval import SimJob
+
+                sim_job = SimJob(max_grasps=sim_max_grasps)
+            try:
+                rows, timing = ablation.run_network(views, forward, params, progress=progress, on_view=history,
+                                                    sim=sim_job)
+            except (ValueError, FileNotFoundError) as e:  # --sim on views without a scene / camera pose
+                if not sim:
+                    raise
+                raise typer.BadParameter(str(e), param_hint="--sim") from e
             if history is not None:
                 history.send(rec)
             notes = [
@@ -102,6 +117,9 @@ def register(app: typer.Typer) -> None:
                 "Rates pooled over views. Pose errors: predictions matched at the loosest tolerance vs their nearest GT grasp. "
                 "PnP fail: detections PnP rejected / detections that reached PnP.",
             ]
+            if sim:
+                notes.append(f"SSR: pybullet trials (kgn_viz.trial) of up to {sim_max_grasps or 'all'} decoded grasps "
+                             "per pair and view (evenly spaced over the score order); successes / trials, pooled.")
             title = ("Decode ceiling (GT-encoded outputs): keypoint type x PnP solver" if gt_outputs > 0
                      else "Network ablation: keypoint type x PnP solver")
         timing["total_s"] = time.perf_counter() - t_start

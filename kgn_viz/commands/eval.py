@@ -11,7 +11,7 @@ import typer
 from kgn_viz.commands import (
     DEFAULTS, check_network, check_output, check_rrd_output, class_ratio_option, decode_params, load_predictor,
     max_height_option, max_range_option, max_reproj_option, min_height_option, min_surface_height_option, nms_option,
-    refine_option, runtime_option, workspace_option,
+    refine_option, runtime_option, sim_max_grasps_option, workspace_option,
 )
 
 
@@ -47,7 +47,7 @@ def register(app: typer.Typer) -> None:
         address: Optional[str] = typer.Option(None, "--address", help="Ray cluster to join (e.g. 10.0.0.1:6379); every node must see --data and --checkpoint at the same path."),
         sim: bool = typer.Option(False, "--sim", help="Also execute the predicted grasps with a Panda hand in pybullet (kgn_viz.trial): simulated success rate (SSR) per shape with the outcome breakdown."),
         sim_gt: bool = typer.Option(False, "--sim-gt", help="Also execute the ground-truth grasps (checks the labels)."),
-        sim_max_grasps: int = typer.Option(20, "--sim-max-grasps", help="Trials per view and grasp set, evenly spaced over the grasps (0 = all; a test view has hundreds of ground-truth grasps)."),
+        sim_max_grasps: int = sim_max_grasps_option(),
     ) -> None:
         """Network + decode + PnP on every view; pooled rates at (1 cm, 20), (2 cm, 30), (3 cm, 45 deg).
         With --real: where the grasps land on real frames (on an object or not), no labels needed."""
