@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 
 from . import depth_sensor
+from .conventions import matrix_to_quat_wxyz, rotation_from_axis_angle, wxyz_to_xyzw
 
 # (name, width, height, fx, fy) of common RGB-D sensors; cx, cy near the image centre.
 SENSORS = (
@@ -290,13 +291,10 @@ def texture_file(spec: TextureSpec) -> str:
 
 def add_box(p, cid: int, box: BoxSpec, collision: bool = False) -> int:
     """Create a static box body (with its texture, if any); returns the body id."""
-    from .conventions import rotation_from_axis_angle
-    from .scene import _quat_xyzw
-
     col = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(box.half), physicsClientId=cid) if collision else -1
     vis = p.createVisualShape(p.GEOM_BOX, halfExtents=list(box.half), rgbaColor=[*box.color, 1], physicsClientId=cid)
     R = rotation_from_axis_angle(np.array([0.0, 0.0, 1.0]), np.array(box.yaw))
-    b = p.createMultiBody(0, col, vis, list(box.center), _quat_xyzw(R), physicsClientId=cid)
+    b = p.createMultiBody(0, col, vis, list(box.center), wxyz_to_xyzw(matrix_to_quat_wxyz(R)).tolist(), physicsClientId=cid)
     if box.texture is not None:
         tex = p.loadTexture(texture_file(box.texture), physicsClientId=cid)
         p.changeVisualShape(b, -1, textureUniqueId=tex, physicsClientId=cid)
