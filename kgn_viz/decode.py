@@ -156,7 +156,7 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, plane=_NO_PL
         counts["within_reproj"] = int(fit.sum())
     if params.depth_refine != "off" and len(poses):
         D = surface_depth(frame.depth, det.centers, window_radius(raw.scale))
-        poses[:, :3, 3], keep = refine_translations(poses[:, :3, 3], D, det.dz, params.depth_refine)
+        poses[:, :3, 3], keep = refine_translations(poses[:, :3, 3], D, det.dz, params.depth_refine, params.dz_min)
         poses, reproj, det = poses[keep], reproj[keep], _subset(det, keep)
     if params.workspace:
         surface = None if plane is None else window_heights(frame.depth, frame.K, det.centers,

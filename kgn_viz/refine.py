@@ -14,7 +14,11 @@ Modes (``DecodeParams.depth_refine``):
   planar (z) depth, so t is scaled to t * D / t_z, which keeps the ray and sets z = D.
 - ``"learned"``: z = D(center) + dz, where dz (the ``dz`` head, metres) is the network's
   estimate of how far the grasp center lies behind that surface. Trained from ground truth
-  with the same depth lookup (``surface_depth``) so training and decoding agree.
+  with the same depth lookup (``surface_depth``) so training and decoding agree. dz is
+  floored at ``dz_min`` (default -1 cm): a center in front of the visible surface is
+  impossible for a grasp between two fingers, and the dz head, trained on renders, undershoots
+  on real depth (on the 11 real development frames the floor raised the share of grasp
+  centers on an object from 81.6 to 89.9 % at unchanged simulated GSR / GCR / OSR).
 
 D is a median over a small window of valid pixels (robust to noise and holes); a grasp
 with no valid depth in its window is dropped by the refining modes.
@@ -82,14 +86,15 @@ def surface_depth(depth: np.ndarray, uv: np.ndarray, radius: int) -> np.ndarray:
     return np.where(n > 0, 0.5 * (win[rows, lo] + win[rows, np.minimum(hi, win.shape[1] - 1)]), 0.0)
 
 
-def refine_translations(t: np.ndarray, D: np.ndarray, dz: np.ndarray | None, mode: str) -> tuple[np.ndarray, np.ndarray]:
-    """Translations (N, 3) rescaled along their rays to z = D (+ dz); returns (t', keep)."""
+def refine_translations(t: np.ndarray, D: np.ndarray, dz: np.ndarray | None, mode: str,
+                        dz_min: float = -np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """Translations (N, 3) rescaled along their rays to z = D (+ max(dz, dz_min)); returns (t', keep)."""
     mode = check_mode(mode)
     t = np.asarray(t, np.float64)
     if mode == "off":
         return t.copy(), np.ones(len(t), bool)
     require_dz(mode, dz is not None)
-    z = np.asarray(D, np.float64) + (np.asarray(dz, np.float64) if mode == "learned" else 0.0)
+    z = np.asarray(D, np.float64) + (np.maximum(np.asarray(dz, np.float64), dz_min) if mode == "learned" else 0.0)
     keep = (np.asarray(D) > 0) & (z > 0) & (t[:, 2] > 0)
     scale = np.where(keep, z / np.where(t[:, 2] > 0, t[:, 2], 1.0), 1.0)
     return t * scale[:, None], keep

@@ -155,6 +155,10 @@ class DecodeParams:
     # "off", "surface" (paper) or "learned" (surface + dz head); see refine.py. Learned is the one
     # default that meets the simulation targets (docs/real_frames.md has the measurements).
     depth_refine: str = "learned"
+    # Learned refinement never puts a center more than this far *in front of* the observed surface
+    # (metres; dz >= dz_min): a grasp center lies between the fingers, at or behind what the camera
+    # sees there. The dz head trained on renders undershoots on real depth (docs/real_frames.md).
+    dz_min: float = -0.01
     rank: str = "score"  # "score" or "reproj" (reprojection error, ascending)
     nms_kernel: int = 3  # peak suppression window per class channel (odd; 1 = none); decode.peak_mask
     class_ratio: float = 0.0  # also other classes at a peak's location scoring >= ratio * peak (0 = off)
@@ -193,7 +197,8 @@ class DecodeParams:
             object.__setattr__(self, name, value)
         for name, label, hi in (("max_range", "max_range (m)", 100.0), ("max_height", "max_height (m)", 10.0)):
             object.__setattr__(self, name, float(_number(name, label, getattr(self, name), 1e-6, hi)))
-        for name, label in (("min_height", "min_height (m)"), ("min_surface_height", "min_surface_height (m)")):
+        for name, label in (("min_height", "min_height (m)"), ("min_surface_height", "min_surface_height (m)"),
+                            ("dz_min", "dz_min (m)")):
             object.__setattr__(self, name, float(_number(name, label, getattr(self, name), -10.0, 10.0)))
         if self.max_height <= self.min_height:
             raise ParamError("max_height", f"max_height must be above min_height, got {self.max_height:g} <= {self.min_height:g}")

@@ -219,3 +219,18 @@ def test_surface_depth_is_the_median_of_valid_pixels():
                 continue  # clamped windows repeat edge pixels; the interior is the plain median
             assert got[i] == (np.median(w.astype(np.float64)) if len(w) else 0.0)
     assert surface_depth(depth, uv[-1:], 1)[0] == 0.0  # a hole: no valid depth
+
+
+def test_learned_refinement_floors_dz_at_dz_min():
+    """A dz that would put the center in front of the observed surface is floored at dz_min."""
+    from kgn_viz.refine import refine_translations
+
+    t = np.array([[0.0, 0.0, 0.70], [0.1, 0.0, 0.70]])
+    D = np.array([0.80, 0.80])
+    dz = np.array([-0.05, 0.03])
+    out, keep = refine_translations(t, D, dz, "learned", dz_min=-0.01)
+    assert keep.all()
+    np.testing.assert_allclose(out[:, 2], [0.79, 0.83])
+    np.testing.assert_allclose(out[1, 0] / out[1, 2], 0.1 / 0.7)  # still on its camera ray
+    raw, _ = refine_translations(t, D, dz, "learned")  # no floor: the old behaviour
+    np.testing.assert_allclose(raw[:, 2], [0.75, 0.83])
