@@ -156,7 +156,8 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, plane=_NO_PL
         counts["within_reproj"] = int(fit.sum())
     if params.depth_refine != "off" and len(poses):
         D = surface_depth(frame.depth, det.centers, window_radius(raw.scale))
-        poses[:, :3, 3], keep = refine_translations(poses[:, :3, 3], D, det.dz, params.depth_refine, params.dz_min)
+        poses[:, :3, 3], keep = refine_translations(poses[:, :3, 3], D, det.dz, params.depth_refine,
+                                                    -np.inf if raw.from_labels else params.dz_min)
         poses, reproj, det = poses[keep], reproj[keep], _subset(det, keep)
     if params.workspace:
         surface = None if plane is None else window_heights(frame.depth, frame.K, det.centers,
@@ -235,4 +236,4 @@ def raw_from_targets(t: dict[str, np.ndarray], scale: float) -> RawOutputs:
         k[cls, :, y, x] = t["kpt"][:n, i]
         kpt[typ] = k.reshape(M * 8, H, W)
     assert M == NUM_CLASSES
-    return RawOutputs(hm=t["hm"].copy(), reg=reg, w=w, kpt=kpt, scale=scale, dz=dz)
+    return RawOutputs(hm=t["hm"].copy(), reg=reg, w=w, kpt=kpt, scale=scale, dz=dz, from_labels=True)

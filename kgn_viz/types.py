@@ -225,6 +225,9 @@ class RawOutputs:
     scale: float  # frame pixels per output pixel
     forward_ms: float = 0.0
     dz: np.ndarray | None = None  # (M, h, w) grasp center behind the observed surface, metres (dz head)
+    # True for ground truth encoded as outputs (decode.oracle_outputs): its dz is exact, so the
+    # decode's dz floor (DecodeParams.dz_min, a prior on the network's estimate) does not apply.
+    from_labels: bool = False
 
 
 @dataclass
