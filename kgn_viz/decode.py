@@ -106,7 +106,7 @@ def detect(raw: RawOutputs, params: DecodeParams) -> Detections:
         keypoints=kpts.astype(np.float64),
         scores=scores[top].astype(np.float64),
         classes=m.astype(np.int64),
-        widths=raw.w[m, y, x].astype(np.float64),
+        widths=np.maximum(raw.w[m, y, x].astype(np.float64), 0.0),  # a regressed width can dip below 0
         counts=counts,
         dz=None if raw.dz is None else raw.dz[m, y, x].astype(np.float64),
     )

@@ -234,3 +234,14 @@ def test_learned_refinement_floors_dz_at_dz_min():
     np.testing.assert_allclose(out[1, 0] / out[1, 2], 0.1 / 0.7)  # still on its camera ray
     raw, _ = refine_translations(t, D, dz, "learned")  # no floor: the old behaviour
     np.testing.assert_allclose(raw[:, 2], [0.75, 0.83])
+
+
+def test_negative_regressed_widths_decode_as_zero():
+    """The w head is a plain regression: a slightly negative output must not reach the gripper models."""
+    from kgn_viz.scene import generate_scene
+
+    _, frames = generate_scene(seed=3, index=0, mode="single", density=(5, 11), n_views=1)
+    raw = oracle_outputs(frames[0], 8)
+    raw.w[raw.w > 0] = -1e-6
+    det = detect(raw, DecodeParams())
+    assert len(det) and (det.widths >= 0).all()
