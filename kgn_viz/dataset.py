@@ -45,8 +45,20 @@ def make_split(n_scenes: int, test_fraction: float, seed: int) -> tuple[list[int
     return train, test
 
 
-def density_for(split: str) -> tuple[int, int]:
-    return TEST_DENSITY if split == "test" else TRAIN_DENSITY
+def density_for(split: str, train_density: tuple[int, int] | None = None) -> tuple[int, int]:
+    """Grasp-family density (translations x rotations) labelled for a split's scenes."""
+    return TEST_DENSITY if split == "test" else tuple(train_density or TRAIN_DENSITY)
+
+
+def parse_density(text: str) -> tuple[int, int]:
+    """'10x30' -> (10, 30); a clear message for anything else."""
+    try:
+        n_t, n_r = (int(v) for v in str(text).lower().split("x"))
+    except ValueError as e:
+        raise ValueError(f"density must look like 10x30 (translations x rotations), got {text!r}") from e
+    if n_t < 1 or n_r < 1:
+        raise ValueError(f"density must be >= 1x1, got {text!r}")
+    return n_t, n_r
 
 
 def write_split(root: str | Path, train: list[str], test: list[str], meta: dict) -> Path:

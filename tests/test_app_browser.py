@@ -268,7 +268,12 @@ def test_try_in_simulation_plays_the_trial_back(page, app):
     """The Simulation tab's button runs the selected grasp in pybullet and the browser shows the
     hand (and the object) moving through the recorded trial."""
     P = app.panels
+    # The previous test's last slider move re-decodes (which clears any selection) after the
+    # browser sends it: wait for it to land and for its callback to finish before selecting.
+    wait_until(lambda: app.state.params.topk == 100)
+    _settled_pred_count(app)
     app.pick(0)
+    assert app.state.selected is not None
     page.get_by_role("tab", name="Selected grasp").click()
     button = page.get_by_role("button", name="Try in simulation")
     button.wait_for()

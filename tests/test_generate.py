@@ -99,3 +99,23 @@ def test_cli_generate_multi(tmp_path):
     assert np.allclose(f.K, [[150, 0, 90.5], [0, 151, 55.25], [0, 0, 1]])
     bad = CliRunner().invoke(app, ["generate", "--out", str(tmp_path / "x"), "--scenes", "1", "--mode", "pile"])
     assert bad.exit_code != 0 and "single, multi or mixed" in bad.output
+
+
+def test_train_density_labels_training_scenes_as_densely_as_test_scenes(tmp_path):
+    generate_dataset(tmp_path, 2, "single", seed=9, workers=1, test_fraction=0.5, train_density=(10, 30), **SMALL)
+    s = read_split(tmp_path)
+    assert s["meta"]["density"] == {"train": [10, 30], "test": [10, 30]}
+    for path in list_views(tmp_path, "all"):
+        assert load_npz(path).meta["density"] == [10, 30]
+    # the same scene at the default density carries fewer labelled grasps
+    sparse = tmp_path / "sparse"
+    generate_dataset(sparse, 2, "single", seed=9, workers=1, test_fraction=0.5, **SMALL)
+    name = s["train"][0]
+    dense_n = len(load_npz(tmp_path / name / "view_0.npz").gt)
+    sparse_n = len(load_npz(sparse / name / "view_0.npz").gt)
+    assert dense_n > sparse_n > 0
+
+
+def test_train_density_option_is_checked():
+    r = CliRunner().invoke(app, ["generate", "--out", "unused", "--scenes", "1", "--train-density", "3y"])
+    assert r.exit_code != 0 and "--train-density" in r.output and "10x30" in r.output

@@ -40,7 +40,7 @@ def _run_scene(task: tuple[int, str]) -> tuple[int, int, float]:
         K = DEFAULT_K if K is None else K
         size = DEFAULT_SIZE if size is None else size
     desc, frames = generate_scene(
-        _JOB["seed"], index, mode, density_for(split), scene_name(index), _JOB["views"], K, size, realism=realism
+        _JOB["seed"], index, mode, density_for(split, _JOB.get("train_density")), scene_name(index), _JOB["views"], K, size, realism=realism
     )
     desc.meta["split"] = split
     for f in frames:
@@ -75,7 +75,7 @@ def generate_dataset(
     out: Path, scenes: int, mode: str = "single", seed: int = 0, workers: int = 1, test_fraction: float = 0.2,
     views: int = 5, width: int | None = None, height: int | None = None, K=None, resume: bool = False,
     progress: bool = True, clean: bool = False, clean_fraction: float = 0.0, multi_fraction: float = 0.25,
-    backend: str = "local", address: str | None = None, fail_scenes=(),
+    backend: str = "local", address: str | None = None, fail_scenes=(), train_density: tuple[int, int] | None = None,
 ) -> dict:
     """Library entry point of the command (tests call it directly). Returns split meta.
 
@@ -85,7 +85,8 @@ def generate_dataset(
     is multi-object with probability ``multi_fraction``, else single.
 
     Scenes run on ``backend`` (kgn_viz.backends: local processes or Ray); each worker writes its
-    scene into ``out`` as it finishes. A scene that raises is listed in ``meta["failed"]``
+    scene into ``out`` as it finishes. ``train_density`` (translations x rotations) labels the
+    training scenes more densely than the default 5 x 11 (test scenes are always 10 x 30). A scene that raises is listed in ``meta["failed"]``
     (index, scene, error), the others complete, and ``meta["complete"]`` is False.
     """
     from tqdm import tqdm
@@ -121,7 +122,7 @@ def generate_dataset(
         "clean_fraction": clean_fraction, "multi_fraction": multi_fraction if mode == "mixed" else None,
         "realism": "kgn_viz.realism (table, surroundings, lights, cameras, kgn_viz.depth_sensor); "
         "each scene's choices in its scene.json meta.realism",
-        "density": {"train": list(TRAIN_DENSITY), "test": list(TEST_DENSITY)},
+        "density": {"train": list(train_density or TRAIN_DENSITY), "test": list(TEST_DENSITY)},
         "ground_truth": "OpenCV camera frame; grasps of every object whose center projects inside the image; "
         "collision-filtered against table and other objects",
         "scene_rng": "numpy SeedSequence([seed, scene index])",
@@ -135,6 +136,8 @@ def generate_dataset(
     job = {"out": str(out), "seed": int(seed), "mode": mode, "views": int(views), "size": [W, H] if fixed else None,
            "K": K.tolist() if K is not None else None, "clean_fraction": float(clean_fraction),
            "multi_fraction": float(multi_fraction)}
+    if train_density is not None and tuple(train_density) != tuple(TRAIN_DENSITY):
+        job["train_density"] = [int(v) for v in train_density]  # only when set: old jobs stay equal
     if fail_scenes:
         job["fail_scenes"] = sorted(int(i) for i in fail_scenes)
     t0 = time.perf_counter()
@@ -168,6 +171,7 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="Same seed, same images and grasps (any worker count)."),
         workers: int = typer.Option(1, "--workers", help="Processes, one pybullet client each."),
         test_fraction: float = typer.Option(0.2, "--test-fraction", help="Share of test scenes (dense 10x30 ground truth)."),
+        train_density: str = typer.Option("5x11", "--train-density", help="Grasp families labelled on training scenes, translations x rotations (10x30: as dense as test scenes, fewer unlabelled true grasps taught as negatives)."),
         views: int = typer.Option(5, "--views", help="Cameras per scene."),
         width: int = typer.Option(0, "--width", help="Image width (default intrinsics are scaled); 0: a random common sensor per view (clean scenes: 640)."),
         height: int = typer.Option(0, "--height", help="Image height; 0 as --width (clean: 480)."),
@@ -195,11 +199,17 @@ def register(app: typer.Typer) -> None:
             fail = [int(i) for i in fail_scenes.split(",") if i.strip()]
         except ValueError as e:
             raise typer.BadParameter(f"--fail-scenes must be comma-separated integers, got {fail_scenes!r}") from e
+        from kgn_viz.dataset import parse_density
+
+        try:
+            density = parse_density(train_density)
+        except ValueError as e:
+            raise typer.BadParameter(str(e), param_hint="--train-density") from e
         try:
             meta = generate_dataset(out, scenes, mode, seed, workers, test_fraction, views, width, height,
                                     K=K, resume=resume, progress=progress, clean=clean, clean_fraction=clean_fraction,
                                     multi_fraction=multi_fraction, backend=backend, address=address,
-                                    fail_scenes=fail)
+                                    fail_scenes=fail, train_density=density)
         except BackendError as e:
             raise typer.BadParameter(str(e), param_hint="--backend") from e
         except ValueError as e:
