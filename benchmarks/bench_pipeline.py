@@ -7,8 +7,9 @@ hits both alike), one thread each as the Predictor: PyTorch eager and ONNX Runti
 forward = resize + input + network + output offsets (Predictor.forward); preprocess = resize +
 normalise/pad (no network); decode = peak suppression, top-k, offsets, orientation check (no PnP);
 PnP = solve_batch on the 100 keypoint sets; depth = the refinement's depth lookup;
-plane = the workspace filter's table-plane fit (RANSAC on the depth image); end-to-end = forward +
-full decode (incl. PnP, the depth refinement and the workspace filter with its plane fit: the default decode).
+plane = the workspace filter's table-plane fit (RANSAC on the depth image); end-to-end = forward
+(only the decoded keypoint head, as predict and eval run it) + full decode (incl. PnP, the depth
+refinement and the workspace filter with its plane fit: the default decode).
 Forward and end-to-end also print CPU-time medians: on the shared machine wall time = CPU time +
 waiting for a core, so CPU time is the frame rate the pipeline reaches with a core to itself.
 Threshold 0 so exactly top-k = 100 detections reach PnP (orientation check off for the same reason).
@@ -108,8 +109,10 @@ def main() -> None:
     z_ms, _ = med(lambda: surface_depth(frame.depth, det.centers, window_radius(raw.scale)), n=a.repeats * 5)
     pl_ms, plane = med(lambda: frame_plane(frame, params.with_(workspace=True)), n=a.repeats * 5)
     full_ms, g = med(lambda: decode(raw, frame, params), n=a.repeats * 5)
-    et_ms, eo_ms, etc_ms, eoc_ms = med_pair(lambda: decode(pred_t.forward(frame), frame, params),
-                            lambda: decode(pred.forward(frame), frame, params))
+    # end-to-end as `predict` and `eval` run it: the forward computes only the decoded keypoint head
+    et_ms, eo_ms, etc_ms, eoc_ms = med_pair(lambda: decode(pred_t.forward(frame, a.keypoints), frame, params),
+                            lambda: decode(pred.forward(frame, a.keypoints), frame, params))
+    fa_ms, f1_ms, _, _ = med_pair(lambda: pred.forward(frame), lambda: pred.forward(frame, a.keypoints))
     print(f"model {pred.config.name} ({count_parameters(model) / 1e6:.2f} M params), "
           f"input {pred.config.input_width} px wide, checkpoint {ck or 'random weights'}, {torch.get_num_threads()} threads")
     print(f"frame {frame.size[0]}x{frame.size[1]} ({frame.name}), detections {len(det)}, valid PnP {int(np.sum(res.valid))}; "
@@ -117,6 +120,8 @@ def main() -> None:
     print(f"load average {load0:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (wall times include waiting for a core)")
     print(f"forward     median {ft_ms:7.2f} ms  PyTorch       (CPU time {ftc_ms:6.2f} ms)")
     print(f"forward     median {fo_ms:7.2f} ms  {pred.runtime:13s} (CPU time {foc_ms:6.2f} ms; {ft_ms / fo_ms:.2f}x wall)")
+    print(f"forward     median {f1_ms:7.2f} ms  {pred.runtime:13s} with the {a.keypoints} keypoint head only "
+          f"(all three: {fa_ms:.2f} ms)")
     print(f"preprocess  median {pre_ms:7.2f} ms  (resize + normalise/pad, part of forward)")
     print(f"decode      median {d_ms:7.2f} ms  (no PnP)")
     print(f"PnP         median {p_ms:7.2f} ms  ({a.keypoints} + {a.solver}, {len(det)} sets)")

@@ -69,7 +69,7 @@ def evaluate_view(path, predictor, params: DecodeParams, tolerances=TOLERANCES, 
     """Network + decode + PnP + metrics on one view file; pybullet trials too when ``sim`` (a SimJob)."""
     frame = load_npz(path)
     t0 = time.perf_counter()
-    raw = predictor.forward(frame)
+    raw = predictor.forward(frame, params.keypoint_type)  # only the keypoint head it decodes
     t1 = time.perf_counter()
     g = decode(raw, frame, params)
     t2 = time.perf_counter()

@@ -229,10 +229,23 @@ class KGN(nn.Module):
         x = torch.cat([rgb.float(), depth.float()], 1)
         return (x - self.in_mean) / self.in_std
 
-    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
-        """x: normalised (B, 4, H, W), H and W multiples of ``pad_multiple``. Logits for hm."""
+    def forward(self, x: torch.Tensor, heads: tuple[str, ...] | None = None) -> dict[str, torch.Tensor]:
+        """x: normalised (B, 4, H, W), H and W multiples of ``pad_multiple``. Logits for hm.
+
+        ``heads``: only these outputs (``heads_for``); None: all of them."""
         f = self.backbone(x)
-        return {k: h(f) for k, h in self.heads.items()}
+        return {k: h(f) for k, h in self.heads.items() if heads is None or k in heads}
+
+    def heads_for(self, keypoint_types=None) -> tuple[str, ...]:
+        """Head names that serve ``keypoint_types`` (None: every type). A decode needs one
+        keypoint head; skipping the other two saves about a tenth of the forward."""
+        if keypoint_types is None:
+            return tuple(self.heads.keys())
+        types = (keypoint_types,) if isinstance(keypoint_types, str) else tuple(keypoint_types)
+        unknown = [t for t in types if t not in KEYPOINT_TYPES]
+        if unknown:
+            raise ValueError(f"unknown keypoint type(s) {unknown}; expected some of {KEYPOINT_TYPES}")
+        return tuple(k for k in self.heads if not k.startswith("kpt_") or k[4:] in types)
 
 
 def count_parameters(model: nn.Module) -> int:

@@ -35,23 +35,25 @@ class RuntimeUnavailable(RuntimeError):
 class _Heads(nn.Module):
     """KGN.forward as a tuple in head order, hm through its sigmoid (what numpy_outputs returns)."""
 
-    def __init__(self, model: nn.Module):
+    def __init__(self, model: nn.Module, names: tuple[str, ...] | None = None):
         super().__init__()
         self.model = model
-        self.names = list(model.heads.keys())
+        self.names = list(names or model.heads.keys())
 
     def forward(self, x: torch.Tensor):
-        out = self.model(x)
+        out = self.model(x, tuple(self.names))
         return tuple(torch.sigmoid(out[k]) if k == "hm" else out[k] for k in self.names)
 
 
-def export_onnx(model: nn.Module, path: str | Path | None = None) -> bytes:
-    """The network as ONNX bytes (also written to ``path`` when given); input ``x`` (1, 4, H, W)."""
+def export_onnx(model: nn.Module, path: str | Path | None = None, heads: tuple[str, ...] | None = None) -> bytes:
+    """The network as ONNX bytes (also written to ``path`` when given); input ``x`` (1, 4, H, W).
+
+    ``heads``: only these outputs (``KGN.heads_for``), None: all."""
     try:
         import onnx  # noqa: F401  (the exporter needs it; a clear error beats torch's)
     except ImportError as e:
         raise RuntimeUnavailable("ONNX export needs the onnx package (pip install onnx)") from e
-    heads = _Heads(model).eval()
+    heads = _Heads(model, heads).eval()
     pm = model.config.pad_multiple
     x = torch.zeros(1, 4, 15 * pm, 20 * pm)
     buf = io.BytesIO()
@@ -68,9 +70,10 @@ def export_onnx(model: nn.Module, path: str | Path | None = None) -> bytes:
     return data
 
 
-def weights_key(model: nn.Module) -> str:
-    """Hash of everything the exported graph depends on: weights, buffers, config, torch, opset."""
-    h = hashlib.sha256(f"{model.config.to_dict()}|{torch.__version__}|{OPSET}".encode())
+def weights_key(model: nn.Module, heads: tuple[str, ...] | None = None) -> str:
+    """Hash of everything the exported graph depends on: weights, buffers, config, torch, opset, heads."""
+    sub = "" if heads is None or tuple(heads) == tuple(model.heads.keys()) else f"|{','.join(heads)}"
+    h = hashlib.sha256(f"{model.config.to_dict()}|{torch.__version__}|{OPSET}{sub}".encode())
     for name, t in model.state_dict().items():
         h.update(name.encode())
         h.update(t.detach().cpu().contiguous().numpy().tobytes())
@@ -85,16 +88,16 @@ def cache_dir() -> Path:
     return Path(base) / "kgn-viz" / "onnx"
 
 
-def cached_export(model: nn.Module) -> tuple[bytes, Path | None]:
-    """ONNX bytes for this model from the cache, exporting (and caching if writable) when absent."""
-    path = cache_dir() / f"{weights_key(model)}.onnx"
+def cached_export(model: nn.Module, heads: tuple[str, ...] | None = None) -> tuple[bytes, Path | None]:
+    """ONNX bytes for this model (these heads) from the cache, exporting (and caching if writable) when absent."""
+    path = cache_dir() / f"{weights_key(model, heads)}.onnx"
     try:
         data = path.read_bytes()
         os.utime(path)  # recently used: pruned last
         return data, path
     except OSError:
         pass
-    data = export_onnx(model)
+    data = export_onnx(model, heads=heads)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
@@ -138,8 +141,8 @@ class OnnxNetwork:
         self.source = source
 
     @classmethod
-    def from_model(cls, model: nn.Module, threads: int | None = 1) -> "OnnxNetwork":
-        data, path = cached_export(model)
+    def from_model(cls, model: nn.Module, threads: int | None = 1, heads: tuple[str, ...] | None = None) -> "OnnxNetwork":
+        data, path = cached_export(model, heads)
         return cls(data, threads, source=str(path) if path else "memory")
 
     def __call__(self, x: np.ndarray) -> dict[str, np.ndarray]:

@@ -5,6 +5,10 @@ The network is the slow step; callers cache the RawOutputs and re-decode them
 when available (``runtime="auto"``, kgn_viz.onnx_runtime), else PyTorch; both take the same
 numpy input and agree within 1e-4. The ONNX session is a snapshot of the weights at load
 time: a Predictor is for inference, training uses the model directly.
+
+``forward(frame, keypoint_types=...)`` computes only the keypoint heads asked for (a command
+that decodes one type skips the other two heads); without it every head runs, so a caller can
+switch the keypoint type on cached outputs (the app does).
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 
 from .keypoints import KEYPOINT_TYPES
 from .model import KGN, OUTPUT_STRIDE, ModelConfig, network_input, numpy_outputs, prepare_frame
@@ -42,7 +47,12 @@ class Predictor:
         self.meta = meta or {}
         if threads:
             torch.set_num_threads(threads)
-        self.onnx: OnnxNetwork | None = None
+            # numpy's BLAS too: its threads spin after each small call of the decode (plane fit,
+            # PnP) and doubled a frame's CPU time, taking the core the network needs next.
+            threadpool_limits(threads, user_api="blas")
+        self.threads = threads
+        self.onnx: OnnxNetwork | None = None  # every head
+        self._onnx_subsets: dict[tuple[str, ...], OnnxNetwork] = {}  # fewer heads, made on first use
         self.runtime_note = ""  # why "auto" fell back to PyTorch, if it did
         if check_runtime(runtime) != "torch":
             try:
@@ -80,18 +90,28 @@ class Predictor:
         """ValueError when this network cannot serve the decode parameters (``refine.require_dz``)."""
         require_dz(params.depth_refine, self.config.dz_head)
 
-    def forward(self, frame: RGBDFrame) -> RawOutputs:
-        """Network forward on one frame; outputs in output pixels with u_frame = u_out * scale."""
+    def _onnx_for(self, heads: tuple[str, ...]) -> OnnxNetwork:
+        if heads == tuple(self.model.heads.keys()):
+            return self.onnx
+        if heads not in self._onnx_subsets:
+            self._onnx_subsets[heads] = OnnxNetwork.from_model(self.model, self.threads, heads)
+        return self._onnx_subsets[heads]
+
+    def forward(self, frame: RGBDFrame, keypoint_types=None) -> RawOutputs:
+        """Network forward on one frame; outputs in output pixels with u_frame = u_out * scale.
+
+        ``keypoint_types``: a type or types whose keypoint heads to compute (None: all three)."""
         t0 = time.perf_counter()
+        heads = self.model.heads_for(keypoint_types)
         rgb, depth, _, _ = prepare_frame(frame.rgb, frame.depth, frame.K, self.config)
         h, w = depth.shape
         x = network_input(rgb, depth, self.config.pad_multiple)
         oh, ow = -(-h // OUTPUT_STRIDE), -(-w // OUTPUT_STRIDE)
         if self.onnx is not None:
-            out = {k: v[0, :, :oh, :ow] for k, v in self.onnx(x).items()}
+            out = {k: v[0, :, :oh, :ow] for k, v in self._onnx_for(heads)(x).items()}
         else:
             with torch.inference_mode():
-                out = numpy_outputs(self.model(torch.from_numpy(x)), oh, ow)
+                out = numpy_outputs(self.model(torch.from_numpy(x), heads), oh, ow)
         raw = frame_outputs(out, frame.size[0] / w, frame.size[1] / h)
         raw.forward_ms = (time.perf_counter() - t0) * 1000.0
         return raw
@@ -118,5 +138,5 @@ def frame_outputs(out: dict[str, np.ndarray], sx: float, sy: float) -> RawOutput
         res[1::2] = np.float32(a) * res[1::2] + dy
         return res
 
-    kpt = {t: fold(out[f"kpt_{t}"]) for t in KEYPOINT_TYPES}
+    kpt = {t: fold(out[f"kpt_{t}"]) for t in KEYPOINT_TYPES if f"kpt_{t}" in out}
     return RawOutputs(hm=out["hm"], reg=fold(out["reg"]), w=out["w"], kpt=kpt, scale=float(scale), dz=out.get("dz"))

@@ -97,7 +97,7 @@ def real_report(paths: Sequence[Path], predictor, params: DecodeParams = DecodeP
     for p in paths:
         frame = load_frame(p)
         t0 = time.perf_counter()
-        g = decode(predictor.forward(frame), frame, params)
+        g = decode(predictor.forward(frame, params.keypoint_type), frame, params)
         e2e.append((time.perf_counter() - t0) * 1e3)
         row = frame_report(frame, g)
         row["path"] = f"{Path(p).parent.name}/{Path(p).name}"  # folder/file: no machine paths

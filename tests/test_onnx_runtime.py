@@ -131,3 +131,25 @@ def _small_frame():
     from test_train import sphere_frame
 
     return sphere_frame(np.random.default_rng(0))
+
+
+def test_one_keypoint_type_forward_matches_the_full_forward(frame):
+    """forward(frame, "box") runs only the box keypoint head (a smaller graph in ONNX Runtime), with
+    the same outputs as the full forward; decoding another type from it is refused clearly."""
+    onnx = Predictor.load(DEFAULT_CHECKPOINT, runtime="onnx")
+    ref = Predictor.load(DEFAULT_CHECKPOINT, runtime="torch")
+    full = ref.forward(frame)
+    for pred in (onnx, ref):
+        one = pred.forward(frame, "box")
+        assert set(one.kpt) == {"box"}
+        assert _max_diff(one, full) < TOL  # over the heads `one` has
+        params = DecodeParams(threshold=0.3, topk=100, depth_refine="learned")
+        np.testing.assert_allclose(decode(one, frame, params).poses, decode(full, frame, params).poses, atol=1e-4)
+        with pytest.raises(ValueError, match="no .tetra. keypoint head"):
+            decode(one, frame, params.with_(keypoint_type="tetra", solver="P3P"))
+    assert set(onnx.forward(frame, ("tetra", "tail")).kpt) == {"tetra", "tail"}
+    assert len(onnx._onnx_subsets) == 2  # one session per set of heads, reused
+    onnx.forward(frame, "box")
+    assert len(onnx._onnx_subsets) == 2
+    with pytest.raises(ValueError, match="unknown keypoint type"):
+        onnx.forward(frame, "star")

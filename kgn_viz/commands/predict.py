@@ -89,7 +89,7 @@ def register(app: typer.Typer) -> None:
             raise typer.BadParameter(str(e), param_hint="INPUT") from e
         pred = load_predictor(checkpoint, runtime)
         check_network(pred, params)
-        raw = pred.forward(frame)
+        raw = pred.forward(frame, params.keypoint_type)
         grasps = decode(raw, frame, params)
         c = grasps.counts
         typer.echo(
