@@ -43,11 +43,10 @@ class CachedForward:
     def __init__(self, predictor: Predictor, keypoint_type: str = "box"):
         self.predictor, self.kpt, self.cache = predictor, keypoint_type, {}
 
-    def forward(self, frame):
+    def forward(self, frame, keypoint_types=None):
         raw = self.cache.get(frame.name)
         if raw is None:
-            raw = self.predictor.forward(frame)
-            raw.kpt = {self.kpt: raw.kpt[self.kpt]}
+            raw = self.predictor.forward(frame, self.kpt)
             self.cache[frame.name] = raw
         return raw
 

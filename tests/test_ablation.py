@@ -311,6 +311,21 @@ def test_cli_network_sim_adds_ssr_per_pair(tmp_path):
         assert rows[pair].sim_trials == direct["overall"]["n"]
         assert rows[pair].ssr == pytest.approx(direct["overall"]["ssr"]), pair
 
+    # the chart gets an SSR panel and the recording an SSR bar chart, only with trials
+    import dataclasses
+
+    import rerun as rr
+
+    plain = [dataclasses.replace(r, sim_trials=0) for r in rows.values()]
+    assert not np.array_equal(ablation.plot_rows(list(rows.values())), ablation.plot_rows(plain))
+    for name, rs in (("sim", list(rows.values())), ("plain", plain)):
+        rec = ablation.open_recording(tmp_path / f"{name}.rrd")
+        ablation.log_rows(rec, rs)
+        ablation.close_recording(rec)
+        entities = {c.entity_path for c in rr.chunk.RrdReader(tmp_path / f"{name}.rrd").stream()}
+        assert "/ablation/network/bars/gsr_avg" in entities
+        assert ("/ablation/network/bars/ssr" in entities) == (name == "sim")
+
     # without --sim the column is absent
     res = CliRunner().invoke(app, ["ablate", "--data", str(data), "--gt-outputs", "8", "--max-views", "1",
                                    "--out", str(tmp_path / "nosim"), "--rrd", "off", "--no-progress"])

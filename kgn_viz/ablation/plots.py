@@ -61,10 +61,14 @@ def _type_order(rows):
 def _plot_network(fig, rows):
     solvers, types = _solver_order(rows), _type_order(rows)
     by = {r.pair: r for r in rows}
-    axes = fig.subplots(1, 3, sharey=True)
+    panels = [("gsr_avg", "GSR (avg over tolerances)"), ("gcr_avg", "GCR (avg over tolerances)"),
+              ("osr_avg", "OSR (avg over tolerances)")]
+    if any(r.sim_trials for r in rows):  # `ablate --sim`: the pybullet success rate beside them
+        panels.append(("ssr", "SSR (pybullet trials)"))
+    axes = fig.subplots(1, len(panels), sharey=True)
     x = np.arange(len(solvers))
     wbar = 0.8 / max(len(types), 1)
-    for ax, key, name in zip(axes, ("gsr_avg", "gcr_avg", "osr_avg"), ("GSR", "GCR", "OSR")):
+    for ax, (key, name) in zip(axes, panels):
         for j, t in enumerate(types):
             xs = x + (j - (len(types) - 1) / 2) * wbar
             for xi, s in zip(xs, solvers):
@@ -77,7 +81,7 @@ def _plot_network(fig, rows):
                 ax.bar(xi, h, wbar, color=_TYPE_COLORS.get(t))
                 ax.text(xi, h + 1, "-" if not np.isfinite(v) else f"{h:.0f}", rotation=90, ha="center", va="bottom", fontsize=6)
         ax.set_xticks(x, solvers, rotation=35, ha="right", fontsize=8)
-        ax.set_title(f"{name} (avg over tolerances)")
+        ax.set_title(name)
         ax.set_ylim(0, 108)
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel("%")

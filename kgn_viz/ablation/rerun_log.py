@@ -85,7 +85,8 @@ def log_rows(rec, rows: Sequence[AblationRow], markdown: str | None = None, char
     if mode == "network":
         labels = "\n".join(f"{i}: {r.label}" for i, r in enumerate(run))
         rec.log("ablation/network/pairs", rr.TextDocument(labels), static=True)
-        for name in ("gsr_avg", "gcr_avg", "osr_avg"):
+        sim = ("ssr",) if any(r.sim_trials for r in run) else ()  # after `ablate --sim`
+        for name in ("gsr_avg", "gcr_avg", "osr_avg") + sim:
             vals = np.array([100.0 * getattr(r, name) for r in run], dtype=np.float64)
             rec.log(f"ablation/network/bars/{name}", rr.BarChart(np.nan_to_num(vals)), static=True)
     else:
