@@ -204,6 +204,29 @@ def test_topk_slider_fires_callback_and_redraws(app):
     assert app.state.stats.n_forward == n_fwd  # decode changes never re-run the network
 
 
+def test_peak_suppression_and_reprojection_cap_controls(app):
+    """The KGN panel's coverage controls re-decode the cached outputs (no new forward)."""
+    from kgn_viz.app.panels import peak_label
+
+    K, n_fwd = app.panels.kgn, app.state.stats.n_forward
+    start = (app.state.params.nms_kernel, app.state.params.max_reproj)
+    try:
+        K.peaks.value = peak_label(5)
+        assert app.state.params.nms_kernel == 5
+        n5 = len(app.state.grasps)
+        K.peaks.value = peak_label(1)
+        assert app.state.params.nms_kernel == 1 and len(app.state.grasps) >= n5
+        K.max_reproj.value = 0.5  # oracle keypoints are exact: nothing is dropped
+        assert app.state.params.max_reproj == 0.5 and app.drawn_counts()["pred"] == len(app.state.grasps)
+        K.max_reproj.value = -3.0  # typed out of range: clamped, not refused
+        assert app.state.params.max_reproj == 0.0 == K.max_reproj.value
+        assert app.state.stats.n_forward == n_fwd
+    finally:
+        K.peaks.value = peak_label(start[0])
+        K.max_reproj.value = start[1]
+    assert (app.state.params.nms_kernel, app.state.params.max_reproj) == start
+
+
 def test_keypoint_type_restricts_solver_dropdown(app):
     P = app.panels
     P.kpt_type.value = "tetra"

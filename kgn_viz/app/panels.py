@@ -48,8 +48,19 @@ class KgnPanel:
     orientation: viser.GuiCheckboxHandle
     depth_refine: viser.GuiDropdownHandle[str]
     workspace: viser.GuiCheckboxHandle
+    peaks: viser.GuiDropdownHandle[str]
+    max_reproj: viser.GuiSliderHandle[float]
     rank: viser.GuiDropdownHandle[str]
     timing: viser.GuiMarkdownHandle
+
+
+def peak_label(kernel: int) -> str:
+    """Dropdown label of a peak-suppression window (DecodeParams.nms_kernel)."""
+    return "off (every cell)" if kernel == 1 else f"{kernel}x{kernel} local maxima"
+
+
+def peak_kernel(label: str) -> int:
+    return 1 if label.startswith("off") else int(label.split("x")[0])
 
 
 @dataclass
@@ -173,6 +184,15 @@ def build_kgn(gui: viser.GuiApi, params: DecodeParams, solvers: list[str], note:
             workspace=gui.add_checkbox(
                 "Workspace filter", initial_value=params.workspace,
                 hint="Fit the table plane to the depth; drop grasps beyond range, below or high above it, or on it",
+            ),
+            peaks=gui.add_dropdown(
+                "Peak suppression", tuple(dict.fromkeys(peak_label(k) for k in (1, 3, 5, params.nms_kernel))),
+                initial_value=peak_label(params.nms_kernel),
+                hint="Off: every heatmap cell above the threshold is a grasp (more coverage, docs/coverage.md)",
+            ),
+            max_reproj=gui.add_slider(
+                "Max reprojection px", min=0.0, max=10.0, step=0.5, initial_value=params.max_reproj,
+                hint="Drop grasps whose four keypoints no rigid gripper explains within this many pixels (0 = off)",
             ),
             rank=gui.add_dropdown("Ranking", RANKINGS, initial_value=params.rank),
             timing=gui.add_markdown(""),

@@ -36,7 +36,7 @@ from ..types import TOPK_RANGE, DecodeParams, FrameError, RGBDFrame
 from . import colors as C
 from . import text, upload_guard
 from .images import draw_keypoints, draw_selected, heatmap_channel, heatmap_overlay
-from .panels import NO_FILE, PREDICTION_SOURCES, Panels, build_panels
+from .panels import NO_FILE, PREDICTION_SOURCES, Panels, build_panels, peak_kernel, peak_label
 from .scene_layers import SceneLayers
 from .simulation import NO_SCENE, SimScene, Simulator
 from .sources import GeneratorSpec, SceneSources, parse_scene_arg
@@ -339,6 +339,8 @@ class KgnApp:
         K.orientation.on_update(g(change(orientation_check=lambda: bool(K.orientation.value))))
         K.depth_refine.on_update(g(change(depth_refine=lambda: K.depth_refine.value)))
         K.workspace.on_update(g(change(workspace=lambda: bool(K.workspace.value))))
+        K.peaks.on_update(g(change(nms_kernel=lambda: peak_kernel(K.peaks.value))))
+        K.max_reproj.on_update(g(change(max_reproj=lambda: self._typed(K.max_reproj, "Max reprojection px", float, 0.0, 100.0))))
         K.rank.on_update(g(change(rank=lambda: K.rank.value)))
         K.kpt_type.on_update(g(change(keypoint_type=lambda: K.kpt_type.value)))
 
@@ -770,6 +772,7 @@ class KgnApp:
             K.kpt_type.value = p.keypoint_type
             K.depth_refine.value = p.depth_refine
             K.workspace.value = p.workspace
+            K.peaks.value = peak_label(p.nms_kernel)
         K.solver_note.content = solver_note(p.keypoint_type)
         D.legend.content = C.legend_markdown(D.color_by.value, s.frame.gt is not None, p.threshold, s.tolerance)
         self.panels.metrics_tab.metrics.content = text.metrics_markdown(s)
