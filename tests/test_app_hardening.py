@@ -150,6 +150,42 @@ def test_slow_upload_does_not_hold_the_lock(app, tmp_path):
     assert "slow.npz" in app.state.source_label
 
 
+def test_generating_a_scene_does_not_hold_the_lock(app):
+    """While *New scene* generates, another tab's slider change goes through; the scene then shows."""
+    gate, entered = threading.Event(), threading.Event()
+    gen = app.sources._generate
+
+    def slow_generate(mode, seed):
+        entered.set()
+        assert gate.wait(30)
+        return gen(mode, seed)
+
+    app.sources._generate = slow_generate
+    seed0 = app._gen.seed
+    click = threading.Thread(target=_click, args=(app.panels.new_scene,))
+    click.start()
+    try:
+        assert entered.wait(30)
+        done = threading.Event()
+        t = threading.Thread(target=lambda: (setattr(app.panels.topk, "value", 11), done.set()))
+        t.start()
+        assert done.wait(10), "a slider change waited for the scene generation"
+        assert app.state.params.topk == 11
+    finally:
+        gate.set()
+        click.join(30)
+        app.sources._generate = gen
+    assert app._gen.seed == seed0 + 1 and f"seed {seed0 + 1}" in app.state.source_label
+
+
+def _click(button) -> None:
+    """What a browser click on a viser button runs: its on_click callbacks, in this thread."""
+    from viser import GuiEvent
+
+    for cb in button._impl.update_cb:
+        cb(GuiEvent(client=None, client_id=None, target=button))
+
+
 # ------------------------------------------------------------------------- 4. typed values
 def test_typed_slider_values_are_clamped_with_a_notification(app, monkeypatch):
     notes = Notes(app, monkeypatch)

@@ -370,18 +370,22 @@ class KgnApp:
     def _bind_source(self, S) -> None:
         g = self._guard
 
+        # Generating a scene takes about a second of pybullet: it runs outside the state lock
+        # (the sources serialise generation themselves), so other tabs keep moving sliders.
         def gen_change(_event) -> None:
-            self._gen = GeneratorSpec(S.gen_mode.value, int(S.gen_seed.value), int(S.gen_view.value))
+            with self.state.lock:
+                self._gen = GeneratorSpec(S.gen_mode.value, int(S.gen_seed.value), int(S.gen_view.value))
             self._load_generated()
 
         for h in (S.gen_mode, S.gen_seed, S.gen_view):
-            h.on_update(g(gen_change))
+            h.on_update(self._guard_unlocked(gen_change))
 
         @S.new_scene.on_click
-        @g
+        @self._guard_unlocked
         def _(event) -> None:
-            self._gen = GeneratorSpec(self._gen.mode, self._gen.seed + 1, 0)
-            self._sync_generator_widgets()
+            with self.state.lock:
+                self._gen = GeneratorSpec(self._gen.mode, self._gen.seed + 1, 0)
+                self._sync_generator_widgets()
             self._load_generated()
 
         @S.file.on_update
@@ -541,10 +545,12 @@ class KgnApp:
 
     # ------------------------------------------------------------------ loading
     def _load_generated(self) -> None:
+        """Generate (or take from the cache) the chosen scene and show it; the lock is held only
+        to swap it in, so call this without holding it."""
         spec = self._gen
         self._set_status(f"generating {spec.label()}&hellip;")
         if self._load_or_keep(None, lambda: self.sources.generated(spec), spec.label()):
-            with self._programmatic():  # so choosing the same file again reloads it
+            with self.state.lock, self._programmatic():  # so choosing the same file again reloads it
                 self.panels.source.file.value = NO_FILE
 
     def _load_or_keep(self, event, get_frame: Callable[[], RGBDFrame], label: str, upload: bool = False) -> bool:
