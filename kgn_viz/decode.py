@@ -84,7 +84,10 @@ def detect(raw: RawOutputs, params: DecodeParams) -> Detections:
     M, H, W = hm.shape
     if params.keypoint_type not in raw.kpt:
         raise ValueError(f"no {params.keypoint_type!r} keypoint head in these outputs (have {sorted(raw.kpt)})")
-    scores = candidate_scores(hm, params.nms_kernel, params.class_ratio).reshape(-1)
+    if raw.label_mask is not None:  # encoded labels: exactly the labelled cells
+        scores = np.where(raw.label_mask, hm, 0.0).reshape(-1)
+    else:
+        scores = candidate_scores(hm, params.nms_kernel, params.class_ratio).reshape(-1)
     k = int(min(max(params.topk, 0), scores.size))
     counts = {"above_threshold": 0, "after_orientation": 0, "valid_pnp": 0, "shown": 0}
     if k == 0:
@@ -236,4 +239,6 @@ def raw_from_targets(t: dict[str, np.ndarray], scale: float) -> RawOutputs:
         k[cls, :, y, x] = t["kpt"][:n, i]
         kpt[typ] = k.reshape(M * 8, H, W)
     assert M == NUM_CLASSES
-    return RawOutputs(hm=t["hm"].copy(), reg=reg, w=w, kpt=kpt, scale=scale, dz=dz, from_labels=True)
+    labelled = np.zeros((M, H, W), bool)
+    labelled[cls, y, x] = True
+    return RawOutputs(hm=t["hm"].copy(), reg=reg, w=w, kpt=kpt, scale=scale, dz=dz, label_mask=labelled)

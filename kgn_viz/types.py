@@ -147,7 +147,12 @@ class RGBDFrame:
 class DecodeParams:
     """Everything decoding and PnP depend on; changing it never re-runs the network."""
 
-    threshold: float = 0.3
+    # Coverage defaults (docs/coverage.md): every heatmap cell above 0.2 is a candidate (no peak
+    # suppression: each cell regresses its own keypoints, so neighbours are distinct grasps) and
+    # the reprojection cap drops the candidates whose keypoints no rigid gripper explains. On the
+    # dense-label checkpoint this covers ~14 points more labelled grasps than the paper's 0.3 +
+    # 3x3 peaks, GSR still above the paper's, and more real-frame grasps on objects.
+    threshold: float = 0.2
     topk: int = 100
     keypoint_type: str = "box"
     solver: str = "IPPE"
@@ -160,9 +165,9 @@ class DecodeParams:
     # sees there. The dz head trained on renders undershoots on real depth (docs/real_frames.md).
     dz_min: float = -0.01
     rank: str = "score"  # "score" or "reproj" (reprojection error, ascending)
-    nms_kernel: int = 3  # peak suppression window per class channel (odd; 1 = none); decode.peak_mask
+    nms_kernel: int = 1  # peak suppression window per class channel (odd; 1 = none, paper: 3); decode.peak_mask
     class_ratio: float = 0.0  # also other classes at a peak's location scoring >= ratio * peak (0 = off)
-    max_reproj: float = 0.0  # drop grasps whose PnP reprojection error exceeds this many frame px (0 = off)
+    max_reproj: float = 2.0  # drop grasps whose PnP reprojection error exceeds this many frame px (0 = off)
     # Workspace filter (kgn_viz.workspace): grasp centers beyond max_range (m from the camera), below
     # min_height or above max_height (m above the fitted table plane), or whose pixel sees a surface
     # less than min_surface_height above the plane (the table itself) are dropped.
@@ -225,9 +230,15 @@ class RawOutputs:
     scale: float  # frame pixels per output pixel
     forward_ms: float = 0.0
     dz: np.ndarray | None = None  # (M, h, w) grasp center behind the observed surface, metres (dz head)
-    # True for ground truth encoded as outputs (decode.oracle_outputs): its dz is exact, so the
-    # decode's dz floor (DecodeParams.dz_min, a prior on the network's estimate) does not apply.
-    from_labels: bool = False
+    # Ground truth encoded as outputs (decode.oracle_outputs): (M, h, w) True at the labelled
+    # (class, cell)s, the only cells whose offsets hold a grasp, so they are the decode's
+    # candidates whatever the peak suppression; and their dz is exact, so the dz floor
+    # (DecodeParams.dz_min, a prior on the network's estimate) does not apply.
+    label_mask: np.ndarray | None = None
+
+    @property
+    def from_labels(self) -> bool:
+        return self.label_mask is not None
 
 
 @dataclass

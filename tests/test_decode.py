@@ -57,6 +57,23 @@ def test_targets_decode_back_to_ground_truth(kpt_type, solver):
     assert np.all(np.isin(g.widths.astype(np.float32), widths.astype(np.float32)))
 
 
+def test_encoded_labels_decode_their_labelled_cells_whatever_the_peak_suppression():
+    """Ground truth as outputs: the candidates are the labelled cells, with or without suppression
+    (without it, the neighbours of each gaussian peak hold no offsets and would decode to junk)."""
+    _, _, t, raw = _roundtrip(seed=3)
+    n = int(t["count"])
+    assert raw.from_labels and raw.label_mask.sum() == n
+    out = [decode(raw, _frame(), BARE.with_(threshold=0.3, topk=500, nms_kernel=k, class_ratio=r, max_reproj=0.0))
+           for k, r in ((3, 0.0), (1, 0.0), (5, 0.5))]
+    assert all(g.counts["above_threshold"] == n for g in out)
+    for g in out[1:]:
+        np.testing.assert_allclose(g.poses, out[0].poses)
+    # the same heatmap as a network's output (no label mask): no suppression takes every cell above 0.3
+    net = raw_from_targets(t, scale=8.0)
+    net.label_mask = None
+    assert detect(net, BARE.with_(threshold=0.3, topk=500, nms_kernel=1)).counts["above_threshold"] > n
+
+
 def test_topk_threshold_and_ranking():
     poses, widths, t, raw = _roundtrip(1)
     rng = np.random.default_rng(0)
@@ -81,8 +98,9 @@ def test_orientation_check_drops_inconsistent_channels():
     k = raw.kpt["box"].reshape(9, 8, *raw.hm.shape[1:])
     k[c2, :, y, x] = k[c, :, y, x]
     raw.hm[c2, y, x] = 0.9
-    on = detect(raw, BARE.with_(topk=1000, orientation_check=True))
-    off = detect(raw, BARE.with_(topk=1000, orientation_check=False))
+    raw.label_mask = None  # edited outputs, as a network's: candidates are the heatmap's 3x3 peaks
+    on = detect(raw, BARE.with_(topk=1000, orientation_check=True, nms_kernel=3))
+    off = detect(raw, BARE.with_(topk=1000, orientation_check=False, nms_kernel=3))
     assert off.counts["after_orientation"] > on.counts["after_orientation"]
     assert on.counts["after_orientation"] <= n
 
@@ -193,7 +211,7 @@ def test_max_reproj_drops_poorly_fitting_keypoints():
     y, x = np.divmod(ind, raw.hm.shape[2])
     k = raw.kpt["box"].reshape(raw.hm.shape[0], 8, *raw.hm.shape[1:])
     k[cls[bad], 0, y[bad], x[bad]] += 2.0  # p1 moved 16 frame px: no square fits these four points
-    params = BARE.with_(threshold=0.3, topk=500, orientation_check=False)
+    params = BARE.with_(threshold=0.3, topk=500, orientation_check=False, max_reproj=0.0)
     g_all = decode(raw, _frame(), params)
     g = decode(raw, _frame(), params.with_(max_reproj=1.0))
     assert len(g_all) == n and g.counts["within_reproj"] == len(g) == n - len(bad)

@@ -85,13 +85,17 @@ def test_outputs_at_input_resolution_map_back_to_the_exact_frame_grasps(scenes, 
 
 @pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="no shipped checkpoint")
 def test_network_poses_agree_across_frame_sizes(scenes):
-    """The shipped network with the default decode on the three renders: the grasps found at
-    1280 x 720 and 516 x 386 are the grasps found at 640 x 480, and all are good grasps."""
+    """The shipped network on the three renders: the grasps found at 1280 x 720 and 516 x 386
+    are the grasps found at 640 x 480, and all are good grasps. Decoded as the paper does (3x3
+    peaks at 0.3, no reprojection cap): one grasp per peak, so the sets compare one to one
+    (without suppression, grasps of neighbouring cells near the threshold come and go with the
+    resize)."""
     pred = Predictor.load(DEFAULT_CHECKPOINT)
+    params = DecodeParams(threshold=0.3, nms_kernel=3, max_reproj=0.0)
     matched = {s: [0, 0, 0, 0] for s in SIZES[1:]}  # 640 matched, 640 total, other matched, other total
     good = {s: [0, 0] for s in SIZES}
     for frames in scenes:
-        g = {s: decode(pred.forward(f), f, DecodeParams()) for s, f in frames.items()}
+        g = {s: decode(pred.forward(f), f, params) for s, f in frames.items()}
         for s, f in frames.items():
             m = compute_metrics(g[s].poses, f.gt, 0.02, 30.0)
             good[s][0] += m.n_pred_matched

@@ -116,8 +116,9 @@ def ablate_frame(raw: RawOutputs, frame: RGBDFrame, base_params: DecodeParams | 
 
 
 def gt_forward(stride: int = 8) -> Callable[[RGBDFrame], RawOutputs]:
-    """``decode.oracle_outputs`` at ``stride`` frame px per output px, as a forward function."""
-    return lambda frame: oracle_outputs(frame, stride)
+    """``decode.oracle_outputs`` at ``stride`` frame px per output px, as a forward function
+    (``Predictor.forward``'s signature; the labels hold every keypoint type)."""
+    return lambda frame, keypoint_types=None: oracle_outputs(frame, stride)
 
 
 def run_network(

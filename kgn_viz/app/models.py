@@ -21,8 +21,9 @@ from ..types import RawOutputs, RGBDFrame
 ORACLE_STRIDE = 4
 
 
-def oracle_forward(frame: RGBDFrame) -> RawOutputs:
-    """RawOutputs encoding the frame's ground truth (deterministic; ``decode.oracle_outputs``)."""
+def oracle_forward(frame: RGBDFrame, keypoint_types=None) -> RawOutputs:
+    """RawOutputs encoding the frame's ground truth (deterministic; ``decode.oracle_outputs``);
+    ``Predictor.forward``'s signature, every keypoint type whatever ``keypoint_types`` asks."""
     t0 = time.perf_counter()
     raw = oracle_outputs(frame, ORACLE_STRIDE)
     raw.forward_ms = (time.perf_counter() - t0) * 1e3
