@@ -5,8 +5,8 @@
 
     ... --real /work/shared/data/kgn_demo/color_img_0.png /work/shared/data/real_dev/*.npz
 
-Each --config is a comma-separated list of DecodeParams fields over the eval defaults (box + IPPE,
-threshold 0.3, top-k 100, learned depth refinement); the table prints GSR / GCR / OSR pooled over
+Each --config is a comma-separated list of DecodeParams fields over the defaults (``DecodeParams()``,
+what every command and the app use); the table prints GSR / GCR / OSR pooled over
 views (kgn_viz.evaluate.evaluate, the same numbers `kgn-viz eval` prints) at the three tolerances.
 With --real FILES (real RGB-D frames, measuring only) it prints instead, per config, the grasps on
 those frames and how many land on an object / on the observed surface (kgn_viz.real_frames.frame_report)
@@ -83,7 +83,7 @@ def main() -> None:
         fwd = SimpleNamespace(forward=gt_forward(a.gt_outputs))
     else:
         fwd = CachedForward(Predictor.load(a.checkpoint))
-    base = DecodeParams(threshold=0.3, topk=100, depth_refine="learned")
+    base = DecodeParams()
     paper = PAPER["single"]
     print(f"{len(views)} views of {a.data}{f', GT-encoded outputs at stride {a.gt_outputs}' if a.gt_outputs else ''}; paper GSR/GCR/OSR: " + "  ".join("/".join(f"{v:g}" for v in p) for p in paper))
     print(f"{'config':42s} {'det/view':>8s}  " + "  ".join(f"{'GSR/GCR/OSR @' + str(i):>18s}" for i in range(3)))
@@ -101,7 +101,7 @@ def main() -> None:
 
 def real_frames(a) -> None:
     pred = Predictor.load(a.checkpoint)
-    base = DecodeParams(threshold=0.3, topk=100, depth_refine="learned")
+    base = DecodeParams()
     frames = [load_frame(p) for p in a.real]
     raws = [pred.forward(f) for f in frames]
     print(f"{len(frames)} real frames: " + ", ".join(f.name for f in frames))
