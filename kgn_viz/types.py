@@ -149,9 +149,9 @@ class DecodeParams:
 
     # Coverage defaults (docs/coverage.md): every heatmap cell above 0.2 is a candidate (no peak
     # suppression: each cell regresses its own keypoints, so neighbours are distinct grasps) and
-    # the reprojection cap drops the candidates whose keypoints no rigid gripper explains. On the
-    # dense-label checkpoint this covers ~14 points more labelled grasps than the paper's 0.3 +
-    # 3x3 peaks, GSR still above the paper's, and more real-frame grasps on objects.
+    # the reprojection cap drops the candidates whose keypoints no rigid gripper explains. With the
+    # shipped (dense-label) checkpoint: GCR 65.1 vs 53.4 % for the paper's 0.3 + 3x3 peaks at
+    # (2 cm, 30 deg) on the validation split, GSR 86.1 vs 88.1 %; chosen there by a fixed rule.
     threshold: float = 0.2
     topk: int = 100
     keypoint_type: str = "box"

@@ -29,8 +29,11 @@ def frame():
 
 
 def _max_diff(a, b) -> float:
+    """Largest difference, relative for values above 1: the keypoint offsets reach tens of output
+    pixels, where float32 rounding alone differs by ~1e-4 between the two runtimes' kernels
+    (2.6e-4 output px = 0.002 frame px measured in a full test run); scores, widths and dz are < 1."""
     pairs = [(a.hm, b.hm), (a.reg, b.reg), (a.w, b.w), (a.dz, b.dz)] + [(a.kpt[k], b.kpt[k]) for k in a.kpt]
-    return max(float(np.abs(x - y).max()) for x, y in pairs)
+    return max(float((np.abs(x - y) / np.maximum(1.0, np.abs(y))).max()) for x, y in pairs)
 
 
 def test_shipped_network_same_outputs_and_grasps(frame):
