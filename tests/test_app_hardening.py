@@ -139,11 +139,8 @@ def test_slow_upload_does_not_hold_the_lock(app, tmp_path):
     up.start()
     try:
         assert entered.wait(30)
-        done = threading.Event()
-        t = threading.Thread(target=lambda: (setattr(app.panels.topk, "value", 9), done.set()))
-        t.start()
-        assert done.wait(10), "a slider change waited for the upload's forward"
-        assert app.state.params.topk == 9 and "slow.npz" not in app.state.source_label
+        _slider_goes_through(app, 9, "the upload's forward")
+        assert "slow.npz" not in app.state.source_label
     finally:
         gate.set()
         up.join(30)
@@ -166,16 +163,20 @@ def test_generating_a_scene_does_not_hold_the_lock(app):
     click.start()
     try:
         assert entered.wait(30)
-        done = threading.Event()
-        t = threading.Thread(target=lambda: (setattr(app.panels.topk, "value", 11), done.set()))
-        t.start()
-        assert done.wait(10), "a slider change waited for the scene generation"
-        assert app.state.params.topk == 11
+        _slider_goes_through(app, 11, "the scene generation")
     finally:
         gate.set()
         click.join(30)
         app.sources._generate = gen
     assert app._gen.seed == seed0 + 1 and f"seed {seed0 + 1}" in app.state.source_label
+
+
+def _slider_goes_through(app, topk: int, blocker: str) -> None:
+    """Another tab moves the top-k slider while ``blocker`` runs: it must not wait for it."""
+    done = threading.Event()
+    threading.Thread(target=lambda: (setattr(app.panels.topk, "value", topk), done.set())).start()
+    assert done.wait(10), f"a slider change waited for {blocker}"
+    assert app.state.params.topk == topk
 
 
 def _click(button) -> None:
