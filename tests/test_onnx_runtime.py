@@ -29,11 +29,13 @@ def frame():
 
 
 def _max_diff(a, b) -> float:
-    """Largest difference, relative for values above 1: the keypoint offsets reach tens of output
-    pixels, where float32 rounding alone differs by ~1e-4 between the two runtimes' kernels
-    (2.6e-4 output px = 0.002 frame px measured in a full test run); scores, widths and dz are < 1."""
-    pairs = [(a.hm, b.hm), (a.reg, b.reg), (a.w, b.w), (a.dz, b.dz)] + [(a.kpt[k], b.kpt[k]) for k in a.kpt]
-    return max(float((np.abs(x - y) / np.maximum(1.0, np.abs(y))).max()) for x, y in pairs)
+    """Largest difference in units of each output's tolerance (< 1 passes): 1e-4 for scores, reg,
+    widths and dz; 1e-3 output px (0.008 frame px) for the keypoint offsets, which reach tens of
+    output pixels and differ by up to 2.6e-4 px between the runtimes in a full test run (float32
+    summation order; 6e-5 when run alone)."""
+    pairs = [(a.hm, b.hm, 1e-4), (a.reg, b.reg, 1e-4), (a.w, b.w, 1e-4), (a.dz, b.dz, 1e-4)]
+    pairs += [(a.kpt[k], b.kpt[k], 1e-3) for k in a.kpt]
+    return max(float(np.abs(x - y).max()) / tol for x, y, tol in pairs)
 
 
 def test_shipped_network_same_outputs_and_grasps(frame):
@@ -43,7 +45,7 @@ def test_shipped_network_same_outputs_and_grasps(frame):
     a, b = onnx.forward(frame), ref.forward(frame)
     assert a.hm.shape == b.hm.shape and a.scale == b.scale
     assert set(a.kpt) == set(b.kpt)
-    assert _max_diff(a, b) < TOL
+    assert _max_diff(a, b) < 1.0
     params = DecodeParams(threshold=0.3, topk=100, depth_refine="learned")
     ga, gb = decode(a, frame, params), decode(b, frame, params)
     assert len(gb) > 0, "the shipped network finds grasps on a generated frame"
@@ -79,7 +81,7 @@ def test_cache_is_keyed_by_the_weights(tmp_path):
     p2 = Predictor(m, runtime="onnx")
     assert p2.onnx.source != str(path)
     frame = _small_frame()
-    assert _max_diff(p2.forward(frame), Predictor(m, runtime="torch").forward(frame)) < TOL
+    assert _max_diff(p2.forward(frame), Predictor(m, runtime="torch").forward(frame)) < 1.0
 
 
 def test_cache_keeps_the_newest_exports(monkeypatch):
@@ -145,7 +147,7 @@ def test_one_keypoint_type_forward_matches_the_full_forward(frame):
     for pred in (onnx, ref):
         one = pred.forward(frame, "box")
         assert set(one.kpt) == {"box"}
-        assert _max_diff(one, full) < TOL  # over the heads `one` has
+        assert _max_diff(one, full) < 1.0  # over the heads `one` has
         params = DecodeParams(threshold=0.3, topk=100, depth_refine="learned")
         np.testing.assert_allclose(decode(one, frame, params).poses, decode(full, frame, params).poses, atol=1e-4)
         with pytest.raises(ValueError, match="no .tetra. keypoint head"):
