@@ -20,7 +20,7 @@ from tqdm import tqdm
 from .decode import decode
 from .io_npz import load_npz
 from .metrics import TOLERANCES, Metrics, compute_metrics_multi
-from .rates import COUNT_KEYS, Pool, pct, tolerance_label
+from .rates import COUNT_KEYS, Pool, coverage_label, pct, tolerance_label
 from .types import DecodeParams
 
 # docs/conventions.md / the paper (DLA-34, GTX 1080): GSR / GCR / OSR % per tolerance.
@@ -171,13 +171,6 @@ def _pct(x: float) -> str:
     return pct(x, missing="n/a", width=5)
 
 
-def _coverage_options(p: dict) -> str:
-    """The decode's coverage options (docs/coverage.md) where they differ from off."""
-    k, r, e = p.get("nms_kernel", 3), p.get("class_ratio", 0.0), p.get("max_reproj", 0.0)
-    return ((f", peak suppression {k}x{k}" if k != 1 else ", no peak suppression")
-            + (f", class ratio {r:g}" if r else "") + (f", max reprojection {e:g} px" if e else ""))
-
-
 def format_table(res: dict, paper_key: str | None = "single", title: str = "") -> str:
     """Markdown table: ours beside the paper's numbers, per tolerance, shapes, small objects."""
     lines = []
@@ -187,7 +180,7 @@ def format_table(res: dict, paper_key: str | None = "single", title: str = "") -
     lines.append(
         f"{res['n_views']} views; {p['keypoint_type']} + {p['solver']}, threshold {p['threshold']}, "
         f"top-k {p['topk']}, orientation check {'on' if p['orientation_check'] else 'off'}, "
-        f"depth refinement {p['depth_refine']}{_coverage_options(p)}, "
+        f"depth refinement {p['depth_refine']}{coverage_label(p)}, "
         f"workspace filter {'on' if p.get('workspace') else 'off'}. Rates pooled over views.\n"
     )
     lines.append("| tolerance | GSR % | GCR % | OSR % | paper GSR / GCR / OSR % |")

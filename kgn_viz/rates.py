@@ -78,3 +78,10 @@ class Pool:
         """(GSR per tolerance, GCR per tolerance, OSR per tolerance)."""
         r = self.rates()
         return [x["gsr"] for x in r], [x["gcr"] for x in r], [x["osr"] for x in r]
+
+
+def coverage_label(p: dict) -> str:
+    """The decode's coverage options (docs/coverage.md) for a report line, from a params dict."""
+    k, r, e = p.get("nms_kernel", 3), p.get("class_ratio", 0.0), p.get("max_reproj", 0.0)
+    return ((f", peak suppression {k}x{k}" if k != 1 else ", no peak suppression")
+            + (f", class ratio {r:g}" if r else "") + (f", max reprojection {e:g} px" if e else ""))

@@ -20,6 +20,7 @@ from typing import Sequence
 import numpy as np
 
 from .conventions import pixels_to_points, project_points
+from .rates import coverage_label
 from .refine import surface_depth, window_pixels
 from .types import DecodeParams, Grasps, RGBDFrame
 from .workspace import RULE_KEYS, TablePlane, fit_table_plane
@@ -135,7 +136,7 @@ def format_real_table(res: dict) -> str:
     p = res["params"]
     lines = [
         f"Decode: {p['keypoint_type']} + {p['solver']}, threshold {p['threshold']}, top-k {p['topk']}, "
-        f"depth refinement {p['depth_refine']}, workspace filter "
+        f"depth refinement {p['depth_refine']}{coverage_label(p)}, workspace filter "
         + (f"on (range {p['max_range']:g} m, center {p['min_height']:g} to {p['max_height']:g} m above the table, "
            f"surface under it >= {p['min_surface_height']:g} m)" if p["workspace"] else "off")
         + ".\n",
