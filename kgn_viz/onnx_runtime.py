@@ -141,7 +141,8 @@ class OnnxNetwork:
         self.source = source
 
     @classmethod
-    def from_model(cls, model: nn.Module, threads: int | None = 1, heads: tuple[str, ...] | None = None) -> "OnnxNetwork":
+    def from_model(cls, model: nn.Module, threads: int | None = 1,
+                   heads: tuple[str, ...] | None = None) -> "OnnxNetwork":
         data, path = cached_export(model, heads)
         return cls(data, threads, source=str(path) if path else "memory")
 

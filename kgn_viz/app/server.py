@@ -340,7 +340,8 @@ class KgnApp:
         K.depth_refine.on_update(g(change(depth_refine=lambda: K.depth_refine.value)))
         K.workspace.on_update(g(change(workspace=lambda: bool(K.workspace.value))))
         K.peaks.on_update(g(change(nms_kernel=lambda: peak_kernel(K.peaks.value))))
-        K.max_reproj.on_update(g(change(max_reproj=lambda: self._typed(K.max_reproj, "Max reprojection px", float, 0.0, 100.0))))
+        K.max_reproj.on_update(
+            g(change(max_reproj=lambda: self._typed(K.max_reproj, "Max reprojection px", float, 0.0, 100.0))))
         K.rank.on_update(g(change(rank=lambda: K.rank.value)))
         K.kpt_type.on_update(g(change(keypoint_type=lambda: K.kpt_type.value)))
 

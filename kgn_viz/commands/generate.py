@@ -39,8 +39,9 @@ def _run_scene(task: tuple[int, str]) -> tuple[int, int, float]:
     if not realism:  # clean scenes: today's default camera unless one was given
         K = DEFAULT_K if K is None else K
         size = DEFAULT_SIZE if size is None else size
+    density = density_for(split, _JOB.get("train_density"))
     desc, frames = generate_scene(
-        _JOB["seed"], index, mode, density_for(split, _JOB.get("train_density")), scene_name(index), _JOB["views"], K, size, realism=realism
+        _JOB["seed"], index, mode, density, scene_name(index), _JOB["views"], K, size, realism=realism
     )
     desc.meta["split"] = split
     for f in frames:
@@ -85,9 +86,10 @@ def generate_dataset(
     is multi-object with probability ``multi_fraction``, else single.
 
     Scenes run on ``backend`` (kgn_viz.backends: local processes or Ray); each worker writes its
-    scene into ``out`` as it finishes. ``train_density`` (translations x rotations) labels the
-    training scenes more densely than the default 5 x 11 (test scenes are always 10 x 30). A scene that raises is listed in ``meta["failed"]``
+    scene into ``out`` as it finishes. A scene that raises is listed in ``meta["failed"]``
     (index, scene, error), the others complete, and ``meta["complete"]`` is False.
+    ``train_density`` (translations x rotations) labels the training scenes more densely than
+    the default 5 x 11; test scenes are always 10 x 30.
     """
     from tqdm import tqdm
 
@@ -171,7 +173,10 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="Same seed, same images and grasps (any worker count)."),
         workers: int = typer.Option(1, "--workers", help="Processes, one pybullet client each."),
         test_fraction: float = typer.Option(0.2, "--test-fraction", help="Share of test scenes (dense 10x30 ground truth)."),
-        train_density: str = typer.Option("5x11", "--train-density", help="Grasp families labelled on training scenes, translations x rotations (10x30: as dense as test scenes, fewer unlabelled true grasps taught as negatives)."),
+        train_density: str = typer.Option(
+            "5x11", "--train-density",
+            help="Grasp families labelled on training scenes, translations x rotations "
+                 "(10x30: as dense as test scenes, fewer unlabelled true grasps taught as negatives)."),
         views: int = typer.Option(5, "--views", help="Cameras per scene."),
         width: int = typer.Option(0, "--width", help="Image width (default intrinsics are scaled); 0: a random common sensor per view (clean scenes: 640)."),
         height: int = typer.Option(0, "--height", help="Image height; 0 as --width (clean: 480)."),
