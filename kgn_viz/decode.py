@@ -33,6 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 from .keypoints import KEYPOINT_TYPES, NUM_CLASSES, orientation_class
+from .collision import check_collisions, observed_points
 from .pnp import check_solver, solve_batch
 from .refine import refine_translations, surface_depth, window_radius
 from .types import DecodeParams, Detections, Grasps, RawOutputs, RGBDFrame
@@ -162,6 +163,12 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, plane=_NO_PL
         poses[:, :3, 3], keep = refine_translations(poses[:, :3, 3], D, det.dz, params.depth_refine,
                                                     -np.inf if raw.from_labels else params.dz_min)
         poses, reproj, det = poses[keep], reproj[keep], _subset(det, keep)
+    if params.collision:
+        points = observed_points(frame.depth, frame.K, params.max_range, plane)
+        cl = check_collisions(poses, det.widths, points, plane, params.collision_margin, params.finger_clearance,
+                              params.max_backoff)
+        counts.update(cl.counts)
+        poses, reproj, det = cl.poses[cl.free], reproj[cl.free], _subset(det, cl.free)
     if params.workspace:
         surface = None if plane is None else window_heights(frame.depth, frame.K, det.centers,
                                                             window_radius(raw.scale), plane)

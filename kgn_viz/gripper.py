@@ -130,12 +130,24 @@ def _box_transform(center) -> np.ndarray:
     return T
 
 
-def _finger_boxes(w: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    hx = (FINGER_TIP_X - FINGER_BASE_X) / 2.0
-    cx = (FINGER_TIP_X + FINGER_BASE_X) / 2.0
-    half = np.array([hx, _FINGER_HALF_DEPTH, _PAD_THICKNESS / 2.0])
+def collision_box_arrays(widths) -> tuple[np.ndarray, np.ndarray]:
+    """The ``collision_boxes`` of many open widths at once: centers (G, 3, 3) and half extents (G, 3, 3).
+
+    Box order: left finger (+z), right finger (-z), palm; every box is axis-aligned in the gripper
+    frame, so a center is its whole transform. The one place the collision geometry is defined.
+    """
+    w = np.asarray(widths, np.float64).reshape(-1)
+    G = len(w)
+    centers = np.zeros((G, 3, 3))
+    halves = np.zeros((G, 3, 3))
     zc = w / 2.0 + _PAD_THICKNESS / 2.0  # inner face exactly at +-w/2
-    return [(half.copy(), _box_transform([cx, 0.0, zc])), (half.copy(), _box_transform([cx, 0.0, -zc]))]
+    centers[:, :2, 0] = (FINGER_TIP_X + FINGER_BASE_X) / 2.0
+    centers[:, 0, 2], centers[:, 1, 2] = zc, -zc
+    halves[:, :2] = [(FINGER_TIP_X - FINGER_BASE_X) / 2.0, _FINGER_HALF_DEPTH, _PAD_THICKNESS / 2.0]
+    centers[:, 2, 0] = (PALM_X[0] + PALM_X[1]) / 2.0
+    halves[:, 2, 0], halves[:, 2, 1] = (PALM_X[1] - PALM_X[0]) / 2.0, _HAND_HALF_X
+    halves[:, 2, 2] = np.maximum(_HAND_HALF_Y, w / 2.0 + _PAD_THICKNESS)
+    return centers, halves
 
 
 def collision_boxes(width: float) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -150,12 +162,8 @@ def collision_boxes(width: float) -> list[tuple[np.ndarray, np.ndarray]]:
     Panda finger's rear 2 cm flare out to 2.6 cm, which the box leaves out (a slight
     under-approximation next to the palm, kept so datasets filtered with it stay valid).
     """
-    w = _check_width(width)
-    boxes = _finger_boxes(w)
-    half_z = max(_HAND_HALF_Y, w / 2.0 + _PAD_THICKNESS)
-    palm_half = np.array([(PALM_X[1] - PALM_X[0]) / 2.0, _HAND_HALF_X, half_z])
-    boxes.append((palm_half, _box_transform([(PALM_X[0] + PALM_X[1]) / 2.0, 0.0, 0.0])))
-    return boxes
+    centers, halves = collision_box_arrays([_check_width(width)])
+    return [(halves[0, i].copy(), _box_transform(centers[0, i])) for i in range(3)]
 
 
 # Schematic glyph: crossbar just behind the finger bases, a short stem behind it.
@@ -164,7 +172,7 @@ _STEM_LENGTH = 0.06
 
 
 def _glyph_boxes(w: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    boxes = _finger_boxes(w)
+    boxes = collision_boxes(w)[:2]  # the two fingers
     t = _BAR_THICK / 2.0
     bar_x = FINGER_BASE_X - t
     boxes.append((np.array([t, t, w / 2.0 + _PAD_THICKNESS]), _box_transform([bar_x, 0.0, 0.0])))

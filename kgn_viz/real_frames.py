@@ -140,17 +140,18 @@ def format_real_table(res: dict) -> str:
         + (f"on (range {p['max_range']:g} m, center {p['min_height']:g} to {p['max_height']:g} m above the table, "
            f"surface under it >= {p['min_surface_height']:g} m)" if p["workspace"] else "off")
         + ".\n",
-        "| frame | size | object pixels | table plane | grasps | on object | share % | removed by filter (range / below / high / on table) | reference matched % (2 cm, 30 / 3 cm, 45 deg) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| frame | size | object pixels | table plane | grasps | on object | share % | collision check removed (table / surface) | workspace filter removed (range / below / high / on table) | reference matched % (2 cm, 30 / 3 cm, 45 deg) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in res["rows"]:
         c = r["counts"]
         rm = " / ".join(str(c.get(k, 0)) for k in RULE_KEYS) if "table_plane" in c else "-"
+        cl = f"{c['cl_table']} / {c['cl_surface']}" if "cl_table" in c else "-"
         share = "-" if r["share_on_object"] is None else f"{100 * r['share_on_object']:.1f}"
         ref = " / ".join(f"{100 * v:.1f}" for v in r["reference_matched"].values()) if "reference_matched" in r else "-"
         lines.append(
             f"| {r['frame']} | {r['size'][0]}x{r['size'][1]} | {r['object_pixels']} | {'yes' if r['table_plane'] else 'no'} | "
-            f"{r['n_grasps']} | {'-' if r['on_object'] is None else r['on_object']} | {share} | {rm} | {ref} |"
+            f"{r['n_grasps']} | {'-' if r['on_object'] is None else r['on_object']} | {share} | {cl} | {rm} | {ref} |"
         )
     q = res["pooled"]
     lines.append("")

@@ -33,7 +33,8 @@ from .conventions import (
 from .grasp_families import TRAIN_DENSITY, GraspSet, grasp_families
 from . import realism as RZ
 from .realism import Realism, add_box, sensor_depth
-from .gripper import collision_boxes
+from .collision import boxes_below_plane
+from .gripper import collision_box_arrays
 from .shapes import SHAPES, ShapeParams, bounding_radius, make_mesh, sample_shape
 from .types import GroundTruth, RGBDFrame
 
@@ -505,31 +506,17 @@ def load_world(desc: SceneDesc, client: int | None = None) -> _World:
 
 
 # --------------------------------------------------------------------------- ground truth
-def _box_corners(half: np.ndarray) -> np.ndarray:
-    s = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
-    return s * half
-
-
 def gripper_boxes_world(poses: np.ndarray, widths: np.ndarray):
     """Collision boxes of grasps: (half (N, B, 3), T_world_box (N, B, 4, 4))."""
-    halves, Ts = [], []
-    for w in widths:
-        bx = collision_boxes(float(w))
-        halves.append([h for h, _ in bx])
-        Ts.append([T for _, T in bx])
-    halves = np.asarray(halves, float).reshape(len(widths), -1, 3)
-    Ts = np.asarray(Ts, float).reshape(len(widths), -1, 4, 4)
+    centers, halves = collision_box_arrays(widths)
+    Ts = np.broadcast_to(np.eye(4), (*centers.shape[:2], 4, 4)).copy()
+    Ts[..., :3, 3] = centers  # boxes are axis-aligned in the gripper frame
     return halves, poses[:, None] @ Ts
 
 
 def table_collision(poses: np.ndarray, widths: np.ndarray) -> np.ndarray:
     """(N,) True where any gripper collision box reaches below the table top (z < 0)."""
-    if len(poses) == 0:
-        return np.zeros(0, bool)
-    half, T = gripper_boxes_world(poses, widths)
-    # Lowest point of an oriented box: center_z - sum_k |R[2, k]| * half_k.
-    zmin = T[..., 2, 3] - np.einsum("nbk,nbk->nb", np.abs(T[..., 2, :3]), half)
-    return (zmin < 0.0).any(axis=1)
+    return boxes_below_plane(poses, widths, (0.0, 0.0, 1.0), 0.0)
 
 
 def _object_collision(world_grasps: list[GraspSet], desc: SceneDesc, client: int | None) -> list[np.ndarray]:

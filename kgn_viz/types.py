@@ -147,13 +147,13 @@ class RGBDFrame:
 class DecodeParams:
     """Everything decoding and PnP depend on; changing it never re-runs the network."""
 
-    # Coverage defaults (docs/coverage.md): every heatmap cell above 0.2 is a candidate (no peak
-    # suppression: each cell regresses its own keypoints, so neighbours are distinct grasps) and
-    # the reprojection cap drops the candidates whose keypoints no rigid gripper explains. With the
-    # shipped (dense-label) checkpoint: GCR 65.1 vs 53.4 % for the paper's 0.3 + 3x3 peaks at
-    # (2 cm, 30 deg) on the validation split, GSR 86.1 vs 88.1 %; chosen there by a fixed rule.
-    threshold: float = 0.2
-    topk: int = 100
+    # Coverage defaults (docs/coverage.md): every heatmap cell above 0.1 is a candidate (no peak
+    # suppression: each cell regresses its own keypoints, so neighbours are distinct grasps), up to
+    # 150; the reprojection cap drops keypoints no rigid gripper explains and the collision check
+    # drops hands that would hit what the camera sees. Chosen on a validation split by a fixed rule:
+    # there GSR 91.5 % / GCR 65.9 % at (2 cm, 30 deg) against 88.1 / 53.4 for the paper's decode.
+    threshold: float = 0.1
+    topk: int = 150
     keypoint_type: str = "box"
     solver: str = "IPPE"
     orientation_check: bool = True
@@ -167,7 +167,7 @@ class DecodeParams:
     rank: str = "score"  # "score" or "reproj" (reprojection error, ascending)
     nms_kernel: int = 1  # peak suppression window per class channel (odd; 1 = none, paper: 3); decode.peak_mask
     class_ratio: float = 0.0  # also other classes at a peak's location scoring >= ratio * peak (0 = off)
-    max_reproj: float = 2.0  # drop grasps whose PnP reprojection error exceeds this many frame px (0 = off)
+    max_reproj: float = 3.0  # drop grasps whose PnP reprojection error exceeds this many frame px (0 = off)
     # Workspace filter (kgn_viz.workspace): grasp centers beyond max_range (m from the camera), below
     # min_height or above max_height (m above the fitted table plane), or whose pixel sees a surface
     # less than min_surface_height above the plane (the table itself) are dropped.
@@ -176,6 +176,13 @@ class DecodeParams:
     min_height: float = 0.0
     max_height: float = 0.35
     min_surface_height: float = 0.005
+    # Collision check (kgn_viz.collision): a grasp whose hand, fingers opened finger_clearance (m)
+    # beyond its width, overlaps the table plane or the observed surface by more than
+    # collision_margin (m) is dropped.
+    collision: bool = True
+    collision_margin: float = 0.004
+    finger_clearance: float = 0.01
+    max_backoff: float = 0.02
 
     def __post_init__(self):
         """Every field checked here, so the CLI, the app and library callers get the same message."""
@@ -190,15 +197,19 @@ class DecodeParams:
                                      ("solver", self.solver, SOLVERS), ("rank", self.rank, RANKS)):
             if not isinstance(value, str) or value not in allowed:
                 raise ParamError(name, f"{name.replace('_', ' ')} must be one of {', '.join(allowed)}, got {value!r}")
-        if not isinstance(self.orientation_check, (bool, np.bool_)):
-            raise ParamError("orientation_check", f"orientation_check must be True or False, got {self.orientation_check!r}")
+        for name in ("orientation_check", "workspace", "collision"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ParamError(name, f"{name} must be True or False, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, bool(getattr(self, name)))
+        for name, label, hi in (("collision_margin", "collision_margin (m)", 0.05),
+                                ("finger_clearance", "finger_clearance (m)", 0.1), ("max_backoff", "max_backoff (m)", 0.1)):
+            object.__setattr__(self, name, float(_number(name, label, getattr(self, name), 0.0, hi)))
         try:
             refine = check_mode(self.depth_refine)  # True -> "surface"
         except ValueError as e:
             raise ParamError("depth_refine", str(e)) from None
         for name, value in (("threshold", float(t)), ("topk", k), ("nms_kernel", nms), ("class_ratio", float(ratio)),
-                            ("max_reproj", float(reproj)), ("orientation_check", bool(self.orientation_check)),
-                            ("depth_refine", refine)):
+                            ("max_reproj", float(reproj)), ("depth_refine", refine)):
             object.__setattr__(self, name, value)
         for name, label, hi in (("max_range", "max_range (m)", 100.0), ("max_height", "max_height (m)", 10.0)):
             object.__setattr__(self, name, float(_number(name, label, getattr(self, name), 1e-6, hi)))
@@ -207,9 +218,6 @@ class DecodeParams:
             object.__setattr__(self, name, float(_number(name, label, getattr(self, name), -10.0, 10.0)))
         if self.max_height <= self.min_height:
             raise ParamError("max_height", f"max_height must be above min_height, got {self.max_height:g} <= {self.min_height:g}")
-        if not isinstance(self.workspace, (bool, np.bool_)):
-            raise ParamError("workspace", f"workspace must be True or False, got {self.workspace!r}")
-        object.__setattr__(self, "workspace", bool(self.workspace))
 
     def with_(self, **kw) -> "DecodeParams":
         return replace(self, **kw)

@@ -22,7 +22,7 @@ from kgn_viz.pnp import SOLVERS, solver_support
 from kgn_viz.types import DecodeParams, GroundTruth, RGBDFrame
 
 # Decode geometry only: these outputs have no dz head and these frames no table plane.
-BARE = DecodeParams(depth_refine="off", workspace=False)
+BARE = DecodeParams(depth_refine="off", workspace=False, collision=False)
 
 EXACT = {  # docs/conventions.md: exact for every set they accept
     "IPPE": ("box", "tail"),

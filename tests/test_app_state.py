@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from kgn_viz.ports import free_port
+from kgn_viz.types import DecodeParams
 from _app_fixtures import synthetic_frame, synthetic_sources
 from kgn_viz.app.colors import grasp_colors, legend_markdown, score_colors
 from kgn_viz.app.images import draw_keypoints, heatmap_channel, heatmap_overlay, HEATMAP_CHOICES
@@ -227,6 +228,29 @@ def test_peak_suppression_and_reprojection_cap_controls(app):
     assert (app.state.params.nms_kernel, app.state.params.max_reproj) == start
 
 
+def test_collision_check_controls(app):
+    """Collision check toggle and margin re-decode the cached outputs; Metrics lists what it removed."""
+    K, n_fwd = app.panels.kgn, app.state.stats.n_forward
+    start = (app.state.params.collision, app.state.params.collision_margin)
+    assert start == (True, 0.004) and K.collision_margin.value == 4.0  # the CLI's defaults, in mm
+    try:
+        assert "collision: removed, into the table" in app.panels.metrics_tab.metrics.content
+        n_on = len(app.state.grasps)
+        K.collision.value = False
+        assert not app.state.params.collision and len(app.state.grasps) >= n_on
+        assert "collision:" not in app.panels.metrics_tab.metrics.content
+        K.collision.value = True
+        K.collision_margin.value = 8.0
+        assert app.state.params.collision_margin == 0.008
+        K.collision_margin.value = -2.0  # typed out of range: clamped, not refused
+        assert app.state.params.collision_margin == 0.0 == K.collision_margin.value
+        assert app.state.stats.n_forward == n_fwd
+    finally:
+        K.collision.value = start[0]
+        K.collision_margin.value = start[1] * 1e3
+    assert (app.state.params.collision, app.state.params.collision_margin) == start
+
+
 def test_keypoint_type_restricts_solver_dropdown(app):
     P = app.panels
     P.kpt_type.value = "tetra"
@@ -339,7 +363,7 @@ def test_generated_scene_end_to_end():
     # refinement off: this checks that decode, PnP and metrics are exact on labels (the depth
     # window of learned refinement can shift by a pixel at an object edge)
     a = KgnApp(port=free_port(), forward=oracle_forward, scene="multi:0:1", rrd="off", verbose=False,
-               depth_refine="off")
+               params=DecodeParams(depth_refine="off"))
     try:
         a.start(background=False)
         s = a.state

@@ -34,7 +34,7 @@ from kgn_viz.targets import encode_targets
 from kgn_viz.types import DecodeParams, GroundTruth, Grasps, RGBDFrame
 
 # Decode geometry only: these outputs have no dz head and these frames no table plane.
-BARE = DecodeParams(depth_refine="off", workspace=False)
+BARE = DecodeParams(depth_refine="off", workspace=False, collision=False)
 
 W, H, STRIDE = 320, 240, 4
 K = DEFAULT_K * np.array([[0.5], [0.5], [1.0]])  # DEFAULT_K at half resolution

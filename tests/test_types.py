@@ -77,8 +77,9 @@ def test_ground_truth():
 
 def test_decode_params_defaults_and_with():
     p = DecodeParams()
-    assert (p.threshold, p.topk, p.keypoint_type, p.solver) == (0.2, 100, "box", "IPPE")
-    assert (p.nms_kernel, p.max_reproj, p.depth_refine, p.workspace) == (1, 2.0, "learned", True)  # docs/coverage.md
+    assert (p.threshold, p.topk, p.keypoint_type, p.solver) == (0.1, 150, "box", "IPPE")
+    assert (p.nms_kernel, p.max_reproj, p.depth_refine, p.workspace) == (1, 3.0, "learned", True)  # docs/coverage.md
+    assert (p.collision, p.collision_margin, p.finger_clearance) == (True, 0.004, 0.01)
     q = p.with_(solver="EPNP", topk=10)
     assert q.solver == "EPNP" and q.topk == 10 and p.solver == "IPPE"
     assert hash(q) != hash(p) and q == DecodeParams(solver="EPNP", topk=10)  # frozen: usable as a cache key

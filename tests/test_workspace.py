@@ -11,6 +11,7 @@ N_TRUE = np.array([0.0, -0.8, -0.6])  # unit normal towards the camera (the came
 D_TRUE = 0.6  # the table 1 m in front of the image center
 BOX = (slice(170, 230), slice(280, 360))  # object pixels (rows, columns)
 BOX_LIFT = 0.05  # the object's top is this much closer along the camera z
+NO_CL = DecodeParams(collision=False)  # the workspace rules alone (face-on test grasps sit inside the box)
 
 
 def _rays(H=480, W=640):
@@ -69,9 +70,9 @@ def test_filter_removes_grasps_outside_the_workspace_and_keeps_the_one_on_the_ob
     gt = GroundTruth(poses, np.full(len(poses), 0.05), np.zeros(len(poses), int), ["cuboid"])
     frame = _frame(depth, gt)
     raw = oracle_outputs(frame, 8)
-    off = decode(raw, frame, DecodeParams(workspace=False))
+    off = decode(raw, frame, NO_CL.with_(workspace=False))
     assert len(off) == len(cases)
-    on = decode(raw, frame, DecodeParams(workspace=True))
+    on = decode(raw, frame, NO_CL.with_(workspace=True))
     assert len(on) == 1 and on.plane is not None
     assert np.allclose(on.poses[0, :3, 3], poses[0, :3, 3], atol=2e-3)  # the grasp on the object
     c = on.counts
@@ -79,7 +80,7 @@ def test_filter_removes_grasps_outside_the_workspace_and_keeps_the_one_on_the_ob
     assert (c["ws_beyond_range"], c["ws_below_plane"], c["ws_above_max_height"], c["ws_on_table"]) == (1, 1, 1, 1)
     assert c["shown"] == 1 and list(c)[-1] == "shown"
     # the margins are parameters: a lower surface threshold keeps the grasp fired on the table
-    loose = decode(raw, frame, DecodeParams(min_surface_height=-0.01))
+    loose = decode(raw, frame, NO_CL.with_(min_surface_height=-0.01))
     assert len(loose) == 2 and loose.counts["ws_on_table"] == 0
 
 
@@ -88,6 +89,6 @@ def test_without_a_plane_decode_says_so_and_keeps_the_grasps():
     depth = rng.uniform(0.5, 1.2, (480, 640)).astype(np.float32)
     poses = np.stack([_grasp_at((200, 200), 0.8), _grasp_at((400, 300), 0.9)])
     frame = _frame(depth, GroundTruth(poses, np.full(2, 0.05), np.zeros(2, int), ["cuboid"]))
-    g = decode(oracle_outputs(frame, 8), frame, DecodeParams())
+    g = decode(oracle_outputs(frame, 8), frame, NO_CL)
     assert g.plane is None and g.counts["table_plane"] == 0 and len(g) == 2
     assert all(g.counts[k] == 0 for k in RULE_KEYS)

@@ -48,6 +48,8 @@ class KgnPanel:
     orientation: viser.GuiCheckboxHandle
     depth_refine: viser.GuiDropdownHandle[str]
     workspace: viser.GuiCheckboxHandle
+    collision: viser.GuiCheckboxHandle
+    collision_margin: viser.GuiSliderHandle[float]
     peaks: viser.GuiDropdownHandle[str]
     max_reproj: viser.GuiSliderHandle[float]
     rank: viser.GuiDropdownHandle[str]
@@ -184,6 +186,14 @@ def build_kgn(gui: viser.GuiApi, params: DecodeParams, solvers: list[str], note:
             workspace=gui.add_checkbox(
                 "Workspace filter", initial_value=params.workspace,
                 hint="Fit the table plane to the depth; drop grasps beyond range, below or high above it, or on it",
+            ),
+            collision=gui.add_checkbox(
+                "Collision check", initial_value=params.collision,
+                hint="Drop grasps whose hand, fingers opened for the approach, would hit the table or the observed surface",
+            ),
+            collision_margin=gui.add_slider(
+                "Collision margin mm", min=0.0, max=20.0, step=0.5, initial_value=params.collision_margin * 1e3,
+                hint="Overlap with the observed surface tolerated (depth noise; pads touching the object)",
             ),
             peaks=gui.add_dropdown(
                 "Peak suppression", tuple(dict.fromkeys(peak_label(k) for k in (1, 3, 5, params.nms_kernel))),

@@ -57,8 +57,7 @@ class KgnApp:
         forward: Callable | None = None,
         sources: SceneSources | None = None,
         verbose: bool = True,
-        depth_refine: str = DecodeParams.depth_refine,
-        workspace: bool = DecodeParams.workspace,
+        params: DecodeParams = DecodeParams(),
         limits: Limits | None = None,
         runtime: str = DEFAULT_RUNTIME,
     ) -> None:
@@ -71,8 +70,8 @@ class KgnApp:
         self.verbose = verbose
         self._network = forward  # injected forward (tests) or loaded Predictor.forward
         self.sources = sources or SceneSources()
-        # the CLI's decode defaults (DecodeParams); outputs without a dz head fall back to surface
-        self.state = AppState(forward=None, params=DecodeParams(depth_refine=depth_refine, workspace=workspace))
+        # the CLI's decode options (DecodeParams); outputs without a dz head fall back to surface
+        self.state = AppState(forward=None, params=params)
         self.ready = threading.Event()
         self.t_start = time.perf_counter()
         self.t_first_grasps: float | None = None
@@ -339,6 +338,9 @@ class KgnApp:
         K.orientation.on_update(g(change(orientation_check=lambda: bool(K.orientation.value))))
         K.depth_refine.on_update(g(change(depth_refine=lambda: K.depth_refine.value)))
         K.workspace.on_update(g(change(workspace=lambda: bool(K.workspace.value))))
+        K.collision.on_update(g(change(collision=lambda: bool(K.collision.value))))
+        K.collision_margin.on_update(g(change(
+            collision_margin=lambda: self._typed(K.collision_margin, "Collision margin mm", float, 0.0, 50.0) / 1e3)))
         K.peaks.on_update(g(change(nms_kernel=lambda: peak_kernel(K.peaks.value))))
         K.max_reproj.on_update(
             g(change(max_reproj=lambda: self._typed(K.max_reproj, "Max reprojection px", float, 0.0, 100.0))))
@@ -779,6 +781,7 @@ class KgnApp:
             K.kpt_type.value = p.keypoint_type
             K.depth_refine.value = p.depth_refine
             K.workspace.value = p.workspace
+            K.collision.value = p.collision
             K.peaks.value = peak_label(p.nms_kernel)
         K.solver_note.content = solver_note(p.keypoint_type)
         D.legend.content = C.legend_markdown(D.color_by.value, s.frame.gt is not None, p.threshold, s.tolerance)
@@ -830,8 +833,7 @@ class KgnApp:
 
 
 def run_app(host: str = "127.0.0.1", port: int = 8080, checkpoint=None, scene=None, rrd="auto",
-            depth_refine: str = DecodeParams.depth_refine, workspace: bool = DecodeParams.workspace,
-            runtime: str = DEFAULT_RUNTIME) -> None:
+            params: DecodeParams = DecodeParams(), runtime: str = DEFAULT_RUNTIME) -> None:
     """Start the app and serve until interrupted (``kgn-viz serve``); SIGINT and SIGTERM both
     close the recording cleanly (its footer written, ``rerun rrd verify`` passes)."""
 
@@ -840,7 +842,7 @@ def run_app(host: str = "127.0.0.1", port: int = 8080, checkpoint=None, scene=No
 
     signal.signal(signal.SIGTERM, _terminate)
     app = KgnApp(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd,
-                 depth_refine=depth_refine, workspace=workspace, runtime=runtime).start(background=True)
+                 params=params, runtime=runtime).start(background=True)
     try:
         while True:
             time.sleep(3600)

@@ -7,6 +7,7 @@ import numpy as np
 from ..keypoints import class_range_deg
 from ..rates import pct, tolerance_label
 from ..types import RGBDFrame
+from .. import collision
 from ..workspace import RULE_KEYS, RULE_LABELS
 
 
@@ -49,6 +50,14 @@ def workspace_rows(c: dict) -> str:
     return f"| workspace: table plane | {plane} |\n" + rows
 
 
+def collision_rows(c: dict) -> str:
+    """Pipeline-table rows of the collision check ('' when it is off)."""
+    if "cl_table" not in c:
+        return ""
+    return "".join(f"| collision: {'kept' if k == 'cl_backed_off' else 'removed'}, {collision.RULE_LABELS[k]} "
+                   f"| {c.get(k, 0)} |\n" for k in collision.RULE_KEYS)
+
+
 def gcr_note(n_pred: int, n_gt: int, n_objects: int) -> str:
     """How to read GCR: it is bounded by detections against labelled grasps, per object."""
     if not n_gt or not n_objects:
@@ -68,6 +77,7 @@ def metrics_markdown(s) -> str:
         f"| after orientation check | {c.get('after_orientation', 0)} |\n"
         f"| valid PnP | {c.get('valid_pnp', 0)} |\n"
         + (f"| within max reprojection | {c['within_reproj']} |\n" if "within_reproj" in c else "")
+        + collision_rows(c)
         + workspace_rows(c)
         + f"| shown | {c.get('shown', len(s.grasps))} |\n"
     )

@@ -7,32 +7,85 @@ and each command start without the others' dependencies (kgn_viz/cli.py register
 
 from __future__ import annotations
 
+import functools
+import inspect
 import tempfile
+import typing
 from pathlib import Path
 
 import typer
 
 from kgn_viz.runtimes import DEFAULT_RUNTIME, RUNTIMES
 from kgn_viz.refine import check_mode
-from kgn_viz.types import DecodeParams
+from kgn_viz.types import TOPK_RANGE, DecodeParams
 
 DEFAULTS = DecodeParams()  # the one set of decode defaults: every command and the app start from it
 
-# DecodeParams field -> the option that sets it (so a message names what the user typed).
-PARAM_OPTIONS = {"threshold": "--threshold", "topk": "--topk", "keypoint_type": "--keypoints",
-                 "solver": "--solver", "rank": "--rank", "depth_refine": "--depth-refine",
-                 "orientation_check": "--orientation-check", "nms_kernel": "--nms-kernel",
-                 "class_ratio": "--class-ratio", "max_reproj": "--max-reproj"}
+# DecodeParams field -> (option, help): one table for every command that decodes, so the
+# options, their defaults (DEFAULTS) and a bad value's message (naming what the user typed) agree.
+DECODE_OPTIONS = {
+    "keypoint_type": ("--keypoints", "box | tetra | tail"),
+    "solver": ("--solver", "ITERATIVE | EPNP | P3P | AP3P | IPPE | IPPE_SQUARE | SQPNP"),
+    "threshold": ("--threshold", "Center heatmap threshold, 0 to 1 (the paper: 0.3)."),
+    "topk": ("--topk", f"Detections kept before PnP, {TOPK_RANGE[0]} to {TOPK_RANGE[1]} (the paper: 100)."),
+    "orientation_check": ("--orientation-check/--no-orientation-check",
+                          "Drop detections whose keypoints disagree with their orientation class."),
+    "depth_refine": ("--depth-refine", "Depth scale refinement: off | surface (the paper: center on the observed "
+                     "depth) | learned (observed depth + the network's dz offset)."),
+    "rank": ("--rank", "score | reproj"),
+    "nms_kernel": ("--nms-kernel", "Peak suppression window per class (odd; 1 = none: more grasps, see "
+                   "docs/coverage.md; the paper: 3)."),
+    "class_ratio": ("--class-ratio", "Also keep other orientation classes at a peak's location scoring >= this x "
+                    "the peak (0 = off)."),
+    "max_reproj": ("--max-reproj", "Drop grasps whose PnP reprojection error exceeds this (frame px; 0 = off)."),
+    "collision": ("--collision/--no-collision", "Collision check: drop grasps whose hand (fingers opened "
+                  "--finger-clearance beyond the width) would overlap the table plane or the observed surface."),
+    "collision_margin": ("--collision-margin", "Collision check: overlap tolerated (m; depth noise, pads touching)."),
+    "finger_clearance": ("--finger-clearance", "Collision check: each finger opens this much beyond the grasp's "
+                         "half width (m; as the simulated trial)."),
+    "workspace": ("--workspace/--no-workspace", "Workspace filter: fit the table plane to the depth image and drop "
+                  "grasps beyond --max-range, below --min-height or above --max-height (metres above the plane), or "
+                  "over the table (--min-surface-height). Without a dominant plane only the range rule applies."),
+    "max_range": ("--max-range", "Workspace filter: drop grasp centers farther than this from the camera (m)."),
+    "min_height": ("--min-height", "Workspace filter: drop grasp centers lower than this above the table plane "
+                   "(m; negative = a margin below it)."),
+    "max_height": ("--max-height", "Workspace filter: drop grasp centers higher than this above the table plane (m)."),
+    "min_surface_height": ("--min-surface-height", "Workspace filter: drop grasps whose depth window (around the "
+                           "center pixel) has no point this high above the table plane (m): grasps fired on the "
+                           "table itself."),
+}
+PARAM_OPTIONS = {field: opt.split("/")[0] for field, (opt, _) in DECODE_OPTIONS.items()}
 
 
-def refine_option(default: str = DEFAULTS.depth_refine):
-    """``--depth-refine off|surface|learned`` (serve, predict, eval, ablate)."""
-    return typer.Option(
-        default, "--depth-refine",
-        help="Depth scale refinement: off | surface (the paper: center on the observed depth) | "
-        "learned (observed depth + the network's dz offset).",
-        callback=_check_refine,
-    )
+def decode_option(field: str):
+    """The typer option that sets one DecodeParams field, defaulting to DEFAULTS."""
+    opt, help_ = DECODE_OPTIONS[field]
+    extra = {"callback": _check_refine} if field == "depth_refine" else {}
+    return typer.Option(getattr(DEFAULTS, field), opt, help=help_, **extra)
+
+
+def decode_options(exclude: tuple[str, ...] = ()):
+    """Decorator: the command gets every DECODE_OPTIONS option (but ``exclude``) and receives
+    them as one checked ``params: DecodeParams`` argument instead."""
+
+    def wrap(fn):
+        hints = typing.get_type_hints(fn)
+        fields = [f for f in DECODE_OPTIONS if f not in exclude]
+        types = typing.get_type_hints(DecodeParams)
+        own = [p.replace(annotation=hints[p.name]) for p in inspect.signature(fn).parameters.values() if p.name != "params"]
+        added = [inspect.Parameter(f, inspect.Parameter.KEYWORD_ONLY, default=decode_option(f), annotation=types[f])
+                 for f in fields]
+
+        @functools.wraps(fn)
+        def command(*args, **kw):
+            params = decode_params(**{f: kw.pop(f) for f in fields})
+            return fn(*args, params=params, **kw)
+
+        command.__signature__ = inspect.Signature(own + added)
+        command.__annotations__ = {p.name: p.annotation for p in own + added}
+        return command
+
+    return wrap
 
 
 def _check_refine(value: str) -> str:
@@ -100,32 +153,6 @@ def check_network(predictor, params) -> None:
         raise typer.BadParameter(str(e), param_hint="--depth-refine") from e
 
 
-def workspace_option():
-    """``--workspace/--no-workspace``: the table-plane workspace filter (serve, predict, eval, ablate)."""
-    return typer.Option(
-        DEFAULTS.workspace, "--workspace/--no-workspace",
-        help="Workspace filter: fit the table plane to the depth image and drop grasps beyond --max-range, "
-        "below --min-height or above --max-height (metres above the plane), or over the table (--min-surface-height). "
-        "Without a dominant plane only the range rule applies.",
-    )
-
-
-def max_range_option():
-    return typer.Option(DEFAULTS.max_range, "--max-range", help="Workspace filter: drop grasp centers farther than this from the camera (m).")
-
-
-def min_height_option():
-    return typer.Option(DEFAULTS.min_height, "--min-height", help="Workspace filter: drop grasp centers lower than this above the table plane (m; negative = a margin below it).")
-
-
-def max_height_option():
-    return typer.Option(DEFAULTS.max_height, "--max-height", help="Workspace filter: drop grasp centers higher than this above the table plane (m).")
-
-
-def min_surface_height_option():
-    return typer.Option(DEFAULTS.min_surface_height, "--min-surface-height", help="Workspace filter: drop grasps whose depth window (around the center pixel) has no point this high above the table plane (m): grasps fired on the table itself.")
-
-
 def runtime_option():
     """``--runtime auto|onnx|torch`` (serve, predict, eval, ablate): one default everywhere."""
     return typer.Option(
@@ -152,22 +179,6 @@ def load_predictor(checkpoint, runtime: str = DEFAULT_RUNTIME):
         raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
     except RuntimeUnavailable as e:
         raise typer.BadParameter(str(e), param_hint="--runtime") from e
-
-
-def nms_option():
-    """``--nms-kernel`` (predict, eval): peak suppression window; 1 keeps every cell above threshold."""
-    return typer.Option(DEFAULTS.nms_kernel, "--nms-kernel", help="Peak suppression window per class (odd; 1 = none: more grasps, see docs/coverage.md).")
-
-
-def class_ratio_option():
-    """``--class-ratio`` (predict, eval)."""
-    return typer.Option(DEFAULTS.class_ratio, "--class-ratio", help="Also keep other orientation classes at a peak's location scoring >= this x the peak (0 = off).")
-
-
-def max_reproj_option():
-    """``--max-reproj`` (predict, eval)."""
-    return typer.Option(DEFAULTS.max_reproj, "--max-reproj", help="Drop grasps whose PnP reprojection error exceeds this (frame px; 0 = off).")
-
 
 
 SIM_MAX_GRASPS = 20  # = sim_eval.SimJob.max_grasps (not imported: pybullet stays out of CLI start-up)

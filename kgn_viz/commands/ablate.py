@@ -8,13 +8,14 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import (DEFAULTS, check_network, decode_params, load_predictor, max_height_option,
-                              max_range_option, min_height_option, min_surface_height_option, refine_option,
-                              runtime_option, sim_max_grasps_option, workspace_option)
+from kgn_viz.commands import check_network, decode_options, load_predictor, runtime_option, sim_max_grasps_option
+from kgn_viz.rates import coverage_label
+from kgn_viz.types import DecodeParams
 
 
 def register(app: typer.Typer) -> None:
     @app.command("ablate")
+    @decode_options(exclude=("keypoint_type", "solver", "rank"))  # the pairs are what it sweeps
     def ablate(
         data: Path = typer.Option(..., "--data", help="Dataset folder written by `kgn-viz generate` (has split.json)."),
         out: Path = typer.Option(Path("artifacts/ablation"), "--out", help="Folder for the CSV, Markdown and PNG results."),
@@ -25,14 +26,6 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="Oracle: noise / subsampling seed."),
         max_grasps: int = typer.Option(64, "--max-grasps", help="Oracle: GT grasps recovered per view (subsampled; 0 = all)."),
         max_views: int = typer.Option(0, "--max-views", help="Use only the first N views (0 = all)."),
-        threshold: float = typer.Option(DEFAULTS.threshold, "--threshold", help="Center heatmap threshold (paper 0.3)."),
-        topk: int = typer.Option(DEFAULTS.topk, "--topk", help="Top-k detections (paper 100)."),
-        depth_refine: str = refine_option(),
-        workspace: bool = workspace_option(),
-        max_range: float = max_range_option(),
-        min_height: float = min_height_option(),
-        max_height: float = max_height_option(),
-        min_surface_height: float = min_surface_height_option(),
         runtime: str = runtime_option(),
         gt_outputs: int = typer.Option(0, "--gt-outputs", help="Network mode without a network: decode GT-encoded outputs at this stride in frame pixels (8 = the compact model's grid); the decode's own ceiling. 0 = off."),
         sim: bool = typer.Option(False, "--sim", help="Network mode: also execute each pair's decoded grasps with a Panda hand in pybullet (as `eval --sim`): an SSR column per pair. About 40 ms CPU per trial, so up to 17 pairs x --sim-max-grasps trials per view: bound the cost with --max-views and --sim-max-grasps."),
@@ -40,6 +33,8 @@ def register(app: typer.Typer) -> None:
         rrd: str = typer.Option("", "--rrd", help="rerun recording path, or 'off' (default: OUT/<mode>.rrd)."),
         name: str = typer.Option("", "--name", help="File stem for the results (default: network | oracle)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
+        *,
+        params: DecodeParams,  # the decode options every pair shares (commands.DECODE_OPTIONS), checked
     ) -> None:
         """Every valid (keypoint type, solver) pair: GSR/GCR/OSR per tolerance and averaged,
         pose errors, PnP failures. One network forward per view; every pair decodes the cached outputs."""
@@ -89,9 +84,6 @@ def register(app: typer.Typer) -> None:
                     raise typer.BadParameter(f"checkpoint {ckpt} does not exist", param_hint="--checkpoint")
                 predictor = load_predictor(ckpt, runtime)
                 forward = predictor.forward
-            params = decode_params(threshold=threshold, topk=topk, depth_refine=depth_refine, workspace=workspace,
-                                   max_range=max_range, min_height=min_height, max_height=max_height,
-                                   min_surface_height=min_surface_height)
             if gt_outputs <= 0:
                 check_network(predictor, params)
             history = ablation.RunningHistory() if rec is not None else None
@@ -111,8 +103,8 @@ def register(app: typer.Typer) -> None:
                 history.send(rec)
             notes = [
                 f"Network: checkpoint `{ckpt}`, {timing['n_views']} views of `{data}` ({split}); "
-                f"threshold {threshold}, top-k {topk}, depth refinement {depth_refine}, "
-                f"workspace filter {'on' if workspace else 'off'}; "
+                f"threshold {params.threshold}, top-k {params.topk}, depth refinement {params.depth_refine}"
+                f"{coverage_label(vars(params))}, workspace filter {'on' if params.workspace else 'off'}; "
                 "one forward per view, every pair decoded from the same outputs.",
                 "Rates pooled over views. Pose errors: predictions matched at the loosest tolerance vs their nearest GT grasp. "
                 "PnP fail: detections PnP rejected / detections that reached PnP.",

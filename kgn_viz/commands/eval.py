@@ -9,35 +9,22 @@ from typing import List, Optional
 import typer
 
 from kgn_viz.commands import (
-    DEFAULTS, check_network, check_output, check_rrd_output, class_ratio_option, decode_params, load_predictor,
-    max_height_option, max_range_option, max_reproj_option, min_height_option, min_surface_height_option, nms_option,
-    refine_option, runtime_option, sim_max_grasps_option, workspace_option,
+    check_network, check_output, check_rrd_output, decode_options, load_predictor, runtime_option,
+    sim_max_grasps_option,
 )
+from kgn_viz.types import DecodeParams
 
 
 def register(app: typer.Typer) -> None:
     @app.command("eval")
+    @decode_options(exclude=("rank",))  # ranking does not change what a prediction matches
     def eval_(
         data: Optional[Path] = typer.Option(None, "--data", help="Dataset folder written by `kgn-viz generate` (has split.json)."),
         real: Optional[List[Path]] = typer.Option(None, "--real", help="Folder of real frames without grasp labels (any supported format; repeatable): per frame the grasps and the share on an object, pooled figures."),
         checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Network checkpoint (default assets/kgn.pt)."),
         json_out: Optional[Path] = typer.Option(None, "--json", help="Write every number (and per-view rows) here."),
         split: str = typer.Option("test", "--split", help="test | all | train"),
-        keypoints: str = typer.Option(DEFAULTS.keypoint_type, "--keypoints"),
-        solver: str = typer.Option(DEFAULTS.solver, "--solver"),
-        threshold: float = typer.Option(DEFAULTS.threshold, "--threshold"),
-        topk: int = typer.Option(DEFAULTS.topk, "--topk"),
-        orientation_check: bool = typer.Option(DEFAULTS.orientation_check, "--orientation-check/--no-orientation-check"),
-        depth_refine: str = refine_option(),
-        workspace: bool = workspace_option(),
-        max_range: float = max_range_option(),
-        min_height: float = min_height_option(),
-        max_height: float = max_height_option(),
-        min_surface_height: float = min_surface_height_option(),
         runtime: str = runtime_option(),
-        nms_kernel: int = nms_option(),
-        class_ratio: float = class_ratio_option(),
-        max_reproj: float = max_reproj_option(),
         paper: str = typer.Option("auto", "--paper", help="Paper rows to print beside ours: single | multi | auto (from the data's meta) | none."),
         max_views: int = typer.Option(0, "--max-views", help="Use only the first N views (0 = all)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
@@ -48,6 +35,8 @@ def register(app: typer.Typer) -> None:
         sim: bool = typer.Option(False, "--sim", help="Also execute the predicted grasps with a Panda hand in pybullet (kgn_viz.trial): simulated success rate (SSR) per shape with the outcome breakdown."),
         sim_gt: bool = typer.Option(False, "--sim-gt", help="Also execute the ground-truth grasps (checks the labels)."),
         sim_max_grasps: int = sim_max_grasps_option(),
+        *,
+        params: DecodeParams,  # the decode options (commands.DECODE_OPTIONS but --rank), checked
     ) -> None:
         """Network + decode + PnP on every view; pooled rates at (1 cm, 20), (2 cm, 30), (3 cm, 45 deg).
         With --real: where the grasps land on real frames (on an object or not), no labels needed."""
@@ -58,11 +47,6 @@ def register(app: typer.Typer) -> None:
         from kgn_viz.jsonout import write_json
         from kgn_viz.predictor import DEFAULT_CHECKPOINT
 
-        params = decode_params(threshold=threshold, topk=topk, keypoint_type=keypoints, solver=solver,
-                               orientation_check=orientation_check, depth_refine=depth_refine,
-                               nms_kernel=nms_kernel, class_ratio=class_ratio, max_reproj=max_reproj, workspace=workspace,
-                               max_range=max_range, min_height=min_height, max_height=max_height,
-                               min_surface_height=min_surface_height)
         check_output(json_out, "--json")
         if (data is None) == (not real):
             raise typer.BadParameter("give either --data (a generated dataset) or --real (folders of real frames)")

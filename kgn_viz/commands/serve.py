@@ -6,11 +6,13 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import check_rrd_output, refine_option, runtime_option, workspace_option
+from kgn_viz.commands import check_rrd_output, decode_options, runtime_option
+from kgn_viz.types import DecodeParams
 
 
 def register(app: typer.Typer) -> None:
     @app.command("serve")
+    @decode_options()  # the app's starting decode; its KGN panel changes it live
     def serve(
         host: str = typer.Option("127.0.0.1", help="Interface to listen on (127.0.0.1 = this machine only)."),
         port: int = typer.Option(8080, help="HTTP/websocket port."),
@@ -19,9 +21,9 @@ def register(app: typer.Typer) -> None:
             None, help="Start scene: an RGB-D file, or single[:SEED[:VIEW]] / multi[:SEED[:VIEW]] (default single:0:0)."
         ),
         rrd: str = typer.Option("auto", help="Recording: 'auto' (recordings/<time>_<source>.rrd), 'off', or a path."),
-        depth_refine: str = refine_option(),
-        workspace: bool = workspace_option(),
         runtime: str = runtime_option(),
+        *,
+        params: DecodeParams,
     ) -> None:
         """Start the KGN viewer in the browser: live decode, predicted vs ground-truth grippers, metrics."""
         from kgn_viz.app.server import run_app
@@ -33,5 +35,4 @@ def register(app: typer.Typer) -> None:
         except FrameError as e:
             raise typer.BadParameter(str(e), param_hint="--scene") from None
         check_rrd_output(rrd, "app")  # a recording path that cannot be written fails now, not later
-        run_app(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd, depth_refine=depth_refine, workspace=workspace,
-                runtime=runtime)
+        run_app(host=host, port=port, checkpoint=checkpoint, scene=scene, rrd=rrd, params=params, runtime=runtime)

@@ -1,0 +1,123 @@
+"""Collision check: labelled grasps pass, a grasp pushed into its object or the table is dropped."""
+
+import numpy as np
+import pytest
+
+from kgn_viz.collision import RULE_KEYS, boxes_below_plane, check_collisions, observed_points
+from kgn_viz.conventions import make_pose
+from kgn_viz.decode import decode, oracle_outputs
+from kgn_viz.gripper import collision_box_arrays, collision_boxes
+from kgn_viz.scene import generate_scene
+from kgn_viz.types import DecodeParams
+from kgn_viz.workspace import TablePlane, fit_table_plane
+
+# Face-on gripper: approach +x along the camera's +z, closing axis z along the camera's x.
+R_FACE_ON = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
+
+
+@pytest.fixture(scope="module")
+def scene_frame():
+    _, frames = generate_scene(seed=11, index=0, mode="single", density=(5, 11), n_views=1)
+    return frames[0]
+
+
+def test_box_arrays_are_the_collision_boxes():
+    for w in (0.0, 0.03, 0.08, 0.2):
+        centers, halves = collision_box_arrays([w])
+        for i, (half, T) in enumerate(collision_boxes(w)):
+            assert np.allclose(halves[0, i], half) and np.allclose(centers[0, i], T[:3, 3])
+            assert np.allclose(T[:3, :3], np.eye(3))
+
+
+def test_a_point_between_the_fingers_is_free_one_in_a_finger_or_the_palm_is_not():
+    pose = make_pose(R_FACE_ON, np.array([0.0, 0.0, 0.5]))
+    w = 0.04
+    centers, halves = collision_box_arrays([w + 2 * 0.01])
+
+    def free(point_gripper):
+        p = (pose[:3, :3] @ point_gripper + pose[:3, 3]).astype(np.float32)[None]
+        return bool(check_collisions(pose[None], [w], p, None, margin=0.004).free[0])
+
+    assert free(np.zeros(3))  # the closing region: where the object belongs
+    assert free(np.array([0.0, 0.0, 0.03]))  # inside the finger at the grasp width, outside it opened
+    assert not free(centers[0, 0])  # the left finger's center (fingers opened by the clearance)
+    assert not free(centers[0, 1])
+    assert not free(centers[0, 2])  # the palm
+    inner = centers[0, 0] - [0.0, 0.0, halves[0, 0, 2]]  # the left pad's inner face
+    assert free(inner + [0, 0, 0.003]) and not free(inner + [0, 0, 0.005])  # 4 mm margin
+    assert free(np.array([0.3, 0.0, 0.0]))  # beyond the fingertips
+
+
+def test_boxes_below_a_plane_match_a_brute_force_corner_test():
+    rng = np.random.default_rng(0)
+    n = rng.normal(size=3)
+    n /= np.linalg.norm(n)
+    Q = np.linalg.qr(rng.normal(size=(50, 3, 3)))[0]
+    Q[np.linalg.det(Q) < 0] *= -1
+    poses = np.array([make_pose(q, rng.uniform(-0.1, 0.1, 3)) for q in Q])
+    widths = rng.uniform(0, 0.1, 50)
+    got = boxes_below_plane(poses, widths, n, 0.02)
+    signs = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)])
+    want = []
+    for T, w in zip(poses, widths):
+        corners = np.concatenate([(T @ B)[:3, :3] @ (signs * h).T + (T @ B)[:3, 3:] for h, B in collision_boxes(w)], 1)
+        want.append(bool((n @ corners + 0.02 < 0).any()))
+    assert got.tolist() == want and 0 < sum(want) < 50
+
+
+def test_labelled_grasps_pass_and_pushed_ones_are_dropped(scene_frame):
+    f = scene_frame
+    plane = fit_table_plane(f.depth, f.K)
+    assert plane is not None
+    pts = observed_points(f.depth, f.K, 1.5, plane)
+    gt = f.gt
+    cl = check_collisions(gt.poses, gt.widths, pts, plane, max_backoff=0.02)
+    assert cl.free.all() and cl.counts == dict.fromkeys(RULE_KEYS, 0) and np.array_equal(cl.poses, gt.poses)
+    pushed = gt.poses.copy()
+    pushed[:, :3, 3] += 0.04 * pushed[:, :3, 0]  # 4 cm further along the approach: the palm enters the object
+    cl = check_collisions(pushed, gt.widths, pts, plane)
+    assert cl.free.mean() < 0.1 and cl.counts["cl_surface"] > 0
+    sunk = gt.poses.copy()
+    sunk[:, :3, 3] -= 0.05 * plane.normal  # 5 cm below where the labels put them: into the table
+    cl = check_collisions(sunk, gt.widths, pts, plane)
+    assert cl.counts["cl_table"] > 0.5 * len(sunk) and cl.counts["cl_backed_off"] == 0
+
+
+def test_back_off_lifts_a_grasp_reaching_into_the_table_along_its_approach():
+    plane = TablePlane(np.array([0.0, 0.0, -1.0]), 0.6, 1.0, 1)  # table at z = 0.6 m, the camera above it
+    # top-down grasp: approach +x along the camera's +z (into the table), closing along the camera's x
+    free_pose = make_pose(R_FACE_ON, np.array([0.0, 0.0, 0.58]))
+    assert check_collisions(free_pose[None], [0.03], np.zeros((0, 3), np.float32), plane).free[0]
+    deep = make_pose(R_FACE_ON, np.array([0.0, 0.0, 0.61]))  # fingertips 1.73 cm into the table
+    assert not check_collisions(deep[None], [0.03], np.zeros((0, 3), np.float32), plane, max_backoff=0.0).free[0]
+    cl = check_collisions(deep[None], [0.03], np.zeros((0, 3), np.float32), plane, max_backoff=0.03)
+    assert cl.free[0] and cl.counts["cl_backed_off"] == 1
+    assert np.allclose(cl.poses[0, :3, :3], deep[:3, :3])  # moved along its approach, not turned
+    moved = deep[2, 3] - cl.poses[0, 2, 3]
+    assert abs(moved - 0.0173) < 1e-4 and np.allclose(cl.poses[0, :2, 3], 0.0)
+    # now just touching: boxes 10 um larger would reach into the table, the boxes themselves do not
+    assert not boxes_below_plane(cl.poses, [0.03 + 0.02], plane.normal, plane.d).any()
+    assert boxes_below_plane(cl.poses, [0.03 + 0.02], plane.normal, plane.d - 1e-5).any()
+    side = make_pose(np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]), np.array([0.0, 0.0, 0.63]))  # approach parallel to it
+    assert not check_collisions(side[None], [0.03], np.zeros((0, 3), np.float32), plane, max_backoff=0.03).free[0]
+
+
+def test_table_points_are_left_to_the_plane_test():
+    depth = np.full((480, 640), 0.6, np.float32)
+    K = np.array([[600.0, 0, 320], [0, 600, 240], [0, 0, 1]])
+    plane = TablePlane(np.array([0.0, 0.0, -1.0]), 0.6, 1.0, 1)  # the table at z = 0.6, normal to the camera
+    assert len(observed_points(depth, K, 1.5, plane)) == 0
+    assert len(observed_points(depth, K, 1.5, None)) > 5000
+
+
+def test_decode_drops_colliding_grasps_and_counts_them(scene_frame):
+    f = scene_frame
+    raw = oracle_outputs(f)
+    base = DecodeParams(depth_refine="surface", max_reproj=0)
+    off = decode(raw, f, base.with_(collision=False))
+    on = decode(raw, f, base.with_(collision=True))
+    assert "cl_surface" not in off.counts and set(RULE_KEYS) <= set(on.counts)
+    removed = on.counts["cl_table"] + on.counts["cl_surface"]
+    assert len(on) == len(off) - removed
+    kept = {tuple(np.round(p[:3, 3], 6)) for p in on.poses}
+    assert kept <= {tuple(np.round(p[:3, 3], 6)) for p in off.poses}
