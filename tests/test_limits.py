@@ -295,12 +295,32 @@ def _cli(args):
     ("--keypoints", "foo", "--keypoints", "keypoint type must be one of box, tetra, tail"),
     ("--nms-kernel", "4", "--nms-kernel", "nms_kernel must be an odd number"),
     ("--max-reproj", "nan", "--max-reproj", "max_reproj (px, 0 = off) must be a number >= 0"),
+    ("--collision-margin", "-0.01", "--collision-margin", "collision_margin (m) must be in [0, 0.05]"),
+    ("--finger-clearance", "1", "--finger-clearance", "finger_clearance (m) must be in [0, 0.1]"),
 ])
 def test_predict_bad_option_names_that_option(tmp_path, opt, value, hint, text):
     p = save_frame(make_frame(), tmp_path / "v.npz")
     r = _cli(["predict", str(p), opt, value, "--rrd", "off"])
     out = " ".join(r.output.replace("│", " ").split())
     assert r.exit_code == 2 and hint in out and text in out
+
+
+def test_every_decoding_command_takes_the_same_decode_options_and_defaults():
+    import typer.main
+
+    from kgn_viz.commands import DECODE_OPTIONS
+    from kgn_viz.types import DecodeParams
+
+    cli = typer.main.get_command(app)
+    swept = {"eval": {"rank"}, "ablate": {"keypoint_type", "solver", "rank"}}
+    for name in ("predict", "eval", "ablate", "serve"):
+        params = {p.name: p for p in cli.commands[name].params}
+        for field in DECODE_OPTIONS:
+            if field in swept.get(name, ()):
+                assert field not in params
+                continue
+            assert params[field].default == getattr(DecodeParams(), field), (name, field)
+    assert set(DECODE_OPTIONS) == {f for f in DecodeParams.__dataclass_fields__} - {"dz_min"}
 
 
 @pytest.mark.parametrize("where", ["folder", "under_file", "unwritable"])

@@ -43,6 +43,8 @@ DECODE_OPTIONS = {
     "collision_margin": ("--collision-margin", "Collision check: overlap tolerated (m; depth noise, pads touching)."),
     "finger_clearance": ("--finger-clearance", "Collision check: each finger opens this much beyond the grasp's "
                          "half width (m; as the simulated trial)."),
+    "max_backoff": ("--max-backoff", "Collision check: a grasp reaching into the table plane moves back along its "
+                    "approach until it clears, by at most this (m; 0 = drop it)."),
     "workspace": ("--workspace/--no-workspace", "Workspace filter: fit the table plane to the depth image and drop "
                   "grasps beyond --max-range, below --min-height or above --max-height (metres above the plane), or "
                   "over the table (--min-surface-height). Without a dominant plane only the range rule applies."),
