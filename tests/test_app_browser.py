@@ -159,6 +159,19 @@ def test_topk_slider_changes_grippers_drawn(page, app):
     # so the tests below start from whatever top-k this leaves; they do not depend on it.)
 
 
+def test_collision_check_checkbox_toggles_the_check(page, app):
+    K = app.panels.kgn
+    box = page.locator(f'[id="{K.collision._impl.uuid}"]')
+    assert app.state.params.collision and box.is_checked()
+    box.click()
+    wait_until(lambda: not app.state.params.collision, what="(collision check off)")
+    wait_until(lambda: "cl_table" not in app.state.counts(), what="(re-decoded without the check)")
+    wait_drawn(page, len(app.state.grasps))
+    box.click()
+    wait_until(lambda: app.state.params.collision and "cl_table" in app.state.counts(), what="(back on)")
+    wait_drawn(page, len(app.state.grasps))
+
+
 def test_tetra_removes_and_explains_ippe(page, app):
     P = app.panels
     assert "IPPE" in dropdown_options(page, P.solver)
