@@ -65,7 +65,8 @@ def gcr_note(n_pred: int, n_gt: int, n_objects: int) -> str:
     return (f"*GCR: the share of labelled grasps that some prediction matches. Here {n_gt / n_objects:.0f} "
             f"labelled grasps per object against {n_pred / n_objects:.0f} predictions per object (at most one per "
             "output cell and orientation class): few predictions keep GCR low even when all are right, "
-            "so read it together with GSR. Peak suppression, the threshold and top-k set how many there are.*")
+            "so read it together with GSR. Peak suppression, the threshold, top-k and the collision check set how "
+            "many there are.*")
 
 
 def metrics_markdown(s) -> str:
