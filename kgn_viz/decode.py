@@ -30,16 +30,17 @@ removals per rule (``workspace.RULE_KEYS``), and shown.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from .collision import RULE_KEYS as CL_KEYS, check_collisions, observed_points
 from .keypoints import KEYPOINT_TYPES, NUM_CLASSES, orientation_class
-from .collision import check_collisions, observed_points
 from .pnp import check_solver, solve_batch
 from .refine import refine_translations, surface_depth, window_radius
 from .types import DecodeParams, Detections, Grasps, RawOutputs, RGBDFrame
 from .workspace import RULE_KEYS, TablePlane, fit_table_plane, window_heights, workspace_mask
 
-_NO_PLANE = object()  # decode(plane=...) default: fit the plane here
 
 
 def peak_mask(hm: np.ndarray, kernel: int = 3) -> np.ndarray:
@@ -127,26 +128,44 @@ def frame_plane(frame: RGBDFrame, params: DecodeParams) -> TablePlane | None:
     return fit_table_plane(frame.depth, frame.K, params.max_range) if params.workspace else None
 
 
-def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, plane=_NO_PLANE) -> Grasps:
-    """Detections -> PnP -> (depth refinement) -> workspace filter -> ranked 6-DoF grasps (camera frame).
+@dataclass(frozen=True)
+class FrameGeometry:
+    """What decode reads off a frame's depth image whatever the detections: fitted once per frame by
+    callers that re-decode it often (the app's sliders, the ablation's pairs)."""
 
-    ``plane``: a precomputed ``frame_plane(frame, params)`` (callers that re-decode one frame
-    often); by default it is fitted here.
+    plane: TablePlane | None  # the workspace filter's table plane (None: filter off or no plane)
+    points: np.ndarray | None  # the collision check's observed points (None: check off)
+
+
+def frame_geometry(frame: RGBDFrame, params: DecodeParams) -> FrameGeometry:
+    """The table plane (workspace filter on) and the observed points (collision check on) of a frame."""
+    plane = frame_plane(frame, params)
+    points = observed_points(frame.depth, frame.K, params.max_range, plane) if params.collision else None
+    return FrameGeometry(plane, points)
+
+
+def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: FrameGeometry | None = None) -> Grasps:
+    """Detections -> PnP -> (depth refinement) -> collision check -> workspace filter -> ranked 6-DoF
+    grasps (camera frame).
+
+    ``geometry``: a precomputed ``frame_geometry(frame, params)`` (callers that re-decode one frame
+    often, with the same workspace, collision and max_range settings); by default it is made here.
     """
     check_solver(params.keypoint_type, params.solver)
     if params.rank not in ("score", "reproj"):
         raise ValueError(f"rank must be 'score' or 'reproj', got {params.rank!r}")
-    if params.workspace and plane is _NO_PLANE:
-        plane = frame_plane(frame, params)
-    plane = plane if params.workspace else None
+    geometry = geometry or frame_geometry(frame, params)
+    plane = geometry.plane if params.workspace else None
     det = detect(raw, params)
     counts = dict(det.counts)
     if len(det) == 0:
         g = Grasps.empty()
+        counts.pop("shown")
+        if params.collision:
+            counts.update(dict.fromkeys(CL_KEYS, 0))
         if params.workspace:
-            counts.pop("shown")
-            counts.update(table_plane=int(plane is not None), **dict.fromkeys(RULE_KEYS, 0), shown=0)
-        g.counts, g.plane = counts, plane
+            counts.update(table_plane=int(plane is not None), **dict.fromkeys(RULE_KEYS, 0))
+        g.counts, g.plane = {**counts, "shown": 0}, plane
         return g
     res = solve_batch(det.keypoints, frame.K, params.keypoint_type, params.solver)
     ok = np.asarray(res.valid, bool)
@@ -164,7 +183,8 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, plane=_NO_PL
                                                     -np.inf if raw.from_labels else params.dz_min)
         poses, reproj, det = poses[keep], reproj[keep], _subset(det, keep)
     if params.collision:
-        points = observed_points(frame.depth, frame.K, params.max_range, plane)
+        points = geometry.points if geometry.points is not None else observed_points(
+            frame.depth, frame.K, params.max_range, plane)
         cl = check_collisions(poses, det.widths, points, plane, params.collision_margin, params.finger_clearance,
                               params.max_backoff)
         counts.update(cl.counts)
@@ -174,11 +194,11 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, plane=_NO_PL
                                                             window_radius(raw.scale), plane)
         keep, removed = workspace_mask(poses[:, :3, 3], surface, plane, params.max_range, params.min_height,
                                        params.max_height, params.min_surface_height)
-        counts.pop("shown")
         counts.update(table_plane=int(plane is not None), **removed)
         poses, reproj, det = poses[keep], reproj[keep], _subset(det, keep)
     order = np.argsort(-det.scores, kind="stable") if params.rank == "score" else np.argsort(reproj, kind="stable")
-    counts["shown"] = len(order)
+    counts.pop("shown", None)
+    counts["shown"] = len(order)  # last: the count after every step
     return Grasps(
         poses=poses[order],
         widths=det.widths[order],

@@ -151,7 +151,7 @@ class DecodeParams:
     # suppression: each cell regresses its own keypoints, so neighbours are distinct grasps), up to
     # 150; the reprojection cap drops keypoints no rigid gripper explains and the collision check
     # drops hands that would hit what the camera sees. Chosen on a validation split by a fixed rule:
-    # there GSR 91.5 % / GCR 65.9 % at (2 cm, 30 deg) against 88.1 / 53.4 for the paper's decode.
+    # there GSR 91.4 % / GCR 65.7 % at (2 cm, 30 deg) against 88.1 / 53.4 for the paper's decode.
     threshold: float = 0.1
     topk: int = 150
     keypoint_type: str = "box"
@@ -176,8 +176,9 @@ class DecodeParams:
     min_height: float = 0.0
     max_height: float = 0.35
     min_surface_height: float = 0.005
-    # Collision check (kgn_viz.collision): a grasp whose hand, fingers opened finger_clearance (m)
-    # beyond its width, overlaps the table plane or the observed surface by more than
+    # Collision check (kgn_viz.collision), fingers opened finger_clearance (m) beyond the width: a
+    # grasp whose hand reaches into the table plane moves back along its approach up to max_backoff
+    # (m), else it is dropped; one whose hand overlaps the observed surface by more than
     # collision_margin (m) is dropped.
     collision: bool = True
     collision_margin: float = 0.004

@@ -10,7 +10,7 @@ from typing import Callable, Sequence
 import numpy as np
 from tqdm import tqdm
 
-from ..decode import decode, frame_plane, oracle_outputs
+from ..decode import decode, frame_geometry, oracle_outputs
 from ..io_npz import load_npz
 from ..metrics import TOLERANCES
 from ..rates import rate
@@ -39,10 +39,10 @@ class NetworkSweep:
 
     def add(self, raw: RawOutputs, frame: RGBDFrame, view_path: str | None = None) -> None:
         decoded = {}
-        plane = frame_plane(frame, self.base)  # the same for every pair: fitted once per view
+        geometry = frame_geometry(frame, self.base)  # the same for every pair: fitted once per view
         for (t, s), acc in self.acc.items():
             t0 = time.perf_counter()
-            g = decode(raw, frame, self.base.with_(keypoint_type=t, solver=s), plane=plane)
+            g = decode(raw, frame, self.base.with_(keypoint_type=t, solver=s), geometry=geometry)
             ms = (time.perf_counter() - t0) * 1e3
             counts = g.counts or {}
             n_in = int(counts.get("after_orientation", len(g)))

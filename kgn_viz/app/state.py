@@ -16,7 +16,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..decode import decode, frame_plane
+from ..decode import decode, frame_geometry
 from ..metrics import TOLERANCES, compute_metrics
 from ..pnp import check_solver
 from ..pnp import solver_support as _support
@@ -123,10 +123,11 @@ class AppState:
         self.frame_index = -1  # bumps per frame (rerun's frame timeline)
         self.decode_step = -1  # bumps per decode (rerun's decode timeline)
         self.model_error: str | None = None  # why no predictions are shown, if so
-        # The workspace filter's table plane depends on the frame and the filter's range, not on
-        # the sliders: fitted once per (frame, workspace, max_range), not on every re-decode.
-        self._plane_key: tuple | None = None
-        self._plane = None
+        # The table plane and the collision check's observed points depend on the frame and a few
+        # settings, not on the sliders: made once per (frame, workspace, collision, max_range), not on
+        # every re-decode.
+        self._geometry_key: tuple | None = None
+        self._frame_geometry = None  # decode.FrameGeometry of the current frame
 
     # ---- helpers -------------------------------------------------------------------------
     @property
@@ -262,7 +263,7 @@ class AppState:
                 self.params = self.params.with_(depth_refine="surface")
             t0 = time.perf_counter()
             if self._decode is None:
-                self.grasps = decode(self.raw, self.frame, self.params, plane=self._table_plane())
+                self.grasps = decode(self.raw, self.frame, self.params, geometry=self._geometry())
             else:  # an injected decode (tests) takes the plain signature
                 self.grasps = self._decode(self.raw, self.frame, self.params)
             self.stats.decode_ms = (time.perf_counter() - t0) * 1e3
@@ -272,11 +273,13 @@ class AppState:
         self.selected = None  # a re-decode renumbers the grasps
         self.version += 1
 
-    def _table_plane(self):
-        key = (self.frame_index, id(self.frame), self.params.workspace, self.params.max_range)
-        if key != self._plane_key:
-            self._plane_key, self._plane = key, frame_plane(self.frame, self.params)
-        return self._plane
+    def _geometry(self):
+        """The frame's table plane and observed points, fitted once per frame and settings."""
+        p = self.params
+        key = (self.frame_index, id(self.frame), p.workspace, p.collision, p.max_range)
+        if key != self._geometry_key:
+            self._geometry_key, self._frame_geometry = key, frame_geometry(self.frame, p)
+        return self._frame_geometry
 
     def _recompute_metrics(self) -> None:
         if self.frame is None or self.frame.gt is None:

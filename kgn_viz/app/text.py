@@ -6,8 +6,8 @@ import numpy as np
 
 from ..keypoints import class_range_deg
 from ..rates import pct, tolerance_label
-from ..types import RGBDFrame
 from .. import collision
+from ..types import RGBDFrame
 from ..workspace import RULE_KEYS, RULE_LABELS
 
 

@@ -9,8 +9,8 @@ import numpy as np
 import typer
 
 from kgn_viz.commands import check_network, check_output, check_rrd_output, decode_options, load_predictor, runtime_option
-from kgn_viz.types import DecodeParams
 from kgn_viz.collision import describe as describe_collisions
+from kgn_viz.types import DecodeParams
 from kgn_viz.workspace import describe, plane_json
 
 
