@@ -2,7 +2,7 @@
 
 import sys
 
-from kgn_viz.cli import main
+from kgn_viz.commands.cli import main
 
 if __name__ == "__main__":
     main(["serve", *sys.argv[1:]])

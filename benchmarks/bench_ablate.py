@@ -25,12 +25,12 @@ def main() -> None:
     import numpy as np
 
     from kgn_viz import ablation
-    from kgn_viz.decode import oracle_outputs
-    from kgn_viz.io_npz import load_npz
+    from kgn_viz.decode.pipeline import encoded_labels
+    from kgn_viz.io.npz import load_npz
     from kgn_viz.types import DecodeParams
 
     if (args.data / "split.json").exists():
-        from kgn_viz.dataset import list_views
+        from kgn_viz.synth.dataset import list_views
 
         frames = [load_npz(p) for p in list_views(args.data, "test")[: args.views]]
         src = f"{args.data} (test)"
@@ -47,7 +47,7 @@ def main() -> None:
     grid_ms, n_det, oracle_ms = [], [], []
     params = DecodeParams()
     for f in frames:
-        raw = oracle_outputs(f, 4)
+        raw = encoded_labels(f, 4)
         t0 = time.perf_counter()
         rows = ablation.ablate_frame(raw, f, params)
         grid_ms.append((time.perf_counter() - t0) * 1e3)

@@ -6,7 +6,7 @@
    callback synchronously (re-decode the cached outputs, PnP, metrics, redraw grippers,
    images and panels, queue the scene messages). Timed per change, alternating k and k-1 so
    every assignment is a real change. Uses the shipped checkpoint when it exists, else the
-   ground-truth oracle (say which). Threshold 0.01 and no orientation check so top-k binds.
+   ground-truth labels (say which). Threshold 0.01 and no orientation check so top-k binds.
 2. Start-up: `python app.py --rrd off --port P` as a subprocess, time until it prints that
    the first grasps are drawn (includes Python/torch imports, model load, scene generation).
 """
@@ -21,20 +21,20 @@ import sys
 import time
 from pathlib import Path
 
-from kgn_viz.browser import launch_chromium
-from kgn_viz.ports import free_port
+from devkit.browser import launch_chromium
+from kgn_viz.settings import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def bench_slider(reps: int, scene: str, checkpoint: str | None) -> None:
-    from kgn_viz.app.models import load_network, oracle_forward
+    from kgn_viz.app.models import load_network, labels_forward
     from kgn_viz.app.server import KgnApp
 
     try:
         fwd, which = load_network(checkpoint), f"network ({checkpoint or 'assets/kgn.pt'})"
     except Exception as e:
-        fwd, which = oracle_forward, f"ground-truth oracle ({e})"
+        fwd, which = labels_forward, f"ground-truth labels ({e})"
     app = KgnApp(port=free_port(), forward=fwd, scene=scene, rrd="off", verbose=False).start(background=False)
     P = app.panels
     try:
@@ -70,13 +70,13 @@ def bench_browser(reps: int, scene: str, checkpoint: str | None) -> None:
     """Optional: slider change (server side) until a headless chromium tab holds the new scene."""
     from playwright.sync_api import sync_playwright
 
-    from kgn_viz.app.models import load_network, oracle_forward
+    from kgn_viz.app.models import load_network, labels_forward
     from kgn_viz.app.server import KgnApp
 
     try:
         fwd = load_network(checkpoint)
     except Exception:
-        fwd = oracle_forward
+        fwd = labels_forward
     app = KgnApp(port=free_port(), forward=fwd, scene=scene, rrd="off", verbose=False).start(background=False)
     count = """() => { const st = window.__viserSceneTree ? window.__viserSceneTree.getState() : {}; let n = 0;
       for (const [k, v] of Object.entries(st)) if (k === '/scene/pred/left' && v.message.type === 'BatchedMeshesMessage')

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from kgn_viz.backends import LocalBackend, RayBackend, start_ray
+from kgn_viz.backends.executors import LocalBackend, RayBackend, start_ray
 from kgn_viz.commands.generate import generate_dataset
 
 

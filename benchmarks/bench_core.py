@@ -16,7 +16,9 @@ import time
 
 import numpy as np
 
-from kgn_viz import gripper, metrics, pnp
+from kgn_viz import gripper
+from kgn_viz.evaluate import metrics
+from kgn_viz.decode import pnp
 from kgn_viz.conventions import DEFAULT_K, make_pose, quat_wxyz_to_matrix
 from kgn_viz.keypoints import KEYPOINT_TYPES, project_keypoints
 from kgn_viz.types import GroundTruth

@@ -4,7 +4,7 @@ Run: .venv/bin/python benchmarks/bench_generate.py [--repeats 10]
 Prints medians over different scenes (seed 0, indices 0..repeats-1): settle + 5 renders
 (+ sensor depth for randomised scenes) + training-density (5 x 11) labels, then the same plus
 writing the 5 compressed .npz views and scene.json. Clean scenes render at 640 x 480;
-randomised ones (kgn_viz.realism, the `kgn-viz generate` default) at a random common
+randomised ones (kgn_viz.synth.realism, the `kgn-viz generate` default) at a random common
 sensor's resolution per view. CPU time (process time) is printed too: on a shared machine
 the wall time includes waiting for a core. Targets on the 2-core dev machine: a clean single-object scene
 within 1.5 s, a randomised one within 1.0 s per worker.
@@ -18,10 +18,10 @@ import time
 
 import numpy as np
 
-from kgn_viz.dataset import write_scene
-from kgn_viz.grasp_families import TEST_DENSITY, TRAIN_DENSITY
-from kgn_viz.realism import sensor_depth
-from kgn_viz.scene import build_scene, generate_scene, get_client, render_views, scene_realism, scene_rng
+from kgn_viz.synth.dataset import write_scene
+from kgn_viz.synth.grasp_families import TEST_DENSITY, TRAIN_DENSITY
+from kgn_viz.synth.realism import sensor_depth
+from kgn_viz.synth.scene import build_scene, generate_scene, get_client, render_views, scene_realism, scene_rng
 
 
 def _median(ts) -> float:

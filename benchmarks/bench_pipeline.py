@@ -42,11 +42,11 @@ def main() -> None:
     import torch
 
     from kgn_viz.conventions import DEFAULT_K
-    from kgn_viz.decode import decode, detect, frame_plane
-    from kgn_viz.model import build_model, count_parameters, network_input, prepare_frame
-    from kgn_viz.pnp import solve_batch
-    from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
-    from kgn_viz.refine import surface_depth, window_radius
+    from kgn_viz.decode.pipeline import decode, detect, frame_plane
+    from kgn_viz.network.model import build_model, count_parameters, network_input, prepare_frame
+    from kgn_viz.decode.pnp import solve_batch
+    from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor
+    from kgn_viz.conventions import surface_depth, window_radius
     from kgn_viz.types import DecodeParams, RGBDFrame
 
     ck = Path(a.checkpoint) if a.checkpoint else (DEFAULT_CHECKPOINT if DEFAULT_CHECKPOINT.is_file() else None)
@@ -60,7 +60,7 @@ def main() -> None:
         DEFAULT_K,
     )
     try:  # a real frame if available: more realistic heatmaps
-        from kgn_viz.io import find_demo_dir, load_frame
+        from kgn_viz.io.frames import find_demo_dir, load_frame
 
         demo = find_demo_dir()
         if demo is not None and (demo / "color_img_0.png").is_file():

@@ -32,15 +32,15 @@ def main() -> None:
 
     import numpy as np
 
-    from kgn_viz.decode import decode, oracle_outputs
-    from kgn_viz.metrics import compute_metrics
-    from kgn_viz.recording import Recorder
-    from kgn_viz.scene import generate_scene
+    from kgn_viz.decode.pipeline import decode, encoded_labels
+    from kgn_viz.evaluate.metrics import compute_metrics
+    from kgn_viz.recording.recorder import Recorder
+    from kgn_viz.synth.scene import generate_scene
     from kgn_viz.types import DecodeParams
 
     t0 = time.perf_counter()
     if a.source == "demo":
-        from kgn_viz.io import find_demo_dir, load_frame
+        from kgn_viz.io.frames import find_demo_dir, load_frame
 
         demo = find_demo_dir()
         frames = [load_frame(demo / f"color_img_{i}.png") for i in range(2)]
@@ -52,8 +52,8 @@ def main() -> None:
 
     forward = None
     try:
-        from kgn_viz.model import build_model
-        from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
+        from kgn_viz.network.model import build_model
+        from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor
 
         if a.random_net:
             forward, kind = Predictor(build_model("compact")).forward, "random-weight network"
@@ -67,7 +67,7 @@ def main() -> None:
     def raw_for(f):
         if forward is not None:
             return forward(f)
-        return oracle_outputs(f, 4)
+        return encoded_labels(f, 4)
 
     raws = [raw_for(f) for f in frames]
     print(f"raw outputs: {kind}, heatmap {raws[0].hm.shape}")

@@ -26,9 +26,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from kgn_viz.browser import launch_chromium  # noqa: E402
+from devkit.browser import launch_chromium  # noqa: E402
 from kgn_viz.limits import DEFAULT_LIMITS  # noqa: E402
-from kgn_viz.ports import free_port  # noqa: E402
+from kgn_viz.settings import free_port  # noqa: E402
 
 COUNT_JS = """() => { const st = window.__viserSceneTree ? window.__viserSceneTree.getState() : {}; let n = 0;
   for (const [k, v] of Object.entries(st)) if (k.startsWith('/scene/pred') && v.message.type === 'BatchedMeshesMessage')
@@ -49,13 +49,13 @@ def drawn_per_side(app) -> int:
 
 
 def run_phase(name: str, moves: int, every: int, scene: str, checkpoint, rrd, limits, playwright) -> dict:
-    from kgn_viz.app.models import load_network, oracle_forward
+    from kgn_viz.app.models import load_network, labels_forward
     from kgn_viz.app.server import KgnApp
 
     try:
         fwd, which = load_network(checkpoint), "network"
     except Exception as e:
-        fwd, which = oracle_forward, f"oracle ({e})"
+        fwd, which = labels_forward, f"oracle ({e})"
     kw = {"limits": limits} if limits is not None else {}
     app = KgnApp(port=free_port(), forward=fwd, scene=scene, rrd=rrd, verbose=False, **kw).start(background=False)
     P = app.panels

@@ -17,10 +17,10 @@ import time
 
 import numpy as np
 
-from kgn_viz.scene import build_scene, get_client, scene_rng, world_grasps
-from kgn_viz.shapes import SHAPES
-from kgn_viz.sim_eval import subset
-from kgn_viz.trial import TrialWorld
+from kgn_viz.synth.scene import build_scene, get_client, scene_rng, world_grasps
+from kgn_viz.synth.shapes import SHAPES
+from kgn_viz.trials.evaluate import subset
+from kgn_viz.trials.world import TrialWorld
 
 
 def _trials(desc, n: int) -> tuple[list[float], list[float], list[str], float]:

@@ -1,6 +1,6 @@
 """The default rerun layout for kgn-viz recordings, and the entity paths it refers to.
 
-The entity tree (one place, used by :mod:`kgn_viz.recording` and :mod:`kgn_viz.io_rrd`):
+The entity tree (one place, used by :mod:`kgn_viz.recording.recorder` and :mod:`kgn_viz.io.rrd`):
 
 ``world``                        ViewCoordinates: RIGHT_HAND_Z_UP (table frame) when the frame carries
                                  ``meta["T_world_cam"]`` (generator), else RDF (world = camera frame)
@@ -16,7 +16,7 @@ The entity tree (one place, used by :mod:`kgn_viz.recording` and :mod:`kgn_viz.i
 ``world/grasps``                 Transform3D (the camera pose again: grasps are camera-frame)
 ``world/grasps/pred``|``gt``     LineStrips3D light gripper skeletons (4 segments per grasp)
 ``world/grasps/reference``       the KGN demo's stored predictions, when the frame has them
-``world/trial/hand``             a pybullet grasp trial (kgn_viz.trial): Transform3D of the hand per
+``world/trial/hand``             a pybullet grasp trial (kgn_viz.trials.world): Transform3D of the hand per
                                  sample, Boxes3D palm; ``hand/left``|``right`` finger pads
 ``world/trial/object_<i>``       Transform3D per sample + Mesh3D of each scene object
 ``trial/outcome``                TextDocument: the trial's outcome and grasp

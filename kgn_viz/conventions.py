@@ -4,7 +4,7 @@
   returns is a camera-frame 4x4 matrix.
 - World frame (generator): z up, table top at z = 0. The pybullet/OpenGL camera is the
   OpenCV camera with y and z negated (``OPENGL_FROM_OPENCV``).
-- Gripper frame (KGN): origin at the fingertip midpoint, +x approach, z closing axis
+- Gripper frame (KGN): origin at the grasp point between the fingers (the tips reach gripper.FINGER_TIP_X = 7.3 mm beyond it), +x approach, z closing axis
   (left finger +z, right finger -z), y the gripper-plane normal.
 - A grasp and its twin rotated 180 degrees about gripper x are the same grasp.
 - Quaternions: viser uses wxyz, rerun uses xyzw; convert with the helpers below only.
@@ -174,3 +174,39 @@ DEFAULT_K = np.array(
 )
 DEFAULT_SIZE = (640, 480)  # (width, height)
 OUTPUT_STRIDE = 4  # network output pixel = 4 network-input pixels (docs/conventions.md)
+
+WINDOW_INPUT_PX = 2  # window radius in network-input pixels (5 x 5 there)
+
+
+
+def window_radius(scale: float) -> int:
+    """Depth window radius in frame pixels for outputs at ``scale`` frame px per output px:
+    WINDOW_INPUT_PX network-input pixels, the window the dz targets are read with."""
+    return int(round(WINDOW_INPUT_PX * scale / OUTPUT_STRIDE))
+
+
+def window_pixels(shape: tuple[int, int], uv: np.ndarray, radius: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column indices (N, S*S) of the (2r+1)^2 window around each pixel uv (N, 2), clipped to the image."""
+    uv = np.asarray(uv, np.float64).reshape(-1, 2)
+    H, W = shape
+    d = np.arange(-radius, radius + 1)
+    u = np.clip(np.round(uv[:, 0]).astype(np.int64)[:, None] + d[None], 0, W - 1)  # (N, S)
+    v = np.clip(np.round(uv[:, 1]).astype(np.int64)[:, None] + d[None], 0, H - 1)
+    S = len(d)
+    return np.repeat(v, S, axis=1), np.tile(u, (1, S))
+
+
+def surface_depth(depth: np.ndarray, uv: np.ndarray, radius: int) -> np.ndarray:
+    """Median valid (> 0) depth in a (2r+1)^2 window around each pixel uv (N, 2); 0 if none."""
+    uv = np.asarray(uv, np.float64).reshape(-1, 2)
+    if len(uv) == 0:
+        return np.zeros(0)
+    v, u = window_pixels(depth.shape, uv, radius)
+    win = depth[v, u].astype(np.float64)  # (N, S*S)
+    # nanmedian of the valid pixels, vectorised (np.nanmedian goes through masked arrays, ~6x
+    # slower here): missing pixels sort last as inf, the median sits at the middle of the n valid.
+    n = (win > 0).sum(axis=1)
+    win = np.sort(np.where(win > 0, win, np.inf), axis=1)
+    rows = np.arange(len(uv))
+    lo, hi = np.maximum(n - 1, 0) // 2, n // 2
+    return np.where(n > 0, 0.5 * (win[rows, lo] + win[rows, np.minimum(hi, win.shape[1] - 1)]), 0.0)

@@ -1,10 +1,11 @@
 """Gripper models in the KGN gripper frame, parameterised by the open width.
 
-KGN gripper frame (conventions.py): origin at the fingertip midpoint, +x approach, z the
-closing axis (left finger at +z, right finger at -z), y the gripper-plane normal.
+KGN gripper frame (conventions.py): origin at the grasp point between the fingers (the tips
+reach ``FINGER_TIP_X`` = 7.3 mm beyond it), +x approach, z the closing axis (left finger at +z,
+right finger at -z), y the gripper-plane normal.
 
 The Franka Panda hand in ``pybullet_data/franka_panda`` has z as approach and fingers
-sliding along +-y, with the fingertip midpoint ("panda_grasptarget") at z = 0.105. So
+sliding along +-y, with its grasp target ("panda_grasptarget") at z = 0.105. So
 x_kgn = z_panda, y_kgn = x_panda, z_kgn = y_panda, shifted so the grasptarget is the origin.
 
 The finger pads' inner faces sit at z = +-w/2 for any width w, also beyond the Panda's
@@ -30,7 +31,7 @@ import pybullet_data  # ships the Franka Panda (BSD/Apache licensed meshes)
 PANDA_MAX_WIDTH = 0.08  # metres: two fingers of 0..0.04 m each
 
 # Panda geometry (panda.urdf and its meshes, hand frame, metres).
-_GRASPTARGET_Z = 0.105  # fingertip midpoint along the approach axis
+_GRASPTARGET_Z = 0.105  # the Panda's grasp target along the approach axis: the KGN origin
 _FINGER_JOINT_Z = 0.0584  # finger joint origin along the approach axis
 _FINGER_LENGTH = 0.0539  # finger mesh extent along its z (approach)
 _FINGER_HALF_DEPTH = 0.0105  # finger mesh half extent along x_panda (= y_kgn)
@@ -222,3 +223,22 @@ def fingertip_points(width: float) -> np.ndarray:
     """(2, 3) points where the finger pads' inner faces cross x = 0: (0, 0, +-w/2)."""
     w = _check_width(width)
     return np.array([[0.0, 0.0, w / 2.0], [0.0, 0.0, -w / 2.0]])
+
+
+def lowest_box_points(R, t, centers, halves, normal, d) -> np.ndarray:
+    """(G,) height above n.p + d = 0 of the lowest point of any box (centers, halves (G, B, 3) in the
+    gripper frames R, t)."""
+    n_local = np.einsum("gji,j->gi", R, normal)  # the plane normal in each gripper frame
+    center_h = np.einsum("gbi,gi->gb", centers, n_local) + (t @ normal + d)[:, None]
+    # lowest point of an oriented box: its center's height minus sum_k |n_k| * half_k
+    return (center_h - np.einsum("gbi,gi->gb", halves, np.abs(n_local))).min(axis=1)
+
+
+def boxes_below_plane(poses: np.ndarray, widths: np.ndarray, normal, d: float, margin: float = 0.0) -> np.ndarray:
+    """(G,) True where a grasp's collision boxes (at ``widths``, shrunk by margin) reach below a plane."""
+    poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
+    if len(poses) == 0:
+        return np.zeros(0, bool)
+    centers, halves = collision_box_arrays(widths)
+    return lowest_box_points(poses[:, :3, :3], poses[:, :3, 3], centers, np.maximum(halves - margin, 0.0),
+                   np.asarray(normal, np.float64), float(d)) < 0.0

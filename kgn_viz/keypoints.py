@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .conventions import TWIN_FLIP, project_points, transform_points
+from kgn_viz.conventions import TWIN_FLIP, project_points, transform_points
 
 KPT_SCALE = 0.1  # canonical l in metres
 KEYPOINT_TYPES = ("box", "tetra", "tail")

@@ -3,7 +3,7 @@
 :class:`Limits` holds every bound the loaders, the CLI and the app enforce. ``DEFAULT_LIMITS``
 is ``Limits()`` with any ``KGN_VIZ_<FIELD>`` environment variable applied (for example
 ``KGN_VIZ_MAX_PIXELS=20000000``), so the CLI and the app always share the same values;
-library callers can pass their own ``Limits`` to :func:`kgn_viz.io.load_frame`.
+library callers can pass their own ``Limits`` to :func:`kgn_viz.io.frames.load_frame`.
 
 Checks here raise :class:`~kgn_viz.types.FrameError` with a message that names the file,
 the rule and the setting that changes it.
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from .types import FrameError
+from kgn_viz.types import FrameError
 
 ENV_PREFIX = "KGN_VIZ_"
 MB = 1024 * 1024
@@ -79,7 +79,7 @@ def check_pixels(width: int, height: int, what: str, limits: Limits = DEFAULT_LI
     if n > limits.max_pixels:
         raise FrameError(
             f"{what}: image is {width}x{height} = {n:,} pixels, over the limit of {limits.max_pixels:,} "
-            f"(setting max_pixels, env {ENV_PREFIX}MAX_PIXELS)"
+            f"(set {ENV_PREFIX}MAX_PIXELS to raise it)"
         )
 
 
@@ -115,13 +115,13 @@ def check_archive(infos, what: str, limits: Limits = DEFAULT_LIMITS) -> None:
     if len(infos) > limits.max_archive_members:
         raise FrameError(
             f"{what}: archive holds {len(infos):,} members, over the limit of {limits.max_archive_members} "
-            f"(setting max_archive_members)"
+            f"(set {ENV_PREFIX}MAX_ARCHIVE_MEMBERS to change it)"
         )
     total = sum(i.file_size for i in infos)
     if total > limits.max_unpacked_bytes:
         raise FrameError(
             f"{what}: unpacks to {size_text(total)}, over the limit of {size_text(limits.max_unpacked_bytes)} "
-            f"(setting max_unpacked_bytes)"
+            f"(set {ENV_PREFIX}MAX_UNPACKED_BYTES to change it)"
         )
 
 
@@ -135,7 +135,7 @@ def check_frame(frame, what: str, limits: Limits = DEFAULT_LIMITS) -> None:
     check_pixels(W, H, what, limits)
     if min(W, H) < limits.min_side:
         raise FrameError(f"{what}: image is {W}x{H}, smaller than the minimum of {limits.min_side} pixels a side "
-                         f"(setting min_side)")
+                         f"(set {ENV_PREFIX}MIN_SIDE to change it)")
     K = frame.K
     if abs(K[2, 2] - 1.0) > 1e-6 or abs(K[2, 0]) > 1e-9 or abs(K[2, 1]) > 1e-9 or abs(K[1, 0]) > 1e-9:
         raise FrameError(f"{what}: K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]]; got last rows "
@@ -145,16 +145,16 @@ def check_frame(frame, what: str, limits: Limits = DEFAULT_LIMITS) -> None:
     for name, f in (("fx", K[0, 0]), ("fy", K[1, 1])):
         if not lo <= f <= hi:
             raise FrameError(f"{what}: focal length {name} = {f:g} px is implausible for a {W}x{H} image "
-                             f"(expected {lo:g} to {hi:g} px; settings focal_min_ratio / focal_max_ratio)")
+                             f"(expected {lo:g} to {hi:g} px; set {ENV_PREFIX}FOCAL_MIN_RATIO / {ENV_PREFIX}FOCAL_MAX_RATIO to change it)")
     m = limits.principal_margin
     for name, c, n in (("cx", K[0, 2], W), ("cy", K[1, 2], H)):
         if not -m * n <= c <= (1 + m) * n:
             raise FrameError(f"{what}: principal point {name} = {c:g} px is implausible for a {W}x{H} image "
-                             f"(expected {-m * n:g} to {(1 + m) * n:g}; setting principal_margin)")
+                             f"(expected {-m * n:g} to {(1 + m) * n:g}; set {ENV_PREFIX}PRINCIPAL_MARGIN to change it)")
     dmax = float(frame.depth.max())
     if dmax > limits.max_depth_m:
         raise FrameError(f"{what}: depth reaches {dmax:g} m, over the plausible maximum of {limits.max_depth_m:g} m "
-                         f"(wrong depth scale? setting max_depth_m)")
+                         f"(wrong depth scale? set {ENV_PREFIX}MAX_DEPTH_M to change it)")
 
 
 def _name(src) -> str:

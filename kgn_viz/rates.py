@@ -1,6 +1,6 @@
 """Pooled GSR / GCR / OSR over views, and how rates and tolerances are written.
 
-One pooling for ``kgn_viz.evaluate`` and ``kgn_viz.ablation`` (micro average): GSR = all
+One pooling for ``kgn_viz.evaluate.views`` and ``kgn_viz.ablation`` (micro average): GSR = all
 matched predictions / all predictions, GCR = all matched GT grasps / all GT grasps, OSR =
 all objects with a matched prediction / all objects with GT, each summed over views.
 """

@@ -1,6 +1,6 @@
 """The one visual style of kgn-viz: colours, keypoint shapes, the heatmap colouring.
 
-Used by the browser app (kgn_viz.app) and by the rerun recordings (kgn_viz.recording), so
+Used by the browser app (kgn_viz.app) and by the rerun recordings (kgn_viz.recording.recorder), so
 a grasp, a keypoint or a heatmap looks the same in both. Colours are RGB uint8.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .keypoints import NUM_CLASSES
+from kgn_viz.keypoints import NUM_CLASSES
 
 # ------------------------------------------------------------------------------ grasps
 COLOR_MODES = ("score", "match", "class", "simulation")
@@ -23,7 +23,7 @@ REF_COLOR = np.array([255, 110, 0], dtype=np.uint8)  # the KGN demo's stored pre
 SELECTED = np.array([255, 230, 0], dtype=np.uint8)
 PLANE_COLOR = np.array([150, 90, 220], dtype=np.uint8)  # the workspace filter's fitted table plane
 OVER_STROKE = np.array([35, 35, 35], dtype=np.uint8)  # fingers of grasps wider than the Panda's 8 cm
-# pybullet trial outcomes (kgn_viz.trial.OUTCOMES) and grasps not tried yet
+# pybullet trial outcomes (kgn_viz.trials.world.OUTCOMES) and grasps not tried yet
 OUTCOME_COLORS = {
     "success": np.array([40, 200, 80], dtype=np.uint8),
     "empty": np.array([120, 160, 220], dtype=np.uint8),

@@ -8,20 +8,16 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .keypoints import KEYPOINT_TYPES
-from .pnp import SOLVERS
-from .refine import check_mode
-
-if TYPE_CHECKING:
-    from .workspace import TablePlane
+from kgn_viz.keypoints import KEYPOINT_TYPES
 
 TOPK_RANGE = (1, 1000)  # detections kept before PnP (the paper uses 100)
 NMS_KERNEL_MAX = 99  # peak suppression window, output pixels
 RANKS = ("score", "reproj")
+SOLVERS = ("ITERATIVE", "EPNP", "P3P", "AP3P", "IPPE", "IPPE_SQUARE", "SQPNP")  # OpenCV PnP solvers (decode.pnp says which takes which keypoint set)
+REFINE_MODES = ("off", "surface", "learned")  # depth refinement (decode.refine)
 
 
 def _number(field: str, label: str, v, lo: float, hi: float, whole: bool = False) -> float:
@@ -45,6 +41,25 @@ class ParamError(ValueError):
     def __init__(self, field: str, message: str):
         super().__init__(message)
         self.field = field
+
+
+def check_mode(mode) -> str:
+    """Normalise a refinement mode (bools from older code: True -> "surface")."""
+    if mode is True:
+        return "surface"
+    if mode is False or mode is None:
+        return "off"
+    if mode not in REFINE_MODES:
+        raise ValueError(f"depth refinement must be one of {', '.join(REFINE_MODES)}, got {mode!r}")
+    return mode
+
+
+def require_dz(mode: str, has_dz: bool) -> None:
+    """ValueError when ``learned`` refinement is asked of a network (or outputs) without a dz
+    head, e.g. a checkpoint trained before it. The one check the CLI, the app and decode share."""
+    if check_mode(mode) == "learned" and not has_dz:
+        raise ValueError("learned depth refinement needs a network with a dz head; this one has none "
+                         "(choose surface or off, or a checkpoint trained with the dz head)")
 
 
 @dataclass
@@ -168,7 +183,7 @@ class DecodeParams:
     nms_kernel: int = 1  # peak suppression window per class channel (odd; 1 = none, paper: 3); decode.peak_mask
     class_ratio: float = 0.0  # also other classes at a peak's location scoring >= ratio * peak (0 = off)
     max_reproj: float = 3.0  # drop grasps whose PnP reprojection error exceeds this many frame px (0 = off)
-    # Workspace filter (kgn_viz.workspace): grasp centers beyond max_range (m from the camera), below
+    # Workspace filter (kgn_viz.decode.workspace): grasp centers beyond max_range (m from the camera), below
     # min_height or above max_height (m above the fitted table plane), or whose pixel sees a surface
     # less than min_surface_height above the plane (the table itself) are dropped.
     workspace: bool = True
@@ -176,7 +191,7 @@ class DecodeParams:
     min_height: float = 0.0
     max_height: float = 0.35
     min_surface_height: float = 0.005
-    # Collision check (kgn_viz.collision), fingers opened finger_clearance (m) beyond the width: a
+    # Collision check (kgn_viz.decode.collision), fingers opened finger_clearance (m) beyond the width: a
     # grasp whose hand reaches into the table plane moves back along its approach up to max_backoff
     # (m), else it is dropped; one whose hand overlaps the observed surface by more than
     # collision_margin (m) is dropped.
@@ -239,7 +254,7 @@ class RawOutputs:
     scale: float  # frame pixels per output pixel
     forward_ms: float = 0.0
     dz: np.ndarray | None = None  # (M, h, w) grasp center behind the observed surface, metres (dz head)
-    # Ground truth encoded as outputs (decode.oracle_outputs): (M, h, w) True at the labelled
+    # Ground truth encoded as outputs (decode.encoded_labels): (M, h, w) True at the labelled
     # (class, cell)s, the only cells whose offsets hold a grasp, so they are the decode's
     # candidates whatever the peak suppression; and their dz is exact, so the dz floor
     # (DecodeParams.dz_min, a prior on the network's estimate) does not apply.
@@ -264,6 +279,20 @@ class Detections:
 
     def __len__(self) -> int:
         return len(self.scores)
+
+
+@dataclass(frozen=True)
+class TablePlane:
+    """Plane n.p + d = 0 in the camera frame; n is a unit normal pointing to the camera side (d > 0)."""
+
+    normal: np.ndarray  # (3,)
+    d: float
+    inlier_fraction: float  # of the in-range sampled points within RANSAC_TOL
+    n_points: int  # in-range sampled points the fit saw
+
+    def height(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance of points (..., 3) from the plane, positive on the camera's side."""
+        return np.asarray(points, np.float64) @ self.normal + self.d
 
 
 @dataclass

@@ -7,9 +7,9 @@
 
 Each --config is a comma-separated list of DecodeParams fields over the defaults (``DecodeParams()``,
 what every command and the app use); the table prints GSR / GCR / OSR pooled over
-views (kgn_viz.evaluate.evaluate, the same numbers `kgn-viz eval` prints) at the three tolerances.
+views (kgn_viz.evaluate.views.evaluate, the same numbers `kgn-viz eval` prints) at the three tolerances.
 With --real FILES (real RGB-D frames, measuring only) it prints instead, per config, the grasps on
-those frames and how many land on an object / on the observed surface (kgn_viz.real_frames.frame_report)
+those frames and how many land on an object / on the observed surface (kgn_viz.evaluate.real_frames.frame_report)
 and, on frames with the original KGN's stored predictions, the share matching them at (2 cm, 30 deg).
 """
 
@@ -20,12 +20,12 @@ import json
 from dataclasses import fields
 from pathlib import Path
 
-from kgn_viz.dataset import list_views
-from kgn_viz.decode import decode
-from kgn_viz.evaluate import PAPER, evaluate
-from kgn_viz.real_frames import frame_report
-from kgn_viz.io import load_frame
-from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
+from kgn_viz.synth.dataset import list_views
+from kgn_viz.decode.pipeline import decode
+from kgn_viz.evaluate.views import PAPER, evaluate
+from kgn_viz.evaluate.real_frames import frame_report
+from kgn_viz.io.frames import load_frame
+from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor
 from kgn_viz.types import DecodeParams
 
 DEFAULT_CONFIGS = [

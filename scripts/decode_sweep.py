@@ -4,7 +4,7 @@
         --sim data/filter_test [--checkpoint assets/kgn.pt] [--out docs/eval/decode_sweep.md]
 
 One network forward per frame (cached), every setting decoded from the same outputs. Real frames:
-grasp centers on an object (kgn_viz.real_frames, as `kgn-viz eval --real`); simulation: pooled
+grasp centers on an object (kgn_viz.evaluate.real_frames, as `kgn-viz eval --real`); simulation: pooled
 GSR / GCR / OSR at (2 cm, 30 deg) on the split's test views (as `kgn-viz eval`). The setting the
 CLI and the app use is DecodeParams() (marked "default").
 """
@@ -16,15 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from kgn_viz.dataset import list_views
-from kgn_viz.decode import decode
-from kgn_viz.io import load_frame
-from kgn_viz.io_npz import load_npz
-from kgn_viz.metrics import compute_metrics
-from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
-from kgn_viz.real_frames import frame_report, frames_in
+from kgn_viz.synth.dataset import list_views
+from kgn_viz.decode.pipeline import decode
+from kgn_viz.io.frames import load_frame
+from kgn_viz.io.npz import load_npz
+from kgn_viz.evaluate.metrics import compute_metrics
+from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor
+from kgn_viz.evaluate.real_frames import frame_report, frames_in
 from kgn_viz.types import DecodeParams
-from kgn_viz.workspace import RULE_KEYS
+from kgn_viz.decode.workspace import RULE_KEYS
 
 
 def settings() -> list[tuple[str, DecodeParams]]:

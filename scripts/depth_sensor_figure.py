@@ -1,10 +1,10 @@
-"""Picture of clean vs sensor depth for docs/depth_sensor.md (kgn_viz.depth_sensor).
+"""Picture of clean vs sensor depth for docs/depth_sensor.md (kgn_viz.synth.depth_sensor).
 
 Run: .venv/bin/python scripts/depth_sensor_figure.py [--out docs/depth_sensor.png]
 Renders one randomised single-cuboid scene (seed 3, index 1, view 0, 640 x 480) and shows,
 left to right: RGB, the clean rendered depth, the sensor depth with every effect at the
 defaults of DepthSensorParams (black = missing), and the network's input after the depth
-working range rule (kgn_viz.depth_range).
+working range rule (kgn_viz.network.depth_range).
 """
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from kgn_viz import depth_sensor
+from kgn_viz.synth import depth_sensor
 from kgn_viz.conventions import DEFAULT_K
-from kgn_viz.depth_range import WORKING_RANGE, apply_working_range
-from kgn_viz.scene import build_scene, scene_realism, scene_rng
+from kgn_viz.network.depth_range import WORKING_RANGE, apply_working_range
+from kgn_viz.synth.scene import build_scene, scene_realism, scene_rng
 
 
 def colour(depth: np.ndarray, lo: float, hi: float) -> np.ndarray:

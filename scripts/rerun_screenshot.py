@@ -15,13 +15,13 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from kgn_viz.browser import screenshot
-from kgn_viz.decode import decode, oracle_outputs
-from kgn_viz.io import find_demo_dir, load_frame
-from kgn_viz.metrics import compute_metrics
-from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
-from kgn_viz.recording import Recorder
-from kgn_viz.scene import generate_scene
+from devkit.browser import screenshot
+from kgn_viz.decode.pipeline import decode, encoded_labels
+from kgn_viz.io.frames import find_demo_dir, load_frame
+from kgn_viz.evaluate.metrics import compute_metrics
+from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor
+from kgn_viz.recording.recorder import Recorder
+from kgn_viz.synth.scene import generate_scene
 from kgn_viz.types import DecodeParams
 
 
@@ -34,7 +34,7 @@ def _frame_and_raw(demo: bool):
     try:
         return frame, Predictor.load(DEFAULT_CHECKPOINT).forward(frame)
     except Exception:
-        return frame, oracle_outputs(frame, 4)
+        return frame, encoded_labels(frame, 4)
 
 
 def main() -> None:

@@ -12,11 +12,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from kgn_viz.decode import decode, oracle_outputs
-from kgn_viz.metrics import compute_metrics
-from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
-from kgn_viz.recording import EXAMPLE_DIR, Recorder
-from kgn_viz.scene import generate_scene
+from kgn_viz.decode.pipeline import decode, encoded_labels
+from kgn_viz.evaluate.metrics import compute_metrics
+from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor
+from kgn_viz.recording.recorder import EXAMPLE_DIR, Recorder
+from kgn_viz.synth.scene import generate_scene
 from kgn_viz.types import DecodeParams
 
 EXAMPLE_STEPS = (
@@ -56,7 +56,7 @@ def write_example(path: str | Path = EXAMPLE_DIR / "example.rrd", checkpoint=Non
             "ground truth: light blue = covered by a prediction, blue = not.\n"
         )
         for i, f in enumerate(frames):
-            raw = forward(f) if forward is not None else oracle_outputs(f, 4)
+            raw = forward(f) if forward is not None else encoded_labels(f, 4)
             rec.log_frame(f, raw, i)
             for _, change in EXAMPLE_STEPS:
                 params = DecodeParams(**change)

@@ -16,9 +16,10 @@ import pytest
 
 from kgn_viz import ablation
 from kgn_viz.conventions import DEFAULT_K, make_pose
-from kgn_viz.io_npz import save_npz
+from kgn_viz.io.npz import save_npz
 from kgn_viz.keypoints import KEYPOINT_TYPES
-from kgn_viz.pnp import SOLVERS, solver_support
+from kgn_viz.types import SOLVERS
+from kgn_viz.decode.pnp import solver_support
 from kgn_viz.types import DecodeParams, GroundTruth, RGBDFrame
 
 # Decode geometry only: these outputs have no dz head and these frames no table plane.
@@ -127,8 +128,8 @@ def test_oracle_is_deterministic(views):
 
 
 def _raw_from_gt(frame):
-    from kgn_viz.decode import raw_from_targets
-    from kgn_viz.targets import encode_targets
+    from kgn_viz.decode.pipeline import raw_from_targets
+    from kgn_viz.network.targets import encode_targets
 
     t = encode_targets(frame.gt.poses, frame.gt.widths, frame.K, (W // 4, H // 4), stride=4)
     return raw_from_targets(t, 4.0)
@@ -174,7 +175,7 @@ def test_ablate_frame_without_ground_truth_still_counts():
 
 
 def test_network_sweep_pools_views_and_reports(views, tmp_path):
-    from kgn_viz.io_npz import load_npz
+    from kgn_viz.io.npz import load_npz
 
     _, paths = views
     frames = {str(p): load_npz(p) for p in paths}
@@ -206,7 +207,7 @@ def test_network_sweep_pools_views_and_reports(views, tmp_path):
     assert ablation.best_row(rows) is not None
 
 
-def test_oracle_outputs_and_rerun(views, tmp_path):
+def test_encoded_labels_and_rerun(views, tmp_path):
     import rerun as rr
 
     _, paths = views
@@ -229,9 +230,9 @@ def test_cli_oracle_and_network(views, tmp_path):
     import torch
     from typer.testing import CliRunner
 
-    from kgn_viz.cli import app
-    from kgn_viz.model import build_model
-    from kgn_viz.train import save_checkpoint
+    from kgn_viz.commands.cli import app
+    from kgn_viz.network.model import build_model
+    from kgn_viz.network.train import save_checkpoint
 
     d, _ = views
     runner = CliRunner()
@@ -279,13 +280,13 @@ def test_cli_network_sim_adds_ssr_per_pair(tmp_path):
     """`ablate --sim` on a generated view: an SSR column per pair, equal to sim_view on that pair's grasps."""
     from typer.testing import CliRunner
 
-    from kgn_viz.cli import app
-    from kgn_viz.commands import DEFAULTS
+    from kgn_viz.commands.cli import app
+    from kgn_viz.commands.options import DEFAULTS
     from kgn_viz.commands.generate import generate_dataset
-    from kgn_viz.dataset import list_views
-    from kgn_viz.decode import decode, oracle_outputs
-    from kgn_viz.io_npz import load_npz
-    from kgn_viz.sim_eval import SimJob, pool_sim, sim_view
+    from kgn_viz.synth.dataset import list_views
+    from kgn_viz.decode.pipeline import decode, encoded_labels
+    from kgn_viz.io.npz import load_npz
+    from kgn_viz.trials.evaluate import SimJob, pool_sim, sim_view
 
     data = tmp_path / "data"
     generate_dataset(data, 1, "single", seed=3, test_fraction=1.0, views=2, progress=False)
@@ -306,7 +307,7 @@ def test_cli_network_sim_adds_ssr_per_pair(tmp_path):
     view = list_views(data, "test")[0]
     frame = load_npz(view)
     for pair in [("tetra", "P3P"), ("tail", "EPNP")]:  # exact poses, and EPNP's biased ones
-        g = decode(oracle_outputs(frame, 8), frame, DEFAULTS.with_(keypoint_type=pair[0], solver=pair[1]))
+        g = decode(encoded_labels(frame, 8), frame, DEFAULTS.with_(keypoint_type=pair[0], solver=pair[1]))
         direct = pool_sim([sim_view(view, g.poses, g.widths, ["x"] * len(g), frame.camera_pose, SimJob(max_grasps=3))])
         assert rows[pair].sim_trials == direct["overall"]["n"]
         assert rows[pair].ssr == pytest.approx(direct["overall"]["ssr"]), pair

@@ -2,7 +2,7 @@
 
 One app server and one browser are shared by every test in this module (SwiftShader WebGL
 is slow). The app starts exactly as `kgn-viz serve` does (default scene, shipped
-checkpoint, or the ground-truth oracle when no checkpoint exists), minus recording.
+checkpoint, or the ground-truth labels when no checkpoint exists), minus recording.
 Screenshots land in artifacts/ for a human to look at.
 """
 
@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from kgn_viz.browser import CHROMIUM, launch_chromium
-from kgn_viz.ports import free_port
+from devkit.browser import CHROMIUM, launch_chromium
+from kgn_viz.settings import free_port
 
 ARTIFACTS = Path(__file__).resolve().parents[1] / "artifacts"
 

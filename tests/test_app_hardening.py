@@ -19,10 +19,10 @@ import pytest
 
 from _app_fixtures import synthetic_frame, synthetic_sources
 from _net import listening
-from kgn_viz.app.models import oracle_forward
-from kgn_viz.io_npz import save_npz
+from kgn_viz.app.models import labels_forward
+from kgn_viz.io.npz import save_npz
 from kgn_viz.limits import DEFAULT_LIMITS
-from kgn_viz.ports import free_port
+from kgn_viz.settings import free_port
 from test_limits import _zip
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,7 +50,7 @@ def app(tmp_path, monkeypatch):
 
     monkeypatch.chdir(tmp_path)  # recordings/ goes under the working directory
     lim = DEFAULT_LIMITS.with_(max_upload_bytes=300_000, browser_points=5_000, recording_max_bytes=1_500_000)
-    a = KgnApp(port=free_port(), forward=oracle_forward, sources=synthetic_sources(), rrd="off", verbose=False,
+    a = KgnApp(port=free_port(), forward=labels_forward, sources=synthetic_sources(), rrd="off", verbose=False,
                limits=lim).start(background=False)
     yield a
     a.stop()
@@ -129,7 +129,7 @@ def test_slow_upload_does_not_hold_the_lock(app, tmp_path):
         if frame.name == "slowframe":
             entered.set()
             assert gate.wait(30)
-        return oracle_forward(frame)
+        return labels_forward(frame)
 
     app.state.forward = slow_forward
     f = synthetic_frame(12, seed=4)
@@ -224,7 +224,7 @@ def test_recording_one_file_per_session_and_cap(app, monkeypatch, tmp_path):
     app.panels.topk.value = 3
     assert rec.path.stat().st_size == size < app.limits.recording_max_bytes + 300_000
     assert _files(tmp_path / "recordings") == [rec.path.name]
-    from kgn_viz.rerun_web import rerun_binary
+    from kgn_viz.recording.web import rerun_binary
 
     r = subprocess.run([str(rerun_binary()), "rrd", "verify", str(rec.path)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -258,7 +258,7 @@ def test_sigterm_closes_the_recording_cleanly(tmp_path):
     frame = save_npz(synthetic_frame(20, seed=2), tmp_path / "start.npz")
     port = free_port()
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen([sys.executable, "-m", "kgn_viz.cli", "serve", "--port", str(port), "--scene", str(frame),
+    proc = subprocess.Popen([sys.executable, "-m", "kgn_viz.commands.cli", "serve", "--port", str(port), "--scene", str(frame),
                              "--rrd", "auto"], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     lines = []
@@ -277,7 +277,7 @@ def test_sigterm_closes_the_recording_cleanly(tmp_path):
             proc.kill()
     files = list((tmp_path / "recordings").glob("*.rrd"))
     assert len(files) == 1, lines
-    from kgn_viz.rerun_web import rerun_binary
+    from kgn_viz.recording.web import rerun_binary
 
     r = subprocess.run([str(rerun_binary()), "rrd", "verify", str(files[0])], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -289,7 +289,7 @@ def test_browser_upload_over_the_limit_is_refused_at_the_start(app, tmp_path):
     nothing, the scene stays. A good upload then opens and its bytes are released."""
     from playwright.sync_api import sync_playwright
 
-    from kgn_viz.browser import launch_chromium
+    from devkit.browser import launch_chromium
 
     before = _snapshot(app)
     states = app.server.gui._current_file_upload_states

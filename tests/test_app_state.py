@@ -8,15 +8,15 @@ import threading
 import numpy as np
 import pytest
 
-from kgn_viz.ports import free_port
+from kgn_viz.settings import free_port
 from kgn_viz.types import DecodeParams
 from _app_fixtures import synthetic_frame, synthetic_sources
 from kgn_viz.app.colors import grasp_colors, legend_markdown, score_colors
 from kgn_viz.app.images import draw_keypoints, heatmap_channel, heatmap_overlay, HEATMAP_CHOICES
-from kgn_viz.app.models import oracle_forward
+from kgn_viz.app.models import labels_forward
 from kgn_viz.app.sources import GeneratorSpec, parse_scene_arg
 from kgn_viz.app.state import AppState
-from kgn_viz.pnp import SolverError
+from kgn_viz.decode.pnp import SolverError
 from kgn_viz.types import FrameError
 
 
@@ -33,7 +33,7 @@ def counting(forward):
 
 @pytest.fixture()
 def state():
-    st = AppState(forward=counting(oracle_forward))
+    st = AppState(forward=counting(labels_forward))
     st.set_frame(synthetic_frame(40, seed=1), "synthetic")
     return st
 
@@ -181,7 +181,7 @@ def test_parse_scene_arg(tmp_path):
 def app():
     from kgn_viz.app.server import KgnApp
 
-    a = KgnApp(port=free_port(), forward=counting(oracle_forward), sources=synthetic_sources(), rrd="off",
+    a = KgnApp(port=free_port(), forward=counting(labels_forward), sources=synthetic_sources(), rrd="off",
                verbose=False).start(background=False)
     yield a
     a.stop()
@@ -315,7 +315,7 @@ def test_bad_upload_keeps_scene(app):
 
 
 def test_good_upload_opens(app, tmp_path):
-    from kgn_viz.io_npz import save_npz
+    from kgn_viz.io.npz import save_npz
 
     p = save_npz(synthetic_frame(12, seed=5), tmp_path / "up.npz")
     assert app.open_upload("up.npz", p.read_bytes()) is True
@@ -357,12 +357,12 @@ def test_concurrent_callbacks_stay_consistent(app):
 
 
 def test_generated_scene_end_to_end():
-    """Real pybullet scene -> oracle outputs -> decode -> PnP -> metrics: every grasp matches."""
+    """Real pybullet scene -> labels encoded as outputs -> decode -> PnP -> metrics: every grasp matches."""
     from kgn_viz.app.server import KgnApp
 
     # refinement off: this checks that decode, PnP and metrics are exact on labels (the depth
     # window of learned refinement can shift by a pixel at an object edge)
-    a = KgnApp(port=free_port(), forward=oracle_forward, scene="multi:0:1", rrd="off", verbose=False,
+    a = KgnApp(port=free_port(), forward=labels_forward, scene="multi:0:1", rrd="off", verbose=False,
                params=DecodeParams(depth_refine="off"))
     try:
         a.start(background=False)
@@ -466,7 +466,7 @@ def test_workspace_filter_toggle_and_its_counts_in_metrics():
     """The app's workspace toggle re-decodes; the Metrics tab lists what each rule removed."""
     from kgn_viz.app.text import metrics_markdown
 
-    st = AppState(forward=oracle_forward)
+    st = AppState(forward=labels_forward)
     st.set_frame(synthetic_frame(40, seed=3))
     assert st.params.workspace and st.grasps.plane is not None  # the synthetic table at 0.7 m
     c = st.counts()

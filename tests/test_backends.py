@@ -9,13 +9,13 @@ import sys
 import pytest
 from typer.testing import CliRunner
 
-from kgn_viz.backends import (
+from kgn_viz.backends.executors import (
     BackendError, LocalBackend, check_same_package, make_backend, package_fingerprint, start_ray,
 )
-from kgn_viz.cli import app
+from kgn_viz.commands.cli import app
 from kgn_viz.commands.generate import generate_dataset
-from kgn_viz.dataset import list_views, read_split, scene_complete, scene_name
-from kgn_viz.predictor import DEFAULT_CHECKPOINT
+from kgn_viz.synth.dataset import list_views, read_split, scene_complete, scene_name
+from kgn_viz.network.predictor import DEFAULT_CHECKPOINT
 
 SMALL = ["--scenes", "4", "--seed", "5", "--test-fraction", "0.5", "--views", "2",
          "--width", "160", "--height", "120", "--no-progress"]
@@ -177,6 +177,6 @@ def lambda_free_inverse(x):  # module level: picklable for the process pool
 def test_the_core_commands_do_not_import_ray():
     import subprocess
 
-    code = "import sys, kgn_viz.cli, kgn_viz.commands.generate, kgn_viz.eval_tasks; print('ray' in sys.modules)"
+    code = "import sys, kgn_viz.commands.cli, kgn_viz.commands.generate, kgn_viz.evaluate.tasks; print('ray' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"

@@ -3,13 +3,15 @@
 import numpy as np
 import pytest
 
-from kgn_viz.collision import RULE_KEYS, boxes_below_plane, check_collisions, observed_points
+from kgn_viz.decode.collision import RULE_KEYS, check_collisions, observed_points
+from kgn_viz.gripper import boxes_below_plane
 from kgn_viz.conventions import make_pose
-from kgn_viz.decode import decode, oracle_outputs
+from kgn_viz.decode.pipeline import decode, encoded_labels
 from kgn_viz.gripper import collision_box_arrays, collision_boxes
-from kgn_viz.scene import generate_scene
+from kgn_viz.synth.scene import generate_scene
 from kgn_viz.types import DecodeParams
-from kgn_viz.workspace import TablePlane, fit_table_plane
+from kgn_viz.types import TablePlane
+from kgn_viz.decode.workspace import fit_table_plane
 
 # Face-on gripper: approach +x along the camera's +z, closing axis z along the camera's x.
 R_FACE_ON = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
@@ -112,7 +114,7 @@ def test_table_points_are_left_to_the_plane_test():
 
 def test_decode_drops_colliding_grasps_and_counts_them(scene_frame):
     f = scene_frame
-    raw = oracle_outputs(f)
+    raw = encoded_labels(f)
     base = DecodeParams(depth_refine="surface", max_reproj=0)
     off = decode(raw, f, base.with_(collision=False))
     on = decode(raw, f, base.with_(collision=True))

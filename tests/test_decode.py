@@ -4,11 +4,12 @@ import numpy as np
 import pytest
 
 from kgn_viz.conventions import DEFAULT_K, geodesic_angle, twin
-from kgn_viz.decode import decode, detect, oracle_outputs, peak_mask, raw_from_targets
+from kgn_viz.decode.pipeline import decode, detect, encoded_labels, peak_mask, raw_from_targets
 from kgn_viz.keypoints import KEYPOINT_TYPES, flip_left_right, project_keypoints
-from kgn_viz.pnp import SolverError
-from kgn_viz.targets import encode_targets
-from kgn_viz.refine import refine_translations, surface_depth, window_radius
+from kgn_viz.decode.pnp import SolverError
+from kgn_viz.network.targets import encode_targets
+from kgn_viz.decode.refine import refine_translations
+from kgn_viz.conventions import surface_depth, window_radius
 from kgn_viz.types import DecodeParams, GroundTruth, RGBDFrame
 
 from test_targets import random_grasps
@@ -130,7 +131,7 @@ def test_learned_refinement_recovers_centers_behind_the_surface():
     f = _frame()
     f.depth[:] = np.clip(poses[:, 2, 3].min() - 0.03, 0.2, None)  # a wall in front of every center
     f.gt = GroundTruth(poses, widths, np.zeros(len(poses), int), ["cuboid"])
-    raw = oracle_outputs(f, 8)
+    raw = encoded_labels(f, 8)
     assert raw.dz is not None
     for mode in ("learned", "surface"):
         g = decode(raw, f, DecodeParams(topk=500, depth_refine=mode, workspace=False))
@@ -185,7 +186,7 @@ def test_peak_mask_keeps_local_maxima_only():
 
 
 def test_nms_kernel_and_class_ratio_add_candidates():
-    from kgn_viz.decode import candidate_scores
+    from kgn_viz.decode.pipeline import candidate_scores
 
     hm = np.zeros((2, 7, 7), np.float32)
     hm[0, 3, 3], hm[0, 3, 4] = 0.9, 0.6  # a peak and its weaker neighbour in class 0
@@ -241,7 +242,7 @@ def test_surface_depth_is_the_median_of_valid_pixels():
 
 def test_learned_refinement_floors_dz_at_dz_min():
     """A dz that would put the center in front of the observed surface is floored at dz_min."""
-    from kgn_viz.refine import refine_translations
+    from kgn_viz.decode.refine import refine_translations
 
     t = np.array([[0.0, 0.0, 0.70], [0.1, 0.0, 0.70]])
     D = np.array([0.80, 0.80])
@@ -256,10 +257,29 @@ def test_learned_refinement_floors_dz_at_dz_min():
 
 def test_negative_regressed_widths_decode_as_zero():
     """The w head is a plain regression: a slightly negative output must not reach the gripper models."""
-    from kgn_viz.scene import generate_scene
+    from kgn_viz.synth.scene import generate_scene
 
     _, frames = generate_scene(seed=3, index=0, mode="single", density=(5, 11), n_views=1)
-    raw = oracle_outputs(frames[0], 8)
+    raw = encoded_labels(frames[0], 8)
     raw.w[raw.w > 0] = -1e-6
     det = detect(raw, DecodeParams())
     assert len(det) and (det.widths >= 0).all()
+
+
+def test_decode_steps_are_described_once_in_code_order():
+    """docs/conventions.md shows the same numbered decode steps as the decode module's docstring."""
+    import re
+    from pathlib import Path
+
+    import kgn_viz.decode.pipeline as pipeline
+
+    def steps(text):
+        return re.search(r"<!-- decode steps -->\n(.*?)<!-- /decode steps -->", text, re.S).group(1)
+
+    doc = (Path(pipeline.__file__).parents[2] / "docs" / "conventions.md").read_text()
+    assert steps(pipeline.__doc__) == steps(doc)
+    src = Path(pipeline.__file__).read_text()
+    body = src[src.index("def decode("):]
+    # the code calls the steps in the listed order
+    calls = ["solve_batch(", "params.max_reproj > 0", "refine_translations(", "check_collisions(", "workspace_mask(", "argsort("]
+    assert [body.index(c) for c in calls] == sorted(body.index(c) for c in calls)

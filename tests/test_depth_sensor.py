@@ -1,13 +1,13 @@
-"""Sensor-realistic depth (kgn_viz.depth_sensor) and the depth working range rule."""
+"""Sensor-realistic depth (kgn_viz.synth.depth_sensor) and the depth working range rule."""
 
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from kgn_viz import depth_sensor as D
-from kgn_viz.depth_range import WORKING_RANGE, apply_working_range
-from kgn_viz.model import get_config, prepare_frame
+from kgn_viz.synth import depth_sensor as D
+from kgn_viz.network.depth_range import WORKING_RANGE, apply_working_range
+from kgn_viz.network.model import get_config, prepare_frame
 
 FX = 600.0
 K = np.array([[FX, 0.0, 319.5], [0.0, FX, 239.5], [0.0, 0.0, 1.0]])

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from kgn_viz.conventions import DEFAULT_K
-from kgn_viz.decode import decode, raw_from_targets
-from kgn_viz.grasp_families import TEST_DENSITY
-from kgn_viz.metrics import compute_metrics, match_matrix
-from kgn_viz.model import OUTPUT_STRIDE, get_config, input_size, prepare_frame
-from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor, frame_outputs
-from kgn_viz.scene import CameraSpec, build_scene, camera_ground_truth, scene_rng, world_grasps
-from kgn_viz.targets import encode_targets
+from kgn_viz.decode.pipeline import decode, raw_from_targets
+from kgn_viz.synth.grasp_families import TEST_DENSITY
+from kgn_viz.evaluate.metrics import compute_metrics, match_matrix
+from kgn_viz.network.model import OUTPUT_STRIDE, get_config, input_size, prepare_frame
+from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor, frame_outputs
+from kgn_viz.synth.scene import CameraSpec, build_scene, camera_ground_truth, scene_rng, world_grasps
+from kgn_viz.network.targets import encode_targets
 from kgn_viz.types import DecodeParams, RGBDFrame
 
 SIZES = [(640, 480), (1280, 720), (516, 386)]

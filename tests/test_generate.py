@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from kgn_viz.cli import app
+from kgn_viz.commands.cli import app
 from kgn_viz.commands.generate import generate_dataset
-from kgn_viz.dataset import list_scenes, list_views, load_scene_desc, make_split, read_split
-from kgn_viz.io_npz import load_npz
-from kgn_viz.scene import scene_ground_truth
+from kgn_viz.synth.dataset import list_scenes, list_views, load_scene_desc, make_split, read_split
+from kgn_viz.io.npz import load_npz
+from kgn_viz.synth.scene import scene_ground_truth
 
 SMALL = dict(width=160, height=120, views=2, progress=False)
 

@@ -5,8 +5,8 @@ import pytest
 from scipy.spatial import ConvexHull
 
 from kgn_viz.conventions import TWIN_FLIP, geodesic_angle
-from kgn_viz.grasp_families import TEST_DENSITY, TRAIN_DENSITY, frames, grasp_families
-from kgn_viz.shapes import SHAPES, ShapeParams, make_mesh, sample_shape, surface_distance
+from kgn_viz.synth.grasp_families import TEST_DENSITY, TRAIN_DENSITY, frames, grasp_families
+from kgn_viz.synth.shapes import SHAPES, ShapeParams, make_mesh, sample_shape, surface_distance
 
 
 def _shapes(n=4, seed=0):

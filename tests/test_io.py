@@ -14,9 +14,11 @@ import cv2
 import numpy as np
 import pytest
 
-from kgn_viz import io as kio
-from kgn_viz.io import FrameError, list_sources, load_bytes, load_frame, save_frame
-from kgn_viz.io_npz import save_npz
+from kgn_viz.io import frames as kio
+from kgn_viz.evaluate.reference import reference_grasps
+from kgn_viz.io.frames import FrameError, list_sources, load_bytes, load_frame, save_frame
+from kgn_viz.limits import DEFAULT_LIMITS
+from kgn_viz.io.npz import save_npz
 from kgn_viz.types import GroundTruth, RGBDFrame
 
 H, W = 24, 32
@@ -235,9 +237,9 @@ def test_rrd_dispatches_to_io_rrd(tmp_path, monkeypatch):
     p = tmp_path / "run.rrd"
     p.write_bytes(b"not really rerun")
     seen = []
-    fake = types.ModuleType("kgn_viz.io_rrd")
+    fake = types.ModuleType("kgn_viz.io.rrd")
     fake.load_rrd = lambda path, **kw: seen.append(Path(path)) or make_frame()
-    monkeypatch.setitem(sys.modules, "kgn_viz.io_rrd", fake)
+    monkeypatch.setitem(sys.modules, "kgn_viz.io.rrd", fake)
     g = load_frame(p)
     assert seen == [p] and g.meta["format"] == "rrd"
     assert load_bytes("run.rrd", p.read_bytes()).name == "toy"
@@ -246,7 +248,7 @@ def test_rrd_dispatches_to_io_rrd(tmp_path, monkeypatch):
 def test_rrd_without_reader_is_a_frame_error(tmp_path, monkeypatch):
     p = tmp_path / "run.rrd"
     p.write_bytes(b"x")
-    monkeypatch.setitem(sys.modules, "kgn_viz.io_rrd", None)  # import fails
+    monkeypatch.setitem(sys.modules, "kgn_viz.io.rrd", None)  # import fails
     with pytest.raises(FrameError, match=r"run\.rrd: \.rrd support is not available"):
         load_frame(p)
 
@@ -254,13 +256,13 @@ def test_rrd_without_reader_is_a_frame_error(tmp_path, monkeypatch):
 def test_rrd_reader_errors_are_frame_errors(tmp_path, monkeypatch):
     p = tmp_path / "bad.rrd"
     p.write_bytes(b"x")
-    fake = types.ModuleType("kgn_viz.io_rrd")
+    fake = types.ModuleType("kgn_viz.io.rrd")
 
     def boom(path, **kw):
         raise RuntimeError("decoder exploded")
 
     fake.load_rrd = boom
-    monkeypatch.setitem(sys.modules, "kgn_viz.io_rrd", fake)
+    monkeypatch.setitem(sys.modules, "kgn_viz.io.rrd", fake)
     with pytest.raises(FrameError, match="bad.rrd: not a readable rerun recording.*decoder exploded"):
         load_frame(p)
 
@@ -299,7 +301,7 @@ def test_real_demo_frames(i, n):
 @needs_demo
 def test_real_demo_reference_as_grasps():
     f = load_frame(DEMO / "color_img_0.png")
-    g = kio.reference_grasps(f)
+    g = reference_grasps(f)
     assert len(g) == 69 and g.keypoints.shape == (69, 4, 2) and g.centers.shape == (69, 2)
     np.testing.assert_array_equal(g.scores, f.reference["center_scores"])
     np.testing.assert_array_equal(g.reproj_errors, f.reference["reproj_errors"].astype(np.float64))
@@ -309,7 +311,7 @@ def test_real_demo_reference_as_grasps():
     dz = g.poses[:, 2, 3] - f.depth[u[:, 1], u[:, 0]]
     assert abs(np.median(dz)) < 0.03
     assert np.all((g.classes >= 0) & (g.classes < 9))
-    assert kio.reference_grasps(make_frame()) is None
+    assert reference_grasps(make_frame()) is None
 
 
 @needs_demo
@@ -473,15 +475,16 @@ def test_demo_depth_not_reshaped(tmp_path):
 def test_size_limit_checked_before_reading(tmp_path, monkeypatch):
     p = save_frame(make_frame(), tmp_path / "big.npz")
     monkeypatch.setattr(np, "load", lambda *a, **k: pytest.fail("read a file over the limit"))
-    with pytest.raises(FrameError, match=r"big\.npz: file is \d+ bytes, over the size limit of 100 bytes \(raise max_bytes"):
-        load_frame(p, max_bytes=100)
+    with pytest.raises(FrameError, match=r"big\.npz: file is \d+ bytes, over the size limit of 100 bytes "
+                                         r"\(set KGN_VIZ_MAX_FILE_BYTES to raise it\)"):
+        load_frame(p, limits=DEFAULT_LIMITS.with_(max_file_bytes=100))
     monkeypatch.undo()
     color = save_frame(make_frame(), tmp_path / "t.png")
     with pytest.raises(FrameError, match="size limit"):
-        load_frame(color, max_bytes=200)
+        load_frame(color, limits=DEFAULT_LIMITS.with_(max_file_bytes=200))
     with pytest.raises(FrameError, match=r"big\.npz: upload is \d+ bytes, over the size limit of 100 bytes"):
-        load_bytes("big.npz", p.read_bytes(), max_bytes=100)
-    assert kio.MAX_BYTES == 200 * 1024 * 1024
+        load_bytes("big.npz", p.read_bytes(), limits=DEFAULT_LIMITS.with_(max_upload_bytes=100))
+    assert DEFAULT_LIMITS.max_file_bytes == 200 * 1024 * 1024
 
 
 def test_npz_that_unpacks_over_the_limit(tmp_path):
@@ -489,7 +492,7 @@ def test_npz_that_unpacks_over_the_limit(tmp_path):
     np.savez_compressed(p, rgb=np.zeros((1000, 1000, 3), np.uint8), depth=np.zeros((1000, 1000), np.float32), K=K0)
     assert p.stat().st_size < 100_000
     with pytest.raises(FrameError, match=r"bomb\.npz: unpacks to 7\.0 MB, over the size limit of 1\.0 MB"):
-        load_frame(p, max_bytes=1_000_000)
+        load_frame(p, limits=DEFAULT_LIMITS.with_(max_unpacked_bytes=1_000_000))
 
 
 def test_corrupt_files(tmp_path):

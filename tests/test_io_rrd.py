@@ -7,9 +7,9 @@ import pytest
 import rerun as rr
 
 from kgn_viz.conventions import DEFAULT_K
-from kgn_viz.io import find_demo_dir, load_frame
-from kgn_viz.io_rrd import load_rrd
-from kgn_viz.recording import Recorder, save_rrd
+from kgn_viz.io.frames import find_demo_dir, load_frame
+from kgn_viz.io.rrd import load_rrd
+from kgn_viz.recording.recorder import Recorder, save_rrd
 from kgn_viz.types import DecodeParams, FrameError, GroundTruth, Grasps, RawOutputs, RGBDFrame
 
 W, H = 160, 120
@@ -165,8 +165,8 @@ def test_jpeg_rgb_option_keeps_depth_exact(tmp_path):
 
 @pytest.mark.skipif(find_demo_dir() is None, reason="KGN demo frames not found (set KGN_VIZ_DEMO_DIR)")
 def test_kgn_demo_frame_records_its_reference_grasps(tmp_path):
-    from kgn_viz.reference import reference_grasps
-    from kgn_viz.recording import gripper_segments
+    from kgn_viz.evaluate.reference import reference_grasps
+    from kgn_viz.recording.recorder import gripper_segments
     from rerun.chunk import RrdReader
 
     f = load_frame(find_demo_dir() / "color_img_0.png")

@@ -14,9 +14,9 @@ import pytest
 import rerun as rr
 from typer.testing import CliRunner
 
-from kgn_viz import io as kio
-from kgn_viz.cli import app
-from kgn_viz.io import FrameError, load_bytes, load_frame, save_frame, upload_name
+from kgn_viz.io import frames as kio
+from kgn_viz.commands.cli import app
+from kgn_viz.io.frames import FrameError, load_bytes, load_frame, save_frame, upload_name
 from kgn_viz.jsonout import dumps, finite_or_none
 from kgn_viz.limits import DEFAULT_LIMITS, Limits
 from kgn_viz.types import TOPK_RANGE, DecodeParams, ParamError, RGBDFrame
@@ -126,7 +126,7 @@ def test_huge_png_trio_refused_from_its_header_before_decoding(monkeypatch):
     assert len(data) < 1_000_000
     monkeypatch.setattr(cv2, "imdecode", lambda *a, **k: pytest.fail("decoded an image over the pixel limit"))
     with pytest.raises(FrameError, match=r"cam\.png: image is 8000x6000 = 48,000,000 pixels, over the limit of "
-                                         r"8,294,400 \(setting max_pixels"):
+                                         r"8,294,400 \(set KGN_VIZ_MAX_PIXELS to raise it"):
         load_bytes("big.zip", data)
 
 
@@ -308,7 +308,7 @@ def test_predict_bad_option_names_that_option(tmp_path, opt, value, hint, text):
 def test_every_decoding_command_takes_the_same_decode_options_and_defaults():
     import typer.main
 
-    from kgn_viz.commands import DECODE_OPTIONS
+    from kgn_viz.commands.options import DECODE_OPTIONS
     from kgn_viz.types import DecodeParams
 
     cli = typer.main.get_command(app)
@@ -333,7 +333,7 @@ def test_predict_checks_output_paths_before_running(tmp_path, where, opt, monkey
     (tmp_path / "adir").mkdir()
     if opt == "--rrd" and where == "folder":  # --rrd DIR writes a default-named file inside: make it unwritable
         target = Path("/proc/self")
-    import kgn_viz.predictor as pr
+    import kgn_viz.network.predictor as pr
     monkeypatch.setattr(pr.Predictor, "load", lambda *a, **k: pytest.fail("ran before checking the output path"))
     before = sorted(q.name for q in tmp_path.rglob("*"))
     args = ["predict", str(p), opt, str(target)] + (["--rrd", "off"] if opt == "--json" else [])
@@ -350,7 +350,7 @@ def test_predict_bad_input_files_are_one_line(tmp_path):
 
 def test_user_errors_inside_a_command_are_one_line_exit_2(monkeypatch, tmp_path):
     p = save_frame(make_frame(), tmp_path / "v.npz")
-    import kgn_viz.predictor as pr
+    import kgn_viz.network.predictor as pr
 
     def boom(*a, **k):
         raise OSError(28, "No space left on device")
@@ -374,3 +374,53 @@ def test_json_never_nan_or_infinity():
     text = dumps(obj)
     assert _strict_json(text) == {"a": None, "b": [None, 1.5, 3], "c": [None, 2.0], "d": {"e": None}, "f": True}
     assert finite_or_none(float("nan")) is None
+
+
+def _target(tmp_path, fmt: str) -> Path:
+    """One frame written in each readable layout (the zip holds a PNG trio)."""
+    f = make_frame(with_gt=False)
+    if fmt == "demo":
+        return save_frame(f, tmp_path / "demo", index=0)
+    if fmt == "v.rrd":
+        _raw_rrd(tmp_path / "v.rrd", f.rgb, f.depth, f.K)
+        return tmp_path / "v.rrd"
+    if fmt == "t.zip":
+        trio = save_frame(f, tmp_path / "inner" / "t.png")
+        with zipfile.ZipFile(tmp_path / "t.zip", "w") as z:
+            for p in trio.parent.iterdir():
+                z.write(p, p.name)
+        return tmp_path / "t.zip"
+    return save_frame(f, tmp_path / fmt)
+
+
+LOADER_FORMATS = ["v.npz", "v.png", "m.json", "demo", "v.rrd", "t.zip"]
+
+
+@pytest.mark.parametrize("fmt", LOADER_FORMATS)
+def test_limits_argument_is_honoured_by_every_loader(tmp_path, fmt):
+    """``limits=`` is read at call time: a 10-byte file limit refuses every layout, naming the setting."""
+    target = _target(tmp_path, fmt)
+    assert load_frame(target).size == (W, H)  # opens with the defaults
+    with pytest.raises(FrameError, match=r"over the size limit of 10 bytes \(set KGN_VIZ_MAX_FILE_BYTES to raise it\)"):
+        load_frame(target, limits=Limits(max_file_bytes=10))
+    with pytest.raises(FrameError, match=r"KGN_VIZ_MAX_PIXELS"):
+        load_frame(target, limits=Limits(max_pixels=W * H - 1))
+
+
+@pytest.mark.parametrize("fmt", ["v.npz", "t.zip"])
+def test_archive_limits_are_honoured(tmp_path, fmt):
+    target = _target(tmp_path, fmt)
+    with pytest.raises(FrameError, match=r"over the limit of 1 "):
+        load_frame(target, limits=Limits(max_archive_members=1))
+    with pytest.raises(FrameError, match=r"unpacks to .* over the (size )?limit"):
+        load_frame(target, limits=Limits(max_unpacked_bytes=100))
+
+
+def test_the_app_source_honours_its_limits(tmp_path):
+    from kgn_viz.app.sources import SceneSources
+
+    target = _target(tmp_path, "v.npz")
+    with pytest.raises(FrameError, match=r"size limit of 10 bytes"):
+        SceneSources().open_path(target, limits=Limits(max_file_bytes=10))
+    with pytest.raises(FrameError, match=r"upload is \d+ bytes, over the size limit of 10 bytes \(set KGN_VIZ_MAX_UPLOAD_BYTES"):
+        SceneSources.open_bytes("v.npz", target.read_bytes(), limits=Limits(max_upload_bytes=10))

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from kgn_viz import metrics
+from kgn_viz.evaluate import metrics
 from kgn_viz.conventions import geodesic_angle, make_pose, quat_wxyz_to_matrix, rotation_from_axis_angle, twin
 from kgn_viz.types import GroundTruth
 

@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-from kgn_viz import onnx_runtime
-from kgn_viz.decode import decode
-from kgn_viz.model import build_model
-from kgn_viz.onnx_runtime import OnnxNetwork, RuntimeUnavailable, cache_dir, export_onnx, weights_key
-from kgn_viz.predictor import DEFAULT_CHECKPOINT, Predictor
-from kgn_viz.scene import generate_scene
+from kgn_viz.network import onnx as onnx_runtime
+from kgn_viz.decode.pipeline import decode
+from kgn_viz.network.model import build_model
+from kgn_viz.network.onnx import OnnxNetwork, RuntimeUnavailable, cache_dir, export_onnx, weights_key
+from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor
+from kgn_viz.synth.scene import generate_scene
 from kgn_viz.types import DecodeParams
 
 pytest.importorskip("onnxruntime")
@@ -120,7 +120,7 @@ def test_auto_falls_back_to_torch_and_onnx_says_why(monkeypatch):
 def test_export_command(tmp_path):
     from typer.testing import CliRunner
 
-    from kgn_viz.cli import app
+    from kgn_viz.commands.cli import app
 
     out = tmp_path / "kgn.onnx"
     r = CliRunner().invoke(app, ["export", "--onnx", str(out)])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kgn_viz import pnp
+from kgn_viz.decode import pnp
 from kgn_viz.conventions import DEFAULT_K, geodesic_angle, make_pose, pixels_to_points, quat_wxyz_to_matrix, twin
 from kgn_viz.keypoints import KEYPOINT_TYPES, keypoints_3d, project_keypoints
 

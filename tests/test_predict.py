@@ -8,13 +8,13 @@ import pytest
 import torch
 
 from kgn_viz.conventions import DEFAULT_K
-from kgn_viz.decode import decode
-from kgn_viz.io import find_demo_dir
-from kgn_viz.io_npz import save_npz
+from kgn_viz.decode.pipeline import decode
+from kgn_viz.io.frames import find_demo_dir
+from kgn_viz.io.npz import save_npz
 from kgn_viz.keypoints import KEYPOINT_TYPES, NUM_CLASSES
-from kgn_viz.model import build_model
-from kgn_viz.predictor import CheckpointError, Predictor
-from kgn_viz.train import save_checkpoint
+from kgn_viz.network.model import build_model
+from kgn_viz.network.predictor import CheckpointError, Predictor
+from kgn_viz.network.train import save_checkpoint
 from kgn_viz.types import DecodeParams, RGBDFrame
 
 from test_train import make_dataset, sphere_frame
@@ -78,7 +78,7 @@ def test_missing_checkpoint_is_a_clear_error(tmp_path):
 def test_predict_and_eval_commands(ckpt, tmp_path):
     from typer.testing import CliRunner
 
-    from kgn_viz.cli import app
+    from kgn_viz.commands.cli import app
 
     f = sphere_frame(np.random.default_rng(2), size=(640, 480))
     path = save_npz(f, tmp_path / "view.npz")
@@ -108,7 +108,7 @@ def test_eval_real_reports_grasps_on_objects(ckpt, tmp_path):
     """eval --real on a folder of frames without labels: a row per frame, pooled figures, JSON."""
     from typer.testing import CliRunner
 
-    from kgn_viz.cli import app
+    from kgn_viz.commands.cli import app
 
     real = tmp_path / "real"
     for i in range(2):
@@ -141,7 +141,7 @@ def test_predict_report_on_real_demo_frame(tmp_path):
     """--report on a real frame: counts where grasps land and compares with the stored reference."""
     from typer.testing import CliRunner
 
-    from kgn_viz.cli import app
+    from kgn_viz.commands.cli import app
 
     out = tmp_path / "demo.json"
     r = CliRunner().invoke(app, ["predict", str(DEMO / "color_img_0.png"), "--report", "--rrd", "off", "--json", str(out)])

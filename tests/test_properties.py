@@ -15,7 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from kgn_viz.io import load_bytes, load_frame
+from kgn_viz.io.frames import load_bytes, load_frame
 from kgn_viz.limits import Limits
 from kgn_viz.types import DecodeParams, FrameError, ParamError, RGBDFrame
 

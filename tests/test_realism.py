@@ -1,13 +1,13 @@
-"""Randomised generator scenes (kgn_viz.realism): determinism, re-rendering, exact labels."""
+"""Randomised generator scenes (kgn_viz.synth.realism): determinism, re-rendering, exact labels."""
 
 import numpy as np
 import pytest
 
-from kgn_viz import realism as RZ
-from kgn_viz import scene as S
+from kgn_viz.synth import realism as RZ
+from kgn_viz.synth import scene as S
 from kgn_viz.conventions import invert_pose
-from kgn_viz.grasp_families import TRAIN_DENSITY
-from kgn_viz.shapes import make_mesh
+from kgn_viz.synth.grasp_families import TRAIN_DENSITY
+from kgn_viz.synth.shapes import make_mesh
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +75,7 @@ def test_randomised_views_have_sensor_depth_surroundings_and_exact_labels(rand_s
         ok = (f.seg == 0) & valid
         if ok.sum() > 50:
             from kgn_viz.conventions import pixels_to_points, transform_points
-            from kgn_viz.shapes import surface_distance
+            from kgn_viz.synth.shapes import surface_distance
 
             vv, uu = np.nonzero(ok)
             pts = pixels_to_points(np.stack([uu, vv], -1), f.depth[vv, uu], f.K)
@@ -107,8 +107,8 @@ def test_cameras_cover_the_distance_elevation_and_sensor_ranges():
 
 
 def test_wide_shape_ranges_keep_finite_grasp_families():
-    from kgn_viz.grasp_families import grasp_families
-    from kgn_viz.shapes import SHAPES, SIZE_RANGES, sample_shape
+    from kgn_viz.synth.grasp_families import grasp_families
+    from kgn_viz.synth.shapes import SHAPES, SIZE_RANGES, sample_shape
 
     rng = np.random.default_rng(0)
     for kind in SHAPES:

@@ -19,18 +19,18 @@ from rerun.chunk import RrdReader
 
 from kgn_viz import blueprint as bp
 from kgn_viz.conventions import DEFAULT_K, make_pose, rotation_from_axis_angle
-from kgn_viz.decode import decode, raw_from_targets
+from kgn_viz.decode.pipeline import decode, raw_from_targets
 from kgn_viz.keypoints import flip_left_right, project_keypoints
-from kgn_viz.metrics import compute_metrics
+from kgn_viz.evaluate.metrics import compute_metrics
 from kgn_viz import style
-from kgn_viz.recording import (
+from kgn_viz.recording.recorder import (
     Recorder,
     default_rrd_path,
     gripper_segments,
     recorder_for,
     resolve_rrd_option,
 )
-from kgn_viz.targets import encode_targets
+from kgn_viz.network.targets import encode_targets
 from kgn_viz.types import DecodeParams, GroundTruth, Grasps, RGBDFrame
 
 # Decode geometry only: these outputs have no dz head and these frames no table plane.
@@ -318,7 +318,7 @@ def test_served_web_viewer_loads_the_live_recording(tmp_path):
     connects to the recording being written (its viewer state names our recording id)."""
     from playwright.sync_api import sync_playwright
 
-    from kgn_viz.browser import launch_chromium
+    from devkit.browser import launch_chromium
 
     f, raw = _scene(0)
     rec = Recorder(tmp_path / "live.rrd", source="live", serve_web=True)
@@ -404,9 +404,9 @@ def test_predict_and_eval_commands_write_recordings(tmp_path):
 
     from typer.testing import CliRunner
 
-    from kgn_viz.cli import app
-    from kgn_viz.io_npz import save_npz
-    from kgn_viz.predictor import DEFAULT_CHECKPOINT
+    from kgn_viz.commands.cli import app
+    from kgn_viz.io.npz import save_npz
+    from kgn_viz.network.predictor import DEFAULT_CHECKPOINT
 
     f, _ = _scene(0)
     npz = save_npz(f, tmp_path / "scene" / "view_0.npz")
@@ -455,7 +455,7 @@ def test_reference_grasps_use_the_apps_colour(tmp_path):
 
 # ------------------------------------------------------------------ issue 14: bounded sessions
 def _verify(path) -> subprocess.CompletedProcess:
-    from kgn_viz.rerun_web import rerun_binary
+    from kgn_viz.recording.web import rerun_binary
 
     return subprocess.run([str(rerun_binary()), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
 
@@ -496,7 +496,7 @@ def test_size_cap_finalises_the_file(tmp_path):
         assert path.stat().st_size == size  # nothing more after the cap
     assert cap <= size < cap + 300_000, size  # one decode plus the footer past the cap
     assert _verify(path).returncode == 0
-    from kgn_viz.io_rrd import load_rrd
+    from kgn_viz.io.rrd import load_rrd
 
     assert load_rrd(path).size == f.size
 

@@ -6,7 +6,7 @@ import numpy as np
 
 from kgn_viz.conventions import DEFAULT_K
 from kgn_viz.gripper import PANDA_MAX_WIDTH
-from kgn_viz.reference import REFERENCE_WIDTH, reference_grasps
+from kgn_viz.evaluate.reference import REFERENCE_WIDTH, reference_grasps
 from kgn_viz.types import RGBDFrame
 
 

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from kgn_viz import scene as S
+from kgn_viz.synth import scene as S
 from kgn_viz.conventions import invert_pose, make_pose, pixels_to_points, transform_points
 from kgn_viz.gripper import collision_boxes
-from kgn_viz.grasp_families import TEST_DENSITY, TRAIN_DENSITY
-from kgn_viz.shapes import SHAPES, ShapeParams, make_mesh, signed_distance, surface_distance
+from kgn_viz.synth.grasp_families import TEST_DENSITY, TRAIN_DENSITY
+from kgn_viz.synth.shapes import SHAPES, ShapeParams, make_mesh, signed_distance, surface_distance
 
 # Small images keep the tests fast; an off-center principal point on purpose.
 W, H = 200, 150

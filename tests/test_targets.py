@@ -5,8 +5,8 @@ import pytest
 
 from kgn_viz.conventions import DEFAULT_K, geodesic_angle, make_pose, pixels_to_points, rotation_from_axis_angle, twin
 from kgn_viz.keypoints import KEYPOINT_TYPES, NUM_CLASSES, flip_left_right, orientation_class, project_keypoints
-from kgn_viz.targets import encode_targets, gaussian_radius
-from kgn_viz.train import augment, mirror_K, mirror_poses, AugConfig
+from kgn_viz.network.targets import encode_targets, gaussian_radius
+from kgn_viz.network.train import augment, mirror_K, mirror_poses, AugConfig
 
 
 def random_grasps(n, rng, K=DEFAULT_K, size=(640, 480)):

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from kgn_viz.conventions import make_pose, pixels_to_points, rotation_from_axis_angle
-from kgn_viz.io_npz import save_npz
+from kgn_viz.io.npz import save_npz
 from kgn_viz.types import GroundTruth, RGBDFrame
 
 
@@ -61,7 +61,7 @@ def make_dataset(root: Path, n_train=6, n_test=2, size=(160, 120), seed=0) -> Pa
 
 
 def _cfg(root, out, **kw):
-    from kgn_viz.train import AugConfig, TrainConfig
+    from kgn_viz.network.train import AugConfig, TrainConfig
 
     base = dict(data=str(root), out=str(out), input_width=128, epochs=100, batch_size=4, lr=2e-3,
                 warmup_steps=5, ckpt_every=10, log_every=5, progress=False,
@@ -74,9 +74,9 @@ def _fixed_loss(ckpt: Path, root: Path) -> float:
     """Loss of a checkpoint on the un-augmented training views (eval-mode BatchNorm)."""
     from dataclasses import replace
 
-    from kgn_viz.model import KGN, ModelConfig
-    from kgn_viz.train import CachedViews, load_cache
-    from kgn_viz.targets import collate, kgn_loss
+    from kgn_viz.network.model import KGN, ModelConfig
+    from kgn_viz.network.train import CachedViews, load_cache
+    from kgn_viz.network.targets import collate, kgn_loss
 
     ck = torch.load(ckpt, map_location="cpu", weights_only=False)
     model = KGN(ModelConfig(**ck["config"]))
@@ -92,7 +92,7 @@ def _fixed_loss(ckpt: Path, root: Path) -> float:
 
 
 def test_a_few_steps_lower_the_loss_and_resume(tmp_path):
-    from kgn_viz.train import train
+    from kgn_viz.network.train import train
 
     torch.manual_seed(0)
     root = make_dataset(tmp_path / "data")
@@ -116,8 +116,8 @@ def test_a_few_steps_lower_the_loss_and_resume(tmp_path):
 
 
 def test_export_weights_drops_optimizer(tmp_path):
-    from kgn_viz.model import build_model
-    from kgn_viz.train import export_weights, save_checkpoint
+    from kgn_viz.network.model import build_model
+    from kgn_viz.network.train import export_weights, save_checkpoint
 
     m = build_model("compact")
     opt = torch.optim.Adam(m.parameters())
@@ -129,7 +129,7 @@ def test_export_weights_drops_optimizer(tmp_path):
 
 
 def test_dla34_config_builds_and_runs():
-    from kgn_viz.model import build_model, count_parameters, head_channels
+    from kgn_viz.network.model import build_model, count_parameters, head_channels
 
     m = build_model("dla34").eval()
     assert count_parameters(m) > 10e6
@@ -143,9 +143,9 @@ def test_init_adds_a_dz_head_to_an_older_checkpoint(tmp_path):
     """A checkpoint saved before the dz head loads for prediction and seeds a new run."""
     from dataclasses import replace
 
-    from kgn_viz.model import KGN, get_config
-    from kgn_viz.predictor import Predictor
-    from kgn_viz.train import save_checkpoint, train
+    from kgn_viz.network.model import KGN, get_config
+    from kgn_viz.network.predictor import Predictor
+    from kgn_viz.network.train import save_checkpoint, train
     from kgn_viz.types import DecodeParams
 
     old = KGN(replace(get_config("compact"), dz_head=False))
@@ -167,8 +167,8 @@ def test_views_of_any_size_share_the_cache_canvas_with_exact_intrinsics():
     """1280 x 720, 516 x 386 and 640 x 576 views land on the 320 x 240 canvas; a 3D point's
     marker stays where K' projects it, and depth beyond the working range is missing."""
     from kgn_viz.conventions import project_points
-    from kgn_viz.model import get_config, prepare_frame
-    from kgn_viz.train import canvas_size, fit_canvas
+    from kgn_viz.network.model import get_config, prepare_frame
+    from kgn_viz.network.train import canvas_size, fit_canvas
 
     cfg = get_config("compact")
     assert canvas_size(cfg) == (320, 240)

@@ -1,13 +1,13 @@
-"""pybullet grasp trials (kgn_viz.trial): outcomes of known grasps, determinism, scene isolation."""
+"""pybullet grasp trials (kgn_viz.trials.world): outcomes of known grasps, determinism, scene isolation."""
 
 import numpy as np
 import pytest
 
 from kgn_viz.conventions import invert_pose, make_pose
-from kgn_viz.grasp_families import grasp_families
-from kgn_viz.scene import CameraSpec, ObjectDesc, SceneDesc, look_at_pose
-from kgn_viz.shapes import ShapeParams, make_mesh, signed_distance, wall_boxes
-from kgn_viz.trial import OUTCOMES, TrialParams, TrialWorld, outcome_counts, trial_view
+from kgn_viz.synth.grasp_families import grasp_families
+from kgn_viz.synth.scene import CameraSpec, ObjectDesc, SceneDesc, look_at_pose
+from kgn_viz.synth.shapes import ShapeParams, make_mesh, signed_distance, wall_boxes
+from kgn_viz.trials.world import OUTCOMES, TrialParams, TrialWorld, outcome_counts, trial_view
 
 CUBOID = ShapeParams("cuboid", {"x": 0.05, "y": 0.06, "z": 0.07})
 TUBE = ShapeParams("cylinder", {"r_in": 0.035, "r_out": 0.035 * 1.15, "h": 0.07})
@@ -155,15 +155,15 @@ def test_eval_sim_pools_trials_of_predictions_and_ground_truth(tmp_path):
     """`eval --sim --sim-gt` path: trials per view inside evaluate, pooled per shape, tables printed."""
     from types import SimpleNamespace
 
-    from kgn_viz.app.models import oracle_forward
+    from kgn_viz.app.models import labels_forward
     from kgn_viz.commands.generate import generate_dataset
-    from kgn_viz.dataset import list_views
-    from kgn_viz.evaluate import evaluate, format_table
-    from kgn_viz.sim_eval import SimJob
+    from kgn_viz.synth.dataset import list_views
+    from kgn_viz.evaluate.views import evaluate, format_table
+    from kgn_viz.trials.evaluate import SimJob
 
     generate_dataset(tmp_path, 1, "single", seed=3, test_fraction=1.0, views=1, progress=False)
     views = list_views(tmp_path, "test")
-    res = evaluate(views, SimpleNamespace(forward=oracle_forward), progress=False,
+    res = evaluate(views, SimpleNamespace(forward=labels_forward), progress=False,
                    sim=SimJob(predictions=True, ground_truth=True, max_grasps=3))
     for key in ("sim", "sim_gt"):
         o = res[key]["overall"]
@@ -178,7 +178,7 @@ def test_eval_sim_pools_trials_of_predictions_and_ground_truth(tmp_path):
 def test_trial_goes_to_the_rerun_trial_timeline(cuboid_world, tmp_path):
     from rerun.chunk import RrdReader
 
-    from kgn_viz.recording import Recorder
+    from kgn_viz.recording.recorder import Recorder
 
     desc, w = cuboid_world
     poses, widths = _family(CUBOID, desc.objects[0].pose, "face+z_closex")

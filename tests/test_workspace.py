@@ -3,9 +3,9 @@
 import numpy as np
 
 from kgn_viz.conventions import DEFAULT_K, make_pose, pixels_to_points
-from kgn_viz.decode import decode, oracle_outputs
+from kgn_viz.decode.pipeline import decode, encoded_labels
 from kgn_viz.types import DecodeParams, GroundTruth, RGBDFrame
-from kgn_viz.workspace import RULE_KEYS, fit_table_plane, workspace_mask
+from kgn_viz.decode.workspace import RULE_KEYS, fit_table_plane, workspace_mask
 
 N_TRUE = np.array([0.0, -0.8, -0.6])  # unit normal towards the camera (the camera looks down at the table)
 D_TRUE = 0.6  # the table 1 m in front of the image center
@@ -69,7 +69,7 @@ def test_filter_removes_grasps_outside_the_workspace_and_keeps_the_one_on_the_ob
     poses = np.stack([_grasp_at(uv, z) for uv, z in cases.values()])
     gt = GroundTruth(poses, np.full(len(poses), 0.05), np.zeros(len(poses), int), ["cuboid"])
     frame = _frame(depth, gt)
-    raw = oracle_outputs(frame, 8)
+    raw = encoded_labels(frame, 8)
     off = decode(raw, frame, NO_CL.with_(workspace=False))
     assert len(off) == len(cases)
     on = decode(raw, frame, NO_CL.with_(workspace=True))
@@ -89,6 +89,6 @@ def test_without_a_plane_decode_says_so_and_keeps_the_grasps():
     depth = rng.uniform(0.5, 1.2, (480, 640)).astype(np.float32)
     poses = np.stack([_grasp_at((200, 200), 0.8), _grasp_at((400, 300), 0.9)])
     frame = _frame(depth, GroundTruth(poses, np.full(2, 0.05), np.zeros(2, int), ["cuboid"]))
-    g = decode(oracle_outputs(frame, 8), frame, NO_CL)
+    g = decode(encoded_labels(frame, 8), frame, NO_CL)
     assert g.plane is None and g.counts["table_plane"] == 0 and len(g) == 2
     assert all(g.counts[k] == 0 for k in RULE_KEYS)

@@ -9,7 +9,7 @@ exactly, Gaussian pixel noise is added (fixed seed), and every solver recovers t
 pose. That isolates the keypoint-geometry / PnP effect from the network's errors.
 
 Aggregation over views is pooled (micro, ``kgn_viz.rates.Pool``, shared with
-``kgn_viz.evaluate``): GSR = all matched predictions / all predictions, GCR = all matched
+``kgn_viz.evaluate.views``): GSR = all matched predictions / all predictions, GCR = all matched
 GT grasps / all GT grasps, OSR = all objects with a matched prediction / all objects with
 GT. The "avg" columns average over the three tolerances, as in the paper's ablation figure.
 
@@ -18,13 +18,13 @@ GT. The "avg" columns average over the three tolerances, as in the paper's ablat
 - plots.py: matplotlib charts; rerun_log.py: the rerun recording
 """
 
-from .grid import DEFAULT_NOISE_PX, ORACLE_MAX_GRASPS, PAPER_SOLVERS, Pair, grid
-from .network import NetworkSweep, ablate_frame, gt_forward, run_network
-from .oracle import OracleSweep, pose_errors, run_oracle
-from .plots import plot_rows
-from .report import best_row, read_csv, rows_to_markdown, write_csv
-from .rerun_log import RunningHistory, close_recording, log_rows, open_recording
-from .rows import AblationRow
+from kgn_viz.ablation.grid import DEFAULT_NOISE_PX, ORACLE_MAX_GRASPS, PAPER_SOLVERS, Pair, grid
+from kgn_viz.ablation.network import NetworkSweep, ablate_frame, gt_forward, run_network
+from kgn_viz.ablation.oracle import OracleSweep, pose_errors, run_oracle
+from kgn_viz.ablation.plots import plot_rows
+from kgn_viz.ablation.report import best_row, read_csv, rows_to_markdown, write_csv
+from kgn_viz.ablation.rerun_log import RunningHistory, close_recording, log_rows, open_recording
+from kgn_viz.ablation.rows import AblationRow
 
 __all__ = [
     "DEFAULT_NOISE_PX", "ORACLE_MAX_GRASPS", "PAPER_SOLVERS", "Pair", "grid",

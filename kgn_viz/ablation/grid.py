@@ -5,8 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
-from ..keypoints import KEYPOINT_TYPES
-from ..pnp import SOLVERS, solver_support
+from kgn_viz.keypoints import KEYPOINT_TYPES
+from kgn_viz.types import SOLVERS
+from kgn_viz.decode.pnp import solver_support
 
 DEFAULT_NOISE_PX = (0.0, 0.5, 1.0, 2.0, 4.0)
 PAPER_SOLVERS = ("P3P", "EPNP", "IPPE")  # the solvers of the paper's ablation figure

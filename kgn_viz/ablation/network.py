@@ -10,14 +10,14 @@ from typing import Callable, Sequence
 import numpy as np
 from tqdm import tqdm
 
-from ..decode import decode, frame_geometry, oracle_outputs
-from ..io_npz import load_npz
-from ..metrics import TOLERANCES
-from ..rates import rate
-from ..sim_eval import SimJob, prediction_labels, sim_view, subset, world_from_camera
-from ..types import DecodeParams, RawOutputs, RGBDFrame
-from .grid import Pair, grid
-from .rows import AblationRow, _Accum, _mean, _skipped_row
+from kgn_viz.decode.pipeline import decode, frame_geometry, encoded_labels
+from kgn_viz.io.npz import load_npz
+from kgn_viz.evaluate.metrics import TOLERANCES
+from kgn_viz.rates import rate
+from kgn_viz.trials.evaluate import SimJob, prediction_labels, sim_view, subset, world_from_camera
+from kgn_viz.types import DecodeParams, RawOutputs, RGBDFrame
+from kgn_viz.ablation.grid import Pair, grid
+from kgn_viz.ablation.rows import AblationRow, _Accum, _mean, _skipped_row
 
 
 class NetworkSweep:
@@ -116,9 +116,9 @@ def ablate_frame(raw: RawOutputs, frame: RGBDFrame, base_params: DecodeParams | 
 
 
 def gt_forward(stride: int = 8) -> Callable[[RGBDFrame], RawOutputs]:
-    """``decode.oracle_outputs`` at ``stride`` frame px per output px, as a forward function
+    """``decode.encoded_labels`` at ``stride`` frame px per output px, as a forward function
     (``Predictor.forward``'s signature; the labels hold every keypoint type)."""
-    return lambda frame, keypoint_types=None: oracle_outputs(frame, stride)
+    return lambda frame, keypoint_types=None: encoded_labels(frame, stride)
 
 
 def run_network(

@@ -10,13 +10,13 @@ from typing import Iterable, Sequence
 import numpy as np
 from tqdm import tqdm
 
-from ..conventions import TWIN_FLIP, geodesic_angle
-from ..keypoints import project_keypoints
-from ..metrics import TOLERANCES
-from ..pnp import solve_batch
-from ..types import GroundTruth
-from .grid import DEFAULT_NOISE_PX, ORACLE_MAX_GRASPS, Pair, grid
-from .rows import AblationRow, _Accum, _skipped_row
+from kgn_viz.conventions import TWIN_FLIP, geodesic_angle
+from kgn_viz.keypoints import project_keypoints
+from kgn_viz.evaluate.metrics import TOLERANCES
+from kgn_viz.decode.pnp import solve_batch
+from kgn_viz.types import GroundTruth
+from kgn_viz.ablation.grid import DEFAULT_NOISE_PX, ORACLE_MAX_GRASPS, Pair, grid
+from kgn_viz.ablation.rows import AblationRow, _Accum, _skipped_row
 
 
 def pose_errors(poses: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -13,7 +13,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
-from .rows import AblationRow
+from kgn_viz.ablation.rows import AblationRow
 
 
 _SOLVER_COLORS = {

@@ -10,11 +10,11 @@ from typing import Sequence
 
 import numpy as np
 
-from ..metrics import TOLERANCES
-from ..rates import pct as _pct
-from ..rates import tolerance_label
-from .grid import PAPER_SOLVERS
-from .rows import _NAN, AblationRow
+from kgn_viz.evaluate.metrics import TOLERANCES
+from kgn_viz.rates import pct as _pct
+from kgn_viz.rates import tolerance_label
+from kgn_viz.ablation.grid import PAPER_SOLVERS
+from kgn_viz.ablation.rows import _NAN, AblationRow
 
 
 def _num(x: float, fmt: str = "{:.2f}") -> str:

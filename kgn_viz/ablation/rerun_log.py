@@ -9,13 +9,13 @@ import cv2
 import numpy as np
 import rerun as rr
 
-from ..recording import Recorder
-from .network import NetworkSweep
-from .rows import AblationRow
+from kgn_viz.recording.recorder import Recorder
+from kgn_viz.ablation.network import NetworkSweep
+from kgn_viz.ablation.rows import AblationRow
 
 
 def open_recording(path: str | Path, source: str = "ablate"):
-    """A ``kgn_viz.recording.Recorder`` writing ``path`` (its own stream, no frame blueprint).
+    """A ``kgn_viz.recording.recorder.Recorder`` writing ``path`` (its own stream, no frame blueprint).
 
     The log functions below take the Recorder or a bare ``rerun.RecordingStream``; close
     with ``close_recording``.

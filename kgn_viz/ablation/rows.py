@@ -7,10 +7,10 @@ from typing import Sequence
 
 import numpy as np
 
-from ..metrics import TOLERANCES, compute_metrics_multi
-from ..rates import Pool, tolerance_label
-from ..types import GroundTruth
-from .grid import Pair
+from kgn_viz.evaluate.metrics import TOLERANCES, compute_metrics_multi
+from kgn_viz.rates import Pool, tolerance_label
+from kgn_viz.types import GroundTruth
+from kgn_viz.ablation.grid import Pair
 
 _NAN = float("nan")
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ..keypoints import NUM_CLASSES, class_range_deg
-from ..style import KEYPOINT_COLORS, KEYPOINT_EDGES, SELECTED, heatmap_rgba
+from kgn_viz.keypoints import NUM_CLASSES, class_range_deg
+from kgn_viz.style import KEYPOINT_COLORS, KEYPOINT_EDGES, SELECTED, heatmap_rgba
 
 # Colours are RGB tuples throughout: we draw on RGB arrays, never BGR.
 _SELECTED = tuple(int(v) for v in SELECTED)

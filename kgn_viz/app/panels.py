@@ -11,18 +11,17 @@ from dataclasses import dataclass, fields
 import numpy as np
 import viser
 
-from ..keypoints import KEYPOINT_TYPES
-from ..refine import REFINE_MODES
-from ..types import DecodeParams
-from .colors import COLOR_MODES
-from .images import HEATMAP_CHOICES
-from .scene_layers import STYLES
-from .sources import MODES, NUM_VIEWS
-from .state import RANKINGS
-from ..rates import tolerance_label
+from kgn_viz.keypoints import KEYPOINT_TYPES
+from kgn_viz.types import RANKS, REFINE_MODES, DecodeParams
+from kgn_viz.app.colors import COLOR_MODES
+from kgn_viz.app.images import HEATMAP_CHOICES
+from kgn_viz.app.scene_layers import STYLES
+from kgn_viz.app.sources import MODES
+from kgn_viz.synth.scene import NUM_VIEWS
+from kgn_viz.rates import tolerance_label
 
 NO_FILE = "(choose a file)"
-PREDICTION_SOURCES = ("network", "oracle (ground truth)")
+PREDICTION_SOURCES = ("network", "labels (ground truth)")
 
 
 @dataclass
@@ -204,7 +203,7 @@ def build_kgn(gui: viser.GuiApi, params: DecodeParams, solvers: list[str], note:
                 "Max reprojection px", min=0.0, max=10.0, step=0.5, initial_value=params.max_reproj,
                 hint="Drop grasps whose four keypoints no rigid gripper explains within this many pixels (0 = off)",
             ),
-            rank=gui.add_dropdown("Ranking", RANKINGS, initial_value=params.rank),
+            rank=gui.add_dropdown("Ranking", RANKS, initial_value=params.rank),
             timing=gui.add_markdown(""),
         )
 

@@ -15,12 +15,13 @@ from typing import Callable
 
 import numpy as np
 
-from ..conventions import depth_to_points, matrix_to_quat_wxyz
-from ..limits import DEFAULT_LIMITS
-from ..gripper import light_gripper, mesh_gripper, over_stroke
-from ..types import RGBDFrame
-from ..workspace import TablePlane, plane_corners
-from .colors import OVER_STROKE, SELECTED
+from kgn_viz.conventions import depth_to_points, matrix_to_quat_wxyz
+from kgn_viz.limits import DEFAULT_LIMITS
+from kgn_viz.gripper import light_gripper, mesh_gripper, over_stroke
+from kgn_viz.types import RGBDFrame
+from kgn_viz.types import TablePlane
+from kgn_viz.decode.workspace import plane_corners
+from kgn_viz.app.colors import OVER_STROKE, SELECTED
 
 STYLES = ("light", "mesh")
 MAX_WIDTH_DRAWN = 0.25
@@ -295,7 +296,7 @@ class SceneLayers:
         """Draw the fitted table plane as a wireframe square around ``around`` (camera frame); hide it for None.
 
         Wireframe, opaque: a translucent surface made SwiftShader (software WebGL) stall the page."""
-        from .colors import PLANE_COLOR
+        from kgn_viz.app.colors import PLANE_COLOR
 
         if plane is None:
             if self.plane is not None:

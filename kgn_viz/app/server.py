@@ -25,22 +25,22 @@ import cv2
 import numpy as np
 import viser
 
-from ..io import upload_name
-from ..keypoints import project_keypoints
-from ..limits import DEFAULT_LIMITS, Limits, size_text
-from ..paths import recordings_dir
-from ..rates import tolerance_label
-from ..reference import reference_grasps
-from ..runtimes import DEFAULT_RUNTIME
-from ..types import TOPK_RANGE, DecodeParams, FrameError, RGBDFrame
-from . import colors as C
-from . import text, upload_guard
-from .images import draw_keypoints, draw_selected, heatmap_channel, heatmap_overlay
-from .panels import NO_FILE, PREDICTION_SOURCES, Panels, build_panels, peak_kernel, peak_label
-from .scene_layers import SceneLayers
-from .simulation import NO_SCENE, SimScene, Simulator
-from .sources import GeneratorSpec, SceneSources, parse_scene_arg
-from .state import AppState, solver_note, tolerances, valid_solvers
+from kgn_viz.io.frames import upload_name
+from kgn_viz.keypoints import project_keypoints
+from kgn_viz.limits import DEFAULT_LIMITS, Limits, size_text
+from kgn_viz.settings import recordings_dir
+from kgn_viz.rates import tolerance_label
+from kgn_viz.evaluate.reference import reference_grasps
+from kgn_viz.settings import DEFAULT_RUNTIME
+from kgn_viz.types import TOPK_RANGE, DecodeParams, FrameError, RGBDFrame
+from kgn_viz.app import colors as C
+from kgn_viz.app import text, upload_guard
+from kgn_viz.app.images import draw_keypoints, draw_selected, heatmap_channel, heatmap_overlay
+from kgn_viz.app.panels import NO_FILE, PREDICTION_SOURCES, Panels, build_panels, peak_kernel, peak_label
+from kgn_viz.app.scene_layers import SceneLayers
+from kgn_viz.app.simulation import NO_SCENE, SimScene, Simulator
+from kgn_viz.app.sources import GeneratorSpec, SceneSources, parse_scene_arg
+from kgn_viz.app.state import AppState, solver_note, tolerances, valid_solvers
 
 
 class KgnApp:
@@ -151,7 +151,7 @@ class KgnApp:
             if self._network is not None:
                 return
             try:
-                from .models import load_network  # lazy: torch (~8 s) loads here, beside the first scene
+                from kgn_viz.app.models import load_network  # lazy: torch (~8 s) loads here, beside the first scene
 
                 self._network = load_network(self.checkpoint, runtime=self.runtime)
             except Exception as e:  # no checkpoint yet: fall back to the oracle, say so
@@ -194,7 +194,7 @@ class KgnApp:
     def _finish_boot(self, frame: RGBDFrame, label: str, model_box: dict) -> None:
         with self.state.lock:
             if "error" in model_box:
-                self.model_note = f"network unavailable ({model_box['error']}); showing the ground-truth oracle"
+                self.model_note = f"network unavailable ({model_box['error']}); showing the ground-truth labels"
                 with self._programmatic():
                     self.panels.kgn.pred_source.value = PREDICTION_SOURCES[1]
             self._sync_generator_widgets()
@@ -213,9 +213,9 @@ class KgnApp:
 
     def _forward_fn(self):
         if self.panels.kgn.pred_source.value == PREDICTION_SOURCES[1]:
-            from .models import oracle_forward  # lazy: app.models imports torch
+            from kgn_viz.app.models import labels_forward  # lazy: app.models imports torch
 
-            return oracle_forward
+            return labels_forward
         return self._network
 
     def _apply_forward(self) -> None:
@@ -281,7 +281,7 @@ class KgnApp:
         client.add_notification(
             f"Could not open upload {shown}",
             f"{shown}: upload is {size_text(size)}, over the size limit of {size_text(self.limits.max_upload_bytes)} "
-            "(setting max_upload_bytes); nothing was kept (the current scene is kept)",
+            "(set KGN_VIZ_MAX_UPLOAD_BYTES to raise it); nothing was kept (the current scene is kept)",
             color="red", auto_close_seconds=12.0, with_close_button=True)
 
     def _typed(self, handle, label: str, cast: Callable, lo: float, hi: float):
@@ -456,7 +456,7 @@ class KgnApp:
 
     def run_ablation(self) -> list:
         """Every valid keypoint type x solver pair on the current frame's cached outputs."""
-        from ..ablation import ablate_frame, plot_rows  # lazy: matplotlib + rerun (~4 s), only for this tab
+        from kgn_viz.ablation import ablate_frame, plot_rows  # lazy: matplotlib + rerun (~4 s), only for this tab
 
         s, A = self.state, self.panels.ablation_tab
         if s.raw is None or s.frame is None:
@@ -617,7 +617,7 @@ class KgnApp:
             raise ValueError(f"{rec.path.name} reached the recording cap of {size_text(rec.max_bytes)} "
                              "(setting recording_max_bytes); restart the app to record again")
         if rec is None:
-            from ..recording import Recorder, resolve_rrd_option  # lazy: rerun (~2 s) only once recording is switched on
+            from kgn_viz.recording.recorder import Recorder, resolve_rrd_option  # lazy: rerun (~2 s) only once recording is switched on
 
             src = re.sub(r"[^A-Za-z0-9_.-]+", "_", self.state.source_label or "app").strip("_") or "app"
             path = None if self.rrd in (None, "off") else resolve_rrd_option(self.rrd, src)  # a folder: a file in it

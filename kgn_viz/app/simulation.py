@@ -19,11 +19,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..conventions import matrix_to_quat_wxyz
-from ..gripper import collision_boxes
-from ..scene import SceneDesc
-from ..shapes import make_mesh
-from ..trial import TrialParams, TrialResult, TrialWorld
+from kgn_viz.conventions import matrix_to_quat_wxyz
+from kgn_viz.gripper import collision_boxes
+from kgn_viz.synth.scene import SceneDesc
+from kgn_viz.synth.shapes import make_mesh
+from kgn_viz.trials.world import TrialParams, TrialResult, TrialWorld
 
 NO_SCENE = ("this frame has no simulated scene (only generated frames, or dataset views with a "
             "scene.json beside them, can be tried in simulation)")

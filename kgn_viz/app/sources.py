@@ -7,13 +7,12 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..grasp_families import TEST_DENSITY
-from ..io import list_sources, load_bytes, load_frame, upload_name
-from ..scene import SceneDesc, generate_scene
-from ..types import FrameError, RGBDFrame
+from kgn_viz.synth.grasp_families import TEST_DENSITY
+from kgn_viz.io.frames import list_sources, load_bytes, load_frame, upload_name
+from kgn_viz.synth.scene import NUM_VIEWS, SceneDesc, generate_scene
+from kgn_viz.types import FrameError, RGBDFrame
 
 MODES = ("single", "multi")
-NUM_VIEWS = 5
 
 
 @dataclass(frozen=True)
@@ -108,5 +107,5 @@ class SceneSources:
 
     @staticmethod
     def listed() -> dict[str, Path]:
-        """label -> path of openable files in recordings/ and the demo folder (kgn_viz.io)."""
+        """label -> path of openable files in recordings/ and the demo folder (kgn_viz.io.frames)."""
         return {label: Path(p) for label, p in list_sources()}

@@ -16,19 +16,18 @@ from typing import Callable
 
 import numpy as np
 
-from ..decode import decode, frame_geometry
-from ..metrics import TOLERANCES, compute_metrics
-from ..pnp import check_solver
-from ..pnp import solver_support as _support
-from ..refine import require_dz
-from ..types import DecodeParams, FrameError, Grasps, RawOutputs, RGBDFrame
+from kgn_viz.decode.pipeline import decode, frame_geometry
+from kgn_viz.evaluate.metrics import TOLERANCES, compute_metrics
+from kgn_viz.decode.pnp import check_solver
+from kgn_viz.decode.pnp import solver_support as _support
+from kgn_viz.types import require_dz
+from kgn_viz.types import DecodeParams, FrameError, Grasps, RawOutputs, RGBDFrame
 
 ForwardFn = Callable[[RGBDFrame], RawOutputs]
 DecodeFn = Callable[[RawOutputs, RGBDFrame, DecodeParams], Grasps]
 
 # Order in which a replacement solver is picked when the current one cannot take a keypoint set.
 SOLVER_PREFERENCE = ("IPPE", "P3P", "AP3P", "SQPNP", "ITERATIVE", "IPPE_SQUARE", "EPNP")
-RANKINGS = ("score", "reproj")
 
 
 def tolerances() -> tuple[tuple[float, float], ...]:
@@ -36,7 +35,7 @@ def tolerances() -> tuple[tuple[float, float], ...]:
 
 
 def solver_support(kpt_type: str) -> dict[str, str | None]:
-    """solver -> None if usable with ``kpt_type`` else the reason (kgn_viz.pnp)."""
+    """solver -> None if usable with ``kpt_type`` else the reason (kgn_viz.decode.pnp)."""
     return dict(_support(kpt_type))
 
 
@@ -194,8 +193,6 @@ class AppState:
         notes: list[str] = []
         with self.lock:
             new = self.params.with_(**changes)
-            if "rank" in changes and new.rank not in RANKINGS:
-                raise ValueError(f"ranking must be one of {RANKINGS}, got {new.rank!r}")
             if "keypoint_type" in changes and "solver" not in changes:
                 ok, bad = valid_solvers(new.keypoint_type)
                 if new.solver not in ok:

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..keypoints import class_range_deg
-from ..rates import pct, tolerance_label
-from .. import collision
-from ..types import RGBDFrame
-from ..workspace import RULE_KEYS, RULE_LABELS
+from kgn_viz.keypoints import class_range_deg
+from kgn_viz.rates import pct, tolerance_label
+from kgn_viz.decode import collision
+from kgn_viz.types import RGBDFrame
+from kgn_viz.decode.workspace import RULE_KEYS, RULE_LABELS
 
 
 def fmt_pct(x) -> str:
@@ -154,8 +154,8 @@ def trial_markdown(r, index: int) -> str:
 
 def ssr_markdown(results, metrics, tolerance, ms: float) -> str:
     """Simulation tab after *Try all shown*: SSR beside GSR / GCR / OSR and the outcome breakdown."""
-    from ..trial import outcome_counts
-    from .colors import outcome_legend
+    from kgn_viz.trials.world import outcome_counts
+    from kgn_viz.app.colors import outcome_legend
 
     n = len(results)
     c = outcome_counts(results)

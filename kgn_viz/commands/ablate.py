@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import check_network, decode_options, load_predictor, runtime_option, sim_max_grasps_option
+from kgn_viz.commands.options import check_network, decode_options, load_predictor, runtime_option, sim_max_grasps_option
 from kgn_viz.rates import coverage_label
 from kgn_viz.types import DecodeParams
 
@@ -39,7 +39,7 @@ def register(app: typer.Typer) -> None:
         """Every valid (keypoint type, solver) pair: GSR/GCR/OSR per tolerance and averaged,
         pose errors, PnP failures. One network forward per view; every pair decodes the cached outputs."""
         from kgn_viz import ablation
-        from kgn_viz.dataset import list_views
+        from kgn_viz.synth.dataset import list_views
         from kgn_viz.jsonout import write_json
 
         t_start = time.perf_counter()
@@ -77,7 +77,7 @@ def register(app: typer.Typer) -> None:
             if gt_outputs > 0:
                 forward, ckpt = ablation.gt_forward(gt_outputs), f"none: GT-encoded outputs, stride {gt_outputs} px"
             else:
-                from kgn_viz.predictor import DEFAULT_CHECKPOINT
+                from kgn_viz.network.predictor import DEFAULT_CHECKPOINT
 
                 ckpt = checkpoint or DEFAULT_CHECKPOINT
                 if not Path(ckpt).exists():
@@ -89,7 +89,7 @@ def register(app: typer.Typer) -> None:
             history = ablation.RunningHistory() if rec is not None else None
             sim_job = None
             if sim:
-                from kgn_viz.sim_eval import SimJob
+                from kgn_viz.trials.evaluate import SimJob
 
                 sim_job = SimJob(max_grasps=sim_max_grasps)
             try:
@@ -110,7 +110,7 @@ def register(app: typer.Typer) -> None:
                 "PnP fail: detections PnP rejected / detections that reached PnP.",
             ]
             if sim:
-                notes.append(f"SSR: pybullet trials (kgn_viz.trial) of up to {sim_max_grasps or 'all'} decoded grasps "
+                notes.append(f"SSR: pybullet trials (kgn_viz.trials.world) of up to {sim_max_grasps or 'all'} decoded grasps "
                              "per pair and view (evenly spaced over the score order); successes / trials, pooled.")
             title = ("Decode ceiling (GT-encoded outputs): keypoint type x PnP solver" if gt_outputs > 0
                      else "Network ablation: keypoint type x PnP solver")

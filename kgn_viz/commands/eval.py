@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from kgn_viz.commands import (
+from kgn_viz.commands.options import (
     check_network, check_output, check_rrd_output, decode_options, load_predictor, runtime_option,
     sim_max_grasps_option,
 )
@@ -29,10 +29,10 @@ def register(app: typer.Typer) -> None:
         max_views: int = typer.Option(0, "--max-views", help="Use only the first N views (0 = all)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
         rrd: str = typer.Option("off", "--rrd", help="rerun recording of every view: 'auto' (recordings/<time>_eval_<data>.rrd), a path, or 'off' (default: a full eval is hundreds of frames)."),
-        backend: str = typer.Option("local", "--backend", help="local (this process, or --workers processes) | ray (one task per view on a Ray cluster; pip install -e '.[cluster]')."),
+        backend: str = typer.Option("local", "--backend", help="local (this process, or --workers processes) | ray (one task per view on a Ray cluster; needs the cluster extra, docs/cluster.md)."),
         workers: int = typer.Option(1, "--workers", help="Processes (local) or CPUs of the local Ray started without --address."),
         address: Optional[str] = typer.Option(None, "--address", help="Ray cluster to join (e.g. 10.0.0.1:6379); every node must see --data and --checkpoint at the same path."),
-        sim: bool = typer.Option(False, "--sim", help="Also execute the predicted grasps with a Panda hand in pybullet (kgn_viz.trial): simulated success rate (SSR) per shape with the outcome breakdown."),
+        sim: bool = typer.Option(False, "--sim", help="Also execute the predicted grasps with a Panda hand in pybullet (kgn_viz.trials.world): simulated success rate (SSR) per shape with the outcome breakdown."),
         sim_gt: bool = typer.Option(False, "--sim-gt", help="Also execute the ground-truth grasps (checks the labels)."),
         sim_max_grasps: int = sim_max_grasps_option(),
         *,
@@ -40,12 +40,12 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Network + decode + PnP on every view; pooled rates at (1 cm, 20), (2 cm, 30), (3 cm, 45 deg).
         With --real: where the grasps land on real frames (on an object or not), no labels needed."""
-        from kgn_viz.backends import BackendError, make_backend
-        from kgn_viz.dataset import list_views
-        from kgn_viz.eval_tasks import EvalJob, evaluate_on
-        from kgn_viz.evaluate import format_table
+        from kgn_viz.backends.executors import BackendError, make_backend
+        from kgn_viz.synth.dataset import list_views
+        from kgn_viz.evaluate.tasks import EvalJob, evaluate_on
+        from kgn_viz.evaluate.views import format_table
         from kgn_viz.jsonout import write_json
-        from kgn_viz.predictor import DEFAULT_CHECKPOINT
+        from kgn_viz.network.predictor import DEFAULT_CHECKPOINT
 
         check_output(json_out, "--json")
         if (data is None) == (not real):
@@ -72,11 +72,11 @@ def register(app: typer.Typer) -> None:
         if rrd != "off" and (backend != "local" or workers > 1):
             raise typer.BadParameter("--rrd records in this process: use it with --backend local --workers 1",
                                      param_hint="--rrd")
-        from kgn_viz.recording import recorder_for
+        from kgn_viz.recording.recorder import recorder_for
 
         sim_job = None
         if sim or sim_gt:
-            from kgn_viz.sim_eval import SimJob
+            from kgn_viz.trials.evaluate import SimJob
 
             sim_job = SimJob(predictions=sim, ground_truth=sim_gt, max_grasps=sim_max_grasps)
         job = EvalJob(str((checkpoint or DEFAULT_CHECKPOINT).resolve()), params, runtime=runtime, sim=sim_job)
@@ -116,8 +116,8 @@ def _eval_real(folders: list[Path], checkpoint: Optional[Path], runtime: str, pa
                progress: bool) -> None:
     """--real: the on-object report over every frame in the folders, printed as a table (and JSON)."""
     from kgn_viz.jsonout import write_json
-    from kgn_viz.predictor import DEFAULT_CHECKPOINT
-    from kgn_viz.real_frames import format_real_table, frames_in, real_report
+    from kgn_viz.network.predictor import DEFAULT_CHECKPOINT
+    from kgn_viz.evaluate.real_frames import format_real_table, frames_in, real_report
     from kgn_viz.types import FrameError
 
     for d in folders:

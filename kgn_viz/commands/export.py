@@ -19,8 +19,8 @@ def register(app: typer.Typer) -> None:
         one output per head (hm after its sigmoid), H and W dynamic."""
         import numpy as np
 
-        from kgn_viz.commands import load_predictor
-        from kgn_viz.onnx_runtime import OPSET, OnnxNetwork, RuntimeUnavailable, export_onnx, max_difference
+        from kgn_viz.commands.options import load_predictor
+        from kgn_viz.network.onnx import OPSET, OnnxNetwork, RuntimeUnavailable, export_onnx, max_difference
 
         pred = load_predictor(checkpoint, "torch")
         try:

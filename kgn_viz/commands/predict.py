@@ -8,10 +8,10 @@ from typing import Optional
 import numpy as np
 import typer
 
-from kgn_viz.commands import check_network, check_output, check_rrd_output, decode_options, load_predictor, runtime_option
-from kgn_viz.collision import describe as describe_collisions
+from kgn_viz.commands.options import check_network, check_output, check_rrd_output, decode_options, load_predictor, runtime_option
+from kgn_viz.decode.collision import describe as describe_collisions
 from kgn_viz.types import DecodeParams
-from kgn_viz.workspace import describe, plane_json
+from kgn_viz.decode.workspace import describe, plane_json
 
 
 def grasps_to_json(grasps, frame, params, raw) -> dict:
@@ -55,8 +55,8 @@ def register(app: typer.Typer) -> None:
         params: DecodeParams,  # the decode options (commands.DECODE_OPTIONS), checked
     ) -> None:
         """Grasps with pose (4x4, camera frame), width, score, orientation class, reprojection error."""
-        from kgn_viz.decode import decode
-        from kgn_viz.io import load_frame
+        from kgn_viz.decode.pipeline import decode
+        from kgn_viz.io.frames import load_frame
         from kgn_viz.jsonout import dumps, write_json
         from kgn_viz.types import FrameError
 
@@ -83,7 +83,7 @@ def register(app: typer.Typer) -> None:
                 typer.echo(line)
         out = grasps_to_json(grasps, frame, params, raw)
         if report:
-            from kgn_viz.real_frames import frame_report
+            from kgn_viz.evaluate.real_frames import frame_report
 
             out["report"] = frame_report(frame, grasps)
             typer.echo(dumps(out["report"]))
@@ -95,7 +95,7 @@ def register(app: typer.Typer) -> None:
 
 def _record(rrd: str, input: Path, frame, raw, grasps, params) -> None:
     """--rrd: the frame, heatmaps, keypoints, grasps (and metrics at 2 cm / 30 deg with GT) to rerun."""
-    from kgn_viz.recording import recorder_for
+    from kgn_viz.recording.recorder import recorder_for
 
     rec = recorder_for(rrd, source=f"predict_{Path(input).stem}")
     if rec is None:
@@ -104,7 +104,7 @@ def _record(rrd: str, input: Path, frame, raw, grasps, params) -> None:
         rec.log_frame(frame, raw, frame_index=0)
         metrics = None
         if frame.gt is not None:
-            from kgn_viz.metrics import compute_metrics
+            from kgn_viz.evaluate.metrics import compute_metrics
 
             metrics = compute_metrics(grasps.poses, frame.gt, 0.02, 30.0)
         rec.log_decode(frame, grasps, params, metrics)

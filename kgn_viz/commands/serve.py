@@ -6,7 +6,7 @@ from typing import Optional
 
 import typer
 
-from kgn_viz.commands import check_rrd_output, decode_options, runtime_option
+from kgn_viz.commands.options import check_rrd_output, decode_options, runtime_option
 from kgn_viz.types import DecodeParams
 
 

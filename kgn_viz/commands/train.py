@@ -34,8 +34,8 @@ def register(app: typer.Typer) -> None:
         """Train with the paper's losses (focal + L1, weights 1/1/1/10, + dz 10), checkpoints and resume."""
         # On a shared CPU, spinning OpenMP workers slow every step 2-3x; must be set before torch loads.
         os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-        from kgn_viz.model import CONFIGS
-        from kgn_viz.train import AugConfig, TrainConfig, train as run
+        from kgn_viz.network.model import CONFIGS
+        from kgn_viz.network.train import AugConfig, TrainConfig, train as run
 
         if model not in CONFIGS:
             raise typer.BadParameter(f"unknown model {model!r}; choose one of {sorted(CONFIGS)}", param_hint="--model")

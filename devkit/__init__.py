@@ -1,0 +1,1 @@
+"""Developer tools that need the test extras (playwright): the browser launcher and the screenshot script."""

@@ -1,0 +1,89 @@
+"""Screenshot of the running app in headless Debian chromium (for the README / reviews).
+
+    .venv/bin/python -m devkit.screenshot --out docs/screenshot.png --scene multi:0:1
+
+Starts the app in-process (no recording), waits for the first grasps, optionally applies
+settings (``--color-by``, ``--topk``, ``--show-gt``, ``--show-plane``, ``--pick N``, ``--file LABEL``),
+closes viser's "software WebGL" notice and saves a PNG. Never downloads a browser.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from playwright.sync_api import Error as PlaywrightError
+
+from devkit.browser import screenshot
+from kgn_viz.settings import free_port
+from kgn_viz.app.server import KgnApp
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", default="artifacts/app.png")
+    ap.add_argument("--scene", default=None)
+    ap.add_argument("--file", default=None, help="label in the file dropdown (e.g. 'KGN demo frame 0')")
+    ap.add_argument("--checkpoint", default=None)
+    ap.add_argument("--color-by", default=None)
+    ap.add_argument("--topk", type=int, default=None)
+    ap.add_argument("--threshold", type=float, default=None)
+    ap.add_argument("--show-gt", action="store_true")
+    ap.add_argument("--show-plane", action="store_true", help="draw the workspace filter's table plane")
+    ap.add_argument("--tolerance", type=int, default=None, help="index into metrics.TOLERANCES")
+    ap.add_argument("--pick", type=int, default=None)
+    ap.add_argument("--tab", default=None, help="right-panel tab to show (Images, Metrics, Selected grasp, Ablation)")
+    ap.add_argument("--ablate", action="store_true", help="run the Ablation tab's sweep first")
+    ap.add_argument("--size", default="1600x1000")
+    a = ap.parse_args()
+
+    app = KgnApp(port=free_port(), checkpoint=a.checkpoint, scene=a.scene, rrd="off", verbose=True).start(background=True)
+    try:
+        if not app.ready.wait(180):
+            raise SystemExit("app never became ready")
+        P = app.panels
+        if a.file:
+            P.file.value = a.file
+        if a.threshold is not None:
+            P.threshold.value = a.threshold
+        if a.topk is not None:
+            P.topk.value = a.topk
+        if a.color_by:
+            P.color_by.value = a.color_by
+        if a.show_gt:
+            P.show_gt.value = True
+        if a.show_plane:
+            P.show_plane.value = True
+        if a.tolerance is not None:
+            P.tolerance.value = P.tolerance.options[a.tolerance]
+        if a.pick is not None:
+            app.pick(a.pick)
+        if a.ablate:
+            with app.state.lock:
+                app.run_ablation()
+
+        def prepare(page) -> None:
+            page.wait_for_function(
+                "() => window.__viserSceneTree && Object.keys(window.__viserSceneTree.getState())"
+                ".some(k => k.startsWith('/scene/pred/') || k.startsWith('/scene/cloud'))",
+                timeout=120_000,
+            )
+            page.wait_for_timeout(2500)
+            notice = page.get_by_text("Software WebGL rendering detected")
+            try:  # the notice may close itself (or be re-rendered) while we reach for it
+                if notice.count():
+                    notice.first.locator("xpath=ancestor::div[contains(@class,'Notification-root')]").locator(
+                        "button").first.click(timeout=5_000)
+            except PlaywrightError:
+                pass
+            if a.tab:
+                page.get_by_role("tab", name=a.tab).click()
+            page.wait_for_timeout(2500)
+
+        screenshot(app.url, a.out, a.size, prepare)
+        print(f"saved {a.out}; {len(app.state.grasps)} grasps shown, source {app.state.source_label}")
+    finally:
+        app.stop()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,192 @@
+"""Options shared by several CLI commands (each command module has ``register(app)``).
+
+Command bodies import the package's heavy parts (torch ~8 s to import here, rerun ~2 s,
+pybullet, viser) inside the command, the one place lazy imports are the rule: `kgn-viz --help`
+and each command start without the others' dependencies (commands/cli.py registers every module in its ``COMMANDS``).
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+import tempfile
+import typing
+from pathlib import Path
+
+import typer
+
+from kgn_viz.settings import DEFAULT_RUNTIME, RUNTIMES
+from kgn_viz.types import check_mode
+from kgn_viz.trials import MAX_TRIALS_PER_VIEW
+from kgn_viz.types import TOPK_RANGE, DecodeParams
+
+DEFAULTS = DecodeParams()  # the one set of decode defaults: every command and the app start from it
+
+# DecodeParams field -> (option, help): one table for every command that decodes, so the
+# options, their defaults (DEFAULTS) and a bad value's message (naming what the user typed) agree.
+DECODE_OPTIONS = {
+    "keypoint_type": ("--keypoints", "box | tetra | tail"),
+    "solver": ("--solver", "ITERATIVE | EPNP | P3P | AP3P | IPPE | IPPE_SQUARE | SQPNP"),
+    "threshold": ("--threshold", "Center heatmap threshold, 0 to 1 (the paper: 0.3)."),
+    "topk": ("--topk", f"Detections kept before PnP, {TOPK_RANGE[0]} to {TOPK_RANGE[1]} (the paper: 100)."),
+    "orientation_check": ("--orientation-check/--no-orientation-check",
+                          "Drop detections whose keypoints disagree with their orientation class."),
+    "depth_refine": ("--depth-refine", "Depth scale refinement: off | surface (the paper: center on the observed "
+                     "depth) | learned (observed depth + the network's dz offset)."),
+    "rank": ("--rank", "score | reproj"),
+    "nms_kernel": ("--nms-kernel", "Peak suppression window per class (odd; 1 = none: more grasps, see "
+                   "docs/coverage.md; the paper: 3)."),
+    "class_ratio": ("--class-ratio", "Also keep other orientation classes at a peak's location scoring >= this x "
+                    "the peak (0 = off)."),
+    "max_reproj": ("--max-reproj", "Drop grasps whose PnP reprojection error exceeds this (frame px; 0 = off)."),
+    "collision": ("--collision/--no-collision", "Collision check: drop grasps whose hand (fingers opened "
+                  "--finger-clearance beyond the width) would overlap the table plane or the observed surface."),
+    "collision_margin": ("--collision-margin", "Collision check: overlap tolerated (m; depth noise, pads touching)."),
+    "finger_clearance": ("--finger-clearance", "Collision check: each finger opens this much beyond the grasp's "
+                         "half width (m; as the simulated trial)."),
+    "max_backoff": ("--max-backoff", "Collision check: a grasp reaching into the table plane moves back along its "
+                    "approach until it clears, by at most this (m; 0 = drop it)."),
+    "workspace": ("--workspace/--no-workspace", "Workspace filter: fit the table plane to the depth image and drop "
+                  "grasps beyond --max-range, below --min-height or above --max-height (metres above the plane), or "
+                  "over the table (--min-surface-height). Without a dominant plane only the range rule applies."),
+    "max_range": ("--max-range", "Workspace filter: drop grasp centers farther than this from the camera (m)."),
+    "min_height": ("--min-height", "Workspace filter: drop grasp centers lower than this above the table plane "
+                   "(m; negative = a margin below it)."),
+    "max_height": ("--max-height", "Workspace filter: drop grasp centers higher than this above the table plane (m)."),
+    "min_surface_height": ("--min-surface-height", "Workspace filter: drop grasps whose depth window (around the "
+                           "center pixel) has no point this high above the table plane (m): grasps fired on the "
+                           "table itself."),
+}
+PARAM_OPTIONS = {field: opt.split("/")[0] for field, (opt, _) in DECODE_OPTIONS.items()}
+
+
+def decode_option(field: str):
+    """The typer option that sets one DecodeParams field, defaulting to DEFAULTS."""
+    opt, help_ = DECODE_OPTIONS[field]
+    extra = {"callback": _check_refine} if field == "depth_refine" else {}
+    return typer.Option(getattr(DEFAULTS, field), opt, help=help_, **extra)
+
+
+def decode_options(exclude: tuple[str, ...] = ()):
+    """Decorator: the command gets every DECODE_OPTIONS option (but ``exclude``) and receives
+    them as one checked ``params: DecodeParams`` argument instead."""
+
+    def wrap(fn):
+        hints = typing.get_type_hints(fn)
+        fields = [f for f in DECODE_OPTIONS if f not in exclude]
+        types = typing.get_type_hints(DecodeParams)
+        own = [p.replace(annotation=hints[p.name]) for p in inspect.signature(fn).parameters.values() if p.name != "params"]
+        added = [inspect.Parameter(f, inspect.Parameter.KEYWORD_ONLY, default=decode_option(f), annotation=types[f])
+                 for f in fields]
+
+        @functools.wraps(fn)
+        def command(*args, **kw):
+            params = decode_params(**{f: kw.pop(f) for f in fields})
+            return fn(*args, params=params, **kw)
+
+        command.__signature__ = inspect.Signature(own + added)
+        command.__annotations__ = {p.name: p.annotation for p in own + added}
+        return command
+
+    return wrap
+
+
+def _check_refine(value: str) -> str:
+    try:
+        return check_mode(value)
+    except ValueError as e:
+        raise typer.BadParameter(str(e)) from e
+
+
+def decode_params(**kw) -> DecodeParams:
+    """DecodeParams from CLI options; a bad value is a usage error naming its option."""
+    from kgn_viz.decode.pnp import SolverError, check_solver
+    from kgn_viz.types import ParamError
+
+    try:
+        params = DecodeParams(**kw)
+    except ParamError as e:
+        raise typer.BadParameter(str(e), param_hint=PARAM_OPTIONS.get(e.field)) from None
+    try:
+        check_solver(params.keypoint_type, params.solver)
+    except SolverError as e:
+        raise typer.BadParameter(str(e), param_hint="--solver") from None
+    return params
+
+
+def check_output(path: str | Path | None, option: str) -> None:
+    """Usage error before any work when ``path`` cannot be written as a file.
+
+    Refuses a folder, a path under an existing file and a place this process cannot write (a
+    real probe file, since ``os.access`` says yes to root everywhere). Nothing is created.
+    """
+    if path is None:
+        return
+    p = Path(path).expanduser().absolute()
+    if p.is_dir():
+        raise typer.BadParameter(f"{p} is a folder; give a file name", param_hint=option)
+    anc = p.parent
+    while not anc.exists():
+        anc = anc.parent
+    if not anc.is_dir():
+        raise typer.BadParameter(f"{p} is under {anc}, which is a file, not a folder", param_hint=option)
+    try:
+        if p.exists():
+            with open(p, "ab"):  # append mode: opens for writing, changes nothing
+                pass
+        else:
+            with tempfile.NamedTemporaryFile(dir=anc, prefix=".kgn_probe_"):
+                pass
+    except OSError as e:
+        raise typer.BadParameter(f"cannot write {p}: {e.strerror or e}", param_hint=option) from None
+
+
+def check_rrd_output(rrd: str, source: str) -> None:
+    """``--rrd`` as :func:`check_output` sees it (after 'auto' / folder resolution)."""
+    from kgn_viz.recording.recorder import resolve_rrd_option
+
+    check_output(resolve_rrd_option(rrd, source), "--rrd")
+
+
+def check_network(predictor, params) -> None:
+    """BadParameter when the checkpoint cannot serve the decode parameters (no dz head)."""
+    try:
+        predictor.check_params(params)
+    except ValueError as e:
+        raise typer.BadParameter(str(e), param_hint="--depth-refine") from e
+
+
+def runtime_option():
+    """``--runtime auto|onnx|torch`` (serve, predict, eval, ablate): one default everywhere."""
+    return typer.Option(
+        DEFAULT_RUNTIME, "--runtime",
+        help="Network runtime: auto (ONNX Runtime when installed, else PyTorch) | onnx | torch.",
+        callback=_check_runtime,
+    )
+
+
+def _check_runtime(value: str) -> str:
+    if value not in RUNTIMES:
+        raise typer.BadParameter(f"choose one of {', '.join(RUNTIMES)}, got {value!r}")
+    return value
+
+
+def load_predictor(checkpoint, runtime: str = DEFAULT_RUNTIME):
+    """Predictor.load with its errors as BadParameter (a missing checkpoint, no ONNX Runtime)."""
+    from kgn_viz.network.onnx import RuntimeUnavailable
+    from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
+
+    try:
+        return Predictor.load(checkpoint or DEFAULT_CHECKPOINT, runtime=runtime)
+    except CheckpointError as e:
+        raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
+    except RuntimeUnavailable as e:
+        raise typer.BadParameter(str(e), param_hint="--runtime") from e
+
+
+
+
+def sim_max_grasps_option(extra: str = ""):
+    """``--sim-max-grasps`` (eval, ablate): trials per view and grasp set."""
+    return typer.Option(MAX_TRIALS_PER_VIEW, "--sim-max-grasps", help="Trials per view and grasp set, evenly spaced over "
+                        "the grasps (0 = all; a test view has hundreds of ground-truth grasps)." + extra)

@@ -1,0 +1,12 @@
+"""Stage 3, decode: cached ``RawOutputs`` + the frame -> ``Grasps``.
+
+Takes the network's outputs (or ground truth encoded as outputs) and ``DecodeParams``; gives
+6-DoF grasps in the camera frame with their keypoints, scores and per-rule counts. The steps
+and their order are listed once, in pipeline.py's docstring.
+
+- pipeline.py: the decode steps in order (``decode``), the per-frame geometry they share, encoded labels
+- pnp.py: OpenCV PnP solvers (which solver takes which keypoint set) and a batch solve
+- refine.py: depth refinement of a grasp's range along its camera ray
+- workspace.py: the table plane fit and the workspace filter
+- collision.py: the collision check against the table plane and the observed surface
+"""

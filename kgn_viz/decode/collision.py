@@ -1,0 +1,104 @@
+"""Collision check of decoded grasps against what the camera sees: back off or drop what the hand hits.
+
+Every labelled grasp is collision-free against its object and the table (kgn_viz.synth.scene filters
+them with ``gripper.collision_boxes``), and the simulated trial (kgn_viz.trials.world) opens the fingers
+to the grasp's width plus a clearance before it approaches. A decoded grasp whose hand, opened so,
+overlaps what the camera sees can be neither. Two tests:
+
+- **table** (with a fitted table plane, kgn_viz.decode.workspace): a box reaching below the plane. The
+  plane is a fit to thousands of points, so it is met exactly, as the labels and the trial meet
+  the table. A grasp that reaches into it is first moved back along its approach until it clears,
+  if that takes at most ``max_backoff``: the dz head puts thin flat objects' grasps (a stick, a
+  ring lying down) a few mm too deep, and the nearest feasible pose is the one just off the table.
+  Otherwise it is dropped. Exact for a box and a plane, and it spares the (many) table points the
+  second test would read;
+- **surface**: an observed point (a regular grid of depth pixels; those on the table plane left
+  out when there is one) inside the palm or a finger box shrunk by ``margin``: the overlap
+  tolerated for depth noise, boxes a little larger than the Panda's rounded hand, and pads whose
+  inner faces touch the object (as the labels put them).
+
+Vectorised over (grasps x points) on the points within reach of some grasp.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from kgn_viz.gripper import collision_box_arrays, lowest_box_points
+from kgn_viz.types import TablePlane
+from kgn_viz.decode.workspace import RANSAC_TOL, sample_points  # points within the fit's tolerance are the table
+
+SAMPLE_POINTS = 6000  # depth pixels on a regular grid (about 8 px apart at 640 x 480)
+REACH = 0.2  # m: no part of the hand is farther than this from the grasp center
+
+# Grasps.counts keys: backed off the table and kept; dropped for the table; for the surface (once each).
+RULE_KEYS = ("cl_backed_off", "cl_table", "cl_surface")
+RULE_LABELS = dict(zip(RULE_KEYS, ("backed off the table", "into the table", "into the observed surface")))
+
+
+def observed_points(depth: np.ndarray, K: np.ndarray, max_range: float, plane: TablePlane | None = None,
+                    n: int = SAMPLE_POINTS) -> np.ndarray:
+    """Camera-frame points (P, 3) float32 of valid depth on a regular pixel grid, off the table plane."""
+    pts = sample_points(depth, K, max_range, n)
+    if plane is not None:
+        pts = pts[plane.height(pts) > RANSAC_TOL]
+    return pts.astype(np.float32)
+
+
+def describe(counts: dict) -> str:
+    """One line on what the collision check did, from ``Grasps.counts`` ('' when it was off)."""
+    if "cl_table" not in counts:
+        return ""
+    line = (f"collision check removed {counts['cl_table'] + counts['cl_surface']} ({counts['cl_table']} "
+            f"{RULE_LABELS['cl_table']}, {counts['cl_surface']} {RULE_LABELS['cl_surface']})")
+    return line + (f"; {counts['cl_backed_off']} {RULE_LABELS['cl_backed_off']}" if counts["cl_backed_off"] else "")
+
+
+
+@dataclass(frozen=True)
+class CollisionCheck:
+    poses: np.ndarray  # (G, 4, 4): backed off where the table required it
+    free: np.ndarray  # (G,) bool: kept
+    counts: dict[str, int]  # RULE_KEYS
+
+
+def check_collisions(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, plane: TablePlane | None = None,
+                     margin: float = 0.004, clearance: float = 0.01, max_backoff: float = 0.02) -> CollisionCheck:
+    """Back grasps off the table plane, then keep the ones whose hand is free (module doc).
+
+    ``points``: ``observed_points`` of the frame (with the same ``plane``); fingers open to
+    ``widths + 2 * clearance``; a grasp needing more than ``max_backoff`` (m) is dropped.
+    """
+    poses = np.array(poses, np.float64, copy=True).reshape(-1, 4, 4)
+    G = len(poses)
+    if G == 0:
+        return CollisionCheck(poses, np.ones(0, bool), dict.fromkeys(RULE_KEYS, 0))
+    centers, full = collision_box_arrays(np.asarray(widths, np.float64).reshape(G) + 2 * clearance)
+    halves = np.maximum(full - margin, 0.0)  # for the observed surface; the plane is met exactly
+    R, t = poses[:, :3, :3], poses[:, :3, 3]  # t is a view: the back-off moves the poses
+    table = np.zeros(G, bool)
+    backed = np.zeros(G, bool)
+    if plane is not None:
+        low = lowest_box_points(R, t, centers, full, plane.normal, plane.d)
+        rise = -(R[:, :, 0] @ plane.normal)  # height gained per metre moved back along the approach
+        need = np.where(rise > 1e-6, -low / np.maximum(rise, 1e-6), np.inf)
+        backed = (low < 0) & (need <= max_backoff)
+        t[backed] -= (need[backed] + 1e-6)[:, None] * R[backed, :, 0]
+        table = (low < 0) & ~backed
+    surface = np.zeros(G, bool)
+    lo, hi = t.min(0) - REACH, t.max(0) + REACH
+    pts = points[np.all((points >= lo) & (points <= hi), axis=1)] if len(points) else points
+    if len(pts):
+        local = np.matmul(pts[None] - t[:, None].astype(np.float32), R.astype(np.float32))  # (G, P, 3)
+        x, ay, az = local[..., 0], np.abs(local[..., 1]), np.abs(local[..., 2])
+        c, h = centers[:, None].astype(np.float32), halves[:, None].astype(np.float32)  # (G, 1, 3, 3)
+        # Fingers are mirror images in z, so |z| tests both at once; the palm is centred on z = 0.
+        finger = (np.abs(x - c[..., 0, 0]) <= h[..., 0, 0]) & (ay <= h[..., 0, 1]) \
+            & (np.abs(az - c[..., 0, 2]) <= h[..., 0, 2])
+        palm = (np.abs(x - c[..., 2, 0]) <= h[..., 2, 0]) & (ay <= h[..., 2, 1]) & (az <= h[..., 2, 2])
+        surface = (finger | palm).any(axis=1)
+    free = ~table & ~surface
+    return CollisionCheck(poses, free, {"cl_backed_off": int((backed & free).sum()), "cl_table": int(table.sum()),
+                                        "cl_surface": int((surface & ~table).sum())})

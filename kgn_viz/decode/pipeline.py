@@ -1,0 +1,276 @@
+"""Decode cached network outputs into 2D detections and 6-DoF grasps (never re-runs the network).
+
+The steps, in the code's order (docs/conventions.md shows this list; a test keeps the two equal):
+
+<!-- decode steps -->
+1. Candidates (`detect`): every heatmap cell by default (`nms_kernel` 1), or the local maxima
+   of each class channel in an `nms_kernel` window (the paper: 3), optionally plus other classes
+   at a maximum's pixel (`class_ratio`); top-k (`topk`) over all channels at once; scores below
+   `threshold` dropped.
+2. Read at the integer pixel: keypoints = pixel + that class's offsets; center = pixel + `reg`;
+   width = `w` of the class (floored at 0); `dz` where the network has it. Output pixels times
+   `RawOutputs.scale` give frame pixels.
+3. Orientation consistency (`orientation_check`): a detection whose class, recomputed from its
+   decoded left -> right keypoints, differs from its channel is dropped.
+4. PnP (`solver`, `decode.pnp`; an impossible keypoint / solver pair is a `SolverError`):
+   invalid solutions (NaN, z <= 0) dropped; the reprojection error is kept.
+5. Reprojection cap (`max_reproj`, frame px, 0 = off): keypoints no rigid gripper explains.
+6. Depth refinement (`depth_refine`, `decode.refine`): "surface" puts the center on the observed
+   depth D(center) (the paper), "learned" at D(center) + dz (dz >= `dz_min`); the translation
+   moves along its camera ray; a grasp without valid depth there is dropped.
+7. Collision check (`collision`, `decode.collision`): fingers opened `finger_clearance` beyond
+   the width; a hand reaching into the table plane backs off along its approach up to
+   `max_backoff`, else it is dropped; a hand overlapping the observed surface by more than
+   `collision_margin` is dropped.
+8. Workspace filter (`workspace`, `decode.workspace`): centers beyond `max_range`, below
+   `min_height` or above `max_height` over the table plane, or over a pixel that sees the table
+   itself (`min_surface_height`) are dropped.
+9. Rank (`rank`): by score, descending, or by reprojection error, ascending.
+<!-- /decode steps -->
+
+``counts``: above_threshold, after_orientation, valid_pnp, (within_reproj,) the collision
+check's ``collision.RULE_KEYS``, then with the workspace filter table_plane (1 found, 0 none: the plane rules passed everything) and the
+removals per rule (``workspace.RULE_KEYS``), and shown.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from kgn_viz.decode.collision import RULE_KEYS as CL_KEYS, check_collisions, observed_points
+from kgn_viz.keypoints import KEYPOINT_TYPES, NUM_CLASSES, orientation_class
+from kgn_viz.decode.pnp import check_solver, solve_batch
+from kgn_viz.decode.refine import refine_translations
+from kgn_viz.conventions import surface_depth, window_radius
+from kgn_viz.types import DecodeParams, Detections, Grasps, RawOutputs, RGBDFrame
+from kgn_viz.decode.workspace import RULE_KEYS, fit_table_plane, window_heights, workspace_mask
+from kgn_viz.types import TablePlane
+
+
+
+def peak_mask(hm: np.ndarray, kernel: int = 3) -> np.ndarray:
+    """True where a score is the maximum of its kernel x kernel neighbourhood in its own channel
+    (kernel odd; 1 keeps every cell)."""
+    if kernel < 1 or kernel % 2 == 0:
+        raise ValueError(f"nms_kernel must be an odd number >= 1, got {kernel}")
+    r = kernel // 2
+    if r == 0:
+        return np.ones(hm.shape, bool)
+    p = np.pad(hm, ((0, 0), (r, r), (r, r)), mode="constant", constant_values=-np.inf)
+    H, W = hm.shape[1:]
+    m = p[:, r : H + r, r : W + r].copy()
+    for dy in range(kernel):  # separable would be fewer ops; at 3x3 on 9 x 60 x 80 this is ~0.3 ms
+        for dx in range(kernel):
+            if dy == r and dx == r:
+                continue
+            np.maximum(m, p[:, dy : dy + H, dx : dx + W], out=m)
+    return hm >= m
+
+
+def candidate_scores(hm: np.ndarray, nms_kernel: int = 3, class_ratio: float = 0.0) -> np.ndarray:
+    """Scores (M, H, W) of the cells that may become detections, 0 elsewhere.
+
+    A cell is a candidate when it is a peak of its own class channel. With ``class_ratio`` r
+    in (0, 1], a cell is also a candidate when its location holds another class's peak of
+    score s and its own score is at least r * s: a second orientation at the same center (a
+    cylinder seen from the side has grasps of several in-image angles at one pixel), which
+    per-channel suppression drops whenever that class peaks one cell away.
+    """
+    peak = peak_mask(hm, nms_kernel)
+    scores = np.where(peak, hm, 0.0)
+    if class_ratio > 0:
+        loc = scores.max(axis=0)  # best peak score at each location
+        extra = (hm >= class_ratio * loc) & (loc > 0)
+        scores = np.where(extra, hm, scores)
+    return scores
+
+
+def detect(raw: RawOutputs, params: DecodeParams) -> Detections:
+    """Top-k peaks above the threshold -> centers, keypoints, classes, widths (frame pixels)."""
+    hm = raw.hm
+    M, H, W = hm.shape
+    if params.keypoint_type not in raw.kpt:
+        raise ValueError(f"no {params.keypoint_type!r} keypoint head in these outputs (have {sorted(raw.kpt)})")
+    if raw.label_mask is not None:  # encoded labels: exactly the labelled cells
+        scores = np.where(raw.label_mask, hm, 0.0).reshape(-1)
+    else:
+        scores = candidate_scores(hm, params.nms_kernel, params.class_ratio).reshape(-1)
+    k = int(min(max(params.topk, 0), scores.size))
+    counts = {"above_threshold": 0, "after_orientation": 0, "valid_pnp": 0, "shown": 0}
+    if k == 0:
+        return _empty_detections(counts)
+    top = np.argpartition(-scores, k - 1)[:k]
+    top = top[np.argsort(-scores[top], kind="stable")]
+    top = top[scores[top] >= params.threshold]
+    counts["above_threshold"] = len(top)
+    if len(top) == 0:
+        return _empty_detections(counts)
+    m, rem = np.divmod(top, H * W)
+    y, x = np.divmod(rem, W)
+    s = raw.scale
+    centers = np.stack([x + raw.reg[0, y, x], y + raw.reg[1, y, x]], -1) * s
+    off = raw.kpt[params.keypoint_type].reshape(M, 4, 2, H, W)[m, :, :, y, x]  # (N, 4, 2)
+    kpts = (off + np.stack([x, y], -1)[:, None, :]) * s
+    det = Detections(
+        centers=centers.astype(np.float64),
+        keypoints=kpts.astype(np.float64),
+        scores=scores[top].astype(np.float64),
+        classes=m.astype(np.int64),
+        widths=np.maximum(raw.w[m, y, x].astype(np.float64), 0.0),  # a regressed width can dip below 0
+        counts=counts,
+        dz=None if raw.dz is None else raw.dz[m, y, x].astype(np.float64),
+    )
+    if params.orientation_check:
+        ok = orientation_class(det.keypoints) == det.classes
+        det = _subset(det, ok)
+    counts["after_orientation"] = len(det)
+    det.counts = counts
+    return det
+
+
+def frame_plane(frame: RGBDFrame, params: DecodeParams) -> TablePlane | None:
+    """The table plane the workspace filter uses for this frame (None: filter off or no plane)."""
+    return fit_table_plane(frame.depth, frame.K, params.max_range) if params.workspace else None
+
+
+@dataclass(frozen=True)
+class FrameGeometry:
+    """What decode reads off a frame's depth image whatever the detections: fitted once per frame by
+    callers that re-decode it often (the app's sliders, the ablation's pairs)."""
+
+    plane: TablePlane | None  # the workspace filter's table plane (None: filter off or no plane)
+    points: np.ndarray | None  # the collision check's observed points (None: check off)
+
+
+def frame_geometry(frame: RGBDFrame, params: DecodeParams) -> FrameGeometry:
+    """The table plane (workspace filter on) and the observed points (collision check on) of a frame."""
+    plane = frame_plane(frame, params)
+    points = observed_points(frame.depth, frame.K, params.max_range, plane) if params.collision else None
+    return FrameGeometry(plane, points)
+
+
+def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: FrameGeometry | None = None) -> Grasps:
+    """Detections -> PnP -> (depth refinement) -> collision check -> workspace filter -> ranked 6-DoF
+    grasps (camera frame).
+
+    ``geometry``: a precomputed ``frame_geometry(frame, params)`` (callers that re-decode one frame
+    often, with the same workspace, collision and max_range settings); by default it is made here.
+    """
+    check_solver(params.keypoint_type, params.solver)
+    geometry = geometry or frame_geometry(frame, params)
+    plane = geometry.plane if params.workspace else None
+    det = detect(raw, params)
+    counts = dict(det.counts)
+    if len(det) == 0:
+        g = Grasps.empty()
+        counts.pop("shown")
+        if params.collision:
+            counts.update(dict.fromkeys(CL_KEYS, 0))
+        if params.workspace:
+            counts.update(table_plane=int(plane is not None), **dict.fromkeys(RULE_KEYS, 0))
+        g.counts, g.plane = {**counts, "shown": 0}, plane
+        return g
+    res = solve_batch(det.keypoints, frame.K, params.keypoint_type, params.solver)
+    ok = np.asarray(res.valid, bool)
+    counts["valid_pnp"] = int(ok.sum())
+    poses = np.asarray(res.poses)[ok].copy()
+    reproj = np.asarray(res.reproj_errors)[ok]
+    det = _subset(det, ok)
+    if params.max_reproj > 0:
+        fit = reproj <= params.max_reproj
+        poses, reproj, det = poses[fit], reproj[fit], _subset(det, fit)
+        counts["within_reproj"] = int(fit.sum())
+    if params.depth_refine != "off" and len(poses):
+        D = surface_depth(frame.depth, det.centers, window_radius(raw.scale))
+        poses[:, :3, 3], keep = refine_translations(poses[:, :3, 3], D, det.dz, params.depth_refine,
+                                                    -np.inf if raw.from_labels else params.dz_min)
+        poses, reproj, det = poses[keep], reproj[keep], _subset(det, keep)
+    if params.collision:
+        points = geometry.points if geometry.points is not None else observed_points(
+            frame.depth, frame.K, params.max_range, plane)
+        cl = check_collisions(poses, det.widths, points, plane, params.collision_margin, params.finger_clearance,
+                              params.max_backoff)
+        counts.update(cl.counts)
+        poses, reproj, det = cl.poses[cl.free], reproj[cl.free], _subset(det, cl.free)
+    if params.workspace:
+        surface = None if plane is None else window_heights(frame.depth, frame.K, det.centers,
+                                                            window_radius(raw.scale), plane)
+        keep, removed = workspace_mask(poses[:, :3, 3], surface, plane, params.max_range, params.min_height,
+                                       params.max_height, params.min_surface_height)
+        counts.update(table_plane=int(plane is not None), **removed)
+        poses, reproj, det = poses[keep], reproj[keep], _subset(det, keep)
+    order = np.argsort(-det.scores, kind="stable") if params.rank == "score" else np.argsort(reproj, kind="stable")
+    counts.pop("shown", None)
+    counts["shown"] = len(order)  # last: the count after every step
+    return Grasps(
+        poses=poses[order],
+        widths=det.widths[order],
+        scores=det.scores[order],
+        classes=det.classes[order],
+        reproj_errors=reproj[order],
+        keypoints=det.keypoints[order],
+        centers=det.centers[order],
+        counts=counts,
+        plane=plane,
+    )
+
+
+def _subset(det: Detections, idx) -> Detections:
+    return Detections(det.centers[idx], det.keypoints[idx], det.scores[idx], det.classes[idx], det.widths[idx],
+                      dict(det.counts), None if det.dz is None else det.dz[idx])
+
+
+def _empty_detections(counts: dict) -> Detections:
+    return Detections(np.zeros((0, 2)), np.zeros((0, 4, 2)), np.zeros(0), np.zeros(0, np.int64), np.zeros(0), dict(counts))
+
+
+def encoded_labels(frame: RGBDFrame, stride: int = 8) -> RawOutputs:
+    """A stand-in "perfect network": RawOutputs encoding the frame's ground truth.
+
+    ``stride`` is in frame pixels per output pixel (the compact model's is 8: 320-wide input,
+    output stride 4). Decoding these shows the ceiling the decode itself sets (one grasp per
+    (pixel, class), peak suppression, top-k) with exact keypoints; ``dz`` comes from the
+    frame's depth. A frame without ground truth gives empty outputs, not an error.
+    """
+    from kgn_viz.network.targets import encode_targets  # lazy: targets imports torch (~8 s here), decode must not
+
+    W, H = frame.size
+    gt = frame.gt
+    poses = gt.poses if gt is not None else np.zeros((0, 4, 4))
+    widths = gt.widths if gt is not None else np.zeros(0)
+    t = encode_targets(poses, widths, frame.K, (W // stride, H // stride), stride=stride,
+                       max_grasps=max(len(poses), 1), depth=frame.depth, depth_radius=window_radius(stride))
+    raw = raw_from_targets(t, float(stride))
+    if raw.dz is None:  # no grasp with depth (e.g. no ground truth): still a dz head, so any mode decodes
+        raw.dz = np.zeros_like(raw.w)
+    return raw
+
+
+def raw_from_targets(t: dict[str, np.ndarray], scale: float) -> RawOutputs:
+    """Ground-truth targets written as network outputs (for tests and label debugging).
+
+    Heatmap = the target heatmap; reg/kpt/w hold the target values at the target pixels.
+    """
+    M, H, W = t["hm"].shape
+    n = int(t["count"])
+    ind, cls = t["ind"][:n], t["cls"][:n]
+    y, x = np.divmod(ind, W)
+    reg = np.zeros((2, H, W), np.float32)
+    reg[:, y, x] = t["reg"][:n].T
+    w = np.zeros((M, H, W), np.float32)
+    w[cls, y, x] = t["wid"][:n]
+    dz = None
+    if "dz_mask" in t and t["dz_mask"][:n].any():  # targets encoded with depth
+        dz = np.zeros((M, H, W), np.float32)
+        dz[cls, y, x] = t["dz"][:n]
+    kpt = {}
+    for i, typ in enumerate(KEYPOINT_TYPES):
+        k = np.zeros((M, 8, H, W), np.float32)
+        k[cls, :, y, x] = t["kpt"][:n, i]
+        kpt[typ] = k.reshape(M * 8, H, W)
+    assert M == NUM_CLASSES
+    labelled = np.zeros((M, H, W), bool)
+    labelled[cls, y, x] = True
+    return RawOutputs(hm=t["hm"].copy(), reg=reg, w=w, kpt=kpt, scale=scale, dz=dz, label_mask=labelled)

@@ -1,0 +1,12 @@
+"""Stage 4, evaluation: ``Grasps`` against labels (GSR / GCR / OSR) or on real frames.
+
+Takes grasps and ground truth (or a real frame); gives metrics, pooled over views, beside the
+paper's numbers. Pooling and how rates are written live in ``kgn_viz.rates``
+(shared with trials, recordings and the app).
+
+- metrics.py: GSR / GCR / OSR, vectorised and twin-aware, per object and per shape type
+- views.py: a checkpoint on a dataset split (every view decoded and scored)
+- tasks.py: one evaluation job per (checkpoint, split) for the local or Ray backend
+- real_frames.py: real frames without labels: grasps per frame and the share on an object
+- reference.py: the original KGN's stored predictions on a demo frame, as ``Grasps``
+"""

@@ -1,0 +1,179 @@
+"""Real-frame report: where predicted grasps land on frames without grasp labels (``kgn-viz eval --real``).
+
+A grasp is *on an object* when its center projects, within a 5 x 5 pixel window, onto at least
+one object pixel, and its depth (camera z) lies from 3 cm in front of the window's median
+observed depth to 10 cm behind it. Object pixels are the frame's ``seg >= 0`` where it has a
+segmentation, else the pixels more than 1.5 cm above the fitted table plane (depth within
+1.5 m; ``kgn_viz.decode.workspace``). Frames with neither have no on-object figure.
+
+KGN demo frames carry the original implementation's predictions: the report also gives the
+share of those matched by ours (GCR with the reference as ground truth, twin-aware) at
+(2 cm, 30 deg) and (3 cm, 45 deg).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from kgn_viz.conventions import pixels_to_points, project_points
+from kgn_viz.rates import coverage_label
+from kgn_viz.conventions import surface_depth, window_pixels
+from kgn_viz.types import DecodeParams, Grasps, RGBDFrame
+from kgn_viz.decode.workspace import RULE_KEYS, fit_table_plane
+from kgn_viz.types import TablePlane
+
+WINDOW_RADIUS = 2  # 5 x 5 pixels
+IN_FRONT, BEHIND = 0.03, 0.10  # metres around the window's median depth
+OBJECT_HEIGHT = 0.015  # metres above the table plane, frames without segmentation
+OBJECT_RANGE = 1.5  # metres
+REFERENCE_TOLERANCES = ((0.02, 30.0), (0.03, 45.0))
+
+
+def object_pixels(frame: RGBDFrame, plane: TablePlane | None) -> np.ndarray | None:
+    """(H, W) bool object mask: ``seg >= 0``, else above the table plane; None without either."""
+    if frame.seg is not None:
+        return frame.seg >= 0
+    if plane is None:
+        return None
+    H, W = frame.depth.shape
+    v, u = np.mgrid[0:H, 0:W]
+    z = frame.depth.astype(np.float64)
+    pts = pixels_to_points(np.stack([u, v], -1), z, frame.K)
+    return (z > 0) & (np.linalg.norm(pts, axis=-1) <= OBJECT_RANGE) & (plane.height(pts) > OBJECT_HEIGHT)
+
+
+def on_object(grasps: Grasps, frame: RGBDFrame, mask: np.ndarray) -> np.ndarray:
+    """(N,) bool: each grasp center on an object (module docstring)."""
+    t = grasps.poses[:, :3, 3] if len(grasps) else np.zeros((0, 3))
+    if len(t) == 0:
+        return np.zeros(0, bool)
+    uv = project_points(t, frame.K)
+    H, W = mask.shape
+    hit = mask[window_pixels(mask.shape, uv, WINDOW_RADIUS)].any(1)
+    inside = (uv[:, 0] > -0.5) & (uv[:, 0] < W - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < H - 0.5)
+    D = surface_depth(frame.depth, uv, WINDOW_RADIUS)
+    z = t[:, 2]
+    return hit & inside & (D > 0) & (z >= D - IN_FRONT) & (z <= D + BEHIND)
+
+
+def frame_report(frame: RGBDFrame, grasps: Grasps, plane: TablePlane | None = None) -> dict:
+    """One frame's row: grasps, how many on an object, the filter's counts, reference matches."""
+    from kgn_viz.evaluate.reference import reference_grasps
+    from kgn_viz.evaluate.metrics import compute_metrics
+    from kgn_viz.types import GroundTruth
+
+    if plane is None:
+        plane = grasps.plane if grasps.plane is not None else fit_table_plane(frame.depth, frame.K, OBJECT_RANGE)
+    mask = object_pixels(frame, plane)
+    on = on_object(grasps, frame, mask) if mask is not None else None
+    row = {
+        "frame": frame.name,
+        "size": list(frame.size),
+        "object_pixels": "seg" if frame.seg is not None else ("plane" if mask is not None else "none"),
+        "table_plane": plane is not None,
+        "n_grasps": int(len(grasps)),
+        "on_object": None if on is None else int(on.sum()),
+        "share_on_object": None if on is None or not len(grasps) else float(on.mean()),
+        "counts": dict(grasps.counts),
+    }
+    ref = reference_grasps(frame)
+    if ref is not None and len(ref):
+        gt = GroundTruth(ref.poses, np.nan_to_num(ref.widths), np.zeros(len(ref), np.int64), ["reference"])
+        row["n_reference"] = int(len(ref))
+        row["reference_matched"] = {
+            f"{d * 100:g}cm_{th:g}deg": float(compute_metrics(grasps.poses, gt, d, th).gcr) for d, th in REFERENCE_TOLERANCES
+        }
+    return row
+
+
+def real_report(paths: Sequence[Path], predictor, params: DecodeParams = DecodeParams(), progress: bool = False) -> dict:
+    """Network + decode on every frame; per-frame rows and pooled figures (JSON-able)."""
+    from kgn_viz.decode.pipeline import decode
+    from kgn_viz.io.frames import load_frame
+
+    rows, e2e = [], []
+    for p in paths:
+        frame = load_frame(p)
+        t0 = time.perf_counter()
+        g = decode(predictor.forward(frame, params.keypoint_type), frame, params)
+        e2e.append((time.perf_counter() - t0) * 1e3)
+        row = frame_report(frame, g)
+        row["path"] = f"{Path(p).parent.name}/{Path(p).name}"  # folder/file: no machine paths
+        rows.append(row)
+        if progress:
+            print(f"{row['frame']}: {row['n_grasps']} grasps, {row['on_object']} on an object", flush=True)
+    scored = [r for r in rows if r["on_object"] is not None]
+    n = sum(r["n_grasps"] for r in scored)
+    on = sum(r["on_object"] for r in scored)
+    pooled = {
+        "frames": len(rows),
+        "frames_scored": len(scored),
+        "grasps": n,
+        "on_object": on,
+        "share_on_object": on / n if n else float("nan"),
+        "frames_with_grasp_on_object": sum(r["on_object"] > 0 for r in scored),
+        "frame_mean_share": float(np.mean([r["share_on_object"] or 0.0 for r in scored])) if scored else float("nan"),
+    }
+    refs = [r for r in rows if "n_reference" in r]
+    if refs:
+        tot = sum(r["n_reference"] for r in refs)
+        pooled["reference_matched"] = {
+            k: sum(r["reference_matched"][k] * r["n_reference"] for r in refs) / tot for k in refs[0]["reference_matched"]
+        }
+    return {
+        "params": {k: getattr(params, k) for k in params.__dataclass_fields__},
+        "rows": rows,
+        "pooled": pooled,
+        "end_to_end_ms_median": float(np.median(e2e)) if e2e else float("nan"),
+    }
+
+
+def format_real_table(res: dict) -> str:
+    """Markdown table of a ``real_report`` result."""
+    p = res["params"]
+    lines = [
+        f"Decode: {p['keypoint_type']} + {p['solver']}, threshold {p['threshold']}, top-k {p['topk']}, "
+        f"depth refinement {p['depth_refine']}{coverage_label(p)}, workspace filter "
+        + (f"on (range {p['max_range']:g} m, center {p['min_height']:g} to {p['max_height']:g} m above the table, "
+           f"surface under it >= {p['min_surface_height']:g} m)" if p["workspace"] else "off")
+        + ".\n",
+        "| frame | size | object pixels | table plane | grasps | on object | share % | collision check removed (table / surface) | workspace filter removed (range / below / high / on table) | reference matched % (2 cm, 30 / 3 cm, 45 deg) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in res["rows"]:
+        c = r["counts"]
+        rm = " / ".join(str(c.get(k, 0)) for k in RULE_KEYS) if "table_plane" in c else "-"
+        cl = f"{c['cl_table']} / {c['cl_surface']}" if "cl_table" in c else "-"
+        share = "-" if r["share_on_object"] is None else f"{100 * r['share_on_object']:.1f}"
+        ref = " / ".join(f"{100 * v:.1f}" for v in r["reference_matched"].values()) if "reference_matched" in r else "-"
+        lines.append(
+            f"| {r['frame']} | {r['size'][0]}x{r['size'][1]} | {r['object_pixels']} | {'yes' if r['table_plane'] else 'no'} | "
+            f"{r['n_grasps']} | {'-' if r['on_object'] is None else r['on_object']} | {share} | {cl} | {rm} | {ref} |"
+        )
+    q = res["pooled"]
+    lines.append("")
+    lines.append(
+        f"Pooled: {q['on_object']} of {q['grasps']} grasp centers on an object "
+        f"({100 * q['share_on_object']:.1f} %), {q['frames_with_grasp_on_object']} of {q['frames_scored']} frames with at least "
+        f"one grasp on an object, per-frame mean share {100 * q['frame_mean_share']:.1f} %."
+    )
+    if "reference_matched" in q:
+        lines.append("Reference predictions matched (pooled): " + ", ".join(
+            f"{d * 100:g} cm, {th:g} deg {100 * v:.1f} %"
+            for (d, th), v in zip(REFERENCE_TOLERANCES, q["reference_matched"].values())) + ".")
+    return "\n".join(lines) + "\n"
+
+
+def frames_in(folders: Sequence[Path]) -> list[Path]:
+    """Every openable frame under the folders (any supported format), sorted per folder."""
+    from kgn_viz.io.frames import find_frames
+
+    out = []
+    for d in folders:
+        out += find_frames(d)
+    return out
+

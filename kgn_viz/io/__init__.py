@@ -1,0 +1,10 @@
+"""Stage 1, frames in and out: a file (or upload) -> ``RGBDFrame``, and back.
+
+Takes a path or uploaded bytes; gives an ``RGBDFrame`` (colour, metric depth, intrinsics,
+optional ground truth) or a ``FrameError`` naming the problem. Every reader honours the
+``Limits`` it is given (file size, pixels, archive members, unpacked size).
+
+- frames.py: ``load_frame`` / ``save_frame`` dispatch over every supported format, uploads, source discovery
+- npz.py: our own per-view ``.npz`` format (frame + ground truth)
+- rrd.py: open a rerun ``.rrd`` recording as an ``RGBDFrame``
+"""
