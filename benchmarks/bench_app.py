@@ -36,32 +36,32 @@ def bench_slider(reps: int, scene: str, checkpoint: str | None) -> None:
     except Exception as e:
         fwd, which = labels_forward, f"ground-truth labels ({e})"
     app = KgnApp(port=free_port(), forward=fwd, scene=scene, rrd="off", verbose=False).start(background=False)
-    P = app.panels
+    panels = app.panels
     try:
         # Worst case: threshold 0.01 and no orientation check, so top-k alone sets how many
         # grasps go through PnP, metrics and drawing.
-        P.threshold.value = 0.01
-        P.orientation.value = False
+        panels.kgn.threshold.value = 0.01
+        panels.kgn.orientation.value = False
         print(f"scene {scene}, predictions from {which}; network forward {app.state.stats.forward_ms:.0f} ms (once); "
               f"threshold 0.01, orientation check off")
         for style in ("light", "mesh"):
-            P.style.value = style
+            panels.display.style.value = style
             for k in (100, 300):
                 ts, dec, draw = [], [], []
                 for i in range(reps + 2):
                     v = k if i % 2 == 0 else k - 1
                     t0 = time.perf_counter()
-                    P.topk.value = v
+                    panels.kgn.topk.value = v
                     ts.append((time.perf_counter() - t0) * 1e3)
                     dec.append(app.state.stats.decode_ms + app.state.stats.metrics_ms)
-                    draw.append(app.draw_ms)
+                    draw.append(app.renderer.draw_ms)
                 ts, dec, draw = ts[2:], dec[2:], draw[2:]  # first two build meshes for new width bins
                 print(
                     f"top-k {k:3d} style {style:5s}: slider -> scene update median {statistics.median(ts):6.1f} ms "
                     f"(p90 {sorted(ts)[int(0.9 * len(ts)) - 1]:6.1f}; decode+PnP+metrics {statistics.median(dec):5.1f}, "
                     f"draw {statistics.median(draw):5.1f}) shown {len(app.state.grasps)}"
                 )
-        P.style.value = "light"
+        panels.display.style.value = "light"
     finally:
         app.stop()
 
@@ -81,9 +81,9 @@ def bench_browser(reps: int, scene: str, checkpoint: str | None) -> None:
     count = """() => { const st = window.__viserSceneTree ? window.__viserSceneTree.getState() : {}; let n = 0;
       for (const [k, v] of Object.entries(st)) if (k === '/scene/pred/left' && v.message.type === 'BatchedMeshesMessage')
         n += v.message.props.batched_positions.byteLength / 12; return n; }"""
-    P = app.panels
-    P.threshold.value = 0.01
-    P.orientation.value = False
+    panels = app.panels
+    panels.kgn.threshold.value = 0.01
+    panels.kgn.orientation.value = False
     try:
         with sync_playwright() as p:
             b = launch_chromium(p)
@@ -97,7 +97,7 @@ def bench_browser(reps: int, scene: str, checkpoint: str | None) -> None:
                     v = k if i % 2 == 0 else k // 2  # alternate so the drawn count really changes
                     before = len(app.state.grasps)
                     t0 = time.perf_counter()
-                    P.topk.value = v
+                    panels.kgn.topk.value = v
                     n = len(app.state.grasps)
                     page.wait_for_function(f"() => ({count})() === {n}", timeout=30_000, polling=5)
                     if i % 2 == 0 and n != before:  # only changes the tab can observe

@@ -60,7 +60,8 @@ def main() -> None:
         DEFAULT_K,
     )
     try:  # a real frame if available: more realistic heatmaps
-        from kgn_viz.io.frames import find_demo_dir, load_frame
+        from kgn_viz.io.sources import find_demo_dir
+        from kgn_viz.io.frames import load_frame
 
         demo = find_demo_dir()
         if demo is not None and (demo / "color_img_0.png").is_file():

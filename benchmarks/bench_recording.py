@@ -40,7 +40,8 @@ def main() -> None:
 
     t0 = time.perf_counter()
     if a.source == "demo":
-        from kgn_viz.io.frames import find_demo_dir, load_frame
+        from kgn_viz.io.sources import find_demo_dir
+        from kgn_viz.io.frames import load_frame
 
         demo = find_demo_dir()
         frames = [load_frame(demo / f"color_img_{i}.png") for i in range(2)]

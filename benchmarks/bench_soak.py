@@ -58,7 +58,7 @@ def run_phase(name: str, moves: int, every: int, scene: str, checkpoint, rrd, li
         fwd, which = labels_forward, f"oracle ({e})"
     kw = {"limits": limits} if limits is not None else {}
     app = KgnApp(port=free_port(), forward=fwd, scene=scene, rrd=rrd, verbose=False, **kw).start(background=False)
-    P = app.panels
+    panels = app.panels
     browser = launch_chromium(playwright)
     pages = []
     try:
@@ -67,8 +67,8 @@ def run_phase(name: str, moves: int, every: int, scene: str, checkpoint, rrd, li
             page.goto(app.url)
             page.wait_for_function(f"() => ({COUNT_JS})() > 0", timeout=180_000)
             pages.append(page)
-        P.threshold.value = 0.1
-        P.orientation.value = False
+        panels.kgn.threshold.value = 0.1
+        panels.kgn.orientation.value = False
         unit = None
 
         def sync() -> None:
@@ -84,28 +84,28 @@ def run_phase(name: str, moves: int, every: int, scene: str, checkpoint, rrd, li
 
         sync()
         gc.collect()
-        curve = [(0, rss_mb(), app.recorder.path.stat().st_size if app.recorder else 0)]
+        curve = [(0, rss_mb(), app.recording.recorder.path.stat().st_size if app.recording.recorder else 0)]
         print(f"[{name}] predictions from {which}; {len(app.state.grasps)} grasps; two tabs connected; "
               f"RSS {curve[0][1]:.1f} MB", flush=True)
         seen = [False] * len(pages)  # the cap's notification, per tab
         t0 = time.perf_counter()
         for i in range(1, moves + 1):
             if i % 2:
-                P.topk.value = 60 + (i * 7) % 90
+                panels.kgn.topk.value = 60 + (i * 7) % 90
             else:
-                P.threshold.value = round(0.1 + ((i * 3) % 20) / 100, 2)
+                panels.kgn.threshold.value = round(0.1 + ((i * 3) % 20) / 100, 2)
             if i % every == 0:
                 sync()
                 seen = [a or page.get_by_text("Recording stopped").count() > 0 for a, page in zip(seen, pages)]
                 gc.collect()
-                size = app.recorder.path.stat().st_size if app.recorder is not None else 0
-                if app.recorder is None and app.last_recording is not None and app.last_recording.exists():
-                    size = app.last_recording.stat().st_size
+                size = app.recording.recorder.path.stat().st_size if app.recording.recorder is not None else 0
+                if app.recording.recorder is None and app.recording.last_recording is not None and app.recording.last_recording.exists():
+                    size = app.recording.last_recording.stat().st_size
                 curve.append((i, rss_mb(), size))
                 print(f"[{name}] move {i:5d}: RSS {curve[-1][1]:7.1f} MB  rrd {size / 1e6:7.2f} MB  "
                       f"({(time.perf_counter() - t0) / i * 1e3:.0f} ms/move)", flush=True)
         notified = seen
-        rec = app.recorder
+        rec = app.recording.recorder
         out = {"curve": curve, "notified": notified, "capped": bool(rec is not None and rec.capped),
                "path": None if rec is None else rec.path}
     finally:

@@ -40,26 +40,26 @@ def main() -> None:
     try:
         if not app.ready.wait(180):
             raise SystemExit("app never became ready")
-        P = app.panels
+        panels = app.panels
         if a.file:
-            P.file.value = a.file
+            panels.source.file.value = a.file
         if a.threshold is not None:
-            P.threshold.value = a.threshold
+            panels.kgn.threshold.value = a.threshold
         if a.topk is not None:
-            P.topk.value = a.topk
+            panels.kgn.topk.value = a.topk
         if a.color_by:
-            P.color_by.value = a.color_by
+            panels.display.color_by.value = a.color_by
         if a.show_gt:
-            P.show_gt.value = True
+            panels.display.show_gt.value = True
         if a.show_plane:
-            P.show_plane.value = True
+            panels.display.show_plane.value = True
         if a.tolerance is not None:
-            P.tolerance.value = P.tolerance.options[a.tolerance]
+            panels.metrics_tab.tolerance.value = panels.metrics_tab.tolerance.options[a.tolerance]
         if a.pick is not None:
             app.pick(a.pick)
         if a.ablate:
             with app.state.lock:
-                app.run_ablation()
+                app.ablation.run()
 
         def prepare(page) -> None:
             page.wait_for_function(

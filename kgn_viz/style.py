@@ -32,6 +32,9 @@ OUTCOME_COLORS = {
     "collision_approach": np.array([230, 50, 50], dtype=np.uint8),
 }
 NOT_TRIED = np.array([160, 160, 160], dtype=np.uint8)
+# the hand played back in the app's simulation (kgn_viz.app.simulation): palm and finger pads
+TRIAL_HAND_COLOR = (200, 200, 210)
+TRIAL_FINGER_COLOR = (70, 70, 80)
 
 # Nine well-separated hues for the orientation classes (tab10 minus grey).
 CLASS_COLORS = np.array(

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -158,6 +159,34 @@ class RGBDFrame:
             raise FrameError(f"segmentation shape {self.seg.shape} differs from image {rgb.shape[:2]}")
 
 
+class Bound(NamedTuple):
+    """The valid range of one numeric DecodeParams field."""
+
+    lo: float
+    hi: float
+    label: str  # how a ParamError names the field
+    whole: bool = False  # a whole number (an int field)
+
+
+# Every numeric DecodeParams field's (lo, hi), in one table: DecodeParams.__post_init__ checks
+# against it and the app clamps typed slider values to it.
+DECODE_BOUNDS: dict[str, Bound] = {
+    "threshold": Bound(0.0, 1.0, "threshold"),
+    "topk": Bound(*TOPK_RANGE, "top-k", whole=True),
+    "nms_kernel": Bound(1, NMS_KERNEL_MAX, "nms_kernel", whole=True),
+    "class_ratio": Bound(0.0, 1.0, "class_ratio"),
+    "max_reproj": Bound(0.0, math.inf, "max_reproj (px, 0 = off)"),
+    "collision_margin": Bound(0.0, 0.05, "collision_margin (m)"),
+    "finger_clearance": Bound(0.0, 0.1, "finger_clearance (m)"),
+    "max_backoff": Bound(0.0, 0.1, "max_backoff (m)"),
+    "max_range": Bound(1e-6, 100.0, "max_range (m)"),
+    "max_height": Bound(1e-6, 10.0, "max_height (m)"),
+    "min_height": Bound(-10.0, 10.0, "min_height (m)"),
+    "min_surface_height": Bound(-10.0, 10.0, "min_surface_height (m)"),
+    "dz_min": Bound(-10.0, 10.0, "dz_min (m)"),
+}
+
+
 @dataclass(frozen=True)
 class DecodeParams:
     """Everything decoding and PnP depend on; changing it never re-runs the network."""
@@ -201,14 +230,13 @@ class DecodeParams:
     max_backoff: float = 0.02
 
     def __post_init__(self):
-        """Every field checked here, so the CLI, the app and library callers get the same message."""
-        t = _number("threshold", "threshold", self.threshold, 0.0, 1.0)
-        k = int(_number("topk", "top-k", self.topk, *TOPK_RANGE, whole=True))
-        nms = int(_number("nms_kernel", "nms_kernel", self.nms_kernel, 1, NMS_KERNEL_MAX, whole=True))
-        if nms % 2 == 0:
-            raise ParamError("nms_kernel", f"nms_kernel must be an odd number >= 1, got {nms}")
-        ratio = _number("class_ratio", "class_ratio", self.class_ratio, 0.0, 1.0)
-        reproj = _number("max_reproj", "max_reproj (px, 0 = off)", self.max_reproj, 0.0, math.inf)
+        """Every field checked here, so the CLI, the app and library callers get the same message;
+        the numeric fields against DECODE_BOUNDS."""
+        for name, b in DECODE_BOUNDS.items():
+            v = _number(name, b.label, getattr(self, name), b.lo, b.hi, whole=b.whole)
+            object.__setattr__(self, name, int(v) if b.whole else float(v))
+        if self.nms_kernel % 2 == 0:
+            raise ParamError("nms_kernel", f"nms_kernel must be an odd number >= 1, got {self.nms_kernel}")
         for name, value, allowed in (("keypoint_type", self.keypoint_type, KEYPOINT_TYPES),
                                      ("solver", self.solver, SOLVERS), ("rank", self.rank, RANKS)):
             if not isinstance(value, str) or value not in allowed:
@@ -217,21 +245,10 @@ class DecodeParams:
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ParamError(name, f"{name} must be True or False, got {getattr(self, name)!r}")
             object.__setattr__(self, name, bool(getattr(self, name)))
-        for name, label, hi in (("collision_margin", "collision_margin (m)", 0.05),
-                                ("finger_clearance", "finger_clearance (m)", 0.1), ("max_backoff", "max_backoff (m)", 0.1)):
-            object.__setattr__(self, name, float(_number(name, label, getattr(self, name), 0.0, hi)))
         try:
-            refine = check_mode(self.depth_refine)  # True -> "surface"
+            object.__setattr__(self, "depth_refine", check_mode(self.depth_refine))  # True -> "surface"
         except ValueError as e:
             raise ParamError("depth_refine", str(e)) from None
-        for name, value in (("threshold", float(t)), ("topk", k), ("nms_kernel", nms), ("class_ratio", float(ratio)),
-                            ("max_reproj", float(reproj)), ("depth_refine", refine)):
-            object.__setattr__(self, name, value)
-        for name, label, hi in (("max_range", "max_range (m)", 100.0), ("max_height", "max_height (m)", 10.0)):
-            object.__setattr__(self, name, float(_number(name, label, getattr(self, name), 1e-6, hi)))
-        for name, label in (("min_height", "min_height (m)"), ("min_surface_height", "min_surface_height (m)"),
-                            ("dz_min", "dz_min (m)")):
-            object.__setattr__(self, name, float(_number(name, label, getattr(self, name), -10.0, 10.0)))
         if self.max_height <= self.min_height:
             raise ParamError("max_height", f"max_height must be above min_height, got {self.max_height:g} <= {self.min_height:g}")
 

@@ -17,7 +17,7 @@ imports; not project dependencies). Steps:
    ``--keep_res`` border is uneven: 4/3 px left/right, 15/14 px top/bottom) with the principal
    point shifted by the crop offset. The test rebuilds the crop from ``assets/kgn_demo``.
 3. ``harness.py run`` for v1 (demo option set, refinement inert), v1 with
-   ``--kpts_hm_thresh 0.1`` (refinement on) and v2, on both frames.
+   ``--kpts_hm_thresh 0.1`` (refinement on) and 0.5 (partly on) and v2, on both frames.
 4. Packs one ``<version>_<frame>.npz`` per network run (v1 and v1-refine share the heads):
 
    * ``head_hm``, ``head_hm_kpts``: the full raw logits (C, H, W) float32 (top-K reads all of them);
@@ -58,7 +58,8 @@ OUT = ROOT / "tests" / "data" / "kgn_original" / "decode"
 CROP = {"x0": 13, "y0": 17, "w": 601, "h": 451}
 CASES = [  # (version, variant, extra original opts)
     ("v1", "off", ""),
-    ("v1", "refine", "--kpts_hm_thresh 0.1"),
+    ("v1", "refine", "--kpts_hm_thresh 0.1"),  # refinement on: every keypoint snaps to a candidate
+    ("v1", "refine05", "--kpts_hm_thresh 0.5"),  # channels with no candidate > 0.5 keep the regressed keypoint
     ("v2", "off", ""),
 ]
 SPARSE_HEADS = ("w", "kpts_center_offset", "reg", "scales", "kpts_offset")
@@ -163,6 +164,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--work", default=None, help="scratch folder (default: a new temp folder)")
     ap.add_argument("--ckpt-dir", default=None, help="folder with kgnv1_random.pth / kgnv2_random.pth to reuse")
+    ap.add_argument("--versions", default="v1,v2", help="which versions to (re)make, comma-separated")
     ap.add_argument("--src", default=os.environ.get("KGN_ORIG_SRC", os.path.join(tempfile.gettempdir(), "kgn_orig_src")))
     a = ap.parse_args(argv)
     work = Path(a.work or tempfile.mkdtemp(prefix="kgn_golden_decode_"))
@@ -190,7 +192,7 @@ def main(argv=None) -> int:
     }
     OUT.mkdir(parents=True, exist_ok=True)
     for fname, (fargs, info) in frames.items():
-        for version in ("v1", "v2"):
+        for version in a.versions.split(","):
             tags = {}
             for v, variant, opt in CASES:
                 if v != version:

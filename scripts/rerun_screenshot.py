@@ -17,7 +17,8 @@ from pathlib import Path
 
 from devkit.browser import screenshot
 from kgn_viz.decode.pipeline import decode, encoded_labels
-from kgn_viz.io.frames import find_demo_dir, load_frame
+from kgn_viz.io.sources import find_demo_dir
+from kgn_viz.io.frames import load_frame
 from kgn_viz.evaluate.metrics import compute_metrics
 from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor
 from kgn_viz.recording.recorder import Recorder

@@ -137,20 +137,20 @@ def test_page_shows_default_scene_grasps(page, app):
 
 
 def test_topk_slider_changes_grippers_drawn(page, app):
-    P = app.panels
-    set_slider(page, P.threshold, 0.05)  # low enough that top-k, not the threshold, binds
+    panels = app.panels
+    set_slider(page, panels.kgn.threshold, 0.05)  # low enough that top-k, not the threshold, binds
     wait_until(lambda: abs(app.state.params.threshold - 0.05) < 1e-9)
-    set_slider(page, P.topk, 1)
+    set_slider(page, panels.kgn.topk, 1)
     wait_until(lambda: app.state.params.topk == 1)
     wait_drawn(page, len(app.state.grasps))
     one = drawn(page)
     assert one == 1
-    set_slider(page, P.topk, 300)
+    set_slider(page, panels.kgn.topk, 300)
     wait_until(lambda: app.state.params.topk == 300)
     wait_drawn(page, len(app.state.grasps))
     assert drawn(page) == app.drawn_counts()["pred"] > one
     # keyboard on the slider itself, as a user would nudge it
-    thumb = page.locator(f'[id="{P.topk._impl.uuid}"] [role=slider]')
+    thumb = page.locator(f'[id="{panels.kgn.topk._impl.uuid}"] [role=slider]')
     thumb.focus()
     thumb.press("Home")
     wait_until(lambda: app.state.params.topk == 1)
@@ -173,34 +173,34 @@ def test_collision_check_checkbox_toggles_the_check(page, app):
 
 
 def test_tetra_removes_and_explains_ippe(page, app):
-    P = app.panels
-    assert "IPPE" in dropdown_options(page, P.solver)
-    choose(page, P.kpt_type, "tetra")
+    panels = app.panels
+    assert "IPPE" in dropdown_options(page, panels.kgn.solver)
+    choose(page, panels.kgn.kpt_type, "tetra")
     wait_until(lambda: app.state.params.keypoint_type == "tetra")
     page.get_by_text("IPPE needs coplanar object points", exact=False).first.wait_for()
-    opts = dropdown_options(page, P.solver)
+    opts = dropdown_options(page, panels.kgn.solver)
     assert "IPPE" not in opts and "IPPE_SQUARE" not in opts and app.state.params.solver in opts
     page.get_by_text("switched to", exact=False).first.wait_for()  # the notification
     wait_drawn(page, len(app.state.grasps))
     page.screenshot(path=str(ARTIFACTS / "app_tetra.png"))
-    choose(page, P.kpt_type, "box")
+    choose(page, panels.kgn.kpt_type, "box")
     wait_until(lambda: app.state.params.keypoint_type == "box")
-    choose(page, P.solver, "IPPE")
+    choose(page, panels.kgn.solver, "IPPE")
     wait_until(lambda: app.state.params.solver == "IPPE")
 
 
 def test_colour_by_match_shows_its_legend(page, app):
-    P = app.panels
-    choose(page, P.color_by, "match")
-    wait_until(lambda: "matched" in P.legend.content)
+    panels = app.panels
+    choose(page, panels.display.color_by, "match")
+    wait_until(lambda: "matched" in panels.display.legend.content)
     page.get_by_text("unmatched", exact=False).first.wait_for()
-    choose(page, P.color_by, "score")
-    wait_until(lambda: "score:" in P.legend.content)
+    choose(page, panels.display.color_by, "score")
+    wait_until(lambda: "score:" in panels.display.legend.content)
 
 
 def test_bad_upload_shows_error_and_keeps_scene(page, app):
     frame, n = app.state.frame, drawn(page)
-    up = page.locator(f'[id="file_upload_{app.panels.upload._impl.uuid}"]')
+    up = page.locator(f'[id="file_upload_{app.panels.source.upload._impl.uuid}"]')
     up.set_input_files(files=[{"name": "broken.npz", "mimeType": "application/octet-stream",
                                "buffer": b"definitely not an npz"}])
     page.get_by_text("Could not open upload broken.npz").first.wait_for(timeout=20_000)
@@ -210,9 +210,9 @@ def test_bad_upload_shows_error_and_keeps_scene(page, app):
 
 
 def test_click_gripper_shows_details(page, app):
-    P = app.panels
-    P.show_camera.value = False  # the frustum image would catch the click
-    set_slider(page, P.topk, 1)
+    panels = app.panels
+    panels.display.show_camera.value = False  # the frustum image would catch the click
+    set_slider(page, panels.kgn.topk, 1)
     wait_until(lambda: app.state.params.topk == 1)
     wait_drawn(page, 1)
     page.wait_for_timeout(500)
@@ -236,8 +236,8 @@ def test_click_gripper_shows_details(page, app):
     page.get_by_role("tab", name="Selected grasp").click()
     page.get_by_text("Grasp #0").first.wait_for()
     page.screenshot(path=str(ARTIFACTS / "app_selected.png"))
-    P.show_camera.value = True
-    set_slider(page, P.topk, 100)
+    panels.display.show_camera.value = True
+    set_slider(page, panels.kgn.topk, 100)
     wait_until(lambda: app.state.params.topk == 100)
 
 
@@ -249,25 +249,25 @@ def _settled_pred_count(app) -> int:
 
 
 def test_second_tab_sees_same_state(browser, page, app):
-    P = app.panels
-    set_slider(page, P.topk, 5)
+    panels = app.panels
+    set_slider(page, panels.kgn.topk, 5)
     wait_until(lambda: app.state.params.topk == 5)
     second = open_page(browser, app)
     try:
         wait_drawn(second, _settled_pred_count(app))
-        assert slider_input(second, P.topk).input_value() == "5"
-        set_slider(second, P.topk, 2)  # the second tab drives, the first follows
+        assert slider_input(second, panels.kgn.topk).input_value() == "5"
+        set_slider(second, panels.kgn.topk, 2)  # the second tab drives, the first follows
         wait_until(lambda: app.state.params.topk == 2)
         n = _settled_pred_count(app)
         wait_drawn(page, n)
         wait_drawn(second, n)
         assert drawn(page) == drawn(second) == app.drawn_counts()["pred"]
-        page.wait_for_function(f"() => document.querySelector('[id=\"{P.topk._impl.uuid}\"]') !== null")
-        wait_until(lambda: slider_input(page, P.topk).input_value() == "2", timeout=10)
+        page.wait_for_function(f"() => document.querySelector('[id=\"{panels.kgn.topk._impl.uuid}\"]') !== null")
+        wait_until(lambda: slider_input(page, panels.kgn.topk).input_value() == "2", timeout=10)
         second.screenshot(path=str(ARTIFACTS / "app_second_tab.png"))
     finally:
         second.close()
-        set_slider(page, P.topk, 100)
+        set_slider(page, panels.kgn.topk, 100)
 
 
 # Position of a scene node as the browser holds it (its latest pose message).
@@ -280,7 +280,7 @@ NODE_POS_JS = """(name) => {
 def test_try_in_simulation_plays_the_trial_back(page, app):
     """The Simulation tab's button runs the selected grasp in pybullet and the browser shows the
     hand (and the object) moving through the recorded trial."""
-    P = app.panels
+    panels = app.panels
     # The previous test's last slider move re-decodes (which clears any selection) after the
     # browser sends it: wait for it to land and for its callback to finish before selecting.
     wait_until(lambda: app.state.params.topk == 100)
@@ -293,25 +293,25 @@ def test_try_in_simulation_plays_the_trial_back(page, app):
     start_z = []
     button.click()
     page.get_by_text("grasp #0:").first.wait_for(timeout=120_000)
-    r = app.last_trial
+    r = app.simulation.last_trial
     assert r is not None and r.outcome in ("success", "empty", "slip", "collision_pregrasp", "collision_approach")
     page.wait_for_function(f"() => ({NODE_POS_JS})('/sim/hand') !== null", timeout=30_000)
     start_z.append(page.evaluate(NODE_POS_JS, "/sim/hand")[2])
     # playback ends at the last recorded hand pose (lifted 10 cm when the grasp got that far)
-    wait_until(lambda: not app.simulator.playing.is_set(), timeout=60)
+    wait_until(lambda: not app.simulation.simulator.playing.is_set(), timeout=60)
     end = page.evaluate(NODE_POS_JS, "/sim/hand")
     page.wait_for_function(
         f"(z) => Math.abs(({NODE_POS_JS})('/sim/hand')[2] - z) < 1e-4", arg=float(r.hand_poses[-1][2, 3]), timeout=10_000
     )
     if r.outcome in ("success", "slip"):
         assert r.hand_poses[-1][2, 3] - r.hand_poses[0][2, 3] > 0.0  # it moved during playback
-        assert abs(end[2] - start_z[0]) > 0.01 or app.simulator.played_samples > 10
+        assert abs(end[2] - start_z[0]) > 0.01 or app.simulation.simulator.played_samples > 10
     page.screenshot(path=str(ARTIFACTS / "app_simulation.png"))
     # Try all shown colours the grippers by outcome and puts SSR beside GSR / GCR / OSR
     page.get_by_role("button", name="Try all shown").click()
     page.get_by_text("shown grasps succeed in simulation").first.wait_for(timeout=300_000)
-    assert P.color_by.value == "simulation"
-    assert app._shown_outcomes() is not None and len(app._shown_outcomes()) == len(app.state.grasps)
+    assert panels.display.color_by.value == "simulation"
+    assert app.state.shown_outcomes() is not None and len(app.state.shown_outcomes()) == len(app.state.grasps)
     page.get_by_text("SSR").first.wait_for()
     page.screenshot(path=str(ARTIFACTS / "app_simulation_all.png"))
-    P.color_by.value = "score"
+    panels.display.color_by.value = "score"

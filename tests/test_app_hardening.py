@@ -33,12 +33,12 @@ class Notes:
 
     def __init__(self, app, monkeypatch):
         self.items: list[tuple[str, str]] = []
-        orig = app._notify
+        orig = app.callbacks.notify
         def notify(ev, title, body, color="red", **kw):
             self.items.append((title, body))
             orig(ev, title, body, color, **kw)
 
-        monkeypatch.setattr(app, "_notify", notify)
+        monkeypatch.setattr(app.callbacks, "notify", notify)
 
     def text(self) -> str:
         return "\n".join(f"{t}: {b}" for t, b in self.items)
@@ -72,7 +72,7 @@ def test_upload_manifest_cannot_read_server_files(app, monkeypatch, tmp_path, en
     before, files = _snapshot(app), _files(tmp_path)
     data = _zip({"m.json": json.dumps({"color": entry, "depth": entry, "fx": 300, "fy": 300,
                                        "cx": 160, "cy": 120}).encode()})
-    assert app.open_upload("evil.zip", data) is False
+    assert app.loader.open_upload("evil.zip", data) is False
     msg = notes.text()
     assert "Could not open upload evil.zip" in msg and "refused" in msg
     assert "/tmp" not in msg.replace(entry, "") and "kgn_" not in msg and "not found" not in msg
@@ -83,7 +83,7 @@ def test_upload_manifest_cannot_read_server_files(app, monkeypatch, tmp_path, en
 def test_odd_upload_names_are_messages_not_exceptions(app, monkeypatch, name):
     notes = Notes(app, monkeypatch)
     before = _snapshot(app)
-    assert app.open_upload(name, b"not an npz at all") is False
+    assert app.loader.open_upload(name, b"not an npz at all") is False
     msg = notes.text()
     assert "IsADirectory" not in msg and "File name too long" not in msg and "/tmp" not in msg
     assert "kgn_upload" not in msg and len(msg) < 600
@@ -100,7 +100,7 @@ def test_huge_png_trio_is_refused_from_its_header(app, monkeypatch):
                  "cam_intrinsics.json": b'{"fx": 6000, "fy": 6000, "cx": 4000, "cy": 3000}'})
     assert len(data) < 300_000
     monkeypatch.setattr(cv2, "imdecode", lambda *a, **k: pytest.fail("decoded an image over the pixel limit"))
-    assert app.open_upload("big.zip", data) is False
+    assert app.loader.open_upload("big.zip", data) is False
     assert "8000x6000 = 48,000,000 pixels, over the limit" in notes.text()
     assert _snapshot(app) == before
 
@@ -109,7 +109,7 @@ def test_many_member_zip_is_refused_without_holding_the_lock_long(app, monkeypat
     notes = Notes(app, monkeypatch)
     data = _zip({f"e{i}": b"" for i in range(1000)})
     before = _snapshot(app)
-    assert app.open_upload("many.zip", data) is False
+    assert app.loader.open_upload("many.zip", data) is False
     assert "1,000 members, over the limit of 256" in notes.text()
     assert _snapshot(app) == before
 
@@ -117,7 +117,7 @@ def test_many_member_zip_is_refused_without_holding_the_lock_long(app, monkeypat
 def test_point_cloud_sent_to_tabs_has_a_budget(app, tmp_path):
     big = synthetic_frame(10, seed=3, size=(1280, 960))  # 1.2 M pixels
     p = save_npz(big, tmp_path / "big.npz")
-    assert app.open_upload("big.npz", p.read_bytes()) is True
+    assert app.loader.open_upload("big.npz", p.read_bytes()) is True
     assert len(app.layers.cloud.points) <= app.limits.browser_points
 
 
@@ -135,7 +135,7 @@ def test_slow_upload_does_not_hold_the_lock(app, tmp_path):
     f = synthetic_frame(12, seed=4)
     f.name = "slowframe"
     p = save_npz(f, tmp_path / "slow.npz")
-    up = threading.Thread(target=app.open_upload, args=("slow.npz", p.read_bytes()))
+    up = threading.Thread(target=app.loader.open_upload, args=("slow.npz", p.read_bytes()))
     up.start()
     try:
         assert entered.wait(30)
@@ -158,8 +158,8 @@ def test_generating_a_scene_does_not_hold_the_lock(app):
         return gen(mode, seed)
 
     app.sources._generate = slow_generate
-    seed0 = app._gen.seed
-    click = threading.Thread(target=_click, args=(app.panels.new_scene,))
+    seed0 = app.state.generator.seed
+    click = threading.Thread(target=_click, args=(app.panels.source.new_scene,))
     click.start()
     try:
         assert entered.wait(30)
@@ -168,13 +168,13 @@ def test_generating_a_scene_does_not_hold_the_lock(app):
         gate.set()
         click.join(30)
         app.sources._generate = gen
-    assert app._gen.seed == seed0 + 1 and f"seed {seed0 + 1}" in app.state.source_label
+    assert app.state.generator.seed == seed0 + 1 and f"seed {seed0 + 1}" in app.state.source_label
 
 
 def _slider_goes_through(app, topk: int, blocker: str) -> None:
     """Another tab moves the top-k slider while ``blocker`` runs: it must not wait for it."""
     done = threading.Event()
-    threading.Thread(target=lambda: (setattr(app.panels.topk, "value", topk), done.set())).start()
+    threading.Thread(target=lambda: (setattr(app.panels.kgn.topk, "value", topk), done.set())).start()
     assert done.wait(10), f"a slider change waited for {blocker}"
     assert app.state.params.topk == topk
 
@@ -190,38 +190,38 @@ def _click(button) -> None:
 # ------------------------------------------------------------------------- 4. typed values
 def test_typed_slider_values_are_clamped_with_a_notification(app, monkeypatch):
     notes = Notes(app, monkeypatch)
-    app.panels.topk.value = 100000
-    assert app.state.params.topk == 1000 == app.panels.topk.value
+    app.panels.kgn.topk.value = 100000
+    assert app.state.params.topk == 1000 == app.panels.kgn.topk.value
     assert "Top-k: 100000 is outside 1 to 1000; using 1000." in notes.text()
-    app.panels.threshold.value = -5.0
-    assert app.state.params.threshold == 0.0 == app.panels.threshold.value
+    app.panels.kgn.threshold.value = -5.0
+    assert app.state.params.threshold == 0.0 == app.panels.kgn.threshold.value
     assert "Center threshold: -5.0 is outside 0 to 1; using 0." in notes.text()
     n = len(notes.items)
-    app.panels.threshold.value = 0.0  # on the way to typing 0.05: in range, no note
-    app.panels.threshold.value = 0.05
+    app.panels.kgn.threshold.value = 0.0  # on the way to typing 0.05: in range, no note
+    app.panels.kgn.threshold.value = 0.05
     assert app.state.params.threshold == 0.05 and len(notes.items) == n
 
 
 # ------------------------------------------------------------------------- 3. recordings
 def test_recording_one_file_per_session_and_cap(app, monkeypatch, tmp_path):
     notes = Notes(app, monkeypatch)
-    app.rrd = "auto"
+    app.recording.rrd = "auto"
     R = app.panels.recording
     R.record.value = True
-    rec = app.recorder
+    rec = app.recording.recorder
     assert rec.path.parent == tmp_path / "recordings"  # under the working directory
     for k in range(3):
         R.record.value = False
-        app.panels.topk.value = 20 + k
+        app.panels.kgn.topk.value = 20 + k
         R.record.value = True
     assert _files(tmp_path / "recordings") == [rec.path.name]  # toggling never starts a new file
     moves = 0
     while not rec.capped and moves < 3000:
-        app.panels.topk.value = 5 + moves % 200
+        app.panels.kgn.topk.value = 5 + moves % 200
         moves += 1
     assert rec.capped and "Recording stopped" in notes.text() and R.record.value is False
     size = rec.path.stat().st_size
-    app.panels.topk.value = 3
+    app.panels.kgn.topk.value = 3
     assert rec.path.stat().st_size == size < app.limits.recording_max_bytes + 300_000
     assert _files(tmp_path / "recordings") == [rec.path.name]
     from kgn_viz.recording.web import rerun_binary
@@ -233,10 +233,10 @@ def test_recording_one_file_per_session_and_cap(app, monkeypatch, tmp_path):
 # ------------------------------------------------------------------------- 6. loopback only
 def test_every_listening_socket_is_loopback_with_every_toggle_on(app):
     R = app.panels.recording
-    app.rrd = "auto"
+    app.recording.rrd = "auto"
     R.record.value = True
     R.serve_web.value = True
-    viewer = app.recorder.web_viewer
+    viewer = app.recording.recorder.web_viewer
     assert viewer is not None and viewer.running and "127.0.0.1" in R.web_link.content
     socks = listening(os.getpid())
     ports = {p for _, p in socks}

@@ -11,7 +11,8 @@ import pytest
 from kgn_viz.settings import free_port
 from kgn_viz.types import DecodeParams
 from _app_fixtures import synthetic_frame, synthetic_sources
-from kgn_viz.app.colors import grasp_colors, legend_markdown, score_colors
+from kgn_viz.app.colors import legend_markdown
+from kgn_viz.style import grasp_colors, score_colors
 from kgn_viz.app.images import draw_keypoints, heatmap_channel, heatmap_overlay, HEATMAP_CHOICES
 from kgn_viz.app.models import labels_forward
 from kgn_viz.app.sources import GeneratorSpec, parse_scene_arg
@@ -196,11 +197,11 @@ def test_app_starts_with_grasps_drawn(app):
 
 def test_topk_slider_fires_callback_and_redraws(app):
     n_fwd = app.state.stats.n_forward
-    app.panels.topk.value = 7
+    app.panels.kgn.topk.value = 7
     assert app.state.params.topk == 7
     assert app.drawn_counts()["pred"] == 7
     assert {len(h.batched_positions) for h in app.layers.pred.handles.values()} == {7}  # every part
-    app.panels.topk.value = 100
+    app.panels.kgn.topk.value = 100
     assert app.drawn_counts()["pred"] == len(app.state.grasps) > 7
     assert app.state.stats.n_forward == n_fwd  # decode changes never re-run the network
 
@@ -252,65 +253,65 @@ def test_collision_check_controls(app):
 
 
 def test_keypoint_type_restricts_solver_dropdown(app):
-    P = app.panels
-    P.kpt_type.value = "tetra"
-    assert "IPPE" not in P.solver.options and "IPPE_SQUARE" not in P.solver.options
-    assert P.solver.value in P.solver.options and app.state.params.solver == P.solver.value
-    assert "IPPE" in P.solver_note.content and "coplanar" in P.solver_note.content
-    P.solver.value = "EPNP"
+    panels = app.panels
+    panels.kgn.kpt_type.value = "tetra"
+    assert "IPPE" not in panels.kgn.solver.options and "IPPE_SQUARE" not in panels.kgn.solver.options
+    assert panels.kgn.solver.value in panels.kgn.solver.options and app.state.params.solver == panels.kgn.solver.value
+    assert "IPPE" in panels.kgn.solver_note.content and "coplanar" in panels.kgn.solver_note.content
+    panels.kgn.solver.value = "EPNP"
     assert app.state.params.solver == "EPNP"
-    P.kpt_type.value = "box"
-    assert "IPPE" in P.solver.options and app.state.params.solver == "EPNP"  # still valid: kept
-    P.solver.value = "IPPE"
+    panels.kgn.kpt_type.value = "box"
+    assert "IPPE" in panels.kgn.solver.options and app.state.params.solver == "EPNP"  # still valid: kept
+    panels.kgn.solver.value = "IPPE"
     assert app.state.params.solver == "IPPE"
 
 
 def test_display_controls(app):
-    P = app.panels
-    P.color_by.value = "match"
-    assert "matched" in P.legend.content
-    P.show_gt.value = True
+    panels = app.panels
+    panels.display.color_by.value = "match"
+    assert "matched" in panels.display.legend.content
+    panels.display.show_gt.value = True
     assert app.layers.gt.visible and app.drawn_counts()["gt"] == len(app.state.frame.gt)
-    P.gt_max.value = 0
+    panels.display.gt_max.value = 0
     assert app.drawn_counts()["gt"] == 0
-    P.gt_max.value = 300
-    P.style.value = "mesh"
+    panels.display.gt_max.value = 300
+    panels.display.style.value = "mesh"
     assert app.layers.pred.style == "mesh" and "left" in app.layers.pred.handles
-    P.style.value = "light"
-    P.show_pred.value = False
+    panels.display.style.value = "light"
+    panels.display.show_pred.value = False
     assert not app.layers.pred.visible
-    P.show_pred.value = True
-    P.color_by.value = "score"
+    panels.display.show_pred.value = True
+    panels.display.color_by.value = "score"
 
 
 def test_metrics_panel_and_tolerance(app):
-    P = app.panels
-    assert "GSR" in P.metrics.content and "100.0%" in P.metrics.content
-    assert "above threshold" in P.metrics.content and "valid PnP" in P.metrics.content
+    panels = app.panels
+    assert "GSR" in panels.metrics_tab.metrics.content and "100.0%" in panels.metrics_tab.metrics.content
+    assert "above threshold" in panels.metrics_tab.metrics.content and "valid PnP" in panels.metrics_tab.metrics.content
     m = app.state.metrics  # the GCR note: labelled grasps vs predictions per object, from this view's counts
     assert f"Here {m.n_gt / m.n_objects:.0f} labelled grasps per object against {m.n_pred / m.n_objects:.0f} predictions" \
-        in P.metrics.content
-    P.tolerance.value = P.tolerance.options[2]
-    assert app.state.tolerance == (0.03, 45.0) and "3 cm / 45 deg" in P.metrics.content
-    P.tolerance.value = P.tolerance.options[0]
+        in panels.metrics_tab.metrics.content
+    panels.metrics_tab.tolerance.value = panels.metrics_tab.tolerance.options[2]
+    assert app.state.tolerance == (0.03, 45.0) and "3 cm / 45 deg" in panels.metrics_tab.metrics.content
+    panels.metrics_tab.tolerance.value = panels.metrics_tab.tolerance.options[0]
 
 
 def test_pick_shows_details_and_highlights(app):
-    before = app.panels.keypoint_image.image.copy() if hasattr(app.panels.keypoint_image, "image") else None
+    before = app.panels.images_tab.keypoint_image.image.copy() if hasattr(app.panels.images_tab.keypoint_image, "image") else None
     app.pick(0)
-    d = app.panels.details.content
+    d = app.panels.selection_tab.details.content
     assert "Grasp #0" in d and "nearest GT" in d and "matched" in d and "reprojection error" in d
     assert app.layers.selected is not None and app.layers.selected.visible
     if before is not None:
-        assert not np.array_equal(before, app.panels.keypoint_image.image)
-    app.panels.clear_selection.value = True  # a button "click" server-side
+        assert not np.array_equal(before, app.panels.images_tab.keypoint_image.image)
+    app.panels.selection_tab.clear_selection.value = True  # a button "click" server-side
     assert app.state.selected is None and not app.layers.selected.visible
 
 
 def test_bad_upload_keeps_scene(app):
     label, frame = app.state.source_label, app.state.frame
-    assert app.open_upload("broken.npz", b"this is not a zip file") is False
-    assert app.open_upload("empty.npz", b"") is False
+    assert app.loader.open_upload("broken.npz", b"this is not a zip file") is False
+    assert app.loader.open_upload("empty.npz", b"") is False
     assert app.state.frame is frame and app.state.source_label == label
 
 
@@ -318,19 +319,19 @@ def test_good_upload_opens(app, tmp_path):
     from kgn_viz.io.npz import save_npz
 
     p = save_npz(synthetic_frame(12, seed=5), tmp_path / "up.npz")
-    assert app.open_upload("up.npz", p.read_bytes()) is True
+    assert app.loader.open_upload("up.npz", p.read_bytes()) is True
     assert "up.npz" in app.state.source_label and len(app.state.frame.gt) == 12
 
 
 def test_generator_controls_load_new_frames(app):
-    P = app.panels
+    panels = app.panels
     n_fwd = app.state.stats.n_forward
-    P.gen_seed.value = 3
+    panels.source.gen_seed.value = 3
     assert app.state.frame.name == "synthetic30"
-    P.gen_view.value = 2
+    panels.source.gen_view.value = 2
     assert app.state.frame.name == "synthetic32"
-    P.new_scene.value = True
-    assert P.gen_seed.value == 4 and P.gen_view.value == 0 and app.state.frame.name == "synthetic40"
+    panels.source.new_scene.value = True
+    assert panels.source.gen_seed.value == 4 and panels.source.gen_view.value == 0 and app.state.frame.name == "synthetic40"
     assert app.state.stats.n_forward == n_fwd + 3  # one forward per new frame
 
 
@@ -341,7 +342,7 @@ def test_concurrent_callbacks_stay_consistent(app):
     def worker(values):
         try:
             for v in values:
-                app.panels.topk.value = v
+                app.panels.kgn.topk.value = v
         except Exception as e:  # pragma: no cover - reported below
             errors.append(e)
 
@@ -353,7 +354,7 @@ def test_concurrent_callbacks_stay_consistent(app):
     assert not errors
     with app.state.lock:
         assert app.drawn_counts()["pred"] == len(app.state.grasps)
-        assert app.state.params.topk == app.panels.topk.value  # the last callback saw the last value
+        assert app.state.params.topk == app.panels.kgn.topk.value  # the last callback saw the last value
 
 
 def test_generated_scene_end_to_end():
@@ -370,60 +371,60 @@ def test_generated_scene_end_to_end():
         assert s.frame.meta.get("T_world_cam") is not None and len(s.frame.gt) > 50
         assert len(s.grasps) == a.drawn_counts()["pred"] > 20
         assert s.metrics.gsr == pytest.approx(1.0) and s.metrics.osr == pytest.approx(1.0)
-        a.panels.gen_view.value = 3  # same scene, other camera: cached, no new physics
+        a.panels.source.gen_view.value = 3  # same scene, other camera: cached, no new physics
         assert s.frame.meta["view"] == 3 and s.metrics.gsr == pytest.approx(1.0)
     finally:
         a.stop()
 
 
 def test_recording_toggle_writes_rrd(app, tmp_path):
-    P = app.panels
-    app.rrd = str(tmp_path / "session.rrd")
+    panels = app.panels
+    app.recording.rrd = str(tmp_path / "session.rrd")
     try:
-        P.record.value = True
-        rec = app.recorder
-        assert rec is not None and str(rec.path) in P.record_path.content
+        panels.recording.record.value = True
+        rec = app.recording.recorder
+        assert rec is not None and str(rec.path) in panels.recording.record_path.content
         step0 = rec.step
-        P.topk.value = 11
-        P.topk.value = 12
+        panels.kgn.topk.value = 11
+        panels.kgn.topk.value = 12
         assert rec.step >= step0 + 2  # one decode step per slider change
-        P.record.value = False  # pauses: the same file goes on when ticked again
-        assert app.recorder is rec and rec.paused and "session.rrd" in P.record_path.content
-        P.topk.value = 13
+        panels.recording.record.value = False  # pauses: the same file goes on when ticked again
+        assert app.recording.recorder is rec and rec.paused and "session.rrd" in panels.recording.record_path.content
+        panels.kgn.topk.value = 13
         assert rec.step == step0 + 2
-        P.record.value = True
-        assert app.recorder is rec and not rec.paused and rec.step > step0 + 2
+        panels.recording.record.value = True
+        assert app.recording.recorder is rec and not rec.paused and rec.step > step0 + 2
         assert (tmp_path / "session.rrd").stat().st_size > 10_000
     finally:
-        P.record.value = False
-        if app.recorder is not None:
-            app.recorder.close()
-        app.recorder = None
-        app.rrd = "off"
+        panels.recording.record.value = False
+        if app.recording.recorder is not None:
+            app.recording.recorder.close()
+        app.recording.recorder = None
+        app.recording.rrd = "off"
 
 
 def test_file_dropdown_and_reference_layer(app):
-    P = app.panels
+    panels = app.panels
     label = "recordings/default_scene.npz"  # ships with the repository
-    assert label in P.file.options
-    P.file.value = label
+    assert label in panels.source.file.options
+    panels.source.file.value = label
     assert app.state.source_label == label and app.state.frame.gt is not None
     assert app.drawn_counts()["pred"] == len(app.state.grasps) > 0
-    P.gen_seed.value = 9  # back to the generator: the file choice resets so it can be picked again
-    assert P.file.value != label
+    panels.source.gen_seed.value = 9  # back to the generator: the file choice resets so it can be picked again
+    assert panels.source.file.value != label
     # A frame carrying the KGN demo's stored predictions draws them as the reference layer.
     f = synthetic_frame(10, seed=3)
     f.reference = {"grasp_pose_pred_cam": f.gt.poses[:6], "widths": f.gt.widths[:6]}
     with app.state.lock:
-        app._load(f, "with reference")
-    assert app.drawn_counts()["ref"] == 6 and "6 reference predictions" in P.source_info.content
-    P.show_ref.value = False
+        app.show_frame(f, "with reference")
+    assert app.drawn_counts()["ref"] == 6 and "6 reference predictions" in panels.source.source_info.content
+    panels.display.show_ref.value = False
     assert not app.layers.ref.visible
-    P.show_ref.value = True
+    panels.display.show_ref.value = True
 
 
 def test_over_stroke_widths_get_dark_fingers(app):
-    from kgn_viz.app.colors import OVER_STROKE
+    from kgn_viz.style import OVER_STROKE
 
     f = app.state.frame
     poses = np.stack([np.eye(4), np.eye(4)])
@@ -437,7 +438,7 @@ def test_over_stroke_widths_get_dark_fingers(app):
         assert h["left"].batched_colors[0].tolist() == c
         assert h["left"].batched_colors[1].tolist() == shade_for_3d(OVER_STROKE).tolist()
         assert h["fixed"].batched_colors[1].tolist() == c  # the rest keeps the colour mode
-        app._render_reference()
+        app.renderer.draw_reference()
     assert f is app.state.frame
 
 
@@ -448,18 +449,18 @@ def test_ablation_panel_runs_every_pair_and_jumps(app):
     from kgn_viz.ablation import grid
 
     n_fwd = app.state.stats.n_forward
-    app.panels.ablate_run.value = True  # a button "click" server-side
-    rows = app.ablation_rows
+    app.panels.ablation_tab.ablate_run.value = True  # a button "click" server-side
+    rows = app.ablation.rows
     assert app.state.stats.n_forward == n_fwd
     assert len({r.pair for r in rows}) == len(rows) == len(grid())
     assert {("tetra", "IPPE"), ("tetra", "ITERATIVE")} <= {r.pair for r in rows if r.skipped}
     valid = [r for r in rows if r.skipped is None]
-    assert len(app.panels.ablate_pair.options) == len(valid)
-    assert "box + IPPE" in app.panels.ablate_table.content and "Skipped" in app.panels.ablate_table.content
-    app.panels.ablate_pair.value = "tetra + P3P"
-    app.panels.ablate_apply.value = True
+    assert len(app.panels.ablation_tab.ablate_pair.options) == len(valid)
+    assert "box + IPPE" in app.panels.ablation_tab.ablate_table.content and "Skipped" in app.panels.ablation_tab.ablate_table.content
+    app.panels.ablation_tab.ablate_pair.value = "tetra + P3P"
+    app.panels.ablation_tab.ablate_apply.value = True
     assert (app.state.params.keypoint_type, app.state.params.solver) == ("tetra", "P3P")
-    assert app.panels.kpt_type.value == "tetra" and app.panels.solver.value == "P3P"
+    assert app.panels.kgn.kpt_type.value == "tetra" and app.panels.kgn.solver.value == "P3P"
 
 
 def test_workspace_filter_toggle_and_its_counts_in_metrics():

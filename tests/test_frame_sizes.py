@@ -14,7 +14,8 @@ from kgn_viz.synth.grasp_families import TEST_DENSITY
 from kgn_viz.evaluate.metrics import compute_metrics, match_matrix
 from kgn_viz.network.model import OUTPUT_STRIDE, get_config, input_size, prepare_frame
 from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor, frame_outputs
-from kgn_viz.synth.scene import CameraSpec, build_scene, camera_ground_truth, scene_rng, world_grasps
+from kgn_viz.synth.cameras import CameraSpec
+from kgn_viz.synth.scene import build_scene, camera_ground_truth, scene_rng, world_grasps
 from kgn_viz.network.targets import encode_targets
 from kgn_viz.types import DecodeParams, RGBDFrame
 

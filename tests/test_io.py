@@ -16,9 +16,12 @@ import pytest
 
 from kgn_viz.io import frames as kio
 from kgn_viz.evaluate.reference import reference_grasps
-from kgn_viz.io.frames import FrameError, list_sources, load_bytes, load_frame, save_frame
+from kgn_viz.io.frames import FrameError, load_frame, save_frame
+from kgn_viz.io.sources import find_demo_dir, list_sources
+from kgn_viz.io.uploads import load_bytes
 from kgn_viz.limits import DEFAULT_LIMITS
 from kgn_viz.io.npz import save_npz
+from kgn_viz.settings import REPO_ROOT
 from kgn_viz.types import GroundTruth, RGBDFrame
 
 H, W = 24, 32
@@ -268,7 +271,7 @@ def test_rrd_reader_errors_are_frame_errors(tmp_path, monkeypatch):
 
 
 # ------------------------------------------------------------------------------------ real KGN demo
-DEMO = kio.find_demo_dir()
+DEMO = find_demo_dir()
 needs_demo = pytest.mark.skipif(DEMO is None, reason="KGN demo frames not found (set KGN_VIZ_DEMO_DIR)")
 
 
@@ -363,9 +366,9 @@ def test_list_sources_default_finds_the_shipped_demo(monkeypatch):
     """The repository stands alone: its own assets/kgn_demo feeds the app's file list."""
     monkeypatch.delenv("KGN_VIZ_DEMO_DIR", raising=False)
     labels = dict(list_sources())
-    assert labels["KGN demo frame 0"] == kio.REPO_ROOT / "assets" / "kgn_demo" / "color_img_0.png"
+    assert labels["KGN demo frame 0"] == REPO_ROOT / "assets" / "kgn_demo" / "color_img_0.png"
     assert labels["KGN demo frame 1"].name == "color_img_1.png"
-    assert (kio.REPO_ROOT / "assets" / "kgn_demo" / "NOTICE.md").is_file()  # origin and licence
+    assert (REPO_ROOT / "assets" / "kgn_demo" / "NOTICE.md").is_file()  # origin and licence
 
 
 # ------------------------------------------------------------------------------------ bad input
@@ -491,7 +494,7 @@ def test_npz_that_unpacks_over_the_limit(tmp_path):
     p = tmp_path / "bomb.npz"
     np.savez_compressed(p, rgb=np.zeros((1000, 1000, 3), np.uint8), depth=np.zeros((1000, 1000), np.float32), K=K0)
     assert p.stat().st_size < 100_000
-    with pytest.raises(FrameError, match=r"bomb\.npz: unpacks to 7\.0 MB, over the size limit of 1\.0 MB"):
+    with pytest.raises(FrameError, match=r"bomb\.npz: unpacks to 7\.0 MB, over the limit of 1\.0 MB \(set KGN_VIZ_MAX_UNPACKED_BYTES"):
         load_frame(p, limits=DEFAULT_LIMITS.with_(max_unpacked_bytes=1_000_000))
 
 

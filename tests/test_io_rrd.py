@@ -7,7 +7,8 @@ import pytest
 import rerun as rr
 
 from kgn_viz.conventions import DEFAULT_K
-from kgn_viz.io.frames import find_demo_dir, load_frame
+from kgn_viz.io.sources import find_demo_dir
+from kgn_viz.io.frames import load_frame
 from kgn_viz.io.rrd import load_rrd
 from kgn_viz.recording.recorder import Recorder, save_rrd
 from kgn_viz.types import DecodeParams, FrameError, GroundTruth, Grasps, RawOutputs, RGBDFrame

@@ -16,7 +16,8 @@ from typer.testing import CliRunner
 
 from kgn_viz.io import frames as kio
 from kgn_viz.commands.cli import app
-from kgn_viz.io.frames import FrameError, load_bytes, load_frame, save_frame, upload_name
+from kgn_viz.io.frames import FrameError, load_frame, save_frame
+from kgn_viz.io.uploads import UPLOAD_NAME_CHARS, load_bytes, upload_name
 from kgn_viz.jsonout import dumps, finite_or_none
 from kgn_viz.limits import DEFAULT_LIMITS, Limits
 from kgn_viz.types import TOPK_RANGE, DecodeParams, ParamError, RGBDFrame
@@ -101,7 +102,7 @@ def test_zip_member_errors_name_the_archive_not_the_temp_folder(tmp_path):
 def test_upload_names_never_reach_the_file_system_raw(tmp_path, name):
     p = save_frame(make_frame(), tmp_path / "v.npz")
     shown, safe = upload_name(name)
-    assert "/" not in safe and safe not in (".", "..") and len(safe) <= kio.UPLOAD_NAME_CHARS and len(shown) <= 60
+    assert "/" not in safe and safe not in (".", "..") and len(safe) <= UPLOAD_NAME_CHARS and len(shown) <= 60
     if name.endswith(".npz"):
         assert load_bytes(name, p.read_bytes()).size == (W, H)
     else:

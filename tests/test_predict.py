@@ -9,7 +9,7 @@ import torch
 
 from kgn_viz.conventions import DEFAULT_K
 from kgn_viz.decode.pipeline import decode
-from kgn_viz.io.frames import find_demo_dir
+from kgn_viz.io.sources import find_demo_dir
 from kgn_viz.io.npz import save_npz
 from kgn_viz.keypoints import KEYPOINT_TYPES, NUM_CLASSES
 from kgn_viz.network.model import build_model

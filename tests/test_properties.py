@@ -15,7 +15,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from kgn_viz.io.frames import load_bytes, load_frame
+from kgn_viz.io.uploads import load_bytes
+from kgn_viz.io.frames import load_frame
 from kgn_viz.limits import Limits
 from kgn_viz.types import DecodeParams, FrameError, ParamError, RGBDFrame
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from kgn_viz.synth import realism as RZ
+from kgn_viz.synth import cameras as synth_cameras
 from kgn_viz.synth import scene as S
 from kgn_viz.conventions import invert_pose
 from kgn_viz.synth.grasp_families import TRAIN_DENSITY
@@ -97,7 +98,7 @@ def test_table_textures_are_deterministic_images():
 
 def test_cameras_cover_the_distance_elevation_and_sensor_ranges():
     rng = np.random.default_rng(1)
-    cams, names = S.sample_cameras_realistic(rng, 300)
+    cams, names = synth_cameras.sample_cameras_realistic(rng, 300)
     d = np.array([np.linalg.norm(c.T_world_cam[:3, 3]) for c in cams])
     el = np.degrees(np.array([np.arcsin(c.T_world_cam[2, 3] / np.linalg.norm(c.T_world_cam[:3, 3])) for c in cams]))
     assert d.min() < 0.5 and d.max() > 1.1 and el.min() < 35 and el.max() > 85

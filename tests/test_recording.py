@@ -23,13 +23,8 @@ from kgn_viz.decode.pipeline import decode, raw_from_targets
 from kgn_viz.keypoints import flip_left_right, project_keypoints
 from kgn_viz.evaluate.metrics import compute_metrics
 from kgn_viz import style
-from kgn_viz.recording.recorder import (
-    Recorder,
-    default_rrd_path,
-    gripper_segments,
-    recorder_for,
-    resolve_rrd_option,
-)
+from kgn_viz.recording.recorder import Recorder, gripper_segments, recorder_for
+from kgn_viz.recording.paths import default_rrd_path, resolve_rrd_option
 from kgn_viz.network.targets import encode_targets
 from kgn_viz.types import DecodeParams, GroundTruth, Grasps, RGBDFrame
 

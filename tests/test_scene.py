@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
+from kgn_viz.synth import cameras as synth_cameras
 from kgn_viz.synth import scene as S
 from kgn_viz.conventions import invert_pose, make_pose, pixels_to_points, transform_points
 from kgn_viz.gripper import collision_boxes
@@ -45,7 +46,7 @@ def test_known_point_projects_to_its_rendered_pixel_with_off_center_principal_po
     """A thin square parallel to the image plane: its rendered centroid is its projected center."""
     square = ShapeParams("cuboid", {"x": 0.03, "y": 0.03, "z": 0.0005})
     desc = S.SceneDesc("p", "single", [S.ObjectDesc(square, np.eye(4))], [])
-    cam = S.CameraSpec(S.look_at_pose(0.45, np.radians(90), 0.4), K_OFF, W, H)
+    cam = synth_cameras.CameraSpec(synth_cameras.look_at_pose(0.45, np.radians(90), 0.4), K_OFF, W, H)
     rng = np.random.default_rng(0)
     errs = []
     for _ in range(6):
@@ -203,7 +204,7 @@ def test_hollow_objects_use_concave_collision():
 
 def test_camera_poses_look_at_the_table_center_without_roll():
     rng = np.random.default_rng(5)
-    for cam in S.sample_cameras(rng, 20):
+    for cam in synth_cameras.sample_cameras(rng, 20):
         T = cam.T_world_cam
         c, f, r = T[:3, 3], T[:3, 2], T[:3, 0]
         assert 0.6 - 1e-9 <= np.linalg.norm(c) <= 1.0 + 1e-9
@@ -213,16 +214,16 @@ def test_camera_poses_look_at_the_table_center_without_roll():
         assert abs(r[2]) < 1e-12  # image x axis horizontal: no roll
         assert T[2, 1] <= 1e-12  # image y (down) points downwards in the world
     # Straight above is well defined too.
-    T = S.look_at_pose(0.8, np.pi / 2, 1.0)
+    T = synth_cameras.look_at_pose(0.8, np.pi / 2, 1.0)
     assert np.allclose(T[:3, 2], [0, 0, -1]) and np.isclose(np.linalg.det(T[:3, :3]), 1.0)
 
 
 def test_linearize_depth():
-    n, f = S.NEAR, S.FAR
+    n, f = synth_cameras.NEAR, synth_cameras.FAR
     for z in (0.3, 0.7, 1.5):
         d = (1 / n - 1 / z) / (1 / n - 1 / f)  # OpenGL depth buffer value of planar depth z
-        assert np.isclose(S.linearize_depth(np.array([d]))[0], z, rtol=1e-5)
-    assert S.linearize_depth(np.array([1.0]))[0] == 0.0
+        assert np.isclose(synth_cameras.linearize_depth(np.array([d]))[0], z, rtol=1e-5)
+    assert synth_cameras.linearize_depth(np.array([1.0]))[0] == 0.0
 
 
 def test_same_seed_same_scene_after_other_scenes():

@@ -5,7 +5,8 @@ import pytest
 
 from kgn_viz.conventions import invert_pose, make_pose
 from kgn_viz.synth.grasp_families import grasp_families
-from kgn_viz.synth.scene import CameraSpec, ObjectDesc, SceneDesc, look_at_pose
+from kgn_viz.synth.cameras import CameraSpec, look_at_pose
+from kgn_viz.synth.scene import ObjectDesc, SceneDesc
 from kgn_viz.synth.shapes import ShapeParams, make_mesh, signed_distance, wall_boxes
 from kgn_viz.trials.world import OUTCOMES, TrialParams, TrialWorld, outcome_counts, trial_view
 

@@ -1,12 +1,21 @@
 """The viser browser app (``kgn-viz serve`` / ``python app.py``).
 
-- state.py: AppState, the viser-free logic (cached network outputs, re-decode on change)
-- sources.py: generator and file sources
+- server.py: KgnApp, the wiring (one object per job below; the Display, Metrics and Selection bindings) and ``run_app``
+- decode_controls.py: the KGN panel: prediction source and decode settings, typed values clamped to their bounds
+- state.py: AppState, the viser-free owner of what is shown (frame, prediction source, cached outputs, decode, generator spec, trial outcomes)
+- callbacks.py: how GUI callbacks run (under the state lock, failures notified, the app's own assignments skipped)
+- panels.py: the GUI handles, one typed builder per folder / tab, and the decode sliders built from DecodeParams' bounds
+- render.py: drawing the state: the 3D layers, the 2D images (cv2), the panels' text and the status line
+- loading.py: the Source panel: generator, file list and uploads, each frame opened off the lock
+- recording_control.py: the Recording panel: the session's one rerun ``.rrd``, paused, capped, the web viewer
+- simulation.py: pybullet trials of the shown grasps, played back in the 3D view, and the Simulation folder
+- ablation_tab.py: the Ablation tab: every keypoint type x solver pair on the shown frame
+- sources.py: where frames come from (the generator, cached per scene; files and uploads)
 - models.py: network / ground-truth labels forward functions
-- scene_layers.py, colors.py, images.py: 3D layers, colours and legend, 2D overlays
-- panels.py: the GUI handles, one typed builder per folder / tab; text.py: the panels' markdown
-- server.py: KgnApp, the wiring
-- simulation.py: pybullet trials of the shown grasps, played back in the 3D view
+- scene_layers.py: the 3D layers (point cloud, camera, batched grippers, table plane, selection)
+- colors.py: the grippers' colour legend (the colours are kgn_viz.style's)
+- images.py: 2D overlays: keypoint shapes on the RGB, the center heatmap
+- text.py: the panels' markdown
 - upload_guard.py: the browser upload's size and name checks
 """
 

@@ -6,9 +6,9 @@ import numpy as np
 
 from kgn_viz.keypoints import NUM_CLASSES, class_range_deg
 from kgn_viz.rates import tolerance_label
-from kgn_viz.style import (  # noqa: F401  (re-exported: the app's modules read colours from here)
-    CLASS_COLORS, COLOR_MODES, GT_COLOR, GT_MATCHED, MATCHED, NO_GT, NOT_TRIED, OUTCOME_COLORS, OVER_STROKE,
-    PLANE_COLOR, REF_COLOR, SELECTED, UNMATCHED, grasp_colors, gt_colors, score_colors,
+from kgn_viz.style import (
+    CLASS_COLORS, GT_COLOR, MATCHED, NO_GT, NOT_TRIED, OUTCOME_COLORS, OVER_STROKE, REF_COLOR, SELECTED, UNMATCHED,
+    score_colors,
 )
 
 

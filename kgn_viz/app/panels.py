@@ -1,27 +1,74 @@
 """GUI panels (viser handles only, no logic): built once, shared by every browser tab.
 
 One builder per folder / tab, each returning a typed dataclass of the handles it made (the
-way viser's own examples return handles from ``add_*``); ``build_panels`` lays them out.
+way viser's own examples return handles from ``add_*``); ``build_panels`` lays them out and
+returns them all as ``Panels``, one attribute per folder / tab. The KGN panel's number sliders
+are built from ``DECODE_SLIDERS``; a typed value is clamped to ``DecodeParams``' own bounds.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 import viser
 
 from kgn_viz.keypoints import KEYPOINT_TYPES
-from kgn_viz.types import RANKS, REFINE_MODES, DecodeParams
-from kgn_viz.app.colors import COLOR_MODES
+from kgn_viz.style import COLOR_MODES
+from kgn_viz.types import DECODE_BOUNDS, RANKS, REFINE_MODES, DecodeParams
+from kgn_viz.app import text
 from kgn_viz.app.images import HEATMAP_CHOICES
 from kgn_viz.app.scene_layers import STYLES
 from kgn_viz.app.sources import MODES
-from kgn_viz.synth.scene import NUM_VIEWS
+from kgn_viz.app.state import PREDICTION_SOURCES
+from kgn_viz.synth.cameras import NUM_VIEWS
 from kgn_viz.rates import tolerance_label
 
 NO_FILE = "(choose a file)"
-PREDICTION_SOURCES = ("network", "labels (ground truth)")
+
+
+@dataclass(frozen=True)
+class DecodeSlider:
+    """A KGN-panel slider for one numeric DecodeParams field. ``lo``..``hi`` is the slider's own
+    (narrower) range in shown units; a typed value is clamped to the field's bounds instead."""
+
+    field: str  # the DecodeParams field (and the KgnPanel handle's name)
+    label: str
+    lo: float
+    hi: float
+    step: float
+    scale: float = 1.0  # shown value = field value * scale (1e3: metres shown in mm)
+    hint: str | None = None
+
+    @property
+    def whole(self) -> bool:
+        return DECODE_BOUNDS[self.field].whole
+
+    @property
+    def bounds(self) -> tuple[float, float]:
+        """The field's valid range (DECODE_BOUNDS) in shown units."""
+        b = DECODE_BOUNDS[self.field]
+        return b.lo * self.scale, b.hi * self.scale
+
+    def shown(self, params: DecodeParams) -> float:
+        """The slider's value for ``params`` (an int for whole fields: the slider then gives ints)."""
+        v = getattr(params, self.field) * self.scale
+        return int(round(v)) if self.whole else v
+
+    def value(self, shown: float) -> float:
+        """The field's value for a shown (already clamped) slider value."""
+        return int(shown) if self.whole else shown / self.scale
+
+
+DECODE_SLIDERS = (
+    DecodeSlider("threshold", "Center threshold", 0.01, 0.99, 0.01),
+    DecodeSlider("topk", "Top-k", 1, 300, 1),
+    DecodeSlider("collision_margin", "Collision margin mm", 0.0, 20.0, 0.5, scale=1e3,
+                 hint="Overlap with the observed surface tolerated (depth noise; pads touching the object)"),
+    DecodeSlider("max_reproj", "Max reprojection px", 0.0, 10.0, 0.5,
+                 hint="Drop grasps whose four keypoints no rigid gripper explains within this many pixels (0 = off)"),
+)
+_SLIDER = {sl.field: sl for sl in DECODE_SLIDERS}
 
 
 @dataclass
@@ -53,6 +100,10 @@ class KgnPanel:
     max_reproj: viser.GuiSliderHandle[float]
     rank: viser.GuiDropdownHandle[str]
     timing: viser.GuiMarkdownHandle
+
+    def sliders(self) -> tuple[tuple[DecodeSlider, viser.GuiSliderHandle], ...]:
+        """(spec, handle) of every DECODE_SLIDERS slider."""
+        return tuple((sl, getattr(self, sl.field)) for sl in DECODE_SLIDERS)
 
 
 def peak_label(kernel: int) -> str:
@@ -126,10 +177,6 @@ class RecordingPanel:
     web_link: viser.GuiMarkdownHandle
 
 
-_GROUPS = ("source", "kgn", "display", "images_tab", "metrics_tab", "selection_tab", "ablation_tab", "simulation_tab",
-           "recording")
-
-
 @dataclass
 class Panels:
     status: viser.GuiMarkdownHandle
@@ -142,16 +189,6 @@ class Panels:
     ablation_tab: AblationTab
     simulation_tab: SimulationTab
     recording: RecordingPanel
-
-    def __getattr__(self, name: str):
-        # Flat access (``panels.topk``) for tests, benchmarks and scripts written against the
-        # single-level layout; handle names are unique across the groups (checked in build_panels).
-        # Only reached when normal lookup fails, so group attributes themselves are unaffected.
-        for group in _GROUPS:
-            g = self.__dict__.get(group)
-            if g is not None and name in g.__dict__:
-                return g.__dict__[name]
-        raise AttributeError(name)
 
 
 def build_source(gui: viser.GuiApi, files: list[str]) -> SourcePanel:
@@ -171,12 +208,17 @@ def build_source(gui: viser.GuiApi, files: list[str]) -> SourcePanel:
         )
 
 
+def _add_slider(gui: viser.GuiApi, field: str, params: DecodeParams) -> viser.GuiSliderHandle:
+    sl = _SLIDER[field]
+    return gui.add_slider(sl.label, min=sl.lo, max=sl.hi, step=sl.step, initial_value=sl.shown(params), hint=sl.hint)
+
+
 def build_kgn(gui: viser.GuiApi, params: DecodeParams, solvers: list[str], note: str) -> KgnPanel:
     with gui.add_folder("KGN"):
         return KgnPanel(
             pred_source=gui.add_dropdown("Predictions from", PREDICTION_SOURCES, initial_value=PREDICTION_SOURCES[0]),
-            threshold=gui.add_slider("Center threshold", min=0.01, max=0.99, step=0.01, initial_value=params.threshold),
-            topk=gui.add_slider("Top-k", min=1, max=300, step=1, initial_value=params.topk),
+            threshold=_add_slider(gui, "threshold", params),
+            topk=_add_slider(gui, "topk", params),
             kpt_type=gui.add_dropdown("Keypoint type", KEYPOINT_TYPES, initial_value=params.keypoint_type),
             solver=gui.add_dropdown("PnP solver", tuple(solvers), initial_value=params.solver),
             solver_note=gui.add_markdown(note),
@@ -190,19 +232,13 @@ def build_kgn(gui: viser.GuiApi, params: DecodeParams, solvers: list[str], note:
                 "Collision check", initial_value=params.collision,
                 hint="Drop grasps whose hand, fingers opened for the approach, would hit the table or the observed surface",
             ),
-            collision_margin=gui.add_slider(
-                "Collision margin mm", min=0.0, max=20.0, step=0.5, initial_value=params.collision_margin * 1e3,
-                hint="Overlap with the observed surface tolerated (depth noise; pads touching the object)",
-            ),
+            collision_margin=_add_slider(gui, "collision_margin", params),
             peaks=gui.add_dropdown(
                 "Peak suppression", tuple(dict.fromkeys(peak_label(k) for k in (1, 3, 5, params.nms_kernel))),
                 initial_value=peak_label(params.nms_kernel),
                 hint="Off: every heatmap cell above the threshold is a grasp (more coverage, docs/coverage.md)",
             ),
-            max_reproj=gui.add_slider(
-                "Max reprojection px", min=0.0, max=10.0, step=0.5, initial_value=params.max_reproj,
-                hint="Drop grasps whose four keypoints no rigid gripper explains within this many pixels (0 = off)",
-            ),
+            max_reproj=_add_slider(gui, "max_reproj", params),
             rank=gui.add_dropdown("Ranking", RANKS, initial_value=params.rank),
             timing=gui.add_markdown(""),
         )
@@ -243,7 +279,7 @@ def build_metrics(gui: viser.GuiApi, tolerances) -> MetricsTab:
 
 def build_selection(gui: viser.GuiApi) -> SelectionTab:
     return SelectionTab(
-        details=gui.add_markdown("Click a predicted gripper in the 3D view."),
+        details=gui.add_markdown(text.NO_SELECTION),
         clear_selection=gui.add_button("Clear selection"),
     )
 
@@ -262,7 +298,7 @@ def build_simulation(gui: viser.GuiApi) -> SimulationTab:
     return SimulationTab(
         try_selected=gui.add_button("Try in simulation", hint="Execute the selected grasp with a Panda hand in pybullet"),
         try_all=gui.add_button("Try all shown", hint="Execute every shown grasp; colours grippers by outcome"),
-        sim_result=gui.add_markdown("Select a grasp, then try it in simulation."),
+        sim_result=gui.add_markdown(text.SIM_READY),
     )
 
 
@@ -305,7 +341,4 @@ def build_panels(server: viser.ViserServer, params: DecodeParams, solvers: list[
     server.gui.main_panel.dock_left()
 
     recording = build_recording(gui)
-    panels = Panels(status, source, kgn, display, images, metrics, selection, ablation, simulation, recording)
-    names = [*_GROUPS, *(f.name for g in _GROUPS for f in fields(getattr(panels, g)))]
-    assert len(names) == len(set(names)), "panel group and handle names must be unique (flat access)"
-    return panels
+    return Panels(status, source, kgn, display, images, metrics, selection, ablation, simulation, recording)

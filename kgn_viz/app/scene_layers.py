@@ -21,7 +21,7 @@ from kgn_viz.gripper import light_gripper, mesh_gripper, over_stroke
 from kgn_viz.types import RGBDFrame
 from kgn_viz.types import TablePlane
 from kgn_viz.decode.workspace import plane_corners
-from kgn_viz.app.colors import OVER_STROKE, SELECTED
+from kgn_viz.style import OVER_STROKE, PLANE_COLOR, SELECTED
 
 STYLES = ("light", "mesh")
 MAX_WIDTH_DRAWN = 0.25
@@ -296,8 +296,6 @@ class SceneLayers:
         """Draw the fitted table plane as a wireframe square around ``around`` (camera frame); hide it for None.
 
         Wireframe, opaque: a translucent surface made SwiftShader (software WebGL) stall the page."""
-        from kgn_viz.app.colors import PLANE_COLOR
-
         if plane is None:
             if self.plane is not None:
                 self.plane.visible = False

@@ -1,5 +1,8 @@
 """The app's *Try in simulation*: pybullet trials of shown grasps and their 3D playback.
 
+``SimulationControl`` is the Simulation folder (its buttons, the result text, colouring the
+grippers by outcome); ``Simulator`` runs the trials and plays one back.
+
 Trials need the frame's scene (a SceneDesc: shapes, settled poses) and camera pose, so only
 generated frames (and dataset views with a scene.json beside them) can be simulated; for any
 other frame ``SimScene.reason`` says why not. One TrialWorld per scene is kept, so trying
@@ -21,14 +24,20 @@ import numpy as np
 
 from kgn_viz.conventions import matrix_to_quat_wxyz
 from kgn_viz.gripper import collision_boxes
+from kgn_viz.style import TRIAL_FINGER_COLOR, TRIAL_HAND_COLOR
 from kgn_viz.synth.scene import SceneDesc
 from kgn_viz.synth.shapes import make_mesh
 from kgn_viz.trials.world import TrialParams, TrialResult, TrialWorld
+from kgn_viz.app import text
+from kgn_viz.app.callbacks import Callbacks
+from kgn_viz.app.panels import DisplayPanel, SimulationTab
+from kgn_viz.app.recording_control import RecordingControl
+from kgn_viz.app.render import Renderer
+from kgn_viz.app.sources import SceneSources
+from kgn_viz.app.state import AppState
 
 NO_SCENE = ("this frame has no simulated scene (only generated frames, or dataset views with a "
             "scene.json beside them, can be tried in simulation)")
-HAND_COLOR = (200, 200, 210)
-FINGER_COLOR = (70, 70, 80)
 
 
 @dataclass
@@ -110,19 +119,21 @@ class Simulator:
                 color=tuple(int(255 * c) for c in o.shape.color), opacity=0.85,
             ))
         hand = sc.add_frame("/sim/hand", show_axes=False)
-        (fhalf, T_left), _, (phalf, T_palm) = collision_boxes(result.opening)  # the boxes the trial simulates
-        sc.add_box("/sim/hand/palm", color=HAND_COLOR, dimensions=tuple(2 * phalf), position=tuple(T_palm[:3, 3]))
-        cx = float(T_left[0, 3])
-        fingers = [sc.add_box(f"/sim/hand/{n}", color=FINGER_COLOR, dimensions=tuple(2 * fhalf), position=(cx, 0.0, 0.0))
+        (finger_half, left_pose), _, (palm_half, palm_pose) = collision_boxes(result.opening)  # the boxes the trial simulates
+        sc.add_box("/sim/hand/palm", color=TRIAL_HAND_COLOR, dimensions=tuple(2 * palm_half),
+                   position=tuple(palm_pose[:3, 3]))
+        cx = float(left_pose[0, 3])
+        fingers = [sc.add_box(f"/sim/hand/{n}", color=TRIAL_FINGER_COLOR, dimensions=tuple(2 * finger_half),
+                              position=(cx, 0.0, 0.0))
                    for n in ("left", "right")]
 
         def show(k: int) -> None:
-            T = result.hand_poses[k]
-            hand.wxyz, hand.position = matrix_to_quat_wxyz(T[:3, :3]), T[:3, 3]
-            q = float(result.finger_gaps[k]) / 2 + float(fhalf[2])
+            hand_pose = result.hand_poses[k]
+            hand.wxyz, hand.position = matrix_to_quat_wxyz(hand_pose[:3, :3]), hand_pose[:3, 3]
+            q = float(result.finger_gaps[k]) / 2 + float(finger_half[2])
             fingers[0].position, fingers[1].position = (cx, 0.0, q), (cx, 0.0, -q)
-            for h, P in zip(objs, result.object_poses[k]):
-                h.wxyz, h.position = matrix_to_quat_wxyz(P[:3, :3]), P[:3, 3]
+            for h, object_pose in zip(objs, result.object_poses[k]):
+                h.wxyz, h.position = matrix_to_quat_wxyz(object_pose[:3, :3]), object_pose[:3, 3]
 
         def loop() -> None:
             self.playing.set()
@@ -152,3 +163,67 @@ class Simulator:
             threading.Thread(target=loop, name="kgn-sim-play", daemon=True).start()
         else:
             loop()
+
+
+class SimulationControl:
+    """The Simulation folder: ``scene`` is the shown frame's SimScene, ``last_trial`` the last
+    TrialResult played back; the outcomes of *Try all shown* go to the state."""
+
+    def __init__(self, server, state: AppState, tab: SimulationTab, display: DisplayPanel, sources: SceneSources,
+                 callbacks: Callbacks, renderer: Renderer, recording: RecordingControl) -> None:
+        self.state, self.tab, self.display, self.sources = state, tab, display, sources
+        self.callbacks, self.renderer, self.recording = callbacks, renderer, recording
+        self.simulator = Simulator(server)
+        self.scene = SimScene(None, None, NO_SCENE)
+        self.last_trial: TrialResult | None = None
+
+    def bind(self) -> None:
+        self.tab.try_selected.on_click(self.callbacks.locked(lambda _e: self.try_selected()))
+        self.tab.try_all.on_click(self.callbacks.locked(lambda _e: self.try_all()))
+
+    def _check_scene(self) -> None:
+        if not self.scene.ok:
+            raise ValueError(f"cannot simulate: {self.scene.reason}")
+
+    def try_selected(self, background: bool = True) -> TrialResult:
+        """*Try in simulation*: run the selected grasp in pybullet and play it back."""
+        with self.state.lock:
+            sel = self.state.selected
+            self._check_scene()
+            if sel is None:
+                raise ValueError("select a grasp first (click a predicted gripper)")
+            r = self.simulator.run(self.scene, sel.pose[None], [sel.width])[0]
+            self.last_trial = r
+            self.tab.sim_result.content = text.trial_markdown(r, sel.index)
+            self.recording.log_trial(r, self.scene.desc, f"grasp #{sel.index}")
+            self.simulator.play(self.scene, r, background=background)
+            return r
+
+    def try_all(self) -> list[TrialResult]:
+        """*Try all shown*: every shown grasp in pybullet; grippers coloured by outcome, SSR shown."""
+        with self.state.lock:
+            s = self.state
+            self._check_scene()
+            t0 = time.perf_counter()
+            res = self.simulator.run(self.scene, s.grasps.poses, s.grasps.widths)
+            s.set_trial_outcomes([r.outcome for r in res])
+            self.tab.sim_result.content = text.ssr_markdown(res, s.metrics, s.tolerance,
+                                                            (time.perf_counter() - t0) * 1e3)
+            with self.callbacks.programmatic():
+                self.display.color_by.value = "simulation"
+            self.renderer.render(decode=True)
+            return res
+
+    def update_scene(self) -> None:
+        """A new frame: enable the buttons for frames with a scene, else say why not."""
+        f = self.state.frame
+        desc = self.sources.scene_of(f) if f is not None else None
+        camera_pose = f.camera_pose if f is not None else None
+        reason = "" if desc is not None and camera_pose is not None else NO_SCENE
+        self.scene = SimScene(desc, camera_pose, reason)
+        self.simulator.clear()
+        self.tab.try_selected.disabled = self.tab.try_all.disabled = not self.scene.ok
+        self.tab.sim_result.content = text.SIM_READY if self.scene.ok else f"Simulation unavailable: {reason}."
+
+    def close(self) -> None:
+        self.simulator.close()

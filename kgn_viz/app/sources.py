@@ -8,8 +8,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from kgn_viz.synth.grasp_families import TEST_DENSITY
-from kgn_viz.io.frames import list_sources, load_bytes, load_frame, upload_name
-from kgn_viz.synth.scene import NUM_VIEWS, SceneDesc, generate_scene
+from kgn_viz.io.sources import list_sources
+from kgn_viz.io.uploads import load_bytes, upload_name
+from kgn_viz.io.frames import load_frame
+from kgn_viz.synth.cameras import NUM_VIEWS
+from kgn_viz.synth.scene import SceneDesc, generate_scene
 from kgn_viz.types import FrameError, RGBDFrame
 
 MODES = ("single", "multi")

@@ -1,10 +1,12 @@
-"""App state and logic, free of viser: one frame, its cached network outputs, decode settings.
+"""App state and logic, free of viser: the one owner of what the app shows.
 
-The network runs once per frame (``set_frame``); every decode/PnP setting change
-(``set_params``) re-decodes the cached ``RawOutputs``; a tolerance change only recomputes
-metrics; a selection change touches neither. All mutation happens under ``self.lock`` (an
-RLock, because viser fires update callbacks synchronously when the server assigns a
-handle's value, so a callback may re-enter).
+One frame, where its predictions come from (the network or the encoded labels), its cached
+network outputs, the decode settings, the generator spec and the trial outcomes. The network
+runs once per frame (``set_frame``); every decode/PnP setting change (``set_params``)
+re-decodes the cached ``RawOutputs``; a tolerance change only recomputes metrics; a selection
+change touches neither. All mutation happens under ``self.lock`` (an RLock, because viser
+fires update callbacks synchronously when the server assigns a handle's value, so a callback
+may re-enter).
 """
 
 from __future__ import annotations
@@ -20,11 +22,13 @@ from kgn_viz.decode.pipeline import decode, frame_geometry
 from kgn_viz.evaluate.metrics import TOLERANCES, compute_metrics
 from kgn_viz.decode.pnp import check_solver
 from kgn_viz.decode.pnp import solver_support as _support
-from kgn_viz.types import require_dz
-from kgn_viz.types import DecodeParams, FrameError, Grasps, RawOutputs, RGBDFrame
+from kgn_viz.types import DecodeParams, FrameError, Grasps, RawOutputs, RGBDFrame, require_dz
+from kgn_viz.app.sources import GeneratorSpec
 
 ForwardFn = Callable[[RGBDFrame], RawOutputs]
-DecodeFn = Callable[[RawOutputs, RGBDFrame, DecodeParams], Grasps]
+
+# Where the shown predictions come from: the network, or the frame's labels encoded as outputs.
+NETWORK, LABELS = PREDICTION_SOURCES = ("network", "labels (ground truth)")
 
 # Order in which a replacement solver is picked when the current one cannot take a keypoint set.
 SOLVER_PREFERENCE = ("IPPE", "P3P", "AP3P", "SQPNP", "ITERATIVE", "IPPE_SQUARE", "EPNP")
@@ -97,18 +101,13 @@ class Outputs:
 class AppState:
     """The app's single source of truth. Viser-free so it can be unit-tested."""
 
-    def __init__(
-        self,
-        forward: ForwardFn | None,
-        decode_fn: DecodeFn | None = None,
-        metrics_fn=None,
-        params: DecodeParams | None = None,
-        tolerance_index: int = 0,
-    ) -> None:
+    def __init__(self, forward: ForwardFn | None, params: DecodeParams | None = None, tolerance_index: int = 0) -> None:
         self.lock = threading.RLock()
-        self.forward = forward
-        self._decode = decode_fn
-        self._metrics = metrics_fn
+        self.forward = forward  # what set_frame runs: the network's forward, the labels', or None
+        self.network: ForwardFn | None = forward  # the loaded network's forward (None: none loaded)
+        self.prediction_source = NETWORK
+        self.network_note = ""  # why the network is not available, when it is not
+        self.generator = GeneratorSpec()  # the generator's scene (shown or not: the Source panel's choice)
         self.params = params or DecodeParams()
         self.tolerance_index = tolerance_index
         self.frame: RGBDFrame | None = None
@@ -118,7 +117,6 @@ class AppState:
         self.metrics = None
         self.selected: Selection | None = None
         self.stats = Stats()
-        self.version = 0  # bumps on every change of what is drawn
         self.frame_index = -1  # bumps per frame (rerun's frame timeline)
         self.decode_step = -1  # bumps per decode (rerun's decode timeline)
         self.model_error: str | None = None  # why no predictions are shown, if so
@@ -127,21 +125,42 @@ class AppState:
         # every re-decode.
         self._geometry_key: tuple | None = None
         self._frame_geometry = None  # decode.FrameGeometry of the current frame
+        # ((frame_index, decode_step), one trial outcome per shown grasp) of the last *Try all shown*
+        self._trial_outcomes: tuple[tuple[int, int], list[str]] | None = None
 
     # ---- helpers -------------------------------------------------------------------------
-    @property
-    def decode_fn(self) -> DecodeFn:
-        return self._decode or decode
-
-    @property
-    def metrics_fn(self):
-        return self._metrics or compute_metrics
-
     @property
     def tolerance(self) -> tuple[float, float]:
         return tolerances()[self.tolerance_index]
 
+    @property
+    def uses_labels(self) -> bool:
+        return self.prediction_source == LABELS
+
+    def shown_outcomes(self) -> list[str] | None:
+        """Trial outcomes of the shown grasps when they were tried at the current decode, else None."""
+        o = self._trial_outcomes
+        return o[1] if o is not None and o[0] == (self.frame_index, self.decode_step) else None
+
     # ---- mutations -----------------------------------------------------------------------
+    def set_prediction_source(self, source: str) -> None:
+        """Predictions from the network or from the frame's labels (takes effect with the next frame)."""
+        if source not in PREDICTION_SOURCES:
+            raise ValueError(f"predictions come from one of {PREDICTION_SOURCES}, got {source!r}")
+        with self.lock:
+            self.prediction_source = source
+            if source == LABELS:
+                from kgn_viz.app.models import labels_forward  # lazy: app.models imports torch
+
+                self.forward = labels_forward
+            else:
+                self.forward = self.network
+
+    def set_trial_outcomes(self, outcomes: list[str]) -> None:
+        """One outcome per shown grasp, tried at the current decode."""
+        with self.lock:
+            self._trial_outcomes = ((self.frame_index, self.decode_step), list(outcomes))
+
     def run_forward(self, frame: RGBDFrame, label: str = "") -> "Outputs":
         """The network on ``frame``; takes no lock, so the slow forward never blocks other
         callers (pass the result to :meth:`set_frame`). FrameError when the model fails."""
@@ -221,7 +240,6 @@ class AppState:
                 self._recompute_metrics()
                 if self.selected is not None:
                     self.select(self.selected.index)
-                self.version += 1
 
     def select(self, index: int | None) -> Selection | None:
         """Select predicted grasp ``index`` (in the current decode), or clear with None."""
@@ -259,16 +277,12 @@ class AppState:
                 # new outputs (another checkpoint) without a dz head: the paper's refinement instead
                 self.params = self.params.with_(depth_refine="surface")
             t0 = time.perf_counter()
-            if self._decode is None:
-                self.grasps = decode(self.raw, self.frame, self.params, geometry=self._geometry())
-            else:  # an injected decode (tests) takes the plain signature
-                self.grasps = self._decode(self.raw, self.frame, self.params)
+            self.grasps = decode(self.raw, self.frame, self.params, geometry=self._geometry())
             self.stats.decode_ms = (time.perf_counter() - t0) * 1e3
             self.stats.n_decode += 1
         self.decode_step += 1
         self._recompute_metrics()
         self.selected = None  # a re-decode renumbers the grasps
-        self.version += 1
 
     def _geometry(self):
         """The frame's table plane and observed points, fitted once per frame and settings."""
@@ -284,7 +298,7 @@ class AppState:
             return
         d, theta = self.tolerance
         t0 = time.perf_counter()
-        self.metrics = self.metrics_fn(self.grasps.poses, self.frame.gt, d, theta)
+        self.metrics = compute_metrics(self.grasps.poses, self.frame.gt, d, theta)
         self.stats.metrics_ms = (time.perf_counter() - t0) * 1e3
         self.stats.n_metrics += 1
 

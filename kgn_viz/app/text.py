@@ -107,6 +107,7 @@ def metrics_markdown(s) -> str:
 
 
 NO_SELECTION = "Click a predicted gripper in the 3D view."
+SIM_READY = "Select a grasp, then try it in simulation."
 
 
 def selection_markdown(sel, n_grasps: int, tolerance: tuple[float, float]) -> str:

@@ -143,7 +143,7 @@ def check_output(path: str | Path | None, option: str) -> None:
 
 def check_rrd_output(rrd: str, source: str) -> None:
     """``--rrd`` as :func:`check_output` sees it (after 'auto' / folder resolution)."""
-    from kgn_viz.recording.recorder import resolve_rrd_option
+    from kgn_viz.recording.paths import resolve_rrd_option
 
     check_output(resolve_rrd_option(rrd, source), "--rrd")
 

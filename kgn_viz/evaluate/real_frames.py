@@ -170,7 +170,7 @@ def format_real_table(res: dict) -> str:
 
 def frames_in(folders: Sequence[Path]) -> list[Path]:
     """Every openable frame under the folders (any supported format), sorted per folder."""
-    from kgn_viz.io.frames import find_frames
+    from kgn_viz.io.sources import find_frames
 
     out = []
     for d in folders:

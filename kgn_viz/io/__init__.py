@@ -4,7 +4,9 @@ Takes a path or uploaded bytes; gives an ``RGBDFrame`` (colour, metric depth, in
 optional ground truth) or a ``FrameError`` naming the problem. Every reader honours the
 ``Limits`` it is given (file size, pixels, archive members, unpacked size).
 
-- frames.py: ``load_frame`` / ``save_frame`` dispatch over every supported format, uploads, source discovery
+- frames.py: ``load_frame`` / ``save_frame``: dispatch over every supported format and their readers and writers
+- uploads.py: browser uploads (a name and bytes) and the safe name they are stored under
+- sources.py: where openable frames are (recordings folder, KGN demo frames, any folder)
 - npz.py: our own per-view ``.npz`` format (frame + ground truth)
 - rrd.py: open a rerun ``.rrd`` recording as an ``RGBDFrame``
 """

@@ -37,13 +37,10 @@ import numpy as np
 from kgn_viz.io.npz import load_npz, save_npz
 from kgn_viz.limits import (DEFAULT_LIMITS, ENV_PREFIX, Limits, check_archive, check_frame, check_pixels, image_header_size,
                      npy_header_shape, size_text)
-from kgn_viz.settings import REPO_ROOT, recordings_dir as recordings_dir_default
+
 from kgn_viz.types import FrameError, RGBDFrame
 
 DEFAULT_DEPTH_SCALE = 0.001  # metres per 16-bit depth unit (millimetres)
-UPLOAD_NAME_CHARS = 100  # longest file name an upload is stored under
-DEMO_ENV = "KGN_VIZ_DEMO_DIR"
-DEMO_DIR = REPO_ROOT / "assets" / "kgn_demo"  # two frames of the original KGN demo (see its NOTICE.md)
 
 COLOR_EXTS = (".png", ".jpg", ".jpeg")
 DEMO_PREDICTION_KEYS = ("grasp_pose_pred_cam", "widths", "reproj_errors", "center_scores")
@@ -215,144 +212,14 @@ def save_frame(
     raise FrameError(f"{path.name}: cannot write .zip archives; save a .npz instead")
 
 
-def upload_name(name: str) -> tuple[str, str]:
-    """(name shown in messages, safe file name to store it under) for an uploaded file's name.
 
-    The stored name keeps the extension (the format follows from it) and only
-    ``[A-Za-z0-9._-]``, at most ``UPLOAD_NAME_CHARS`` long; ``..``, ``/`` and the like never
-    reach the file system.
-    """
-    base = str(name).replace("\\", "/").rsplit("/", 1)[-1].strip()
-    if base in ("", ".", ".."):
-        base = "upload"
-    shown = base if len(base) <= 60 else base[:40] + "..." + base[-16:]
-    safe = re.sub(r"[^A-Za-z0-9._-]", "_", base).lstrip(".") or "upload"
-    stem, dot, ext = safe.rpartition(".")
-    if not dot or len(ext) > 16:
-        stem, ext = safe, ""
-    keep = UPLOAD_NAME_CHARS - len(ext) - 1
-    safe = (stem[:keep] or "upload") + (f".{ext}" if ext else "")
-    return shown, safe
-
-
-def load_bytes(name: str, data: bytes, limits: Limits | None = None, **opts) -> RGBDFrame:
-    """Load an uploaded file (browser upload: a filename and its bytes).
-
-    A single ``.npz`` or ``.rrd`` is the main case; a ``.zip`` can carry a PNG trio or KGN demo
-    files. Messages name the uploaded file, never a server path. The upload's size bound is
-    ``limits.max_upload_bytes``; ``opts`` go to :func:`load_frame`.
-    """
-    lim = DEFAULT_LIMITS if limits is None else limits
-    max_bytes = lim.max_upload_bytes
-    shown, safe = upload_name(name)
-    if len(data) > max_bytes:
-        raise FrameError(
-            f"{shown}: upload is {_size(len(data))}, over the size limit of {_size(max_bytes)} "
-            f"(set {ENV_PREFIX}MAX_UPLOAD_BYTES to raise it)"
-        )
-    with tempfile.TemporaryDirectory(prefix="kgn_upload_") as tmp:
-        p = Path(tmp) / safe
-        try:
-            p.write_bytes(data)
-            # inside, files obey the file limit and archives the unpacked-size limit
-            frame = load_frame(p, limits=lim.with_(max_file_bytes=max(max_bytes, lim.max_file_bytes)), **opts)
-        except (FrameError, OSError) as e:
-            msg = str(e) if isinstance(e, FrameError) else f"{safe}: {e.strerror or type(e).__name__}"
-            raise FrameError(_scrub(msg, Path(tmp), "the upload", safe, shown)) from None
-    frame.meta["source"] = f"upload:{shown}"
-    return frame
-
-
-def _scrub(msg: str, root: Path, label: str, stored: str = "", shown: str = "") -> str:
+def scrub_temp_paths(msg: str, root: Path, label: str, stored: str = "", shown: str = "") -> str:
     """``msg`` with the temporary folder ``root`` written as ``label`` (files in it as
     ``label:file`` for archives) and the stored file name shown as it was uploaded."""
     for r in sorted({str(root.resolve()), str(root)}, key=len, reverse=True):
         msg = msg.replace(r + os.sep, f"{label}:" if label.endswith(".zip") else "").replace(r, label)
     return msg.replace(stored, shown) if stored and stored != shown else msg
 
-
-def list_sources(recordings_dir: str | Path | None = None, demo_dir: str | Path | None = None) -> list[tuple[str, Path]]:
-    """Openable frames: files in ``recordings/`` (newest first) and the KGN demo frames.
-
-    ``recordings/`` is :func:`kgn_viz.settings.recordings_dir` (under the working directory) by
-    default. The demo folder is ``$KGN_VIZ_DEMO_DIR`` if set, else the two frames shipped in
-    ``<repo>/assets/kgn_demo``. Missing folders give no entries. Labels are for a dropdown.
-    """
-    rec = Path(recordings_dir) if recordings_dir is not None else recordings_dir_default()
-    out = [(f"recordings/{p.relative_to(rec).as_posix()}", p) for p in _newest_first(_scan(rec))]
-    demo = Path(demo_dir) if demo_dir is not None else find_demo_dir()
-    if demo is not None and demo.resolve() != rec.resolve():
-        out += [(_demo_label(p, demo), p) for p in _scan(demo)]
-    return out
-
-
-def find_frames(root: str | Path) -> list[Path]:
-    """Every openable frame under a folder (any supported format; a KGN demo frame once, as its colour image)."""
-    return _scan(Path(root))
-
-
-def _newest_first(paths: list[Path]) -> list[Path]:
-    def mtime(p: Path) -> float:
-        try:
-            return p.stat().st_mtime
-        except OSError:
-            return 0.0
-    return sorted(paths, key=lambda p: (-mtime(p), p.as_posix()))
-
-
-def _demo_label(p: Path, root: Path) -> str:
-    m = _DEMO_RE.match(p.name)
-    sub = p.parent.relative_to(root).as_posix()
-    where = "" if sub == "." else f" ({sub})"
-    return f"KGN demo frame {m.group(2)}{where}" if m else f"KGN demo: {p.relative_to(root).as_posix()}"
-
-
-def find_demo_dir() -> Path | None:
-    """``$KGN_VIZ_DEMO_DIR``, else the repository's ``assets/kgn_demo``; None if it is not a folder."""
-    env = os.environ.get(DEMO_ENV)
-    d = Path(env).expanduser() if env else DEMO_DIR
-    return d if d.is_dir() else None
-
-
-def _scan(root: Path) -> list[Path]:
-    """One entry per openable frame under ``root`` (by name; nothing is read)."""
-    if not root.is_dir():
-        return []
-    found, named = [], set()
-    for p in sorted(root.rglob("*")):
-        if not p.is_file() or p.name.startswith("."):
-            continue
-        low = p.name.lower()
-        m = _DEMO_RE.match(p.name)
-        if m:  # one entry per demo frame: its colour image, when the other two are there
-            if m.group(1).lower() == "color_img" and all(
-                (p.parent / f"{s}_{m.group(2)}{e}").is_file() for s, e in (("depth_raw", ".npy"), ("poses", ".npz"))
-            ):
-                found.append(p)
-            continue
-        if p.suffix.lower() in (".npz", ".rrd"):
-            found.append(p)
-        elif p.suffix.lower() in COLOR_EXTS and not low.endswith("_depth.png"):
-            if (p.with_suffix("").parent / (p.stem + "_depth.png")).is_file():
-                found.append(p)
-        elif p.suffix.lower() == ".json" and not low.endswith("_intrinsics.json"):
-            color = _manifest_color(p)
-            if color is not None:
-                found.append(p)
-                named.add(color)
-    return [p for p in found if p.resolve() not in named]  # a manifest's colour file is listed once, as the manifest
-
-
-def _manifest_color(p: Path) -> Path | None:
-    try:
-        if p.stat().st_size > 1_000_000:
-            return None
-        d = json.loads(p.read_text())
-        if isinstance(d, dict) and isinstance(d.get("color"), str) and isinstance(d.get("depth"), str):
-            return (p.parent / d["color"]).resolve()
-    except (OSError, ValueError):
-        pass
-    return None
 
 
 def _fields(frame: RGBDFrame) -> dict:
@@ -647,16 +514,16 @@ def _load_zip(path: Path, depth_scale, intrinsics, max_bytes, index, lim: Limits
                     target.parent.mkdir(parents=True, exist_ok=True)
                     with zf.open(info) as src, open(target, "wb") as dst:
                         shutil.copyfileobj(src, dst)
-            frames = [p for p in _scan(root) if p.suffix.lower() != ".zip"]
+            frames = [p for p in scan_frames(root) if p.suffix.lower() != ".zip"]
             if not frames:
                 raise FrameError(f"{path.name}: archive holds no openable frame; supported: {SUPPORTED}")
             frame = load_frame(frames[0], depth_scale=depth_scale, intrinsics=intrinsics, index=index, limits=lim)
         except FrameError as e:  # name members as archive.zip:member, never the temporary folder
-            msg = _scrub(str(e), root, path.name)
+            msg = scrub_temp_paths(str(e), root, path.name)
             raise FrameError(msg if msg.startswith(path.name) else f"{path.name}: {msg}") from None
         except (zipfile.BadZipFile, OSError, RuntimeError, NotImplementedError, EOFError, ValueError) as e:
             raise FrameError(f"{path.name}: not a readable .zip archive "
-                             f"({_scrub(str(e), root, path.name)})") from None
+                             f"({scrub_temp_paths(str(e), root, path.name)})") from None
     frame.meta["source"] = f"{path}:{frames[0].relative_to(root).as_posix()}"
     if len(frames) > 1:
         frame.meta["archive_frames"] = [p.relative_to(root).as_posix() for p in frames]
@@ -701,3 +568,44 @@ def _save_demo(frame: RGBDFrame, folder: Path, i: int) -> Path:
             arrays[k] = np.asarray(v)
     np.savez(folder / f"poses_{i}.npz", **arrays)
     return color
+
+
+def scan_frames(root: Path) -> list[Path]:
+    """One entry per openable frame under ``root`` (by name; nothing is read)."""
+    if not root.is_dir():
+        return []
+    found, named = [], set()
+    for p in sorted(root.rglob("*")):
+        if not p.is_file() or p.name.startswith("."):
+            continue
+        low = p.name.lower()
+        m = _DEMO_RE.match(p.name)
+        if m:  # one entry per demo frame: its colour image, when the other two are there
+            if m.group(1).lower() == "color_img" and all(
+                (p.parent / f"{s}_{m.group(2)}{e}").is_file() for s, e in (("depth_raw", ".npy"), ("poses", ".npz"))
+            ):
+                found.append(p)
+            continue
+        if p.suffix.lower() in (".npz", ".rrd"):
+            found.append(p)
+        elif p.suffix.lower() in COLOR_EXTS and not low.endswith("_depth.png"):
+            if (p.with_suffix("").parent / (p.stem + "_depth.png")).is_file():
+                found.append(p)
+        elif p.suffix.lower() == ".json" and not low.endswith("_intrinsics.json"):
+            color = _manifest_color(p)
+            if color is not None:
+                found.append(p)
+                named.add(color)
+    return [p for p in found if p.resolve() not in named]  # a manifest's colour file is listed once, as the manifest
+
+
+def _manifest_color(p: Path) -> Path | None:
+    try:
+        if p.stat().st_size > 1_000_000:
+            return None
+        d = json.loads(p.read_text())
+        if isinstance(d, dict) and isinstance(d.get("color"), str) and isinstance(d.get("depth"), str):
+            return (p.parent / d["color"]).resolve()
+    except (OSError, ValueError):
+        pass
+    return None

@@ -240,6 +240,7 @@ def orientation_classes(kpts: np.ndarray, num_classes: int) -> np.ndarray:
     ori = np.arctan2(dy, dx)
     cls = np.floor((ori - np.float32(-np.pi / 2)) / np.float32(np.pi / num_classes))
     cls[cls >= num_classes] = num_classes - 1
+    cls[~np.isfinite(cls)] = -1  # NaN keypoints: no class (the original's int cast of NaN never matches either)
     return cls.astype(np.int64)
 
 

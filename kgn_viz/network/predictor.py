@@ -77,7 +77,7 @@ class Predictor:
             )
             raise CheckpointError(f"no KGN checkpoint at {path} ({hint})")
         try:
-            ck = torch.load(path, map_location="cpu", weights_only=False)
+            ck = torch.load(path, map_location="cpu", weights_only=True)  # a checkpoint must not be able to run code
             model = KGN(ModelConfig(**ck["config"]))
             model.load_state_dict(ck["model"])
         except Exception as e:

@@ -262,7 +262,7 @@ def save_checkpoint(path: Path, model: KGN, optimizer=None, **extra) -> Path:
 
 def export_weights(src: Path, dst: Path) -> Path:
     """Copy a training checkpoint without the optimizer state (what ships in assets/)."""
-    ck = torch.load(src, map_location="cpu", weights_only=False)
+    ck = torch.load(src, map_location="cpu", weights_only=True)  # a checkpoint must not be able to run code
     ck.pop("optimizer", None)
     dst = Path(dst)
     dst.parent.mkdir(parents=True, exist_ok=True)
@@ -324,14 +324,14 @@ def train(cfg: TrainConfig) -> dict:
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     step, epoch0, history = 0, 0, []
     if cfg.resume:
-        ck = torch.load(cfg.resume, map_location="cpu", weights_only=False)
+        ck = torch.load(cfg.resume, map_location="cpu", weights_only=True)  # a checkpoint must not be able to run code
         model.load_state_dict(ck["model"])
         if "optimizer" in ck:
             optimizer.load_state_dict(ck["optimizer"])
         step, epoch0, history = ck.get("step", 0), ck.get("epoch", 0), ck.get("history", [])
         log(f"resumed {cfg.resume} at step {step} epoch {epoch0}")
     if cfg.init and not cfg.resume:
-        ck0 = torch.load(cfg.init, map_location="cpu", weights_only=False)
+        ck0 = torch.load(cfg.init, map_location="cpu", weights_only=True)  # a checkpoint must not be able to run code
         if ck0["config"].get("name") != mcfg.name:
             raise ValueError(f"--init {cfg.init} is a {ck0['config'].get('name')!r} model, not {mcfg.name!r}")
         missing, unexpected = model.load_state_dict(ck0["model"], strict=False)

@@ -15,7 +15,6 @@ rebuilds the frame exactly (K also travels as float64 next to the float32 Pinhol
 
 from __future__ import annotations
 
-import re
 import threading
 import uuid
 from dataclasses import asdict
@@ -29,7 +28,8 @@ from rerun.components.annotation_context import AnnotationContextBatch
 
 from kgn_viz import blueprint as bp
 from kgn_viz.keypoints import project_keypoints
-from kgn_viz.settings import REPO_ROOT, free_port, recordings_dir
+from kgn_viz.recording.paths import default_rrd_path, resolve_rrd_option, slug
+from kgn_viz.settings import REPO_ROOT, free_port
 from kgn_viz.rates import tolerance_label
 from kgn_viz.evaluate.reference import reference_grasps
 from kgn_viz.style import (
@@ -41,7 +41,6 @@ from kgn_viz.types import DecodeParams, Grasps, RawOutputs, RGBDFrame
 
 EXAMPLE_DIR = REPO_ROOT / "recordings"  # the shipped example recording (a repository file)
 APPLICATION_ID = "kgn-viz"
-OFF_VALUES = frozenset({"off", "none", "no", "false", "0", "disable", "disabled"})
 
 # Names of the exact (float64 / integer) side channels logged as AnyValues; io_rrd reads them.
 ANY_K = "kgn_K"
@@ -55,43 +54,6 @@ ANY_FRAME_NAME = "kgn_frame_name"
 # predictions by match status (the app's "match" colours) when metrics exist, else by score
 # (the app's default); ground truth by coverage.
 
-
-# ------------------------------------------------------------------------------ paths / CLI
-def _slug(text: str, limit: int = 40) -> str:
-    s = re.sub(r"[^A-Za-z0-9._-]+", "-", str(text)).strip("-._")
-    return (s or "run")[:limit]
-
-
-def default_rrd_path(source: str, directory: str | Path | None = None, when: datetime | None = None) -> Path:
-    """``recordings/<YYYYmmdd-HHMMSS>_<source>.rrd`` under the working directory
-    (:func:`kgn_viz.settings.recordings_dir`; a numeric suffix keeps names unique)."""
-    d = Path(directory) if directory is not None else recordings_dir()
-    src = Path(str(source)).stem if ("/" in str(source) or "\\" in str(source)) else str(source)
-    base = f"{(when or datetime.now()).strftime('%Y%m%d-%H%M%S')}_{_slug(src)}"
-    path = d / f"{base}.rrd"
-    i = 1
-    while path.exists():
-        path = d / f"{base}-{i}.rrd"
-        i += 1
-    return path
-
-
-def resolve_rrd_option(rrd_option: str | Path | None, source: str) -> Path | None:
-    """``--rrd`` value -> file path, or None for "off". None/"" /"auto" -> the default path;
-    an existing directory -> a default-named file inside it."""
-    if rrd_option is None:
-        return default_rrd_path(source)
-    opt = str(rrd_option).strip()
-    if opt.lower() in OFF_VALUES:
-        return None
-    if opt == "" or opt.lower() in ("auto", "default", "on"):
-        return default_rrd_path(source)
-    p = Path(opt).expanduser()
-    if p.is_dir() or opt.endswith(("/", "\\")):
-        return default_rrd_path(source, directory=p)
-    if p.suffix.lower() != ".rrd":
-        p = p.with_name(p.name + ".rrd")
-    return p
 
 
 def recorder_for(rrd_option: str | Path | None, source: str, serve_web: bool = False) -> "Recorder | None":
@@ -590,7 +552,7 @@ class Recorder:
         if gt is not None:
             counts["n_gt"] = len(gt)
         for k, v in counts.items():
-            rec.log(f"{bp.COUNTS}/{_slug(k)}", rr.Scalars(float(v)))
+            rec.log(f"{bp.COUNTS}/{slug(k)}", rr.Scalars(float(v)))
         rec.log(bp.PARAMS, rr.TextDocument(self._params_markdown(frame, params, values, counts, tolerance),
                                            media_type=rr.MediaType.MARKDOWN))
 

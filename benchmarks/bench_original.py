@@ -1,0 +1,87 @@
+"""Forward time of the original KGN architecture (DLA-34 + DCN up path) in PyTorch on CPU.
+
+Run: .venv/bin/python benchmarks/bench_original.py [--version v2] [--threads 2] [--repeats 3]
+     [--profile]
+
+A 640x480 frame becomes a 672x512 tensor with the original's ``--keep_res`` padding; the
+heads are 128x168. Weights are the seeded ones (kgn_viz.network.original_seeded; speed does
+not depend on their values). Prints the median of ``--repeats`` forwards, wall and CPU time
+(on a shared machine wall time also counts other processes' slices), the same for the
+network with every DCN replaced by a plain 3x3 convolution (the arithmetic stand-in the issue
+quotes: 94 GFLOPs), and with ``--profile`` where the time goes (DCN sampling vs the rest).
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+
+def median_s(fn, repeats: int) -> tuple[float, float]:
+    fn()  # warm up
+    wall, cpu = [], []
+    for _ in range(repeats):
+        w0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - w0)
+    return float(np.median(wall)), float(np.median(cpu))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--version", default="v2", choices=["v1", "v2", "v1_train"])
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--profile", action="store_true")
+    a = ap.parse_args()
+    torch.set_num_threads(a.threads)
+
+    from kgn_viz.network import deform_conv
+    from kgn_viz.network.dla_dcn import KGNOriginalNet
+    from kgn_viz.network.original_seeded import VERSIONS
+
+    heads, cin = VERSIONS[a.version]
+    torch.manual_seed(0)
+    model = KGNOriginalNet(heads, cin).eval()
+    with torch.no_grad():   # non-zero offsets, so the sampling is not a plain grid
+        for m in model.modules():
+            if isinstance(m, deform_conv.DCN):
+                m.conv_offset_mask.bias.normal_(0, 0.5)
+    x = torch.randn(1, cin, 512, 672)
+
+    def fwd():
+        with torch.inference_mode():
+            model(x)
+
+    wall, cpu = median_s(fwd, a.repeats)
+    print(f"original KGN ({a.version}, {cin} input channels, heads {', '.join(heads)}) "
+          f"640x480 frame -> 672x512 tensor, {a.threads} threads: forward median {wall:.3f} s wall "
+          f"({1 / wall:.2f} FPS), {cpu:.3f} s CPU")
+
+    fast = deform_conv.modulated_deform_conv2d
+
+    def as_conv(inp, offset, mask, weight, bias=None, stride=1, padding=0, dilation=1, deformable_groups=1):
+        return F.conv2d(inp, weight, bias, stride, padding, dilation)
+
+    deform_conv.modulated_deform_conv2d = as_conv
+    try:
+        wall_c, cpu_c = median_s(fwd, a.repeats)
+    finally:
+        deform_conv.modulated_deform_conv2d = fast
+    print(f"  same network with plain 3x3 convs for the DCNs: {wall_c:.3f} s wall, {cpu_c:.3f} s CPU "
+          f"(DCN overhead {wall - wall_c:+.3f} s)")
+
+    if a.profile:
+        from torch.profiler import ProfilerActivity, profile
+
+        with profile(activities=[ProfilerActivity.CPU]) as prof:
+            fwd()
+        print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=14))
+
+
+if __name__ == "__main__":
+    main()
