@@ -276,6 +276,9 @@ class RawOutputs:
     # candidates whatever the peak suppression; and their dz is exact, so the dz floor
     # (DecodeParams.dz_min, a prior on the network's estimate) does not apply.
     label_mask: np.ndarray | None = None
+    # An original KGN network's full raw heads and input geometry (network.original_predictor's
+    # OriginalOutputs): the decode then runs the original pipeline (decode.original). None for ours.
+    original: object | None = None
 
     @property
     def from_labels(self) -> bool:

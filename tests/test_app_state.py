@@ -113,6 +113,40 @@ def test_no_model_shows_nothing_but_keeps_frame():
         st.set_frame("not a frame")
 
 
+def test_state_owns_prediction_source_and_trial_outcomes(state):
+    from kgn_viz.app.state import LABELS, NETWORK
+
+    assert state.prediction_source == NETWORK and not state.uses_labels
+    state.set_prediction_source(LABELS)
+    assert state.uses_labels and state.forward is labels_forward
+    state.set_prediction_source(NETWORK)
+    assert state.forward is state.network
+    with pytest.raises(ValueError):
+        state.set_prediction_source("a crystal ball")
+    assert state.shown_outcomes() is None
+    outcomes = ["success"] * len(state.grasps)
+    state.set_trial_outcomes(outcomes)
+    assert state.shown_outcomes() == outcomes
+    state.set_params(topk=3)  # a re-decode: the outcomes were for other grasps
+    assert state.shown_outcomes() is None
+
+
+def test_decode_sliders_clamp_to_decode_params_bounds():
+    """The KGN sliders' clamp ranges are DecodeParams' own bounds; their drag ranges lie inside."""
+    from kgn_viz.app.panels import DECODE_SLIDERS
+    from kgn_viz.types import DECODE_BOUNDS, ParamError
+
+    for sl in DECODE_SLIDERS:
+        b = DECODE_BOUNDS[sl.field]
+        assert sl.bounds == (b.lo * sl.scale, b.hi * sl.scale)
+        assert b.lo * sl.scale <= sl.lo < sl.hi <= b.hi * sl.scale, sl
+        assert DecodeParams(**{sl.field: sl.value(sl.bounds[0])})  # the clamped ends are valid values
+        if b.hi != float("inf"):
+            assert DecodeParams(**{sl.field: sl.value(sl.bounds[1])})
+            with pytest.raises(ParamError):
+                DecodeParams(**{sl.field: b.hi * 2 + 1})
+
+
 # ---------------------------------------------------------------- pure helpers
 def test_colours_and_legend():
     c = score_colors(np.array([0.0, 0.5, 1.0]))

@@ -210,7 +210,8 @@ def test_range_against_the_trained_range(synth):
     g = run_doctor(synth, near).get("range")
     assert g.severity == "error" and g.evidence["cause"] == "depth" and g.evidence["inside_share"] < 0.1
     big = C.range(synth, C.Context(synth.depth, synth.K, TrainedRange(focal_px=1600.0)))
-    assert big.severity == "warning" and big.evidence["apparent_size_vs_training"] < 0.5
+    assert big.severity == "warning" and big.evidence["cause"] == "apparent_size"
+    assert big.evidence["apparent_size_vs_training"] < 0.5
 
 
 def test_range_from_a_model_config():

@@ -12,10 +12,6 @@ from kgn_viz.app.render import Renderer
 from kgn_viz.app.state import AppState
 
 
-def pair_label(row) -> str:
-    return f"{row.keypoint_type} + {row.solver}"
-
-
 class AblationControl:
     """``rows`` holds the last run's AblationRows (skipped pairs included)."""
 
@@ -39,9 +35,9 @@ class AblationControl:
         tab.ablate_table.content = text.ablation_markdown(rows, s.frame.gt is not None)
         run = [r for r in rows if r.skipped is None]
         tab.ablate_chart.image = plot_rows(rows)
-        self._pairs = {pair_label(r): r.pair for r in run}
+        self._pairs = {text.pair_label(r): r.pair for r in run}
         best_first = sorted(run, key=lambda r: -np.nan_to_num(r.gsr_avg, nan=-1.0))
-        tab.ablate_pair.options = tuple(pair_label(r) for r in best_first)
+        tab.ablate_pair.options = tuple(text.pair_label(r) for r in best_first)
         self.rows = rows
         return rows
 

@@ -38,9 +38,15 @@ class Callbacks:
         finally:
             self._syncing = outer
 
-    def _report(self, event, e: Exception) -> None:
-        traceback.print_exc()
-        self.notify(event, "Error", f"{type(e).__name__}: {e}", color="red")
+    def _run(self, fn: Callable, event) -> bool:
+        """``fn(event)``; a failure is printed and told to the acting client. Returns success."""
+        try:
+            fn(event)
+            return True
+        except Exception as e:
+            traceback.print_exc()
+            self.notify(event, "Error", f"{type(e).__name__}: {e}", color="red")
+            return False
 
     def locked(self, fn: Callable) -> Callable:
         """Run a GUI callback under the state lock; report failures to the acting client."""
@@ -51,15 +57,11 @@ class Callbacks:
                 if self._syncing:
                     return
                 t0 = time.perf_counter()
-                try:
-                    fn(event)
-                except Exception as e:
-                    self._report(event, e)
-                    if self.state.frame is not None and self.on_error is not None:  # show the state that holds
-                        try:
-                            self.on_error()
-                        except Exception:
-                            traceback.print_exc()
+                if not self._run(fn, event) and self.state.frame is not None and self.on_error is not None:
+                    try:  # show the state that actually holds
+                        self.on_error()
+                    except Exception:
+                        traceback.print_exc()
                 self.last_update_ms = (time.perf_counter() - t0) * 1e3
 
         return wrapped
@@ -72,10 +74,7 @@ class Callbacks:
             with self.state.lock:  # the app's own assignments happen under the lock
                 if self._syncing:
                     return
-            try:
-                fn(event)
-            except Exception as e:
-                self._report(event, e)
+            self._run(fn, event)
 
         return wrapped
 

@@ -11,7 +11,7 @@ import numpy as np
 from kgn_viz.evaluate.reference import reference_grasps
 from kgn_viz.keypoints import project_keypoints
 from kgn_viz.limits import Limits
-from kgn_viz import style
+from kgn_viz.style import GT_COLOR, REF_COLOR, grasp_colors, gt_colors
 from kgn_viz.app import text
 from kgn_viz.app.colors import legend_markdown
 from kgn_viz.app.callbacks import Callbacks
@@ -78,8 +78,8 @@ class Renderer:
     def pred_colors(self) -> np.ndarray:
         s, g = self.state, self.state.grasps
         matched = s.metrics.pred_matched if s.metrics is not None else None
-        return style.grasp_colors(self.panels.display.color_by.value, g.scores, g.classes, matched,
-                                   lo=s.params.threshold, outcomes=s.shown_outcomes())
+        return grasp_colors(self.panels.display.color_by.value, g.scores, g.classes, matched, lo=s.params.threshold,
+                            outcomes=s.shown_outcomes())
 
     def gt_subset(self) -> np.ndarray:
         """Indices of the ground-truth grasps drawn (evenly spread, at most the Display panel's cap)."""
@@ -103,7 +103,7 @@ class Renderer:
         if gt is not None and key != self._gt_key:
             idx = self.gt_subset()
             covered = np.asarray(s.metrics.gt_matched, bool)[idx] if mode == "match" and s.metrics is not None else None
-            self.layers.gt.update(gt.poses[idx], gt.widths[idx], style.gt_colors(covered, len(idx)), style)
+            self.layers.gt.update(gt.poses[idx], gt.widths[idx], gt_colors(covered, len(idx)), style)
             self._gt_key = key
         elif gt is None:
             self.layers.gt.clear()
@@ -113,8 +113,8 @@ class Renderer:
         if ref is None or not len(ref):
             self.layers.ref.clear()
             return
-        self.layers.ref.update(ref.poses, ref.widths, np.tile(style.REF_COLOR, (len(ref), 1)),
-                               self.panels.display.style.value)
+        style = self.panels.display.style.value
+        self.layers.ref.update(ref.poses, ref.widths, np.tile(REF_COLOR, (len(ref), 1)), style)
 
     def draw_visibility(self) -> None:
         display, layers = self.panels.display, self.layers
@@ -145,8 +145,8 @@ class Renderer:
             kgn.collision.value = p.collision
             kgn.peaks.value = peak_label(p.nms_kernel)
         kgn.solver_note.content = solver_note(p.keypoint_type)
-        display.legend.content = legend_markdown(display.color_by.value, s.frame.gt is not None, p.threshold,
-                                                        s.tolerance)
+        has_gt = s.frame.gt is not None
+        display.legend.content = legend_markdown(display.color_by.value, has_gt, p.threshold, s.tolerance)
         self.panels.metrics_tab.metrics.content = text.metrics_markdown(s)
 
     # ------------------------------------------------------------------ 2D (cv2)
@@ -158,7 +158,7 @@ class Renderer:
         if images.show_gt_kpts.value and f.gt is not None and len(f.gt):
             idx = self.gt_subset()
             gt_kpts = project_keypoints(f.gt.poses[idx], f.K, kpt_type)
-            draw_keypoints(img, gt_kpts, kpt_type, tuple(int(v) for v in style.GT_COLOR), thickness=1, dots=False)
+            draw_keypoints(img, gt_kpts, kpt_type, tuple(int(v) for v in GT_COLOR), thickness=1, dots=False)
         g = s.grasps
         pred_colors = self.pred_colors()
         if len(g):

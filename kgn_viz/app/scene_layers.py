@@ -34,12 +34,11 @@ _R_WORLD_FROM_CAM_DEFAULT = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1
 def world_from_camera(frame: RGBDFrame) -> np.ndarray:
     """4x4 camera-to-world transform used for display (z up): the frame's camera pose, else a
     fixed camera looking along +y."""
-    T = frame.camera_pose
-    if T is not None:
-        return T
-    T = np.eye(4)
-    T[:3, :3] = _R_WORLD_FROM_CAM_DEFAULT
-    return T
+    if frame.camera_pose is not None:
+        return frame.camera_pose
+    pose = np.eye(4)
+    pose[:3, :3] = _R_WORLD_FROM_CAM_DEFAULT
+    return pose
 
 
 def shade_for_3d(colors: np.ndarray) -> np.ndarray:
@@ -165,7 +164,8 @@ class GripperLayer:
         colors = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
         ok = np.all(np.isfinite(poses.reshape(len(poses), 16)), axis=1) & np.isfinite(widths)
         idx = np.nonzero(ok)[0]
-        P, W, C = poses[idx], np.clip(widths[idx], 0.0, MAX_WIDTH_DRAWN), shade_for_3d(colors[idx])
+        drawn_poses, drawn_widths = poses[idx], np.clip(widths[idx], 0.0, MAX_WIDTH_DRAWN)
+        shaded = shade_for_3d(colors[idx])
         if style != self.style:
             for h in self.handles.values():
                 h.remove()
@@ -173,10 +173,11 @@ class GripperLayer:
             self.style = style
 
         # Widths beyond the Panda's stroke are drawn anyway, with dark fingers to mark them.
-        C_fingers = np.where(np.asarray(over_stroke(W), bool).reshape(-1, 1), shade_for_3d(OVER_STROKE), C).astype(np.uint8)
+        finger_colors = np.where(np.asarray(over_stroke(drawn_widths), bool).reshape(-1, 1), shade_for_3d(OVER_STROKE),
+                                 shaded).astype(np.uint8)
         for part in gripper_parts(style):
-            wxyz, pos, sc = _part_transforms(part, P, W)
-            col = C_fingers if part.kind in ("left", "right") else C
+            wxyz, pos, sc = _part_transforms(part, drawn_poses, drawn_widths)
+            col = finger_colors if part.kind in ("left", "right") else shaded
             h = self.handles.get(part.name)
             if h is None:
                 h = self.scene.add_batched_meshes_simple(
@@ -246,9 +247,9 @@ class SceneLayers:
         The cloud sent to every tab holds at most ``max_points`` points whatever the frame
         size (a coarser stride for large frames, then an even subsample)."""
         scene = self.server.scene
-        T = world_from_camera(frame)
-        self.root.wxyz = matrix_to_quat_wxyz(T[:3, :3])
-        self.root.position = T[:3, 3]
+        camera_pose = world_from_camera(frame)
+        self.root.wxyz = matrix_to_quat_wxyz(camera_pose[:3, :3])
+        self.root.position = camera_pose[:3, 3]
         W, H = frame.size
         stride = max(stride, int(np.ceil(np.sqrt(W * H / max(max_points, 1)))))
         pts, cols = depth_to_points(frame.depth, frame.K, frame.rgb, stride=stride)
@@ -275,8 +276,8 @@ class SceneLayers:
         # frame's camera, so the frustum (and its image) does not cover the scene.
         c_cam = np.median(pts, axis=0).astype(np.float64) if len(pts) else np.array([0.0, 0.0, 0.7])
         self.cloud_center = c_cam  # camera frame; where the table-plane square is drawn
-        look = T[:3, :3] @ c_cam + T[:3, 3]
-        v = T[:3, 3] - look
+        look = camera_pose[:3, :3] @ c_cam + camera_pose[:3, 3]
+        v = camera_pose[:3, 3] - look
         dist = float(np.linalg.norm(v)) or 0.7
         phi = np.arctan2(v[1], v[0]) + np.radians(40.0)  # beside the camera ...
         el = np.radians(35.0)  # ... and lower than most generator cameras

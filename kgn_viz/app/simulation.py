@@ -83,7 +83,7 @@ class Simulator:
             raise ValueError(scene.reason or NO_SCENE)
         w = self.world(scene)
         poses = scene.T_world_cam @ np.asarray(poses_cam, float).reshape(-1, 4, 4)
-        return [w.run(T, float(wd)) for T, wd in zip(poses, np.asarray(widths, float).reshape(-1))]
+        return [w.run(pose, float(wd)) for pose, wd in zip(poses, np.asarray(widths, float).reshape(-1))]
 
     def close(self) -> None:
         self.stop_playback()
@@ -119,7 +119,8 @@ class Simulator:
                 color=tuple(int(255 * c) for c in o.shape.color), opacity=0.85,
             ))
         hand = sc.add_frame("/sim/hand", show_axes=False)
-        (finger_half, left_pose), _, (palm_half, palm_pose) = collision_boxes(result.opening)  # the boxes the trial simulates
+        # the boxes the trial simulates
+        (finger_half, left_pose), _, (palm_half, palm_pose) = collision_boxes(result.opening)
         sc.add_box("/sim/hand/palm", color=TRIAL_HAND_COLOR, dimensions=tuple(2 * palm_half),
                    position=tuple(palm_pose[:3, 3]))
         cx = float(left_pose[0, 3])

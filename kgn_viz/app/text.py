@@ -15,14 +15,19 @@ def fmt_pct(x) -> str:
     return pct(x, missing="n/a", suffix="%")
 
 
+def pair_label(row) -> str:
+    """An ablation row's keypoint type x solver pair as the Ablation tab names it."""
+    return f"{row.keypoint_type} + {row.solver}"
+
+
 def ablation_markdown(rows, has_gt: bool) -> str:
     """Compact table for the side panel (averages over the tolerances), best GSR first."""
     run = sorted((r for r in rows if r.skipped is None), key=lambda r: -np.nan_to_num(r.gsr_avg, nan=-1.0))
     lines = ["| pair | GSR | GCR | OSR | grasps | PnP fail |", "|---|---|---|---|---|---|"]
     for r in run:
-        lines.append(f"| {r.keypoint_type} + {r.solver} | {fmt_pct(r.gsr_avg)} | {fmt_pct(r.gcr_avg)} | "
+        lines.append(f"| {pair_label(r)} | {fmt_pct(r.gsr_avg)} | {fmt_pct(r.gcr_avg)} | "
                      f"{fmt_pct(r.osr_avg)} | {r.n_pred} | {r.pnp_failures}/{r.n_inputs} |")
-    skipped = [f"- {r.keypoint_type} + {r.solver}: {r.skipped}" for r in rows if r.skipped is not None]
+    skipped = [f"- {pair_label(r)}: {r.skipped}" for r in rows if r.skipped is not None]
     head = "" if has_gt else "*No ground truth in this frame: rates are undefined; counts still shown.*\n\n"
     return head + "\n".join(lines) + ("\n\n**Skipped**\n" + "\n".join(skipped) if skipped else "")
 

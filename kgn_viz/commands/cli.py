@@ -17,7 +17,7 @@ import sys
 import typer
 from typer.core import TyperGroup
 
-COMMANDS = ("serve", "generate", "train", "predict", "eval", "ablate", "export")
+COMMANDS = ("serve", "generate", "train", "predict", "doctor", "eval", "ablate", "export")
 USER_ERROR_EXIT = 2
 
 

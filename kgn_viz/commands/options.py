@@ -75,20 +75,39 @@ def decode_options(exclude: tuple[str, ...] = ()):
         hints = typing.get_type_hints(fn)
         fields = [f for f in DECODE_OPTIONS if f not in exclude]
         types = typing.get_type_hints(DecodeParams)
-        own = [p.replace(annotation=hints[p.name]) for p in inspect.signature(fn).parameters.values() if p.name != "params"]
+        wants_typed = "typed" in inspect.signature(fn).parameters
+        own = [p.replace(annotation=hints[p.name]) for p in inspect.signature(fn).parameters.values()
+               if p.name not in ("params", "typed")]
         added = [inspect.Parameter(f, inspect.Parameter.KEYWORD_ONLY, default=decode_option(f), annotation=types[f])
                  for f in fields]
 
         @functools.wraps(fn)
         def command(*args, **kw):
-            params = decode_params(**{f: kw.pop(f) for f in fields})
-            return fn(*args, params=params, **kw)
+            values = {f: kw.pop(f) for f in fields}
+            ctx = kw.pop("decode_ctx")
+            # by name: typer ships its own copy of click, whose ParameterSource is another enum
+            typed = {f for f in fields if getattr(ctx.get_parameter_source(f), "name", "DEFAULT") != "DEFAULT"}
+            if wants_typed:  # which options the user typed: params_for() puts them over a model's defaults
+                kw["typed"] = frozenset(typed)
+            return fn(*args, params=decode_params(**values), **kw)
 
-        command.__signature__ = inspect.Signature(own + added)
-        command.__annotations__ = {p.name: p.annotation for p in own + added}
+        ctx_param = inspect.Parameter("decode_ctx", inspect.Parameter.KEYWORD_ONLY, annotation=typer.Context)
+        command.__signature__ = inspect.Signature(own + added + [ctx_param])
+        command.__annotations__ = {p.name: p.annotation for p in own + added + [ctx_param]}
         return command
 
     return wrap
+
+
+def params_for(predictor, params: DecodeParams, typed: frozenset[str]) -> DecodeParams:
+    """The decode a command runs with ``predictor``: the model's own default decode (the shipped
+    network: ``DecodeParams()``; an original KGN checkpoint: the original's, ``ORIGINAL_DECODE``)
+    with the options the user typed (``typed``, from ``decode_options``) on top."""
+    base = getattr(predictor, "decode_defaults", DEFAULTS)
+    if base == DEFAULTS:
+        return params
+    return decode_params(**{**{f: getattr(base, f) for f in DECODE_OPTIONS},
+                            **{f: getattr(params, f) for f in typed}})
 
 
 def _check_refine(value: str) -> str:
@@ -171,14 +190,17 @@ def _check_runtime(value: str) -> str:
     return value
 
 
-def load_predictor(checkpoint, runtime: str = DEFAULT_RUNTIME):
-    """Predictor.load with its errors as BadParameter (a missing checkpoint, no ONNX Runtime)."""
+def load_predictor(checkpoint, runtime: str = DEFAULT_RUNTIME, demo_extras: bool = False):
+    """The predictor of a checkpoint of either kind (ours, or an original KGN one), with its errors
+    as BadParameter (a missing or mismatched checkpoint, no ONNX Runtime)."""
     from kgn_viz.network.onnx import RuntimeUnavailable
-    from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, CheckpointError, Predictor
+    from kgn_viz.network.original_checkpoint import OriginalCheckpointError
+    from kgn_viz.network.original_predictor import load_any
+    from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, CheckpointError
 
     try:
-        return Predictor.load(checkpoint or DEFAULT_CHECKPOINT, runtime=runtime)
-    except CheckpointError as e:
+        return load_any(checkpoint or DEFAULT_CHECKPOINT, runtime=runtime, demo_extras=demo_extras)
+    except (CheckpointError, OriginalCheckpointError) as e:
         raise typer.BadParameter(str(e), param_hint="--checkpoint") from e
     except RuntimeUnavailable as e:
         raise typer.BadParameter(str(e), param_hint="--runtime") from e

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kgn_viz.decode.original import original_candidates
 from kgn_viz.decode.collision import RULE_KEYS as CL_KEYS, check_collisions, observed_points
 from kgn_viz.keypoints import KEYPOINT_TYPES, NUM_CLASSES, orientation_class
 from kgn_viz.decode.pnp import check_solver, solve_batch
@@ -161,23 +162,21 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
     check_solver(params.keypoint_type, params.solver)
     geometry = geometry or frame_geometry(frame, params)
     plane = geometry.plane if params.workspace else None
-    det = detect(raw, params)
-    counts = dict(det.counts)
-    if len(det) == 0:
-        g = Grasps.empty()
-        counts.pop("shown")
-        if params.collision:
-            counts.update(dict.fromkeys(CL_KEYS, 0))
-        if params.workspace:
-            counts.update(table_plane=int(plane is not None), **dict.fromkeys(RULE_KEYS, 0))
-        g.counts, g.plane = {**counts, "shown": 0}, plane
-        return g
-    res = solve_batch(det.keypoints, frame.K, params.keypoint_type, params.solver)
-    ok = np.asarray(res.valid, bool)
-    counts["valid_pnp"] = int(ok.sum())
-    poses = np.asarray(res.poses)[ok].copy()
-    reproj = np.asarray(res.reproj_errors)[ok]
-    det = _subset(det, ok)
+    if raw.original is not None:  # steps 1-4 by the original code's rules (decode.original)
+        det, poses, reproj, counts = original_candidates(raw, frame, params)
+        if len(det) == 0:
+            return _no_grasps(counts, params, plane)
+    else:
+        det = detect(raw, params)
+        counts = dict(det.counts)
+        if len(det) == 0:
+            return _no_grasps(counts, params, plane)
+        res = solve_batch(det.keypoints, frame.K, params.keypoint_type, params.solver)
+        ok = np.asarray(res.valid, bool)
+        counts["valid_pnp"] = int(ok.sum())
+        poses = np.asarray(res.poses)[ok].copy()
+        reproj = np.asarray(res.reproj_errors)[ok]
+        det = _subset(det, ok)
     if params.max_reproj > 0:
         fit = reproj <= params.max_reproj
         poses, reproj, det = poses[fit], reproj[fit], _subset(det, fit)
@@ -215,6 +214,18 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
         counts=counts,
         plane=plane,
     )
+
+
+def _no_grasps(counts: dict, params: DecodeParams, plane: TablePlane | None) -> Grasps:
+    """No detection reached PnP: zero counts for every later step that is on."""
+    g = Grasps.empty()
+    counts = {k: v for k, v in counts.items() if k != "shown"}
+    if params.collision:
+        counts.update(dict.fromkeys(CL_KEYS, 0))
+    if params.workspace:
+        counts.update(table_plane=int(plane is not None), **dict.fromkeys(RULE_KEYS, 0))
+    g.counts, g.plane = {**counts, "shown": 0}, plane
+    return g
 
 
 def _subset(det: Detections, idx) -> Detections:

@@ -27,7 +27,7 @@ is fixed, so the same depth image always gives the same plane.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+
 
 import cv2
 import numpy as np

@@ -20,6 +20,7 @@ import numpy as np
 
 from kgn_viz.decode.workspace import RANSAC_TOL, TablePlane, fit_table_plane
 from kgn_viz.doctor.findings import Finding
+from kgn_viz.doctor.fixes import scale_K
 from kgn_viz.network.depth_range import WORKING_RANGE
 from kgn_viz.types import RGBDFrame
 
@@ -46,7 +47,6 @@ REG_MIN_Z, REG_MIN_PEAK = 6.0, 0.06  # a peak this far above the correlation sur
 REG_MIN_DISTINCT = 0.25  # ... and this far above any other shift more than 5 px away, relative to its z height
 REG_DISTINCT_PX = 5  # (one orientation of edges only, or a repeating texture, gives a ridge: no match)
 REG_WARN_PX, REG_ERROR_PX = 4.0, 8.0  # shift magnitude at 640 px width
-REG_MIN_EDGES = 0.001  # depth-edge share below which registration cannot be measured
 REG_UNMATCHED_WARN, REG_UNMATCHED_ERROR = 0.015, 0.03  # depth-edge share: no match despite this many depth edges
 # missing_depth
 MISSING_WARN = 0.5  # share without depth inside the border bands
@@ -55,6 +55,9 @@ BAND_ROW_MISSING = 0.8  # a border row/column with this share missing belongs to
 CELL_MISSING = 0.2  # a 3x3 grid cell with this share missing counts as "holey"
 CENTRE_WARN = 0.3  # missing share in the central cell (where the objects usually are)
 OBJECT_WARN, OBJECT_ERROR = 0.2, 0.5  # share of segmented object pixels without depth
+# range
+APPARENT_SIZE = (0.5, 2.0)  # focal length at the network input over training's: objects' apparent size
+RANGE_INSIDE_ERROR, RANGE_INSIDE_WARN = 0.1, 0.5  # share of valid depth inside the trained depth range
 # table
 TABLE_DISTANCE = (0.2, 2.0)  # metres, perpendicular camera-to-plane distance outside this: warning
 TABLE_GRAZING_DEG = 80.0  # tilt beyond this: warning (the camera grazes the table)
@@ -210,7 +213,7 @@ def intrinsics(frame: RGBDFrame, ctx: Context | None = None) -> Finding:
     if abs(rx - 1) > RESOLUTION_FACTOR_TOL and abs(ry - 1) > RESOLUTION_FACTOR_TOL and rx > 0 and ry > 0:
         ax, ay = _nice_factor(rx), _nice_factor(ry)
         kw, kh = int(round(W * ax)), int(round(H * ay))
-        Kc = _scale(K, 1 / ax, 1 / ay)
+        Kc = scale_K(K, 1 / ax, 1 / ay)
         same = abs(ax - ay) < 1e-9
         ev.update(factor=ax if same else [ax, ay], K_size=[kw, kh])
         if same:
@@ -252,12 +255,6 @@ def intrinsics(frame: RGBDFrame, ctx: Context | None = None) -> Finding:
     ev["cause"] = problems[0][1]
     ev["problems"] = [p[1] for p in problems]
     return Finding("intrinsics", problems[0][0], "; ".join(p[2] for p in problems), ev, fix)
-
-
-def _scale(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
-    from kgn_viz.doctor.fixes import scale_K
-
-    return scale_K(K, sx, sy)
 
 
 # ------------------------------------------------------------------------------------ registration
@@ -479,14 +476,18 @@ def range(frame: RGBDFrame, ctx: Context | None = None) -> Finding:
     tw, th = t.image_size
     ev = {"model": t.name, "size": [W, H], "trained_size": [tw, th], "input_size": [iw, ih], "padded_size": [pw, ph],
           "resize_factor": s}
-    problems = []
+    ev["aspect"], ev["trained_aspect"] = W / H, tw / th
+    if abs(W / H - tw / th) > 0.01:
+        todo += f" (aspect {W / H:.3g} vs {tw / th:.3g} in training)"
+    problems: list[tuple[str, str, str]] = []  # (severity, cause, text)
     if t.focal_px:
         f_in, f_train = ctx.K[0, 0] * s, t.focal_px * t.input_width / tw
         rel = f_in / f_train
         ev["apparent_size_vs_training"] = rel
-        if not 0.5 <= rel <= 2.0:
-            problems.append(("warning", f"objects appear {rel:.2g}x the size the network saw in training "
-                                        f"(focal {f_in:.0f} vs {f_train:.0f} px at the network input)"))
+        if not APPARENT_SIZE[0] <= rel <= APPARENT_SIZE[1]:
+            problems.append(("warning", "apparent_size",
+                             f"objects appear {rel:.2g}x the size the network saw in training "
+                             f"(focal {f_in:.0f} vs {f_train:.0f} px at the network input)"))
     v = _valid(ctx.depth)
     if t.depth_range is not None:
         lo, hi = t.depth_range
@@ -497,19 +498,20 @@ def range(frame: RGBDFrame, ctx: Context | None = None) -> Finding:
         if tm.any():
             ev["table_depth_m"] = float(np.median(ctx.depth[tm]))
         todo += f"; depth outside {lo:g}-{hi:g} m ({1 - inside:.0%} of the valid pixels) is set to missing"
-        if inside < 0.1:
-            problems.append(("error", f"only {inside:.0%} of the depth lies in the trained range {lo:g}-{hi:g} m: "
-                                      f"the network sees almost nothing"))
-        elif inside < 0.5:
-            problems.append(("warning", f"{1 - inside:.0%} of the depth lies outside the trained range {lo:g}-{hi:g} m"))
+        if inside < RANGE_INSIDE_ERROR:
+            problems.append(("error", "depth", f"only {inside:.0%} of the depth lies in the trained range "
+                                               f"{lo:g}-{hi:g} m: the network sees almost nothing"))
+        elif inside < RANGE_INSIDE_WARN:
+            problems.append(("warning", "depth",
+                             f"{1 - inside:.0%} of the depth lies outside the trained range {lo:g}-{hi:g} m"))
         elif "table_depth_m" in ev and not lo <= ev["table_depth_m"] <= hi:
-            problems.append(("warning", f"the table ({ev['table_depth_m']:.2f} m) is outside the trained range "
-                                        f"{lo:g}-{hi:g} m"))
+            problems.append(("warning", "table_depth", f"the table ({ev['table_depth_m']:.2f} m) is outside the "
+                                                       f"trained range {lo:g}-{hi:g} m"))
     if not problems:
         return Finding("range", "info", f"{t.name}: {todo}", {**ev, "cause": "ok"})
-    sev = "error" if any(p[0] == "error" for p in problems) else "warning"
-    ev["cause"] = "depth" if "depth" in problems[0][1] or "range" in problems[0][1] else "scale"
-    return Finding("range", sev, f"{t.name}: " + "; ".join(p[1] for p in problems) + f" ({todo})", ev)
+    problems.sort(key=lambda p: p[0] != "error")
+    ev["cause"] = problems[0][1]
+    return Finding("range", problems[0][0], f"{t.name}: " + "; ".join(p[2] for p in problems) + f" ({todo})", ev)
 
 
 # ------------------------------------------------------------------------------------ table

@@ -51,6 +51,8 @@ N_KPT_PIXELS = 300       # pixels per hm_kpts channel above 0.1
 OFFSET_STD = 0.3         # px, input-dependent part of the DCN offsets
 OFFSET_BIAS_STD = 0.8    # px, per-channel constant part
 MASK_LOGIT_STD = 1.0
+NEAR_M = 0.85            # hm leans towards pixels with valid depth below this (metres)
+STEER = 0.85             # weight of that lean in the hm logits (0: purely random)
 # version -> (heads, input channels); "v1" is the demo option set, "v1_train" train/test's
 VERSIONS = {"v1": (HEADS_V1, 3), "v2": (HEADS_V2, 4), "v1_train": (HEADS_V1_TRAIN, 4)}
 
@@ -161,6 +163,32 @@ def _draw_weights(model: KGNOriginalNet, rng: _Rng) -> None:
             mod.bias.copy_(0.1 * rng.randn(mod.num_features))
 
 
+def _near_target(x: torch.Tensor, out_hw: tuple[int, int]) -> torch.Tensor:
+    """(Ho*Wo,) fraction of each output cell's input pixels with a valid depth below NEAR_M
+    (depth is the input's last channel, normalised; the zero border reads as missing)."""
+    d = x[0, -1].double() * STD[3] + MEAN[3]
+    near = ((d > 0.05) & (d < NEAR_M)).double()[None, None]
+    return F.adaptive_avg_pool2d(near, out_hw).flatten()
+
+
+@torch.no_grad()
+def _steer_towards_near(conv: nn.Conv2d, feats: torch.Tensor, x: torch.Tensor) -> None:
+    """Mix into every hm channel's random 1x1 weights the least-squares direction of the head
+    features that predicts "near valid depth" (so the strongest centres tend to fall on the
+    objects within reach instead of the far background, as a trained net's would)."""
+    A = feats[0].reshape(feats.shape[1], -1).double()               # (256, Ho*Wo)
+    t = _near_target(x, tuple(feats.shape[-2:]))
+    Ac = A - A.mean(1, keepdim=True)
+    lam = 1e-3 * float((Ac * Ac).sum()) / A.shape[0]
+    w_fit = torch.linalg.solve(Ac @ Ac.T + lam * torch.eye(A.shape[0], dtype=torch.float64), Ac @ (t - t.mean()))
+    w_fit = w_fit / (w_fit @ Ac).std()
+    wr = conv.weight.reshape(conv.out_channels, -1).double()
+    wr = wr / (wr @ Ac).std(dim=1, keepdim=True)
+    mix = STEER
+    w = mix * w_fit.view(1, -1) + (1 - mix) * wr
+    conv.weight.copy_(w.to(conv.weight.dtype).view_as(conv.weight))
+
+
 def _calibrate(model: KGNOriginalNet, x: torch.Tensor, rng: _Rng) -> None:
     """One training-mode pass over ``x``: BN statistics, DCN offset/mask scales and head scales
     and biases, each set from the activations the layer receives."""
@@ -176,6 +204,7 @@ def _calibrate(model: KGNOriginalNet, x: torch.Tensor, rng: _Rng) -> None:
         "hm": (1.0, _split_count(N_CENTRES, 0.3 + rng.rand(C))),    # candidates per class
         "hm_kpts": (1.0, None),
     }
+
     def dcn_hook(mod: DCN, inp):
         om = mod.conv_offset_mask
         z = F.conv2d(inp[0], om.weight, None, om.stride, om.padding)
@@ -187,6 +216,8 @@ def _calibrate(model: KGNOriginalNet, x: torch.Tensor, rng: _Rng) -> None:
     def head_hook(head_name: str):
         def hook(mod: nn.Conv2d, inp):
             spread, bias = plan[head_name]
+            if head_name == "hm":
+                _steer_towards_near(mod, inp[0], x)
             z = F.conv2d(inp[0], mod.weight)
             s = z.transpose(0, 1).reshape(z.shape[1], -1).std(dim=1).clamp_min(1e-12)
             mod.weight *= (spread / s).view(-1, 1, 1, 1)

@@ -1,0 +1,23 @@
+"""`kgn-viz doctor FILE`: what is wrong with an RGB-D frame (depth units, intrinsics, registration, ...)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("doctor")
+    def doctor(
+        input: Path = typer.Argument(..., help="RGB-D file: our .npz, a KGN demo folder/file, colour+depth PNG, .rrd ..."),
+        json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the report as JSON (docs/doctor.md)."),
+        index: Optional[int] = typer.Option(None, "--index", help="Frame index for a KGN demo folder."),
+    ) -> None:
+        """Check an input frame: each finding with its evidence and the fix (exit 1 when a check finds an error)."""
+        from kgn_viz.doctor.cli import doctor_main
+
+        code = doctor_main(str(input), str(json_out) if json_out else None, index)
+        if code:
+            raise typer.Exit(code)
