@@ -21,10 +21,11 @@ import sys
 import time
 from pathlib import Path
 
-from devkit.browser import launch_chromium
-from kgn_viz.settings import free_port
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from devkit.browser import launch_chromium  # noqa: E402
+from kgn_viz.settings import free_port  # noqa: E402
 
 
 def bench_slider(reps: int, scene: str, checkpoint: str | None) -> None:

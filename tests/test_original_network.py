@@ -74,8 +74,9 @@ def network_input(version: str, name: str, golden) -> torch.Tensor:
     # the input must be the original's: shape, per-channel sums, border and centre windows
     assert tuple(x.shape) == tuple(golden["input_shape"])
     x64 = x[0].astype(np.float64)
-    np.testing.assert_allclose(x64.sum(axis=(1, 2)), golden["input_sum"], rtol=1e-6)
-    np.testing.assert_allclose((x64 * x64).sum(axis=(1, 2)), golden["input_sumsq"], rtol=1e-6)
+    n = x64[0].size                     # per-pixel means: float32 round-off ~1e-6 per value
+    np.testing.assert_allclose(x64.sum(axis=(1, 2)) / n, golden["input_sum"] / n, atol=1e-5)
+    np.testing.assert_allclose((x64 * x64).sum(axis=(1, 2)) / n, golden["input_sumsq"] / n, rtol=1e-5)
     for wn in ("tl", "c"):
         y, xx = golden[f"input_crop_{wn}_yx"]
         n = golden[f"input_crop_{wn}"].shape[-1]

@@ -25,11 +25,11 @@ class FrameLoader:
     """Binds the Source panel; ``files`` maps the file dropdown's labels to paths."""
 
     def __init__(self, server, state: AppState, panel: SourcePanel, sources: SceneSources, callbacks: Callbacks,
-                 renderer: Renderer, limits: Limits, show_frame: ShowFrame) -> None:
+                 renderer: Renderer, limits: Limits, files: dict[str, Path], show_frame: ShowFrame) -> None:
         self.server, self.state, self.panel, self.sources = server, state, panel, sources
         self.callbacks, self.renderer, self.limits = callbacks, renderer, limits
         self.show_frame = show_frame  # (frame, label, outputs) -> shown; called under the state lock
-        self.files: dict[str, Path] = {}
+        self.files = files  # label -> path, as the file dropdown lists them
 
     @staticmethod
     def list_files(sources: SceneSources) -> dict[str, Path]:

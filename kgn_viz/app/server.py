@@ -67,7 +67,7 @@ class KgnApp:
         self.runtime = runtime
         self.checkpoint = checkpoint
         self.scene_arg = scene
-        self.rrd_option = rrd
+        self._rrd_option = rrd  # the RecordingControl's, once started
         self.verbose = verbose
         self.sources = sources or SceneSources()
         # the CLI's decode options (DecodeParams); outputs without a dz head fall back to surface
@@ -98,12 +98,11 @@ class KgnApp:
         self.panels = panels = build_panels(server, p, ok, solver_note(p.keypoint_type), tolerances(), list(files))
         self.layers = SceneLayers(server, on_pick=self._on_pick)
         self.callbacks = callbacks = Callbacks(server, state)
-        self.recording = RecordingControl(state, panels.recording, callbacks, self.limits, self.rrd_option, self.host)
+        self.recording = RecordingControl(state, panels.recording, callbacks, self.limits, self._rrd_option, self.host)
         self.renderer = Renderer(server, state, panels, self.layers, callbacks, self.recording, self.limits)
         callbacks.on_error = self.renderer.draw_panels_text
         self.loader = FrameLoader(server, state, panels.source, self.sources, callbacks, self.renderer, self.limits,
-                                  show_frame=self.show_frame)
-        self.loader.files = files
+                                  files, show_frame=self.show_frame)
         self.decode_controls = DecodeControls(state, panels.kgn, callbacks, self.renderer, self.loader)
         self.simulation = SimulationControl(server, state, panels.simulation_tab, panels.display, self.sources,
                                             callbacks, self.renderer, self.recording)
@@ -114,7 +113,7 @@ class KgnApp:
         if self.verbose:
             print(f"kgn-viz app: open http://{self.host}:{self.port} in a browser", flush=True)
             if self.recording.wanted_at_start:
-                where = recordings_dir() if self.rrd_option == "auto" else Path(self.rrd_option)
+                where = recordings_dir() if self.recording.rrd == "auto" else Path(self.recording.rrd)
                 print(f"kgn-viz app: recording to {where} (one .rrd per session, capped at "
                       f"{size_text(self.limits.recording_max_bytes)})", flush=True)
         if background:

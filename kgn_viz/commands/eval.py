@@ -9,7 +9,7 @@ from typing import List, Optional
 import typer
 
 from kgn_viz.commands.options import (
-    check_network, check_output, check_rrd_output, decode_options, load_predictor, runtime_option,
+    check_network, check_output, check_rrd_output, decode_options, load_predictor, params_for, runtime_option,
     sim_max_grasps_option,
 )
 from kgn_viz.types import DecodeParams
@@ -37,6 +37,7 @@ def register(app: typer.Typer) -> None:
         sim_max_grasps: int = sim_max_grasps_option(),
         *,
         params: DecodeParams,  # the decode options (commands.DECODE_OPTIONS but --rank), checked
+        typed: frozenset = frozenset(),  # which of them the user typed (over an original checkpoint's own decode)
     ) -> None:
         """Network + decode + PnP on every view; pooled rates at (1 cm, 20), (2 cm, 30), (3 cm, 45 deg).
         With --real: where the grasps land on real frames (on an object or not), no labels needed."""
@@ -51,7 +52,7 @@ def register(app: typer.Typer) -> None:
         if (data is None) == (not real):
             raise typer.BadParameter("give either --data (a generated dataset) or --real (folders of real frames)")
         if real:
-            _eval_real(real, checkpoint, runtime, params, json_out, progress)
+            _eval_real(real, checkpoint, runtime, params, typed, json_out, progress)
             return
         check_rrd_output(rrd, f"eval_{data.name}")
         try:
@@ -63,6 +64,7 @@ def register(app: typer.Typer) -> None:
         if not views:
             raise typer.BadParameter(f"no {split!r} views in {data}", param_hint="--data")
         pred = load_predictor(checkpoint, runtime)
+        params = params_for(pred, params, typed)
         check_network(pred, params)
         try:
             # spawn: this process has run torch, whose OpenMP threads do not survive a fork.
@@ -112,7 +114,7 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"wrote {json_out}")
 
 
-def _eval_real(folders: list[Path], checkpoint: Optional[Path], runtime: str, params, json_out: Optional[Path],
+def _eval_real(folders: list[Path], checkpoint: Optional[Path], runtime: str, params, typed, json_out: Optional[Path],
                progress: bool) -> None:
     """--real: the on-object report over every frame in the folders, printed as a table (and JSON)."""
     from kgn_viz.jsonout import write_json
@@ -127,6 +129,7 @@ def _eval_real(folders: list[Path], checkpoint: Optional[Path], runtime: str, pa
     if not paths:
         raise typer.BadParameter(f"no openable frames in {', '.join(map(str, folders))}", param_hint="--real")
     pred = load_predictor(checkpoint, runtime)
+    params = params_for(pred, params, typed)
     check_network(pred, params)
     try:
         res = real_report(paths, pred, params, progress=progress)

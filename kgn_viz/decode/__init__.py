@@ -5,6 +5,7 @@ Takes the network's outputs (or ground truth encoded as outputs) and ``DecodePar
 and their order are listed once, in pipeline.py's docstring.
 
 - pipeline.py: the decode steps in order (``decode``), the per-frame geometry they share, encoded labels
+- original.py: steps 1-4 for an original KGN network, by the original code's rules
 - pnp.py: OpenCV PnP solvers (which solver takes which keypoint set) and a batch solve
 - refine.py: depth refinement of a grasp's range along its camera ray
 - workspace.py: the table plane fit and the workspace filter

@@ -37,11 +37,11 @@ class EvalRun:
 
 
 def _predictor(job: EvalJob):
-    from kgn_viz.network.predictor import Predictor
+    from kgn_viz.network.original_predictor import load_any
 
     key = (job.checkpoint, job.runtime)
     if key not in _PREDICTORS:
-        _PREDICTORS[key] = Predictor.load(job.checkpoint, runtime=job.runtime)
+        _PREDICTORS[key] = load_any(job.checkpoint, runtime=job.runtime)
     return _PREDICTORS[key]
 
 
