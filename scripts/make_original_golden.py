@@ -19,7 +19,6 @@ tests/data/kgn_original/README.md.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import subprocess
@@ -32,7 +31,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from kgn_viz.network.original_seeded import DEFAULT_SEED, demo_frame, write_seeded_checkpoint  # noqa: E402
+from kgn_viz.network.original_seeded import (  # noqa: E402
+    DEFAULT_SEED, demo_frame, state_dict_digest, write_seeded_checkpoint)
 
 OUT = REPO / "tests" / "data" / "kgn_original"
 SHARED = REPO.parent / "shared"
@@ -72,7 +72,7 @@ def compact(raw: dict, grasps: dict, run: str, frame: str, ckpt: Path, opts: str
     top = np.argsort(-sig.ravel(), kind="stable")[:N_SPARSE]
     pix = np.unique(top % (Ho * Wo)).astype(np.int64)
     h = {"version": np.array(run.split("_")[0]), "frame": np.array(frame),
-         "heads_json": np.array(json.dumps(heads)), "ckpt_sha256": np.array(sha256(ckpt)),
+         "heads_json": np.array(json.dumps(heads)), "state_sha256": np.array(weights_digest(ckpt)),
          "seed": np.array(DEFAULT_SEED), "out_height": np.array(Ho), "out_width": np.array(Wo),
          "meta_c": raw["meta_c"], "meta_s": raw["meta_s"], "pix": pix}
     full = ["hm"] + [k for k in ("hm_kpts", "kpts_offset") if k in heads]
@@ -96,12 +96,14 @@ def compact(raw: dict, grasps: dict, run: str, frame: str, ckpt: Path, opts: str
     g.update({"dets_out": raw["dets_out"], "dets_img": raw["dets_img"], "dets_columns": raw["dets_columns"],
               "run": np.array(run), "frame": np.array(frame), "original_opts": np.array(opts),
               "heads_file": np.array(f"{run.split('_')[0]}_{frame}_heads.npz"),
-              "ckpt_sha256": np.array(sha256(ckpt)), "meta_c": raw["meta_c"], "meta_s": raw["meta_s"]})
+              "state_sha256": np.array(weights_digest(ckpt)), "meta_c": raw["meta_c"], "meta_s": raw["meta_s"]})
     return h, g
 
 
-def sha256(p: Path) -> str:
-    return hashlib.sha256(p.read_bytes()).hexdigest()
+def weights_digest(p: Path) -> str:
+    import torch
+
+    return state_dict_digest(torch.load(p, map_location="cpu", weights_only=True)["state_dict"])
 
 
 def main() -> None:
@@ -122,7 +124,7 @@ def main() -> None:
     ckpts = {}
     for v in ("v1", "v2"):
         ckpts[v] = write_seeded_checkpoint(v, work / f"seeded_{v}.pth")
-        print(f"checkpoint {ckpts[v]}  sha256 {sha256(ckpts[v])[:16]}")
+        print(f"checkpoint {ckpts[v]}  weights sha256 {weights_digest(ckpts[v])[:16]}")
     frames = load_frames_spec()
     for fname, spec in frames.items():
         rgb, depth, K = derive_frame(spec)

@@ -172,7 +172,7 @@ def check_network(predictor, params) -> None:
     try:
         predictor.check_params(params)
     except ValueError as e:
-        raise typer.BadParameter(str(e), param_hint="--depth-refine") from e
+        raise typer.BadParameter(str(e), param_hint=PARAM_OPTIONS.get(getattr(e, "field", ""), "--depth-refine")) from e
 
 
 def runtime_option():

@@ -20,7 +20,7 @@ from threadpoolctl import threadpool_limits
 
 from kgn_viz.network.original_checkpoint import OriginalSpec, is_original_checkpoint, load_original_checkpoint
 from kgn_viz.network.original_decode import OriginalDecodeParams, PreprocessMeta, preprocess
-from kgn_viz.types import DecodeParams, RawOutputs, RGBDFrame
+from kgn_viz.types import DecodeParams, ParamError, RawOutputs, RGBDFrame
 
 # The original's own decode as DecodeParams: its threshold and top-K, no peak suppression, its
 # orientation filter, IPPE on the box keypoints, no reprojection cap, and none of our filters.
@@ -71,9 +71,13 @@ class OriginalPredictor:
     def check_params(self, params: DecodeParams) -> None:
         """ValueError for decode settings an original network cannot serve."""
         if params.keypoint_type != "box":
-            raise ValueError(f"an original KGN checkpoint predicts box keypoints only, not {params.keypoint_type!r}")
+            raise ParamError("keypoint_type", f"an original KGN checkpoint predicts box keypoints only, not "
+                             f"{params.keypoint_type!r}")
+        if params.solver != "IPPE":
+            raise ParamError("solver", f"an original KGN checkpoint's poses come from IPPE (the original's solver), "
+                             f"not {params.solver}")
         if params.depth_refine == "learned":
-            raise ValueError("learned depth refinement needs a dz head; original KGN checkpoints have none "
+            raise ParamError("depth_refine", "learned depth refinement needs a dz head; original KGN checkpoints have none "
                              "(their range comes from the depth (v1) or the scale head (v2))")
 
     def forward(self, frame: RGBDFrame, keypoint_types=None) -> RawOutputs:

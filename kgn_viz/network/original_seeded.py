@@ -42,7 +42,7 @@ import torch.nn.functional as F
 from kgn_viz.network.deform_conv import DCN
 from kgn_viz.network.dla_dcn import HEADS_V1, HEADS_V1_TRAIN, HEADS_V2, KGNOriginalNet
 
-__all__ = ["VERSIONS", "DEFAULT_SEED", "build_seeded_model", "write_seeded_checkpoint",
+__all__ = ["VERSIONS", "DEFAULT_SEED", "build_seeded_model", "write_seeded_checkpoint", "state_dict_digest",
            "demo_frame", "keep_res_input", "calibration_input"]
 
 DEFAULT_SEED = 317
@@ -58,9 +58,12 @@ VERSIONS = {"v1": (HEADS_V1, 3), "v2": (HEADS_V2, 4), "v1_train": (HEADS_V1_TRAI
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEMO_DIR = REPO_ROOT / "assets" / "kgn_demo"
-# the original's normalisation (opts.py): [R, G, B, D]
-MEAN = np.array([0.64326715, 0.64328622, 0.64328383, 0.7249166783727705])
-STD = np.array([0.03159907, 0.03159791, 0.03159052, 0.06743566336832418])
+# the original's normalisation (opts.py): [R, G, B, D].  The detector holds them as float32
+# arrays and normalises the float64 image with them, so the float32-rounded values are exact
+# (with the float64 constants one input value in two differs by an ulp, which the random
+# network amplifies to ~5e-5 of a head's range).
+MEAN = np.array([0.64326715, 0.64328622, 0.64328383, 0.7249166783727705], dtype=np.float32).astype(np.float64)
+STD = np.array([0.03159907, 0.03159791, 0.03159052, 0.06743566336832418], dtype=np.float32).astype(np.float64)
 CHANNELS = {"RGD": [0, 1, 3], "RGBD": [0, 1, 2, 3], "RGB": [0, 1, 2], "D": [3]}
 
 
@@ -81,7 +84,8 @@ def demo_frame(index: int = 0, demo_dir: str | Path | None = None
 def keep_res_input(rgb: np.ndarray, depth: np.ndarray, input_mod: str) -> np.ndarray:
     """The original's network input for one frame at scale 1 with ``--keep_res``: channels
     chosen by ``input_mod``, the frame centred on a ((h | 31) + 1) x ((w | 31) + 1) zero canvas
-    (zero BEFORE normalising), colour / 255, then (x - mean) / std.  (1, C, Hp, Wp) float32.
+    (zero BEFORE normalising), colour / 255, then (x - mean) / std in float64 with the float32
+    mean and std, cast to float32.  (1, C, Hp, Wp).
 
     A compact statement of FACTS.md section 5, for calibration and tests; the decode module
     owns the full original pipeline."""
@@ -268,6 +272,19 @@ def build_seeded_model(version: str, seed: int = DEFAULT_SEED, frame: int = 0,
         x = calibration_input(cin, frame)
     _calibrate(model, x, rng)
     return model
+
+
+def state_dict_digest(sd) -> str:
+    """sha256 over a state dict's key names, dtypes, shapes and bytes, in order (``torch.save``
+    files of equal weights differ: each holds a fresh serialization id)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for k, v in sd.items():
+        t = v.detach().cpu().contiguous()
+        h.update(f"{k}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.view(torch.uint8).numpy().tobytes() if t.dim() else t.reshape(1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
 
 
 def write_seeded_checkpoint(version: str, path: str | Path, seed: int = DEFAULT_SEED, frame: int = 0,
