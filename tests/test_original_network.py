@@ -10,6 +10,7 @@ outputs must equal the original's within 1e-4 of each head's largest magnitude.
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +28,13 @@ from kgn_viz.network.original_checkpoint import (
     is_original_checkpoint,
     load_original_checkpoint,
 )
-from kgn_viz.network.original_seeded import build_seeded_model, demo_frame, keep_res_input, write_seeded_checkpoint
+from kgn_viz.network.original_seeded import (
+    build_seeded_model,
+    demo_frame,
+    keep_res_input,
+    state_dict_digest,
+    write_seeded_checkpoint,
+)
 
 GOLDEN = Path(__file__).parent / "data" / "kgn_original"
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "kgn_original"
@@ -80,7 +87,7 @@ def network_input(version: str, name: str, golden) -> torch.Tensor:
     for wn in ("tl", "c"):
         y, xx = golden[f"input_crop_{wn}_yx"]
         n = golden[f"input_crop_{wn}"].shape[-1]
-        np.testing.assert_allclose(x[0, :, y:y + n, xx:xx + n], golden[f"input_crop_{wn}"], atol=1e-4)
+        np.testing.assert_allclose(x[0, :, y:y + n, xx:xx + n], golden[f"input_crop_{wn}"], rtol=0, atol=1e-6)
     return torch.from_numpy(x)
 
 
@@ -278,6 +285,11 @@ def test_seeded_weights_are_deterministic(ckpts):
     a = build_seeded_model("v2")
     b = torch.load(ckpts["v2"], map_location="cpu", weights_only=True)["state_dict"]
     assert all(torch.equal(v, b[k]) for k, v in a.state_dict().items())
+    # the golden data's weights: the same bits on the machine that made them; on another CPU the
+    # calibration's float32 round-off may differ (the head comparison's tolerance covers that)
+    golden = str(np.load(GOLDEN / "v2_frame0_heads.npz")["state_sha256"])
+    if state_dict_digest(b) != golden:
+        warnings.warn("seeded v2 weights differ in the last bits from those the golden data was made with")
 
 
 # ----------------------------------------------------------------------- the DCN itself

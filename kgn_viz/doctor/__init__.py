@@ -12,6 +12,7 @@ one error. A clean frame from a real sensor gets no error and at most one warnin
 
 - findings.py: ``Finding`` and ``Report`` (typed, frozen) and the JSON they write
 - checks.py: the seven checks (one function each), the shared ``Context`` and ``TrainedRange``
+- registration.py: the colour-to-depth shift estimate (edge maps, their correlation, the peak)
 - fixes.py: apply a fix (rescale depth, scale K, shift depth) -> a corrected ``RGBDFrame``
 - cli.py: ``doctor_main``, the body of ``kgn-viz doctor FILE [--json OUT] [--frame N]``
 """

@@ -5,6 +5,7 @@ optional ground truth) or a ``FrameError`` naming the problem. Every reader hono
 ``Limits`` it is given (file size, pixels, archive members, unpacked size).
 
 - frames.py: ``load_frame`` / ``save_frame``: dispatch over every supported format and their readers and writers
+- writers.py: the writers behind ``save_frame`` (PNG trio or manifest, KGN demo layout)
 - uploads.py: browser uploads (a name and bytes) and the safe name they are stored under
 - sources.py: where openable frames are (recordings folder, KGN demo frames, any folder)
 - npz.py: our own per-view ``.npz`` format (frame + ground truth)

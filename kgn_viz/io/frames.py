@@ -35,6 +35,7 @@ import cv2
 import numpy as np
 
 from kgn_viz.io.npz import load_npz, save_npz
+from kgn_viz.io.writers import save_demo, save_trio
 from kgn_viz.limits import (DEFAULT_LIMITS, ENV_PREFIX, Limits, check_archive, check_frame, check_pixels, image_header_size,
                      npy_header_shape, size_text)
 
@@ -194,16 +195,16 @@ def save_frame(
         meta = {a: b for a, b in frame.meta.items() if a not in _FORMAT_KEYS}
         return save_npz(replace(frame, meta=meta), k.path)
     if k.kind == "demo":
-        return _save_demo(frame, k.path, k.index)
+        return save_demo(frame, k.path, k.index)
     if k.kind == "trio":
         ext = path.suffix.lower() if path.suffix.lower() in COLOR_EXTS else ".png"
         color = k.path.with_name(k.path.name + ext)
-        _save_trio(frame, color, k.path.with_name(k.path.name + "_depth.png"),
+        save_trio(frame, color, k.path.with_name(k.path.name + "_depth.png"),
                    k.path.with_name(k.path.name + "_intrinsics.json"), depth_scale, jpeg_quality, manifest=False)
         return color
     if k.kind == "manifest":
         stem = path.with_suffix("")
-        _save_trio(frame, stem.with_name(stem.name + ".png"), stem.with_name(stem.name + "_depth.png"),
+        save_trio(frame, stem.with_name(stem.name + ".png"), stem.with_name(stem.name + "_depth.png"),
                    path, depth_scale, jpeg_quality, manifest=True)
         return path
     if k.kind == "rrd":  # a recording stage job: io reads .rrd files but does not write them
@@ -529,45 +530,6 @@ def _load_zip(path: Path, depth_scale, intrinsics, max_bytes, index, lim: Limits
         frame.meta["archive_frames"] = [p.relative_to(root).as_posix() for p in frames]
     return frame
 
-
-# ----------------------------------------------------------------------------------- writers
-def _save_trio(frame: RGBDFrame, color: Path, depth_p: Path, json_p: Path, depth_scale: float,
-               jpeg_quality: int, manifest: bool) -> None:
-    if not (math.isfinite(depth_scale) and depth_scale > 0):
-        raise FrameError(f"depth_scale must be a positive number of metres per unit, got {depth_scale}")
-    units = np.rint(frame.depth.astype(np.float64) / depth_scale)
-    if units.max() > np.iinfo(np.uint16).max:
-        raise FrameError(
-            f"{depth_p.name}: depth up to {frame.depth.max():.3f} m does not fit a 16-bit PNG at depth_scale "
-            f"{depth_scale} (max {65535 * depth_scale:.3f} m); use a larger depth_scale"
-        )
-    color.parent.mkdir(parents=True, exist_ok=True)
-    bgr = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR)
-    params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if color.suffix.lower() in (".jpg", ".jpeg") else []
-    if not cv2.imwrite(str(color), bgr, params):
-        raise FrameError(f"{color.name}: OpenCV could not write the colour image")
-    if not cv2.imwrite(str(depth_p), units.astype(np.uint16)):
-        raise FrameError(f"{depth_p.name}: OpenCV could not write the depth image")
-    K = frame.K
-    spec = {"fx": float(K[0, 0]), "fy": float(K[1, 1]), "cx": float(K[0, 2]), "cy": float(K[1, 2]),
-            "K": K.tolist(), "width": frame.size[0], "height": frame.size[1], "depth_scale": depth_scale}
-    if manifest:
-        spec = {"color": color.name, "depth": depth_p.name, **spec}
-    json_p.write_text(json.dumps(spec, indent=2) + "\n")
-
-
-def _save_demo(frame: RGBDFrame, folder: Path, i: int) -> Path:
-    folder.mkdir(parents=True, exist_ok=True)
-    color = folder / f"color_img_{i}.png"
-    if not cv2.imwrite(str(color), cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR)):
-        raise FrameError(f"{color.name}: OpenCV could not write the colour image")
-    np.save(folder / f"depth_raw_{i}.npy", frame.depth.astype(np.float64))
-    arrays = {"intrinsic": frame.K.astype(np.float64)}
-    for k, v in (frame.reference or {}).items():
-        if k != "intrinsic":
-            arrays[k] = np.asarray(v)
-    np.savez(folder / f"poses_{i}.npz", **arrays)
-    return color
 
 
 def scan_frames(root: Path) -> list[Path]:
