@@ -91,10 +91,10 @@ def main() -> None:
     for text in a.config or DEFAULT_CONFIGS:
         params = parse_config(text, base)
         res = evaluate(views, fwd, params, progress=False)
-        cells = "  ".join(f"{100 * r['gsr']:5.1f}/{100 * r['gcr']:5.1f}/{100 * r['osr']:5.1f}" for r in res["overall"])
-        n = res["counts_mean"].get("shown", 0.0)
+        cells = "  ".join(f"{100 * r.gsr:5.1f}/{100 * r.gcr:5.1f}/{100 * r.osr:5.1f}" for r in res.overall)
+        n = res.counts_mean.get("shown", 0.0)
         print(f"{text or 'default':42s} {n:8.1f}  {cells}", flush=True)
-        results.append({"config": text, "detections_per_view": n, "overall": res["overall"], "per_type": res["per_type"]})
+        results.append({"config": text, "detections_per_view": n, "overall": res.to_json()["overall"], "per_type": res.to_json()["per_type"]})
     if a.json:
         a.json.write_text(json.dumps(results, indent=1, default=float))
 

@@ -166,12 +166,12 @@ def test_eval_sim_pools_trials_of_predictions_and_ground_truth(tmp_path):
     views = list_views(tmp_path, "test")
     res = evaluate(views, SimpleNamespace(forward=labels_forward), progress=False,
                    sim=SimJob(predictions=True, ground_truth=True, max_grasps=3))
-    for key in ("sim", "sim_gt"):
-        o = res[key]["overall"]
+    for sim in (res.sim, res.sim_gt):
+        o = sim["overall"]
         assert 0 < o["n"] <= 3 and sum(o[k] for k in OUTCOMES) == o["n"]
-        assert set(res[key]["per_type"]) <= set(res["per_type"]) | {"unassigned"}
-    ag = res["sim"]["agreement"]
-    assert sum(ag.values()) == res["sim"]["overall"]["n"]
+        assert set(sim["per_type"]) <= set(res.per_type) | {"unassigned"}
+    ag = res.sim["agreement"]
+    assert sum(ag.values()) == res.sim["overall"]["n"]
     txt = format_table(res)
     assert "Simulated success of the predictions" in txt and "label check" in txt
 

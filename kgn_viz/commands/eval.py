@@ -98,9 +98,7 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"{len(run.failed)} of {len(views)} view(s) failed; nothing pooled", err=True)
             raise typer.Exit(1)
         res = run.result
-        res["data"] = str(data)
-        res["split"] = split
-        res["checkpoint"] = str(checkpoint or DEFAULT_CHECKPOINT)
+        res.run.update(data=str(data), split=split, checkpoint=str(checkpoint or DEFAULT_CHECKPOINT))
         if paper == "auto":
             try:
                 meta = json.loads((data / "split.json").read_text()).get("meta", {})
@@ -110,7 +108,7 @@ def register(app: typer.Typer) -> None:
             paper = "multi" if multi else "single"
         typer.echo(format_table(res, None if paper == "none" else paper, title=f"{data} ({split})"))
         if json_out is not None:
-            write_json(json_out, res)
+            write_json(json_out, res.to_json())
             typer.echo(f"wrote {json_out}")
 
 

@@ -5,6 +5,7 @@ paper's numbers. Pooling and how rates are written live in ``kgn_viz.rates``
 (shared with trials, recordings and the app).
 
 - metrics.py: GSR / GCR / OSR, vectorised and twin-aware, per object and per shape type
+- results.py: the typed result of a run (``EvalResult``, ``Rates``) and its JSON form
 - views.py: a checkpoint on a dataset split (every view decoded and scored)
 - tasks.py: one evaluation job per (checkpoint, split) for the local or Ray backend
 - real_frames.py: real frames without labels: grasps per frame and the share on an object

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
+from kgn_viz.evaluate.results import EvalResult
 from kgn_viz.evaluate.views import ViewResult, evaluate_view, pool_views
 from kgn_viz.evaluate.metrics import TOLERANCES
 from kgn_viz.settings import DEFAULT_RUNTIME
@@ -32,7 +33,7 @@ class EvalJob:
 
 @dataclass
 class EvalRun:
-    result: dict | None  # pooled result; None when a view failed
+    result: EvalResult | None  # pooled result; None when a view failed
     failed: list[dict] = field(default_factory=list)  # {"view": path, "error": "Type: message"}
 
 

@@ -21,6 +21,7 @@ from kgn_viz.decode.pipeline import decode
 from kgn_viz.io.npz import load_npz
 from kgn_viz.evaluate.metrics import TOLERANCES, Metrics, compute_metrics_multi
 from kgn_viz.rates import COUNT_KEYS, Pool, coverage_label, pct, tolerance_label
+from kgn_viz.evaluate.results import EvalResult, Rates, Timing
 from kgn_viz.types import DecodeParams
 
 # docs/conventions.md / the paper (DLA-34, GTX 1080): GSR / GCR / OSR % per tolerance.
@@ -82,8 +83,8 @@ def evaluate_view(path, predictor, params: DecodeParams, tolerances=TOLERANCES, 
                       (t1 - t0) * 1e3, (t2 - t1) * 1e3, sim_pred, sim_gt)
 
 
-def pool_views(results: Sequence[ViewResult], params: DecodeParams = DecodeParams(), tolerances=TOLERANCES) -> dict:
-    """Pool per-view results (in view order) into the JSON-able result of :func:`evaluate`."""
+def pool_views(results: Sequence[ViewResult], params: DecodeParams = DecodeParams(), tolerances=TOLERANCES) -> EvalResult:
+    """Pool per-view results (in view order) into the result of :func:`evaluate`."""
     nt = len(tolerances)
     overall = Pool(nt)
     per_type: dict[str, Pool] = {}
@@ -124,24 +125,22 @@ def pool_views(results: Sequence[ViewResult], params: DecodeParams = DecodeParam
             from kgn_viz.trials.evaluate import pool_sim
 
             sims[key] = pool_sim(vr)
-    return {
-        **sims,
-        "params": {k: getattr(params, k) for k in params.__dataclass_fields__},
-        "tolerances": [list(t) for t in tolerances],
-        "n_views": n,
-        "overall": overall.rates(),
-        "overall_view_mean": [{k: view_mean(i, k) for k in ("gsr", "gcr", "osr")} for i in range(nt)],
-        "per_type": types,
-        "small_objects": small,
-        "counts_mean": {k: v / max(n, 1) for k, v in counts_sum.items()},
-        "timing_ms": {
-            "forward_median": float(np.median(fwd_ms)) if fwd_ms else float("nan"),
-            "decode_pnp_median": float(np.median(dec_ms)) if dec_ms else float("nan"),
-            "end_to_end_median": med,
-        },
-        "fps": 1000.0 / med if med == med and med > 0 else float("nan"),
-        "per_view": per_view,
-    }
+    return EvalResult(
+        params={k: getattr(params, k) for k in params.__dataclass_fields__},
+        tolerances=[list(t) for t in tolerances],
+        n_views=n,
+        overall=[Rates.from_pool(r) for r in overall.rates()],
+        overall_view_mean=[{k: view_mean(i, k) for k in ("gsr", "gcr", "osr")} for i in range(nt)],
+        per_type={t: [Rates.from_pool(r) for r in rows] for t, rows in types.items()},
+        small_objects=small,
+        counts_mean={k: v / max(n, 1) for k, v in counts_sum.items()},
+        timing=Timing(float(np.median(fwd_ms)) if fwd_ms else float("nan"),
+                      float(np.median(dec_ms)) if dec_ms else float("nan"), med),
+        fps=1000.0 / med if med == med and med > 0 else float("nan"),
+        per_view=per_view,
+        sim=sims.get("sim"),
+        sim_gt=sims.get("sim_gt"),
+    )
 
 
 def evaluate(
@@ -152,7 +151,7 @@ def evaluate(
     progress: bool = True,
     recorder=None,
     sim=None,
-) -> dict:
+) -> EvalResult:
     """Run the network + decode on every view (in this process) and pool the metrics.
 
     ``recorder`` (a :class:`kgn_viz.recording.recorder.Recorder`, optional) logs every view as one frame
@@ -171,14 +170,14 @@ def _pct(x: float) -> str:
     return pct(x, missing="n/a", width=5)
 
 
-def format_table(res: dict, paper_key: str | None = "single", title: str = "") -> str:
+def format_table(res: EvalResult, paper_key: str | None = "single", title: str = "") -> str:
     """Markdown table: ours beside the paper's numbers, per tolerance, shapes, small objects."""
     lines = []
     if title:
         lines.append(f"### {title}\n")
-    p = res["params"]
+    p = res.params
     lines.append(
-        f"{res['n_views']} views; {p['keypoint_type']} + {p['solver']}, threshold {p['threshold']}, "
+        f"{res.n_views} views; {p['keypoint_type']} + {p['solver']}, threshold {p['threshold']}, "
         f"top-k {p['topk']}, orientation check {'on' if p['orientation_check'] else 'off'}, "
         f"depth refinement {p['depth_refine']}{coverage_label(p)}, "
         f"workspace filter {'on' if p.get('workspace') else 'off'}. Rates pooled over views.\n"
@@ -186,33 +185,33 @@ def format_table(res: dict, paper_key: str | None = "single", title: str = "") -
     lines.append("| tolerance | GSR % | GCR % | OSR % | paper GSR / GCR / OSR % |")
     lines.append("|---|---|---|---|---|")
     paper = PAPER.get(paper_key) if paper_key else None
-    for i, (d, th) in enumerate(res["tolerances"]):
-        r = res["overall"][i]
+    for i, (d, th) in enumerate(res.tolerances):
+        r = res.overall[i]
         ref = " / ".join(f"{v:g}" for v in paper[i]) if paper else "-"
-        lines.append(f"| {tolerance_label(d, th, 'text')} | {_pct(r['gsr'])} | {_pct(r['gcr'])} | {_pct(r['osr'])} | {ref} |")
+        lines.append(f"| {tolerance_label(d, th, 'text')} | {_pct(r.gsr)} | {_pct(r.gcr)} | {_pct(r.osr)} | {ref} |")
     lines.append("")
     lines.append("Per shape (GSR / GCR / OSR %, one cell per tolerance):\n")
-    lines.append("| shape | objects | " + " | ".join(tolerance_label(d, th, "text") for d, th in res["tolerances"]) + " |")
-    lines.append("|---|---|" + "---|" * len(res["tolerances"]))
-    for t, rows in res["per_type"].items():
-        cells = [f"{_pct(r['gsr']).strip()} / {_pct(r['gcr']).strip()} / {_pct(r['osr']).strip()}" for r in rows]
-        lines.append(f"| {t} | {rows[0]['n_objects']} | " + " | ".join(cells) + " |")
-    if res["small_objects"]:
+    lines.append("| shape | objects | " + " | ".join(tolerance_label(d, th, "text") for d, th in res.tolerances) + " |")
+    lines.append("|---|---|" + "---|" * len(res.tolerances))
+    for t, rows in res.per_type.items():
+        cells = [f"{_pct(r.gsr).strip()} / {_pct(r.gcr).strip()} / {_pct(r.osr).strip()}" for r in rows]
+        lines.append(f"| {t} | {rows[0].n_objects} | " + " | ".join(cells) + " |")
+    if res.small_objects:
         lines.append("")
         lines.append("Small objects (GCR / OSR %, averaged over the three tolerances):\n")
         lines.append("| object | ours GCR / OSR | paper GCR / OSR |")
         lines.append("|---|---|---|")
-        for t, s in res["small_objects"].items():
+        for t, s in res.small_objects.items():
             ref = PAPER["small"].get(t)
             lines.append(f"| {t} | {_pct(s['gcr']).strip()} / {_pct(s['osr']).strip()} | {ref[0]} / {ref[1]} |")
-    tm = res["timing_ms"]
+    tm = res.timing
     lines.append("")
     lines.append(
-        f"Speed: forward {tm['forward_median']:.1f} ms, decode + PnP {tm['decode_pnp_median']:.1f} ms, "
-        f"end-to-end {tm['end_to_end_median']:.1f} ms median -> {res['fps']:.1f} FPS "
+        f"Speed: forward {tm.forward_median:.1f} ms, decode + PnP {tm.decode_pnp_median:.1f} ms, "
+        f"end-to-end {tm.end_to_end_median:.1f} ms median -> {res.fps:.1f} FPS "
         f"(paper: {PAPER['fps']} FPS on a GTX 1080)."
     )
-    c = res.get("counts_mean", {})
+    c = res.counts_mean
     if c:
         lines.append(
             "Mean detections per view: " + ", ".join(f"{k} {v:.1f}" for k, v in c.items()) + "."
@@ -220,16 +219,16 @@ def format_table(res: dict, paper_key: str | None = "single", title: str = "") -
     return "\n".join(lines) + "\n" + format_sim_tables(res)
 
 
-def format_sim_tables(res: dict) -> str:
+def format_sim_tables(res: EvalResult) -> str:
     """The simulated success tables of ``eval --sim`` / ``--sim-gt`` (empty when not run)."""
     from kgn_viz.trials.evaluate import format_sim_table
 
     out = ""
-    if "sim" in res:
-        mid = len(res["tolerances"]) // 2
-        gsr = {t: rows[mid]["gsr"] for t, rows in res["per_type"].items()}
-        gsr["all"] = res["overall"][mid]["gsr"]
-        out += "\n" + format_sim_table(res["sim"], "Simulated success of the predictions (pybullet trials):", gsr)
-    if "sim_gt" in res:
-        out += "\n" + format_sim_table(res["sim_gt"], "Simulated success of the ground-truth grasps (label check):")
+    if res.sim is not None:
+        mid = len(res.tolerances) // 2
+        gsr = {t: rows[mid].gsr for t, rows in res.per_type.items()}
+        gsr["all"] = res.overall[mid].gsr
+        out += "\n" + format_sim_table(res.sim, "Simulated success of the predictions (pybullet trials):", gsr)
+    if res.sim_gt is not None:
+        out += "\n" + format_sim_table(res.sim_gt, "Simulated success of the ground-truth grasps (label check):")
     return out
