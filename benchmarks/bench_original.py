@@ -20,7 +20,8 @@ import torch
 import torch.nn.functional as F
 
 
-def median_s(fn, repeats: int) -> tuple[float, float]:
+def median_s(fn, repeats: int) -> tuple[float, float, float]:
+    """(median wall, median CPU, min wall) in seconds after one warm-up call."""
     fn()  # warm up
     wall, cpu = [], []
     for _ in range(repeats):
@@ -28,7 +29,7 @@ def median_s(fn, repeats: int) -> tuple[float, float]:
         fn()
         cpu.append(time.process_time() - c0)
         wall.append(time.perf_counter() - w0)
-    return float(np.median(wall)), float(np.median(cpu))
+    return float(np.median(wall)), float(np.median(cpu)), float(min(wall))
 
 
 def main() -> None:
@@ -57,10 +58,10 @@ def main() -> None:
         with torch.inference_mode():
             model(x)
 
-    wall, cpu = median_s(fwd, a.repeats)
+    wall, cpu, best = median_s(fwd, a.repeats)
     print(f"original KGN ({a.version}, {cin} input channels, heads {', '.join(heads)}) "
-          f"640x480 frame -> 672x512 tensor, {a.threads} threads: forward median {wall:.3f} s wall "
-          f"({1 / wall:.2f} FPS), {cpu:.3f} s CPU")
+          f"640x480 frame -> 672x512 tensor, {a.threads} threads: forward median of {a.repeats} "
+          f"{wall:.3f} s wall ({1 / wall:.2f} FPS; best {best:.3f} s), {cpu:.3f} s CPU")
 
     fast = deform_conv.modulated_deform_conv2d
 
@@ -69,11 +70,11 @@ def main() -> None:
 
     deform_conv.modulated_deform_conv2d = as_conv
     try:
-        wall_c, cpu_c = median_s(fwd, a.repeats)
+        wall_c, cpu_c, best_c = median_s(fwd, a.repeats)
     finally:
         deform_conv.modulated_deform_conv2d = fast
-    print(f"  same network with plain 3x3 convs for the DCNs: {wall_c:.3f} s wall, {cpu_c:.3f} s CPU "
-          f"(DCN overhead {wall - wall_c:+.3f} s)")
+    print(f"  same network with plain 3x3 convs for the DCNs: {wall_c:.3f} s wall (best {best_c:.3f} s), "
+          f"{cpu_c:.3f} s CPU (DCN overhead {wall - wall_c:+.3f} s)")
 
     if a.profile:
         from torch.profiler import ProfilerActivity, profile

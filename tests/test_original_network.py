@@ -174,7 +174,7 @@ def test_seeded_checkpoints_match_shared_key_lists(ckpts):
 
 
 def test_loader_reads_the_variant_from_the_file(models, ckpts):
-    (m1, s1), (m2, s2) = models["v1"], models["v2"]
+    (m1, s1), (_, s2) = models["v1"], models["v2"]
     assert (s1.version, s1.in_channels, s1.input_mod, s1.has_kpts_refine, s1.has_scales) == ("v1", 3, "RGD", True, False)
     assert (s2.version, s2.in_channels, s2.input_mod, s2.has_kpts_refine, s2.has_scales) == ("v2", 4, "RGBD", False, True)
     assert s1.head_channels == HEADS_V1 and s2.head_channels == HEADS_V2
@@ -187,21 +187,21 @@ def test_loader_reads_the_variant_from_the_file(models, ckpts):
 def test_loader_accepts_module_prefix_bare_dict_and_optimizer(ckpts, tmp_path, models):
     sd = torch.load(ckpts["v2"], map_location="cpu", weights_only=True)["state_dict"]
     ref = models["v2"][0].state_dict()
-    files = {
-        "prefixed.pth": {"epoch": 7, "state_dict": {"module." + k: v for k, v in sd.items()}},
+    files = {   # DataParallel-prefixed keys + optimizer state (model_last.pth), and a bare state dict
+        "prefixed.pth": {"epoch": 7, "state_dict": {"module." + k: v for k, v in sd.items()},
+                         "optimizer": {"state": {}, "param_groups": [{"lr": 1e-4, "params": [0, 1]}]}},
         "bare.pth": dict(sd),
-        "with_opt.pth": {"epoch": 2, "state_dict": sd, "optimizer": {"state": {}, "param_groups": [{"lr": 1e-4}]}},
     }
+    specs = {}
     for name, obj in files.items():
         torch.save(obj, tmp_path / name)
-        m, s = load_original_checkpoint(tmp_path / name)
+        m, specs[name] = load_original_checkpoint(tmp_path / name)
         assert is_original_checkpoint(tmp_path / name)
-        assert s.version == "v2"
+        assert specs[name].version == "v2"
         assert all(torch.equal(m.state_dict()[k], ref[k]) for k in ref)
-    assert load_original_checkpoint(tmp_path / "prefixed.pth")[1].module_prefix
-    assert load_original_checkpoint(tmp_path / "prefixed.pth")[1].epoch == 7
-    assert load_original_checkpoint(tmp_path / "bare.pth")[1].epoch is None
-    assert load_original_checkpoint(tmp_path / "with_opt.pth")[1].has_optimizer
+    p, b = specs["prefixed.pth"], specs["bare.pth"]
+    assert (p.module_prefix, p.epoch, p.has_optimizer) == (True, 7, True)
+    assert (b.module_prefix, b.epoch, b.has_optimizer) == (False, None, False)
 
 
 def test_is_original_checkpoint_tells_ours_apart(ckpts, tmp_path):
