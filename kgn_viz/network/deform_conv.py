@@ -23,13 +23,15 @@ Two implementations of the same arithmetic:
 ``modulated_deform_conv2d`` (used by :class:`DCN`; the fast one).  Sampling is linear and
 the bilinear weights of a tap do not depend on the channel, so mixing the channels first and
 sampling afterwards gives the same result as sampling first (DCNv2's im2col) and mixing
-afterwards.  It therefore (1) multiplies every pixel of the zero-padded input by the nine
-per-tap weight matrices in ONE matmul, giving a table with one row of ``C_out`` values per
-(pixel, tap); (2) computes, per output position, the 4 x 9 table rows its bilinear
-corners read and their weights (bilinear weight x mask x inside-test); (3) sums those rows
-with ``F.embedding_bag(mode="sum", per_sample_weights=...)``, a fused weighted gather-sum.
-No ``(C * 9) x (H * W)`` column matrix is ever written.  Agrees with the reference to float32
-round-off (about 1e-6 relative).
+afterwards.  Per chunk of kernel taps it therefore (1) multiplies every pixel of the
+zero-padded input by the taps' weight matrices in ONE matmul (a 1x1 convolution on the
+channels-last input, so oneDNN runs it and its output is already a table with one row of
+``C_out`` values per (pixel, tap)); (2) computes, per output position, the 4 corner rows of
+each tap and their weights (bilinear weight x mask x inside-test); (3) sums those rows with
+``F.embedding_bag(mode="sum", per_sample_weights=...)``, a fused weighted gather-sum.  No
+``(C * 9) x (H * W)`` column matrix is ever written, and a chunk's table (at most
+``TABLE_CHUNK_BYTES``) is still in the cache when it is gathered.  Agrees with the reference to
+float32 round-off (about 1e-6 relative).
 
 ``modulated_deform_conv2d_reference``: the direct im2col form (four gathered bilinear
 corners per tap, mask, one matmul), easy to read; tests check the fast path against it.
@@ -41,6 +43,8 @@ import math
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+
+TABLE_CHUNK_BYTES = 8 << 20    # per chunk of taps (see modulated_deform_conv2d)
 
 __all__ = ["DCN", "modulated_deform_conv2d", "modulated_deform_conv2d_reference", "split_offset_mask"]
 
@@ -100,17 +104,7 @@ def modulated_deform_conv2d(x: torch.Tensor, offset: torch.Tensor, mask: torch.T
     Hp, Wp = H + 2, W + 2                        # one zero pixel around: out-of-image corners read 0
     n_pix = Hp * Wp
 
-    # (1) table[g, b, pixel, k, :] = W[:, group g, tap k] @ x_padded[b, group g, pixel]
-    xp = F.pad(x, (1, 1, 1, 1))
-    rows = xp.reshape(B, G, Cg, n_pix).permute(1, 0, 3, 2).reshape(G, B * n_pix, Cg)
-    wg = weight.reshape(Cout, G, Cg, K).permute(1, 2, 3, 0).reshape(G, Cg, K * Cout)
-    if G == 1:
-        table = torch.mm(rows[0], wg[0])
-    else:
-        table = torch.bmm(rows, wg)
-    table = table.reshape(G * B * n_pix * K, Cout)
-
-    # (2) the four bilinear corners of every tap: table rows and weights
+    # bilinear corners of every tap: padded pixel of the top-left corner, corner weights
     py, px = _sample_positions(offset, B, G, kh, kw, Ho, Wo, sh, sw, ph, pw, dh, dw, dt)
     inside = (py > -1) & (px > -1) & (py < H) & (px < W)
     y0f, x0f = torch.floor(py), torch.floor(px)
@@ -122,16 +116,40 @@ def modulated_deform_conv2d(x: torch.Tensor, offset: torch.Tensor, mask: torch.T
     x0 = (x0f.clamp(-1, W - 1) + 1).to(torch.int64)
     gi = torch.arange(G, device=dev).view(1, G, 1, 1, 1)
     bi = torch.arange(B, device=dev).view(B, 1, 1, 1, 1)
-    ki = torch.arange(K, device=dev).view(1, 1, K, 1, 1)
-    r00 = ((gi * B + bi) * n_pix + y0 * Wp + x0) * K + ki
-    idx = torch.stack([r00, r00 + K, r00 + Wp * K, r00 + (Wp + 1) * K], -1)   # (B, G, K, Ho, Wo, 4)
+    pix = (gi * B + bi) * n_pix + y0 * Wp + x0                                # (B, G, K, Ho, Wo)
     psw = torch.stack([hy * hx, hy * lx, ly * hx, ly * lx], -1) * m.unsqueeze(-1)
-    # one bag per output position (b, ho, wo) holding its G * K * 4 corner rows
-    idx = idx.permute(0, 3, 4, 1, 2, 5).reshape(B * Ho * Wo, G * K * 4)
-    psw = psw.permute(0, 3, 4, 1, 2, 5).reshape(B * Ho * Wo, G * K * 4)
 
-    # (3) weighted gather-sum
-    out = F.embedding_bag(idx, table, per_sample_weights=psw, mode="sum")      # (B*Ho*Wo, Cout)
+    xp = F.pad(x, (1, 1, 1, 1))
+    if G == 1:   # a 1x1 convolution on channels-last input writes the table rows directly
+        xin = xp.contiguous(memory_format=torch.channels_last)
+        w1 = weight.permute(2, 3, 0, 1).reshape(K * Cout, C, 1, 1)        # output channel k*Cout + o
+    else:
+        rows = xp.reshape(B, G, Cg, n_pix).permute(1, 0, 3, 2).reshape(G, B * n_pix, Cg)
+        wg = weight.reshape(Cout, G, Cg, K).permute(1, 2, 3, 0)               # (G, Cg, K, Cout)
+    # Taps go in chunks of at most TABLE_CHUNK_BYTES of table, so that a chunk's table is still
+    # in the cache when the gather reads it (and is not a fresh mmap on every call).
+    per_tap = G * B * n_pix * Cout * x.element_size()
+    step = max(1, min(K, TABLE_CHUNK_BYTES // max(per_tap, 1)))
+    out = None
+    for k0 in range(0, K, step):
+        nk = min(step, K - k0)
+        # (1) table[g, b, pixel, k, :] = W[:, group g, tap k0 + k] @ x_padded[b, group g, pixel]
+        if G == 1:
+            t = F.conv2d(xin, w1[k0 * Cout:(k0 + nk) * Cout])                 # (B, nk*Cout, Hp, Wp)
+            table = t.permute(0, 2, 3, 1).reshape(-1, Cout)                     # rows (b, pixel, k)
+        else:
+            wk = wg[:, :, k0:k0 + nk].reshape(G, Cg, nk * Cout)
+            table = torch.bmm(rows, wk).reshape(-1, Cout)                       # rows (g, b, pixel, k)
+        # (2) the table rows of the four corners and their weights, one bag per output position
+        kk = torch.arange(nk, device=dev).view(1, 1, nk, 1, 1)
+        r00 = pix[:, :, k0:k0 + nk] * nk + kk
+        idx = torch.stack([r00, r00 + nk, r00 + Wp * nk, r00 + (Wp + 1) * nk], -1)
+        idx = idx.permute(0, 3, 4, 1, 2, 5).reshape(B * Ho * Wo, G * nk * 4)
+        wts = psw[:, :, k0:k0 + nk].permute(0, 3, 4, 1, 2, 5).reshape(B * Ho * Wo, G * nk * 4)
+        # (3) weighted gather-sum
+        part = F.embedding_bag(idx, table, per_sample_weights=wts, mode="sum")   # (B*Ho*Wo, Cout)
+        out = part if out is None else out.add_(part)
+        del table
     if bias is not None:
         out = out + bias.to(dt)
     return out.reshape(B, Ho * Wo, Cout).transpose(1, 2).reshape(B, Cout, Ho, Wo)

@@ -278,7 +278,7 @@ class KGNOriginalNet(nn.Module):
         if h % INPUT_MULTIPLE or w % INPUT_MULTIPLE:
             raise ValueError(f"input {w}x{h}: height and width must be multiples of {INPUT_MULTIPLE}")
         y = self.dla_up(self.base(x))
-        y = [t for t in y[: self.last_level - self.first_level]]
+        y = list(y[: self.last_level - self.first_level])
         self.ida_up(y, 0, len(y))
         return y[-1]
 
