@@ -4,7 +4,7 @@ Run: .venv/bin/python benchmarks/bench_original.py [--version v2] [--threads 2] 
      [--profile]
 
 A 640x480 frame becomes a 672x512 tensor with the original's ``--keep_res`` padding; the
-heads are 128x168. Weights are the seeded ones (kgn_viz.network.original_seeded; speed does
+heads are 128x168. Weights are the seeded ones (devkit.original_seeded; speed does
 not depend on their values). Prints the median of ``--repeats`` forwards, wall and CPU time
 (on a shared machine wall time also counts other processes' slices), the same for the
 network with every DCN replaced by a plain 3x3 convolution (the arithmetic stand-in the issue
@@ -13,23 +13,14 @@ quotes: 94 GFLOPs), and with ``--profile`` where the time goes (DCN sampling vs 
 from __future__ import annotations
 
 import argparse
-import time
+import sys
+from pathlib import Path
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 
-
-def median_s(fn, repeats: int) -> tuple[float, float, float]:
-    """(median wall, median CPU, min wall) in seconds after one warm-up call."""
-    fn()  # warm up
-    wall, cpu = [], []
-    for _ in range(repeats):
-        w0, c0 = time.perf_counter(), time.process_time()
-        fn()
-        cpu.append(time.process_time() - c0)
-        wall.append(time.perf_counter() - w0)
-    return float(np.median(wall)), float(np.median(cpu)), float(min(wall))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # devkit (the seeded weights)
+from bench_core import median_s  # noqa: E402  (benchmarks/ is on the path of a script run from it)
 
 
 def main() -> None:
@@ -43,7 +34,7 @@ def main() -> None:
 
     from kgn_viz.network import deform_conv
     from kgn_viz.network.dla_dcn import KGNOriginalNet
-    from kgn_viz.network.original_seeded import VERSIONS
+    from devkit.original_seeded import VERSIONS
 
     heads, cin = VERSIONS[a.version]
     torch.manual_seed(0)
@@ -58,10 +49,10 @@ def main() -> None:
         with torch.inference_mode():
             model(x)
 
-    wall, cpu, best = median_s(fwd, a.repeats)
+    wall, cpu = median_s(fwd, a.repeats)
     print(f"original KGN ({a.version}, {cin} input channels, heads {', '.join(heads)}) "
           f"640x480 frame -> 672x512 tensor, {a.threads} threads: forward median of {a.repeats} "
-          f"{wall:.3f} s wall ({1 / wall:.2f} FPS; best {best:.3f} s), {cpu:.3f} s CPU")
+          f"{wall:.3f} s wall ({1 / wall:.2f} FPS), {cpu:.3f} s CPU")
 
     fast = deform_conv.modulated_deform_conv2d
 
@@ -70,10 +61,10 @@ def main() -> None:
 
     deform_conv.modulated_deform_conv2d = as_conv
     try:
-        wall_c, cpu_c, best_c = median_s(fwd, a.repeats)
+        wall_c, cpu_c = median_s(fwd, a.repeats)
     finally:
         deform_conv.modulated_deform_conv2d = fast
-    print(f"  same network with plain 3x3 convs for the DCNs: {wall_c:.3f} s wall (best {best_c:.3f} s), "
+    print(f"  same network with plain 3x3 convs for the DCNs: {wall_c:.3f} s wall, "
           f"{cpu_c:.3f} s CPU (DCN overhead {wall - wall_c:+.3f} s)")
 
     if a.profile:

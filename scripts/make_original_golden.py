@@ -8,7 +8,7 @@ ivalab/KGN source, neither of which the package or the tests import).
 
 The harness's interpreter needs pyrr, progress and easydict (not kgn-viz dependencies).
 
-Steps: (1) kgn_viz.network.original_seeded writes the v1 (demo option set: RGD, refinement
+Steps: (1) devkit.original_seeded writes the v1 (demo option set: RGD, refinement
 heads) and v2 checkpoints in the original format; (2) the frames of frames.json are written
 (demo frame 0 as it is, and a crop of demo frame 1 to an odd size with its intrinsics
 shifted); (3) ``harness.py run`` runs the original demo pipeline on each (checkpoint, frame):
@@ -31,8 +31,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from kgn_viz.network.original_seeded import (  # noqa: E402
-    DEFAULT_SEED, demo_frame, state_dict_digest, write_seeded_checkpoint)
+from devkit.original_seeded import (  # noqa: E402
+    DEFAULT_SEED, golden_frame, state_dict_digest, write_seeded_checkpoint)
 
 OUT = REPO / "tests" / "data" / "kgn_original"
 SHARED = REPO.parent / "shared"
@@ -45,18 +45,6 @@ INPUT_CROP = 24     # network-input windows (input pixels)
 
 def load_frames_spec() -> dict:
     return json.loads((OUT / "frames.json").read_text())
-
-
-def derive_frame(spec: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(rgb, depth, K) of one frames.json entry (the test does the same)."""
-    rgb, depth, K = demo_frame(spec["demo_frame"])
-    if "crop" in spec:
-        y0, y1, x0, x1 = spec["crop"]
-        rgb, depth = rgb[y0:y1, x0:x1], depth[y0:y1, x0:x1]
-        K = K.copy()
-        K[0, 2] -= x0
-        K[1, 2] -= y0
-    return np.ascontiguousarray(rgb), np.ascontiguousarray(depth), K
 
 
 def windows(h: int, w: int, n: int) -> dict[str, tuple[int, int]]:
@@ -127,7 +115,7 @@ def main() -> None:
         print(f"checkpoint {ckpts[v]}  weights sha256 {weights_digest(ckpts[v])[:16]}")
     frames = load_frames_spec()
     for fname, spec in frames.items():
-        rgb, depth, K = derive_frame(spec)
+        rgb, depth, K = golden_frame(spec)
         fdir = work / fname
         fdir.mkdir(exist_ok=True)
         cv2.imwrite(str(fdir / "color.png"), rgb[:, :, ::-1])

@@ -3,7 +3,7 @@
 Golden data (tests/data/kgn_original, see its README.md) was made by
 ``scripts/make_original_golden.py``: the original ivalab/KGN code, run through
 ``../shared/kgn_original/harness.py``, on checkpoints written by
-``kgn_viz.network.original_seeded``.  Here the same checkpoints are rebuilt, checked against
+``devkit.original_seeded``.  Here the same checkpoints are rebuilt, checked against
 the shared state-dict key lists, loaded through ``load_original_checkpoint`` and run; the head
 outputs must equal the original's within 1e-4 of each head's largest magnitude.
 """
@@ -28,9 +28,9 @@ from kgn_viz.network.original_checkpoint import (
     is_original_checkpoint,
     load_original_checkpoint,
 )
-from kgn_viz.network.original_seeded import (
+from devkit.original_seeded import (
     build_seeded_model,
-    demo_frame,
+    golden_frame,
     keep_res_input,
     state_dict_digest,
     write_seeded_checkpoint,
@@ -64,15 +64,7 @@ def models(ckpts):
 
 def frame(name: str):
     """(rgb, depth, K) of a frames.json entry (as scripts/make_original_golden.py derives it)."""
-    spec = FRAMES[name]
-    rgb, depth, K = demo_frame(spec["demo_frame"])
-    if "crop" in spec:
-        y0, y1, x0, x1 = spec["crop"]
-        rgb, depth = rgb[y0:y1, x0:x1], depth[y0:y1, x0:x1]
-        K = K.copy()
-        K[0, 2] -= x0
-        K[1, 2] -= y0
-    return np.ascontiguousarray(rgb), np.ascontiguousarray(depth), K
+    return golden_frame(FRAMES[name])
 
 
 def network_input(version: str, name: str, golden) -> torch.Tensor:

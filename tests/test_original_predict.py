@@ -15,7 +15,7 @@ from kgn_viz.io.frames import load_frame
 from kgn_viz.io.sources import find_demo_dir
 from kgn_viz.network.original_decode import original_grasps
 from kgn_viz.network.original_predictor import ORIGINAL_DECODE, OriginalPredictor, load_any
-from kgn_viz.network.original_seeded import write_seeded_checkpoint
+from devkit.original_seeded import write_seeded_checkpoint
 from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor
 
 

@@ -12,18 +12,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from kgn_viz.network.original_decode import decode_heads, recover_poses, to_grasps
+from kgn_viz.network.original_decode import check_original_params, decode_heads, recover_poses, to_grasps
 from kgn_viz.types import DecodeParams, Detections, RawOutputs, RGBDFrame
-
-SOLVER = "IPPE"  # the original's solver (cv2.solvePnPGeneric, first solution)
-
 
 def original_candidates(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams
                         ) -> tuple[Detections, np.ndarray, np.ndarray, dict[str, int]]:
     """(detections, poses (N, 4, 4), reprojection errors (N,), counts) by the original's rules."""
-    if params.keypoint_type != "box" or params.solver != SOLVER:
-        raise ValueError(f"an original KGN network decodes box keypoints with {SOLVER} (got "
-                         f"{params.keypoint_type} + {params.solver})")
+    check_original_params(params)
     o = raw.original
     op = o.options.with_(center_thresh=params.threshold, top_k=params.topk, orientation_filter=params.orientation_check)
     dets = decode_heads(o.heads, o.meta, op, scores=o.scores["hm"], kpts_scores=o.scores.get("hm_kpts"))

@@ -55,9 +55,6 @@ class EvalResult:
     sim_gt: dict | None = None  # the same for the ground truth (eval --sim-gt)
     run: dict = field(default_factory=dict)  # where it ran: data, split, checkpoint (set by the command)
 
-    def rates(self, i: int) -> Rates:
-        return self.overall[i]
-
     def to_json(self) -> dict:
         out = {}
         if self.sim is not None:

@@ -11,7 +11,6 @@ once per frame; every decode setting re-reads its cached outputs.
 - deform_conv.py: modulated deformable convolution (DCNv2's conventions) in plain torch
 - dla_dcn.py: the original KGN network (DLA-34 + DCN IDA-up, the original's state-dict names)
 - original_checkpoint.py: read an original-format checkpoint safely; the variant from its keys; strict load
-- original_seeded.py: seeded original-format checkpoints (tests and golden data)
 - original_decode.py: the original pipeline's preprocessing, decode and pose recovery, exactly
 - original_predictor.py: ``OriginalPredictor``, the shipped Predictor's interface for original checkpoints
 """

@@ -1,10 +1,9 @@
 """The ORIGINAL KGN pipeline's input preparation, decode and pose recovery (ivalab/KGN), exactly.
 
 What an official checkpoint (``kgnv1.pth`` / ``kgnv2.pth``) or one trained with the original code
-needs around its network so that kgn-viz gives the original's grasps. Written from the facts in
-``../shared/kgn_original/FACTS.md`` sections 5-9 (no original code is copied) and checked against
-the original code run by that folder's harness (``tests/test_original_decode.py``, golden data from
-``scripts/make_original_golden_decode.py``). Pure numpy + OpenCV.
+needs around its network so that kgn-viz gives the original's grasps. Written for this project
+from a description of that pipeline's behaviour, and checked against golden outputs of it
+(``tests/test_original_decode.py``). Pure numpy + OpenCV.
 
 1. :func:`preprocess`: RGB order; colour / 255, depth in metres; ``--keep_res`` padding to
    ((h | 31) + 1, (w | 31) + 1) with the frame at (Wp/2 - w//2, Hp/2 - h//2) (so 640x480 -> 672x512
@@ -42,7 +41,7 @@ import cv2
 import numpy as np
 
 from kgn_viz.conventions import make_pose, quat_wxyz_to_matrix
-from kgn_viz.types import Grasps
+from kgn_viz.types import DecodeParams, Grasps, ParamError
 
 # ---- preprocessing constants (opts.init; identical in lib/datasets/dataset/ps_grasp.py) ----------
 CHANNEL_MEAN = (0.64326715, 0.64328622, 0.64328383, 0.7249166783727705)  # R, G, B, D
@@ -207,6 +206,19 @@ class OriginalDecodeParams:
 
     def with_(self, **kw) -> "OriginalDecodeParams":
         return replace(self, **kw)
+
+
+def check_original_params(params: DecodeParams) -> None:
+    """ParamError (naming the field) for decode settings an original network cannot serve."""
+    if params.keypoint_type != "box":
+        raise ParamError("keypoint_type", f"an original KGN checkpoint predicts box keypoints only, not "
+                         f"{params.keypoint_type!r}")
+    if params.solver != "IPPE":
+        raise ParamError("solver", f"an original KGN checkpoint's poses come from IPPE (the original's solver), "
+                         f"not {params.solver}")
+    if params.depth_refine == "learned":
+        raise ParamError("depth_refine", "learned depth refinement needs a dz head; original KGN checkpoints have "
+                         "none (their range comes from the depth (v1) or the scale head (v2))")
 
 
 def sigmoid32(x: np.ndarray) -> np.ndarray:

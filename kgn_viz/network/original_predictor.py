@@ -19,8 +19,8 @@ import torch
 from threadpoolctl import threadpool_limits
 
 from kgn_viz.network.original_checkpoint import OriginalSpec, is_original_checkpoint, load_original_checkpoint
-from kgn_viz.network.original_decode import OriginalDecodeParams, PreprocessMeta, preprocess
-from kgn_viz.types import DecodeParams, ParamError, RawOutputs, RGBDFrame
+from kgn_viz.network.original_decode import OriginalDecodeParams, PreprocessMeta, check_original_params, preprocess
+from kgn_viz.types import DecodeParams, RawOutputs, RGBDFrame
 
 # The original's own decode as DecodeParams: its threshold and top-K, no peak suppression, its
 # orientation filter, IPPE on the box keypoints, no reprojection cap, and none of our filters.
@@ -44,6 +44,7 @@ class OriginalPredictor:
     """An original-format checkpoint, ready to run (PyTorch, plain-torch DCN)."""
 
     kind = "original"
+    runtime = "torch"  # plain-torch DCN; no ONNX export yet
 
     def __init__(self, model: torch.nn.Module, spec: OriginalSpec, threads: int | None = 1, demo_extras: bool = False):
         self.model = model.eval()
@@ -57,8 +58,6 @@ class OriginalPredictor:
         self.runtime_note = ""
         self.decode_defaults = ORIGINAL_DECODE
 
-    runtime = "torch"
-
     @classmethod
     def load(cls, path: str | Path, threads: int | None = 1, demo_extras: bool = False) -> "OriginalPredictor":
         model, spec = load_original_checkpoint(path)
@@ -69,16 +68,7 @@ class OriginalPredictor:
         return f"{self.spec.source} ({self.spec.description})"
 
     def check_params(self, params: DecodeParams) -> None:
-        """ValueError for decode settings an original network cannot serve."""
-        if params.keypoint_type != "box":
-            raise ParamError("keypoint_type", f"an original KGN checkpoint predicts box keypoints only, not "
-                             f"{params.keypoint_type!r}")
-        if params.solver != "IPPE":
-            raise ParamError("solver", f"an original KGN checkpoint's poses come from IPPE (the original's solver), "
-                             f"not {params.solver}")
-        if params.depth_refine == "learned":
-            raise ParamError("depth_refine", "learned depth refinement needs a dz head; original KGN checkpoints have none "
-                             "(their range comes from the depth (v1) or the scale head (v2))")
+        check_original_params(params)
 
     def forward(self, frame: RGBDFrame, keypoint_types=None) -> RawOutputs:
         """The original network on one frame; ``keypoint_types`` is accepted for the common interface."""

@@ -1,8 +1,8 @@
 """Seeded random weights for the original KGN network, saved in the original checkpoint format.
 
 These checkpoints stand in for the released kgnv1.pth / kgnv2.pth in tests (CI has no network):
-the original code (through ``../shared/kgn_original/harness.py``) and kgn-viz run the same file,
-and their outputs are compared (``tests/test_original_network.py``, ``tests/data/kgn_original``).
+the original code (through the shared harness, at development time only) and kgn-viz run the
+same file, and their outputs are compared (``tests/test_original_network.py``, ``tests/data/kgn_original``).
 
 The weights are random but exercise the whole pipeline on a real frame (demo frame 0 of the
 original KGN, ``assets/kgn_demo``):
@@ -41,9 +41,11 @@ import torch.nn.functional as F
 
 from kgn_viz.network.deform_conv import DCN
 from kgn_viz.network.dla_dcn import HEADS_V1, HEADS_V1_TRAIN, HEADS_V2, KGNOriginalNet
+from kgn_viz.network.original_decode import CHANNEL_MEAN, CHANNEL_STD, preprocess
+from kgn_viz.settings import REPO_ROOT
 
 __all__ = ["VERSIONS", "DEFAULT_SEED", "build_seeded_model", "write_seeded_checkpoint", "state_dict_digest",
-           "demo_frame", "keep_res_input", "calibration_input"]
+           "demo_frame", "golden_frame", "keep_res_input", "calibration_input"]
 
 DEFAULT_SEED = 317
 N_CENTRES = 300          # class-pixel centre scores above 0.3 on the calibration frame
@@ -56,15 +58,9 @@ STEER = 0.85             # weight of that lean in the hm logits (0: purely rando
 # version -> (heads, input channels); "v1" is the demo option set, "v1_train" train/test's
 VERSIONS = {"v1": (HEADS_V1, 3), "v2": (HEADS_V2, 4), "v1_train": (HEADS_V1_TRAIN, 4)}
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
 DEMO_DIR = REPO_ROOT / "assets" / "kgn_demo"
-# the original's normalisation (opts.py): [R, G, B, D].  The detector holds them as float32
-# arrays and normalises the float64 image with them, so the float32-rounded values are exact
-# (with the float64 constants one input value in two differs by an ulp, which the random
-# network amplifies to ~5e-5 of a head's range).
-MEAN = np.array([0.64326715, 0.64328622, 0.64328383, 0.7249166783727705], dtype=np.float32).astype(np.float64)
-STD = np.array([0.03159907, 0.03159791, 0.03159052, 0.06743566336832418], dtype=np.float32).astype(np.float64)
-CHANNELS = {"RGD": [0, 1, 3], "RGBD": [0, 1, 2, 3], "RGB": [0, 1, 2], "D": [3]}
+# the depth channel's normalisation, float32-rounded as the original holds it
+DEPTH_MEAN, DEPTH_STD = float(np.float32(CHANNEL_MEAN[3])), float(np.float32(CHANNEL_STD[3]))
 
 
 def demo_frame(index: int = 0, demo_dir: str | Path | None = None
@@ -82,22 +78,20 @@ def demo_frame(index: int = 0, demo_dir: str | Path | None = None
 
 
 def keep_res_input(rgb: np.ndarray, depth: np.ndarray, input_mod: str) -> np.ndarray:
-    """The original's network input for one frame at scale 1 with ``--keep_res``: channels
-    chosen by ``input_mod``, the frame centred on a ((h | 31) + 1) x ((w | 31) + 1) zero canvas
-    (zero BEFORE normalising), colour / 255, then (x - mean) / std in float64 with the float32
-    mean and std, cast to float32.  (1, C, Hp, Wp).
+    """The original's network input (1, C, Hp, Wp) float32: ``original_decode.preprocess``."""
+    return preprocess(rgb, depth, input_mod)[0]
 
-    A compact statement of FACTS.md section 5, for calibration and tests; the decode module
-    owns the full original pipeline."""
-    h, w = depth.shape
-    img = np.concatenate([rgb.astype(np.float64) / 255.0, depth.astype(np.float64)[:, :, None]], 2)
-    ch = CHANNELS[input_mod]
-    Hp, Wp = (h | 31) + 1, (w | 31) + 1
-    oy, ox = Hp // 2 - h // 2, Wp // 2 - w // 2
-    canvas = np.zeros((Hp, Wp, len(ch)))
-    canvas[oy:oy + h, ox:ox + w] = img[:, :, ch]
-    x = ((canvas - MEAN[ch]) / STD[ch]).astype(np.float32)
-    return np.ascontiguousarray(x.transpose(2, 0, 1)[None])
+
+def golden_frame(spec: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rgb, depth, K) of one ``tests/data/kgn_original/frames.json`` entry: a demo frame, maybe cropped."""
+    rgb, depth, K = demo_frame(spec["demo_frame"])
+    if "crop" in spec:
+        y0, y1, x0, x1 = spec["crop"]
+        rgb, depth = rgb[y0:y1, x0:x1], depth[y0:y1, x0:x1]
+        K = K.copy()
+        K[0, 2] -= x0
+        K[1, 2] -= y0
+    return np.ascontiguousarray(rgb), np.ascontiguousarray(depth), K
 
 
 def calibration_input(in_channels: int, frame: int = 0) -> torch.Tensor:
@@ -170,7 +164,7 @@ def _draw_weights(model: KGNOriginalNet, rng: _Rng) -> None:
 def _near_target(x: torch.Tensor, out_hw: tuple[int, int]) -> torch.Tensor:
     """(Ho*Wo,) fraction of each output cell's input pixels with a valid depth below NEAR_M
     (depth is the input's last channel, normalised; the zero border reads as missing)."""
-    d = x[0, -1].double() * STD[3] + MEAN[3]
+    d = x[0, -1].double() * DEPTH_STD + DEPTH_MEAN
     near = ((d > 0.05) & (d < NEAR_M)).double()[None, None]
     return F.adaptive_avg_pool2d(near, out_hw).flatten()
 
@@ -299,7 +293,7 @@ def write_seeded_checkpoint(version: str, path: str | Path, seed: int = DEFAULT_
     return path
 
 
-if __name__ == "__main__":   # python -m kgn_viz.network.original_seeded v1|v2 OUT.pth
+if __name__ == "__main__":   # python -m devkit.original_seeded v1|v2 OUT.pth
     import sys
 
     t0 = time.perf_counter()
