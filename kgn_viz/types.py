@@ -182,6 +182,9 @@ DECODE_BOUNDS: dict[str, Bound] = {
     "shadow_depth": Bound(0.0, 0.5, "shadow_depth (m, 0 = off)"),
     "noise_k": Bound(0.0, 20.0, "noise_k (x the frame's depth noise, 0 = off)"),
     "width_margin": Bound(0.0, 0.05, "width_margin (m)"),
+    "repair_width": Bound(0.0, 0.05, "repair_width (m, 0 = off)"),
+    "repair_turn": Bound(0.0, 30.0, "repair_turn (deg, 0 = off)"),
+    "level_angle": Bound(0.0, 45.0, "level_angle (deg, 0 = off)"),
     "min_success": Bound(0.0, 1.0, "min_success (learned success probability, 0 = off)"),
     "max_range": Bound(1e-6, 100.0, "max_range (m)"),
     "max_height": Bound(1e-6, 10.0, "max_height (m)"),
@@ -241,6 +244,15 @@ class DecodeParams:
     # Open every grasp this much (m, in all) wider than its regressed width, before the collision check
     # sees it: the width head regresses large boxes' widths ~1 cm short (docs/holds.md).
     width_margin: float = 0.0
+    # Repair (kgn_viz.decode.occlusion): a grasp the surface or shadow test drops is tried again opened up to
+    # this much wider (m, within the hand's stroke) and kept at the narrowest opening that clears (0 = off).
+    repair_width: float = 0.0
+    # ... and one still ruled out is tried turned about its approach axis, up to this many degrees (0 = off).
+    repair_turn: float = 0.0
+    # Levelling (kgn_viz.decode.level), before the collision check, of grasps the table would lift: an approach
+    # within this many degrees of straight down made straight down, else a closing axis within this many degrees
+    # of the table plane rolled into it (0 = off; needs the workspace filter's table plane).
+    level_angle: float = 0.0
     # Learned success score (kgn_viz.decode.score, docs/holds.md): drop grasps whose predicted trial-success
     # probability is below min_success (0 = off); success_score computes it (for display) without
     # dropping; rank="success" ranks by it. Off by default (the selection rule kept it an option).
@@ -272,6 +284,40 @@ class DecodeParams:
 
     def with_(self, **kw) -> "DecodeParams":
         return replace(self, **kw)
+
+    def with_preset(self, name: str, base: "DecodeParams | None" = None) -> "DecodeParams":
+        """These settings with preset ``name`` (DECODE_PRESETS) applied: every field some preset sets takes
+        that preset's value, or ``base``'s where it sets none (default ``DecodeParams()``; a model with its
+        own decode passes that), so presets replace each other cleanly."""
+        if name not in DECODE_PRESETS:
+            raise ParamError("preset", f"preset must be one of {', '.join(DECODE_PRESETS)}, got {name!r}")
+        chosen = (base or DecodeParams()).with_(**DECODE_PRESETS[name])
+        return replace(self, **{f: getattr(chosen, f) for f in PRESET_FIELDS})
+
+
+# Named decodes (CLI --preset, the app's "Decode preset"). coverage is the default; hold is the setting for grasps
+# a robot will execute (docs/holds.md: chosen on validation splits by docs/eval/holds_level_rule.txt, its top-k by
+# holds_fourth_rule.txt; it holds more often in pybullet and passes graspnet-baseline's collision judge on real
+# frames, for fewer grasps and less coverage); paper is the paper's decode (3x3 peaks, threshold 0.3, no
+# reprojection cap).
+DEFAULT_PRESET = "coverage"  # the name of DecodeParams() among the presets
+DECODE_PRESETS: dict[str, dict] = {
+    "coverage": {},
+    "hold": dict(collision_margin=-0.003, width_margin=0.01, shadow_depth=0.02, noise_k=3.0, min_success=0.5,
+                 level_angle=20.0, repair_width=0.03, repair_turn=20.0, topk=300),  # top-k: the fourth pass
+    "paper": dict(threshold=0.3, nms_kernel=3, max_reproj=0.0),
+}
+PRESET_FIELDS = tuple(dict.fromkeys(f for kw in DECODE_PRESETS.values() for f in kw))
+
+
+def preset_name(params: "DecodeParams", base: "DecodeParams | None" = None) -> str | None:
+    """The preset whose fields ``params`` has (over ``base``, as ``with_preset``; None: some field differs from
+    every preset's)."""
+    for name in DECODE_PRESETS:
+        chosen = params.with_preset(name, base)
+        if all(getattr(chosen, f) == getattr(params, f) for f in PRESET_FIELDS):
+            return name
+    return None
 
 
 @dataclass

@@ -76,20 +76,29 @@ def variants() -> dict[str, DecodeParams]:
         for t in (0.5, 0.7, 0.8):
             v[f"base_s{t * 100:g}"] = dict(min_success=t)
             v[f"clear_s{t * 100:g}"] = dict(clear, min_success=t)
+    if "repair_turn" in fields:  # the third pass's choice (docs/eval/holds_level_rule.txt), the "hold" preset
+        from kgn_viz.types import DECODE_PRESETS
+
+        v["hold"] = DECODE_PRESETS["hold"]
     return {k: BASE.with_(**kw) for k, kw in v.items()}
 
 
 def parse_variant(name: str) -> DecodeParams:
-    """A named setting, or fields written out: ``shadow_depth=0.02+width_margin=0.01`` (booleans as 0 / 1)."""
+    """A named setting, fields written out (``shadow_depth=0.02+width_margin=0.01``; booleans as 0 / 1), or
+    both: ``clear+repair_width=0.02`` (named settings first, fields on top)."""
     named = variants()
     if name in named:
         return named[name]
-    kw = {}
+    p = BASE
     for part in name.split("+"):
+        if part in named:
+            p = p.with_(**{f: getattr(named[part], f) for f in named[part].__dataclass_fields__
+                           if getattr(named[part], f) != getattr(BASE, f)})
+            continue
         k, val = part.split("=")
         kind = type(getattr(BASE, k))
-        kw[k] = bool(int(val)) if kind is bool else kind(float(val)) if kind is int else kind(val)
-    return BASE.with_(**kw)
+        p = p.with_(**{k: bool(int(val)) if kind is bool else kind(float(val)) if kind is int else kind(val)})
+    return p
 
 
 def sim_sweep(data: Path, names: list[str], out: Path, max_grasps: int, checkpoint: Path) -> None:
@@ -214,7 +223,14 @@ def main() -> None:
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
     ap.add_argument("--judge-python", default="/work/judge-venv/bin/python")
     ap.add_argument("--list", action="store_true")
+    ap.add_argument("--score-model", type=Path, default=None,
+                    help="a success-score JSON to decode with instead of assets/success_score.json (a candidate's)")
     a = ap.parse_args()
+    if a.score_model is not None:  # the decode asks score.load_model() for the shipped file; this run uses another
+        from kgn_viz.decode import score
+
+        candidate = score.load_model(a.score_model)
+        score.load_model = lambda path=None: candidate
     if a.list:
         print("\n".join(variants()))
         return

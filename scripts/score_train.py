@@ -2,6 +2,7 @@
 
     nice -n 10 .venv/bin/python scripts/score_train.py collect --data data/score_train --out artifacts/score
     .venv/bin/python scripts/score_train.py fit --out artifacts/score --model assets/success_score.json
+    (fourth pass: --decodes default,clearance,hold on several splits, one OUT each; fit --rows OUT1 --rows OUT2 ...)
 
 collect: per view one network forward, the default and the clearance decode (docs/holds.md), at most
 ``--max-grasps`` evenly spaced grasps of each, one pybullet trial per distinct grasp (as `kgn-viz eval
@@ -31,10 +32,12 @@ from kgn_viz.trials.world import TrialParams, TrialWorld, load_scene
 from kgn_viz.types import DecodeParams
 
 DECODES = {"default": DecodeParams(),
-           "clearance": DecodeParams(collision_margin=-0.003, width_margin=0.01, shadow_depth=0.02, noise_k=3.0)}
+           "clearance": DecodeParams(collision_margin=-0.003, width_margin=0.01, shadow_depth=0.02, noise_k=3.0),
+           # the grasps the hold preset scores: levelled and repaired, before its threshold (fourth pass)
+           "hold": DecodeParams().with_preset("hold").with_(min_success=0.0)}
 
 
-def collect(data: Path, out: Path, max_grasps: int, checkpoint: Path) -> None:
+def collect(data: Path, out: Path, max_grasps: int, checkpoint: Path, decodes: list[str]) -> None:
     rows_path = out / "trials.jsonl"
     done = set()
     if rows_path.exists():
@@ -43,7 +46,7 @@ def collect(data: Path, out: Path, max_grasps: int, checkpoint: Path) -> None:
     views = list_views(data, "test")
     with rows_path.open("a") as fo:
         for vi, path in enumerate(views):
-            vname = f"{Path(path).parent.name}/{Path(path).stem}"
+            vname = f"{data.name}/{Path(path).parent.name}/{Path(path).stem}"  # splits share scene names
             if vname in done:
                 continue
             frame = load_npz(path)
@@ -51,7 +54,8 @@ def collect(data: Path, out: Path, max_grasps: int, checkpoint: Path) -> None:
             cache: dict[bytes, str] = {}
             rows = []
             with TrialWorld(load_scene(path), TrialParams()) as world:
-                for dname, p in DECODES.items():
+                for dname in decodes:
+                    p = DECODES[dname]
                     geo = frame_geometry(frame, p)
                     g = decode(raw, frame, p, geo)
                     if len(g) == 0:
@@ -73,12 +77,12 @@ def collect(data: Path, out: Path, max_grasps: int, checkpoint: Path) -> None:
             print(f"[{vi + 1}/{len(views)}] {vname}: {len(rows)} rows", flush=True)
 
 
-def load_rows(out: Path):
-    rows = [json.loads(x) for x in (out / "trials.jsonl").read_text().splitlines()]
+def load_rows(outs: list[Path]):
+    rows = [json.loads(x) for out in outs for x in (out / "trials.jsonl").read_text().splitlines()]
     rows = [r for r in rows if r["features"] is not None]
     X = np.array([r["features"][:len(FEATURES)] for r in rows], np.float64)  # rows collected before "noise" was dropped keep it last
     y = np.array([r["outcome"] == "success" for r in rows], np.float64)
-    groups = np.array([r["view"].split("/")[0] for r in rows])
+    groups = np.array([r["view"].rsplit("/", 1)[0] for r in rows])  # the scene (with its split, where recorded)
     return rows, X, y, groups
 
 
@@ -127,14 +131,14 @@ def auc(p, y) -> float:
     return float((ranks[pos].sum() - n1 * (n1 + 1) / 2) / max(n1 * n0, 1))
 
 
-def fit(out: Path, model_path: Path) -> None:
-    rows, X, y, groups = load_rows(out)
+def fit(out: Path, model_path: Path, rows_from: list[Path], hiddens: tuple[int, ...]) -> None:
+    rows, X, y, groups = load_rows(rows_from or [out])
     scenes = np.unique(groups)
     fold = {s: i % 5 for i, s in enumerate(scenes)}
     fid = np.array([fold[s] for s in groups])
     report = [f"{len(y)} trial rows from {len(scenes)} scenes, {100 * y.mean():.1f} % success"]
     best = None
-    for hidden in (0, 16):
+    for hidden in hiddens:
         P = np.zeros(len(y))
         for k in range(5):
             tr = fid != k
@@ -165,12 +169,15 @@ def main() -> None:
     ap.add_argument("--model", type=Path, default=Path("assets/success_score.json"))
     ap.add_argument("--max-grasps", type=int, default=25)
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
+    ap.add_argument("--decodes", default="default,clearance", help=f"collect: which of {', '.join(DECODES)}")
+    ap.add_argument("--rows", type=Path, action="append", default=[], help="fit: pool the trials of these OUT folders")
+    ap.add_argument("--hidden", default="0,16", help="fit: hidden sizes to cross-validate (0 = logistic)")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     if a.step == "collect":
-        collect(a.data, a.out, a.max_grasps, a.checkpoint)
+        collect(a.data, a.out, a.max_grasps, a.checkpoint, a.decodes.split(","))
     else:
-        fit(a.out, a.model)
+        fit(a.out, a.model, a.rows, tuple(int(h) for h in a.hidden.split(",")))
 
 
 if __name__ == "__main__":

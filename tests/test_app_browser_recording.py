@@ -51,8 +51,9 @@ def test_open_a_bag_and_scrub(app):
         page.get_by_text("error(s)", exact=False).first.wait_for(timeout=20_000)  # the doctor's report
         loads = app.scrubber.loads
         # a user's drag sends values ms apart; SwiftShader redrawing the cloud slows this browser's key presses
-        # to about one a second once a frame loads, so the rest that counts is made longer than that here
-        app.scrubber.settle_s = 2.5
+        # to one a second or more once a frame loads (3 s seen on a slow 2-core machine), so the rest that counts
+        # is made well longer than that here
+        app.scrubber.settle_s = 6.0
         thumb = page.locator(f'[id="{app.panels.frames.frame._impl.uuid}"] [role=slider]')
         thumb.focus()
         for _ in range(3):  # three values on the way: 1, 2, 3

@@ -5,12 +5,12 @@ and the slim grippers reach the page as one line-segments object."""
 from __future__ import annotations
 
 import os
-import time
 
 import numpy as np
 import pytest
 
 from _app_fixtures import synthetic_sources
+from test_app_browser import wait_until
 from devkit.browser import CHROMIUM, launch_chromium
 from kgn_viz.app.models import labels_forward
 from kgn_viz.settings import free_port
@@ -85,8 +85,10 @@ def test_tabs_open_at_the_default_view_and_buttons_move_one_tab(browser, app):
         # a new frame re-aims every tab at its own default view
         second.get_by_role("button", name="View from sensor").click()
         _sensor_distance(second, 0.0)
+        old = app.layers.view_points
         app.panels.source.gen_view.value = 2
-        time.sleep(0.5)
+        # the new frame's views are known once set_frame has stored its cloud (a busy machine loads slowly)
+        wait_until(lambda: app.layers.view_points is not old, what="the new frame's cloud")
         d2 = _expected_default(app)
         _sensor_distance(first, d2)
         _sensor_distance(second, d2)

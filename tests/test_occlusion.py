@@ -3,7 +3,7 @@
 import numpy as np
 
 from kgn_viz.decode.collision import observed_points
-from kgn_viz.decode.occlusion import SHADOW_KEY, clear_grasps, plane_noise, raised, shadow_hits
+from kgn_viz.decode.occlusion import REPAIRED_KEY, SHADOW_KEY, clear_grasps, plane_noise, raised, shadow_hits
 from kgn_viz.decode.workspace import fit_table_plane
 
 K = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
@@ -95,3 +95,131 @@ def test_decode_clearance_on_a_generated_scene():
         k = tuple(np.round(p[:3, 3], 6))
         if k in kept:
             assert abs(w - kept[k] - 0.01) < 1e-9
+
+
+def small_box_depth(half: float = 0.02) -> np.ndarray:
+    """Depth image: a 4 cm box top at TOP_Z on the table (camera straight down)."""
+    H, W = 480, 640
+    v, u = np.mgrid[0:H, 0:W]
+    x, y = (u - K[0, 2]) * TOP_Z / K[0, 0], (v - K[1, 2]) * TOP_Z / K[1, 1]
+    d = np.full((H, W), TABLE_Z, np.float32)
+    d[(np.abs(x) < half) & (np.abs(y) < half)] = TOP_Z
+    return d
+
+
+def top_down_grasp(depth_of_origin: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2] = [0, 0, 1], [0, 1, 0], [-1, 0, 0]  # approach down, closing along camera x
+    T[:3, 3] = [0.0, 0.0, depth_of_origin]
+    return T
+
+
+def test_width_repair_reopens_a_hand_that_lands_on_the_box():
+    """A hand regressed too narrow for the box puts its fingers on the box's top face: dropped without repair;
+    with it, the same pose is kept opened wider, never beyond the stroke."""
+    depth = small_box_depth()
+    pts = observed_points(depth, K, 1.5, None)
+    T = top_down_grasp(TOP_Z + 0.01)[None]
+    w = np.array([0.012])  # fingers (inner faces 1.6 cm from the center) land on the 2 cm half-width top
+    kw = dict(margin=-0.003, shadow_depth=0.02)
+    off = clear_grasps(T, w, pts, depth, K, None, **kw)
+    assert not off.free[0] and off.counts["cl_surface"] == 1
+    on = clear_grasps(T, w, pts, depth, K, None, repair_width=0.03, max_width=0.08, **kw)
+    assert on.free[0] and on.counts[REPAIRED_KEY] == 1
+    assert np.allclose(on.poses[0], T[0])  # the pose coverage counts is unchanged
+    assert 0.012 < on.widths[0] <= 0.042
+    narrower = clear_grasps(T, w, pts, depth, K, None, repair_width=on.widths[0] - 0.012 - 0.004, max_width=0.08, **kw)
+    assert not narrower.free[0]  # the narrowest opening that clears was chosen
+    capped = clear_grasps(T, w, pts, depth, K, None, repair_width=0.03, max_width=0.014, **kw)
+    assert not capped.free[0]  # not beyond the hand's stroke
+
+
+def test_levelling_puts_a_low_closing_axis_into_the_table():
+    from kgn_viz.decode.level import level_low_grasps, level_poses
+    from kgn_viz.gripper import collision_box_arrays
+    from kgn_viz.types import TablePlane
+
+    plane = TablePlane(np.array([0.0, 0.0, -1.0]), TABLE_Z, 1.0, 100)  # camera looks down its normal
+    T = top_down_grasp(TABLE_Z - 0.009)
+    a = np.deg2rad(10)  # closing axis tilted 10 deg out of the table, about the gripper-plane normal
+    Ry = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    T[:3, :3] = T[:3, :3] @ Ry
+    steep = T.copy()
+    b = np.deg2rad(30)
+    steep[:3, :3] = top_down_grasp(0)[:3, :3] @ np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+    poses = np.stack([T, steep])
+    out, moved = level_poses(poses, plane, 20.0)
+    assert moved.tolist() == [True, False]
+    assert abs(out[0, :3, 2] @ plane.normal) < 1e-9  # the closing axis lies in the table plane
+    assert np.allclose(out[0, :3, :3].T @ out[0, :3, :3], np.eye(3)) and np.isclose(np.linalg.det(out[0, :3, :3]), 1)
+    assert np.allclose(out[0, :3, 3], T[:3, 3]) and np.allclose(out[1], steep)
+    assert np.degrees(np.arccos(out[0, :3, 0] @ -plane.normal)) < 1e-6  # and here its approach points straight down
+    side = side_grasp(TABLE_Z - 0.02)  # approach along the table, closing axis tilted 10 deg out of it
+    c_, s_ = np.cos(a), np.sin(a)
+    side[:3, 1], side[:3, 2] = c_ * side[:3, 1] + s_ * side[:3, 2], -s_ * side[:3, 1] + c_ * side[:3, 2]
+    out, moved = level_poses(side[None], plane, 20.0)
+    assert moved[0] and abs(out[0, :3, 2] @ plane.normal) < 1e-9
+    assert np.allclose(out[0, :3, 0], side[:3, 0]) and np.isclose(np.linalg.det(out[0, :3, :3]), 1)  # a roll
+    high = T.copy()
+    high[:3, 3] = [0, 0, TABLE_Z - 0.1]  # 10 cm above the table: the table does not lift it, it keeps its tilt
+    _, low = level_low_grasps(np.stack([T, high]), np.full(2, 0.05), plane, 20.0, collision_box_arrays)
+    assert low.tolist() == [True, False]
+
+
+def test_decode_levels_and_repairs_on_a_generated_scene():
+    """Through the decode, on the shipped network's grasps: levelling counts what it rotated, and repair only
+    adds grasps (the same poses kept, some opened wider)."""
+    from kgn_viz.decode.pipeline import decode
+    from kgn_viz.network.predictor import Predictor
+    from kgn_viz.synth.scene import generate_scene
+    from kgn_viz.types import DecodeParams
+
+    _, frames = generate_scene(seed=0, index=0, mode="single", density=(5, 11), n_views=1)
+    f = frames[0]
+    raw = Predictor.load().forward(f)
+    clear = DecodeParams(collision_margin=-0.003, shadow_depth=0.02, noise_k=3.0, width_margin=0.01)
+    base = decode(raw, f, clear)
+    levelled = decode(raw, f, clear.with_(level_angle=20.0))
+    assert levelled.counts["levelled"] > 0 and "levelled" not in base.counts
+    repaired = decode(raw, f, clear.with_(repair_width=0.03))
+    assert repaired.counts[REPAIRED_KEY] > 0
+    assert len(repaired) == len(base) + repaired.counts[REPAIRED_KEY]
+    before = {tuple(np.round(p[:3, 3], 6)): w for p, w in zip(base.poses, base.widths)}
+    after = {tuple(np.round(p[:3, 3], 6)): w for p, w in zip(repaired.poses, repaired.widths)}
+    assert before.keys() <= after.keys() and all(after[k] == w for k, w in before.items())
+    assert sum(after[k] > 0 for k in after.keys() - before.keys()) == repaired.counts[REPAIRED_KEY]
+
+
+def test_turn_repair_swings_a_finger_off_a_box_corner():
+    """A hand beside a box with one finger on its corner: dropped; turned about its approach it clears at the
+    smallest turn that does, with its center and approach where they were."""
+    from kgn_viz.decode.occlusion import TURNED_KEY
+
+    depth = small_box_depth()
+    pts = observed_points(depth, K, 1.5, None)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2] = [0, 0, 1], [1, 0, 0], [0, 1, 0]  # down, closing along camera y
+    T[:3, 3] = [0.025, 0.035, TOP_Z + 0.01]  # the -y finger over the box's +x +y corner
+    w = np.array([0.02])
+    kw = dict(margin=-0.003, shadow_depth=0.02)
+    assert not clear_grasps(T[None], w, pts, depth, K, None, **kw).free[0]
+    on = clear_grasps(T[None], w, pts, depth, K, None, repair_turn=30, **kw)
+    assert on.free[0] and on.counts[TURNED_KEY] == 1
+    P = on.poses[0]
+    assert np.allclose(P[:3, 3], T[:3, 3]) and np.allclose(P[:3, 0], T[:3, 0])
+    turn = np.degrees(np.arccos(np.clip(P[:3, 2] @ T[:3, 2], -1, 1)))
+    assert abs(turn - 20) < 1e-6  # 10 degrees either way did not clear, 20 did
+    assert np.isclose(np.linalg.det(P[:3, :3]), 1)
+    assert not clear_grasps(T[None], w, pts, depth, K, None, repair_turn=10, **kw).free[0]
+
+
+def test_pipeline_table_names_the_repairs():
+    """The app's pipeline table says what levelling and the repairs did, beside the rules that remove grasps."""
+    from kgn_viz.app.text import collision_rows
+
+    c = {"cl_backed_off": 1, "cl_table": 2, "cl_surface": 3, SHADOW_KEY: 4, REPAIRED_KEY: 5, "cl_turned": 6, "levelled": 7}
+    rows = collision_rows(c)
+    assert "| collision: kept, opened wider to clear the surface | 5 |" in rows
+    assert "| collision: kept, turned about the approach to clear the surface | 6 |" in rows
+    assert "| collision: levelled into the table plane | 7 |" in rows
+    assert "opened wider" not in collision_rows({k: v for k, v in c.items() if k != REPAIRED_KEY})

@@ -151,3 +151,27 @@ def test_predict_report_on_real_demo_frame(tmp_path):
     assert 0 <= rep["on_object"] <= rep["n_grasps"] and rep["table_plane"] and rep["object_pixels"] == "plane"
     assert set(rep["reference_matched"]) == {"2cm_30deg", "3cm_45deg"}
     assert all(0.0 <= v <= 1.0 for v in rep["reference_matched"].values())
+
+
+def test_predict_preset_hold_and_typed_options_on_top(tmp_path):
+    """--preset hold decodes with the hold preset's fields, an option typed beside it wins, and a bad name is a
+    usage error naming the choices."""
+    from typer.testing import CliRunner
+
+    from kgn_viz.commands.cli import app
+    from kgn_viz.types import DecodeParams
+
+    frame = str(DEMO / "color_img_0.png")
+    plain, hold, mine = (tmp_path / f"{n}.json" for n in ("plain", "hold", "mine"))
+    for args, out in (([], plain), (["--preset", "hold"], hold), (["--preset", "hold", "--min-success", "0.7"], mine)):
+        r = CliRunner().invoke(app, ["predict", frame, "--rrd", "off", "--json", str(out), *args])
+        assert r.exit_code == 0, r.output
+    p_plain, p_hold, p_mine = (json.loads(f.read_text()) for f in (plain, hold, mine))
+    want = DecodeParams().with_preset("hold")
+    assert all(p_hold["params"][f] == getattr(want, f) for f in ("min_success", "level_angle", "repair_turn", "shadow_depth"))
+    assert p_plain["params"]["min_success"] == 0.0 and p_mine["params"]["min_success"] == 0.7
+    assert p_mine["params"]["repair_turn"] == 20.0  # the rest of the preset stays
+    assert len(p_mine["grasps"]) <= len(p_hold["grasps"])
+    assert all(g["success"] >= 0.5 for g in p_hold["grasps"])
+    r = CliRunner().invoke(app, ["predict", frame, "--rrd", "off", "--preset", "fast"])
+    assert r.exit_code == 2 and "coverage, hold, paper" in r.output

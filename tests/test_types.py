@@ -99,3 +99,24 @@ def test_grasps_empty_and_subset():
     np.testing.assert_array_equal(s.centers, [[6, 7], [2, 3]])
     s.counts["shown"] = 2
     assert g.counts["shown"] == n  # counts copied, not shared
+
+
+def test_presets_replace_each_other_and_are_recognised():
+    from kgn_viz.types import DECODE_PRESETS, ParamError, preset_name
+
+    base = DecodeParams()
+    assert preset_name(base) == "coverage" and base.with_preset("coverage") == base
+    hold = base.with_preset("hold")
+    assert preset_name(hold) == "hold" and hold.min_success == 0.5 and hold.repair_turn == 20.0
+    paper = hold.with_preset("paper")  # every field a preset sets is reset: nothing of hold stays
+    assert preset_name(paper) == "paper" and paper.min_success == 0.0 and paper.nms_kernel == 3
+    assert paper.with_preset("coverage") == base
+    assert preset_name(hold.with_(min_success=0.7)) is None
+    assert base.with_(solver="EPNP").with_preset("hold").solver == "EPNP"  # fields no preset sets stay
+    assert set(DECODE_PRESETS) == {"coverage", "hold", "paper"}
+    try:
+        base.with_preset("fast")
+    except ParamError as e:
+        assert "coverage, hold, paper" in str(e)
+    else:
+        raise AssertionError("an unknown preset must be refused")

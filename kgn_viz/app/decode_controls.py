@@ -12,9 +12,10 @@ import viser
 
 from kgn_viz.app.callbacks import Callbacks
 from kgn_viz.app.loading import FrameLoader
-from kgn_viz.app.panels import DecodeSlider, KgnPanel, peak_kernel
+from kgn_viz.app.panels import CUSTOM_PRESET, DecodeSlider, KgnPanel, peak_kernel
 from kgn_viz.app.render import Renderer
 from kgn_viz.app.state import AppState
+from kgn_viz.types import PRESET_FIELDS
 
 
 class DecodeControls:
@@ -37,6 +38,16 @@ class DecodeControls:
         kgn.peaks.on_update(locked(change(nms_kernel=lambda: peak_kernel(kgn.peaks.value))))
         kgn.rank.on_update(locked(change(rank=lambda: kgn.rank.value)))
         kgn.kpt_type.on_update(locked(change(keypoint_type=lambda: kgn.kpt_type.value)))
+
+        @kgn.preset.on_update
+        @locked
+        def _(event) -> None:
+            if kgn.preset.value == CUSTOM_PRESET:  # nothing to apply: show the preset the decode matches again
+                self.renderer.draw_preset()
+                return
+            p = self.state.params.with_preset(kgn.preset.value, self.state.preset_base())
+            self.state.set_params(**{f: getattr(p, f) for f in PRESET_FIELDS})
+            self.renderer.render(decode=True)  # the renderer sets the sliders to the new decode
 
         @kgn.pred_source.on_update
         @locked

@@ -15,7 +15,7 @@ import viser
 
 from kgn_viz.keypoints import KEYPOINT_TYPES
 from kgn_viz.style import COLOR_MODES
-from kgn_viz.types import DECODE_BOUNDS, RANKS, REFINE_MODES, DecodeParams
+from kgn_viz.types import DECODE_BOUNDS, DECODE_PRESETS, RANKS, REFINE_MODES, DecodeParams, preset_name
 from kgn_viz.app import text
 from kgn_viz.app.doctor_panel import DoctorPanel, build_doctor_panel
 from kgn_viz.app.recording_source import FramePanel, build_frame_panel
@@ -29,6 +29,16 @@ from kgn_viz.synth.cameras import NUM_VIEWS
 from kgn_viz.rates import tolerance_label
 
 NO_FILE = "(choose a file)"
+PRESET_HINT = ("coverage: the default, the most grasps; hold: grasps to execute (they hold in pybullet and clear real "
+               "surfaces; fewer, less coverage: docs/holds.md); paper: the paper's decode; custom: shown when the "
+               "sliders match no preset (choosing it changes nothing).")
+CUSTOM_PRESET = "custom"  # the dropdown's entry for a decode that matches no preset
+PRESET_OPTIONS = (*DECODE_PRESETS, CUSTOM_PRESET)
+
+
+def shown_preset(params: DecodeParams, base: DecodeParams | None = None) -> str:
+    """The dropdown entry for ``params``: the preset it equals (over ``base``), else custom."""
+    return preset_name(params, base) or CUSTOM_PRESET
 
 
 @dataclass(frozen=True)
@@ -115,6 +125,7 @@ def build_model(gui: viser.GuiApi, choices: list[str]) -> ModelPanel:
 @dataclass
 class KgnPanel:
     pred_source: viser.GuiDropdownHandle[str]
+    preset: viser.GuiDropdownHandle[str]
     threshold: viser.GuiSliderHandle[float]
     topk: viser.GuiSliderHandle[int]
     kpt_type: viser.GuiDropdownHandle[str]
@@ -257,6 +268,8 @@ def build_kgn(gui: viser.GuiApi, params: DecodeParams, solvers: list[str], note:
     with gui.add_folder("KGN"):
         return KgnPanel(
             pred_source=gui.add_dropdown("Predictions from", PREDICTION_SOURCES, initial_value=PREDICTION_SOURCES[0]),
+            preset=gui.add_dropdown("Decode preset", PRESET_OPTIONS, initial_value=shown_preset(params),
+                                    hint=PRESET_HINT),
             threshold=_add_slider(gui, "threshold", params),
             topk=_add_slider(gui, "topk", params),
             kpt_type=gui.add_dropdown("Keypoint type", KEYPOINT_TYPES, initial_value=params.keypoint_type),

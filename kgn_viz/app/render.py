@@ -16,7 +16,7 @@ from kgn_viz.app import text
 from kgn_viz.app.colors import legend_markdown, style_legend
 from kgn_viz.app.callbacks import Callbacks
 from kgn_viz.app.images import draw_keypoints, draw_selected, heatmap_channel, heatmap_overlay
-from kgn_viz.app.panels import Panels, peak_label
+from kgn_viz.app.panels import Panels, peak_label, shown_preset
 from kgn_viz.app.text import model_note
 from kgn_viz.app.recording_control import RecordingControl
 from kgn_viz.app.scene_layers import SceneLayers
@@ -175,11 +175,17 @@ class Renderer:
                     handle.value = slider.shown(p)
             kgn.orientation.value = p.orientation_check
             kgn.rank.value = p.rank
+        self.draw_preset()
         kgn.solver_note.content = model_note(s) or solver_note(p.keypoint_type)
         has_gt = s.frame.gt is not None
         display.legend.content = legend_markdown(display.color_by.value, has_gt, p.threshold, s.tolerance) + style_legend(
             display.style.value)
         self.panels.metrics_tab.metrics.content = text.metrics_markdown(s)
+
+    def draw_preset(self) -> None:
+        """The Decode preset dropdown set to the preset the state's decode equals (custom: a slider moved off)."""
+        with self.callbacks.programmatic():
+            self.panels.kgn.preset.value = shown_preset(self.state.params, self.state.preset_base())
 
     # ------------------------------------------------------------------ 2D (cv2)
     def draw_images(self) -> None:

@@ -175,6 +175,11 @@ class AppState:
                 self.forward = self.network
             self.params = model.decode_defaults or self.app_params
 
+    def preset_base(self) -> DecodeParams:
+        """What a decode preset leaves the fields it does not set at: the shown model's own decode (an original
+        checkpoint's), else ``DecodeParams()``."""
+        return getattr(self.model, "decode_defaults", None) or DecodeParams()
+
     def comparison_for(self, model) -> Comparison:
         """A second model (app.models.LoadedModel) with the decode it serves; run it, then set_comparison."""
         return Comparison(model, model.decode_defaults or self.app_params)

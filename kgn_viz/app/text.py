@@ -7,7 +7,7 @@ import numpy as np
 from kgn_viz.keypoints import class_range_deg
 from kgn_viz.rates import pct, tolerance_label
 from kgn_viz.decode import collision
-from kgn_viz.decode.occlusion import SHADOW_KEY, SHADOW_LABEL
+from kgn_viz.decode.occlusion import REPAIRED_KEY, REPAIRED_LABEL, SHADOW_KEY, SHADOW_LABEL, TURNED_KEY, TURNED_LABEL
 from kgn_viz.types import RGBDFrame
 from kgn_viz.decode.workspace import RULE_KEYS, RULE_LABELS
 from kgn_viz.app.robot_view import execution_rows, gripper_rows
@@ -69,7 +69,10 @@ def collision_rows(c: dict) -> str:
         return ""
     return "".join(f"| collision: {'kept' if k == 'cl_backed_off' else 'removed'}, {collision.RULE_LABELS[k]} "
                    f"| {c.get(k, 0)} |\n" for k in collision.RULE_KEYS) + (
-        f"| collision: removed, {SHADOW_LABEL} | {c[SHADOW_KEY]} |\n" if SHADOW_KEY in c else "")
+        f"| collision: removed, {SHADOW_LABEL} | {c[SHADOW_KEY]} |\n" if SHADOW_KEY in c else "") + (
+        f"| collision: kept, {REPAIRED_LABEL} | {c[REPAIRED_KEY]} |\n" if REPAIRED_KEY in c else "") + (
+        f"| collision: kept, {TURNED_LABEL} | {c[TURNED_KEY]} |\n" if TURNED_KEY in c else "") + (
+        f"| collision: levelled into the table plane | {c['levelled']} |\n" if "levelled" in c else "")
 
 
 def gcr_note(n_pred: int, n_gt: int, n_objects: int) -> str:

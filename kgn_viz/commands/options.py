@@ -18,7 +18,7 @@ import typer
 from kgn_viz.settings import DEFAULT_RUNTIME, RUNTIMES
 from kgn_viz.types import check_mode
 from kgn_viz.trials import MAX_TRIALS_PER_VIEW
-from kgn_viz.types import TOPK_RANGE, DecodeParams
+from kgn_viz.types import DECODE_PRESETS, DEFAULT_PRESET, TOPK_RANGE, DecodeParams
 
 DEFAULTS = DecodeParams()  # the one set of decode defaults: every command and the app start from it
 
@@ -54,6 +54,13 @@ DECODE_OPTIONS = {
                         "surface too (up to --max-backoff), not only off the table plane."),
     "width_margin": ("--width-margin", "Open every grasp this much wider than its regressed width (m, in all; "
                      "before the collision check)."),
+    "repair_width": ("--repair-width", "Collision check: a grasp the observed surface or the shadow rules out is "
+                     "tried again opened up to this much wider (m, within the hand's stroke; 0 = off)."),
+    "repair_turn": ("--repair-turn", "Collision check: a grasp still ruled out is tried again turned about its approach "
+                    "axis, up to this many degrees (deg, 0 = off)."),
+    "level_angle": ("--level-angle", "Before the collision check, a grasp the table would lift is made top-down when its "
+                    "approach is within this many degrees of straight down, else its closing axis is rolled into the "
+                    "table plane when within this many degrees of it (deg; 0 = off)."),
     "min_success": ("--min-success", "Drop grasps whose learned trial-success probability (decode.score) is below "
                     "this (0 = off; docs/holds.md)."),
     "success_score": ("--success-score/--no-success-score", "Compute the learned success score of every grasp "
@@ -79,6 +86,20 @@ def decode_option(field: str):
     return typer.Option(getattr(DEFAULTS, field), opt, help=help_, **extra)
 
 
+def preset_option():
+    """``--preset coverage|hold|paper`` (DECODE_PRESETS): a named decode; options typed beside it win."""
+    return typer.Option(DEFAULT_PRESET, "--preset", callback=_check_preset,
+                        help="A named decode: coverage (the default), hold (grasps to execute: they hold in physics "
+                             "and clear real surfaces, fewer of them; docs/holds.md) or paper (the paper's decode). "
+                             "Options typed beside it override its values.")
+
+
+def _check_preset(value: str) -> str:
+    if value not in DECODE_PRESETS:
+        raise typer.BadParameter(f"choose one of {', '.join(DECODE_PRESETS)}, got {value!r}")
+    return value
+
+
 def decode_options(exclude: tuple[str, ...] = ()):
     """Decorator: the command gets every DECODE_OPTIONS option (but ``exclude``) and receives
     them as one checked ``params: DecodeParams`` argument instead."""
@@ -96,16 +117,22 @@ def decode_options(exclude: tuple[str, ...] = ()):
         @functools.wraps(fn)
         def command(*args, **kw):
             values = {f: kw.pop(f) for f in fields}
-            ctx = kw.pop("decode_ctx")
+            ctx, preset = kw.pop("decode_ctx"), kw.pop("decode_preset")
             # by name: typer ships its own copy of click, whose ParameterSource is another enum
             typed = {f for f in fields if getattr(ctx.get_parameter_source(f), "name", "DEFAULT") != "DEFAULT"}
+            if preset != DEFAULT_PRESET:  # the preset's fields, then the options typed beside it on top
+                base = DEFAULTS.with_preset(preset)
+                values = {f: v if f in typed else getattr(base, f) for f, v in values.items()}
+                typed |= set(DECODE_PRESETS[preset]) & set(values)  # over a model's own decode: only these
             if wants_typed:  # which options the user typed: params_for() puts them over a model's defaults
                 kw["typed"] = frozenset(typed)
             return fn(*args, params=decode_params(**values), **kw)
 
         ctx_param = inspect.Parameter("decode_ctx", inspect.Parameter.KEYWORD_ONLY, annotation=typer.Context)
-        command.__signature__ = inspect.Signature(own + added + [ctx_param])
-        command.__annotations__ = {p.name: p.annotation for p in own + added + [ctx_param]}
+        preset_param = inspect.Parameter("decode_preset", inspect.Parameter.KEYWORD_ONLY, annotation=str,
+                                         default=preset_option())
+        command.__signature__ = inspect.Signature(own + [preset_param] + added + [ctx_param])
+        command.__annotations__ = {p.name: p.annotation for p in own + [preset_param] + added + [ctx_param]}
         return command
 
     return wrap

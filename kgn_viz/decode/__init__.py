@@ -10,7 +10,8 @@ and their order are listed once, in pipeline.py's docstring.
 - refine.py: depth refinement of a grasp's range along its camera ray
 - workspace.py: the table plane fit and the workspace filter
 - collision.py: the collision check against the table plane and the observed surface
-- occlusion.py: clearance against the occluded space behind observed surfaces and the frame's depth noise
+- level.py: levelling low grasps (nearly top-down made top-down, closing axes rolled into the table) before the collision check
+- occlusion.py: clearance against the occluded space behind observed surfaces and the frame's depth noise, and the width and turn repairs
 - score.py: a learned trial-success score of decoded grasps (geometric features, a small JSON model)
 - execution.py: execution filters (approach cone, workspace box, object mask, width range), each rule counted
 """

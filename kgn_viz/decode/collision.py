@@ -62,6 +62,31 @@ class CollisionCheck:
     poses: np.ndarray  # (G, 4, 4): backed off where the table required it
     free: np.ndarray  # (G,) bool: kept
     counts: dict[str, int]  # RULE_KEYS
+    widths: np.ndarray | None = None  # (G,) the widths the hands open to, where a check changed them (else None)
+
+
+def local_points(points: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(G, P, 3) float32: points (P, 3) in each gripper frame (R, t). One (P, 3) x (3, 3G) product: numpy's
+    batched matmul over many 3 x 3 frames is several times slower."""
+    Rf = np.asarray(R, np.float32)
+    G = len(Rf)
+    off = np.einsum("gj,gjk->gk", np.asarray(t, np.float32), Rf)
+    return (np.asarray(points, np.float32) @ Rf.transpose(1, 0, 2).reshape(3, G * 3)).reshape(-1, G, 3).transpose(1, 0, 2) - off[:, None]
+
+
+def _surface_hits(R, t, centers, halves, points) -> np.ndarray:
+    """(G,) bool: an observed point inside a palm or finger box."""
+    lo, hi = t.min(0) - REACH, t.max(0) + REACH
+    pts = points[np.all((points >= lo) & (points <= hi), axis=1)]
+    if len(pts) == 0:
+        return np.zeros(len(t), bool)
+    local = local_points(pts, R, t)  # (G, P, 3)
+    x, ay, az = local[..., 0], np.abs(local[..., 1]), np.abs(local[..., 2])
+    c, h = centers[:, None].astype(np.float32), halves[:, None].astype(np.float32)  # (G, 1, 3, 3)
+    # Fingers are mirror images in z, so |z| tests both at once; the palm is centred on z = 0.
+    finger = (np.abs(x - c[..., 0, 0]) <= h[..., 0, 0]) & (ay <= h[..., 0, 1]) & (np.abs(az - c[..., 0, 2]) <= h[..., 0, 2])
+    palm = (np.abs(x - c[..., 2, 0]) <= h[..., 2, 0]) & (ay <= h[..., 2, 1]) & (az <= h[..., 2, 2])
+    return (finger | palm).any(axis=1)
 
 
 def check_collisions(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, plane: TablePlane | None = None,
@@ -91,17 +116,8 @@ def check_collisions(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, 
         t[backed] -= (need[backed] + 1e-6)[:, None] * R[backed, :, 0]
         table = (low < 0) & ~backed
     surface = np.zeros(G, bool)
-    lo, hi = t.min(0) - REACH, t.max(0) + REACH
-    pts = points[np.all((points >= lo) & (points <= hi), axis=1)] if len(points) else points
-    if len(pts):
-        local = np.matmul(pts[None] - t[:, None].astype(np.float32), R.astype(np.float32))  # (G, P, 3)
-        x, ay, az = local[..., 0], np.abs(local[..., 1]), np.abs(local[..., 2])
-        c, h = centers[:, None].astype(np.float32), halves[:, None].astype(np.float32)  # (G, 1, 3, 3)
-        # Fingers are mirror images in z, so |z| tests both at once; the palm is centred on z = 0.
-        finger = (np.abs(x - c[..., 0, 0]) <= h[..., 0, 0]) & (ay <= h[..., 0, 1]) \
-            & (np.abs(az - c[..., 0, 2]) <= h[..., 0, 2])
-        palm = (np.abs(x - c[..., 2, 0]) <= h[..., 2, 0]) & (ay <= h[..., 2, 1]) & (az <= h[..., 2, 2])
-        surface = (finger | palm).any(axis=1)
+    if len(points):
+        surface = _surface_hits(R, t, centers, halves, points)
     free = ~table & ~surface
     return CollisionCheck(poses, free, {"cl_backed_off": int((backed & free).sum()), "cl_table": int(table.sum()),
                                         "cl_surface": int((surface & ~table).sum())})

@@ -33,6 +33,12 @@ SHADOW_KEY = "cl_shadow"  # Grasps.counts: dropped because the hand reaches into
 RULE_KEYS = CL_KEYS + (SHADOW_KEY,)
 SHADOW_LABEL = "into the occluded space behind the surface"
 BACKOFF_STEPS = (0.0, 0.003, 0.006, 0.01, 0.015, 0.02)  # m beyond the table's own back-off
+WIDEN_STEPS = (0.005, 0.01, 0.015, 0.02, 0.03)  # m: the openings a repair tries, narrowest first
+REPAIRED_KEY = "cl_widened"  # Grasps.counts: kept by opening the hand wider (repair_width)
+REPAIRED_LABEL = "opened wider to clear the surface"
+TURN_STEPS = (10.0, -10.0, 20.0, -20.0, 30.0, -30.0)  # deg about the approach axis a turn repair tries, smallest first
+TURNED_KEY = "cl_turned"  # Grasps.counts: kept by turning the hand about its approach (repair_turn)
+TURNED_LABEL = "turned about the approach to clear the surface"
 # Grid points per box axis (x approach, y gripper-plane normal, z closing): fingers, palm.
 FINGER_GRID = (6, 3, 2)
 PALM_GRID = (4, 3, 7)
@@ -100,7 +106,8 @@ def hand_depths(poses: np.ndarray, widths: np.ndarray, depth: np.ndarray, K: np.
     depth at the pixel each projects to (0 outside the image) and whether it projects inside."""
     local = hand_samples(widths, clearance, margin, box_arrays).astype(np.float32)
     R, t = poses[:, :3, :3].astype(np.float32), poses[:, None, :3, 3].astype(np.float32)
-    pts = np.matmul(local, R.transpose(0, 2, 1)) + t  # (G, S, 3) camera frame
+    # (G, S, 3) camera frame, as three broadcast products: numpy's batched matmul of 3 x 3 frames is far slower
+    pts = local[..., 0:1] * R[:, None, :, 0] + local[..., 1:2] * R[:, None, :, 1] + local[..., 2:3] * R[:, None, :, 2] + t
     z = pts[..., 2]
     H, W = depth.shape
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -115,29 +122,93 @@ def hand_depths(poses: np.ndarray, widths: np.ndarray, depth: np.ndarray, K: np.
 def clear_grasps(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, depth: np.ndarray, K: np.ndarray,
                  plane: TablePlane | None, *, margin: float = 0.004, clearance: float = 0.01, max_backoff: float = 0.02,
                  table_clearance: float = 0.0, shadow_depth: float = 0.0,
-                 surface_backoff: bool = False, box_arrays=collision_box_arrays) -> CollisionCheck:
+                 surface_backoff: bool = False, repair_width: float = 0.0, max_width: float = np.inf,
+                 repair_turn: float = 0.0, box_arrays=collision_box_arrays) -> CollisionCheck:
     """Back grasps off until their hand clears the table (raised by ``table_clearance``), the observed
     surface (``points``: ``collision.observed_points`` with the unraised plane) and the shadow (module doc).
 
-    The same result type and counts as ``collision.check_collisions`` plus ``SHADOW_KEY``.
+    ``repair_width`` (m, 0 = off): a grasp the surface or the shadow test drops is tried again opened
+    ``WIDEN_STEPS`` wider, up to this much and to ``max_width`` (the hand's stroke), and kept at the
+    narrowest opening that clears: its pose, which coverage counts, is unchanged. ``repair_turn`` (deg, 0 =
+    off): one still dropped is tried turned about its approach axis (through its origin) by ``TURN_STEPS`` up to
+    this many degrees, and kept at the smallest turn that clears (its center and approach unchanged).
+
+    The same result type and counts as ``collision.check_collisions`` plus ``SHADOW_KEY`` (and
+    ``REPAIRED_KEY`` / ``TURNED_KEY`` with the repairs on); ``widths`` holds the widths the kept grasps open to.
     """
     poses = np.array(poses, np.float64, copy=True).reshape(-1, 4, 4)
-    widths = np.asarray(widths, np.float64).reshape(-1)
+    widths = np.array(widths, np.float64, copy=True).reshape(-1)
     G = len(poses)
     if G == 0:
-        return CollisionCheck(poses, np.ones(0, bool), dict.fromkeys(RULE_KEYS, 0))
-    R, t = poses[:, :3, :3], poses[:, :3, 3]
+        counts = dict.fromkeys(RULE_KEYS + ((REPAIRED_KEY,) if repair_width > 0 else ())
+                               + ((TURNED_KEY,) if repair_turn > 0 else ()), 0)
+        return CollisionCheck(poses, np.ones(0, bool), counts, widths)
+    kw = dict(margin=margin, clearance=clearance, max_backoff=max_backoff, table_clearance=table_clearance,
+              shadow_depth=shadow_depth, surface_backoff=surface_backoff, box_arrays=box_arrays)
+    shift, table, reason = _backoffs(poses, widths, points, depth, K, plane, **kw)
+    repaired = np.zeros(G, bool)
+    extras = np.array([e for e in WIDEN_STEPS if e <= repair_width + 1e-9])
+    idx = np.flatnonzero(np.isnan(shift) & ~table)
+    if len(extras) and len(idx):  # every opening of every dropped hand in one check; the narrowest that clears
+        w = widths[idx][None] + extras[:, None]
+        step, s = _first_clearing(np.broadcast_to(poses[idx], (len(extras),) + poses[idx].shape), w,
+                                  w <= max_width + 1e-9, points, depth, K, plane, kw)
+        ok = step >= 0
+        shift[idx[ok]], widths[idx[ok]], repaired[idx[ok]] = s[ok], w[step[ok], ok], True
+    turned = np.zeros(G, bool)
+    turns = np.deg2rad([d for d in TURN_STEPS if abs(d) <= repair_turn + 1e-9])
+    idx = np.flatnonzero(np.isnan(shift) & ~table)
+    if len(turns) and len(idx):  # every turn of every hand still dropped in one check; the smallest that clears
+        q = np.repeat(poses[idx][None], len(turns), axis=0)
+        c, s_ = np.cos(turns)[:, None, None], np.sin(turns)[:, None, None]
+        y, z = q[..., :3, 1].copy(), q[..., :3, 2].copy()
+        q[..., :3, 1], q[..., :3, 2] = c * y + s_ * z, -s_ * y + c * z  # a rotation about x: stays right-handed
+        step, s = _first_clearing(q, np.broadcast_to(widths[idx], (len(turns), len(idx))), None,
+                                  points, depth, K, plane, kw)
+        ok = step >= 0
+        shift[idx[ok]], poses[idx[ok]], turned[idx[ok]] = s[ok], q[step[ok], ok], True
+    free = ~np.isnan(shift)
+    poses[free, :3, 3] -= shift[free, None] * poses[free, :3, 0]
+    dropped = ~free & ~table
+    counts = {"cl_backed_off": int((free & (shift > 1e-5)).sum()), "cl_table": int(table.sum()),
+              "cl_surface": int((dropped & (reason != 2)).sum()), SHADOW_KEY: int((dropped & (reason == 2)).sum())}
+    if repair_width > 0:
+        counts[REPAIRED_KEY] = int(repaired.sum())
+    if repair_turn > 0:
+        counts[TURNED_KEY] = int(turned.sum())
+    return CollisionCheck(poses, free, counts, widths)
+
+
+def _first_clearing(poses, widths, valid, points, depth, K, plane, kw) -> tuple[np.ndarray, np.ndarray]:
+    """Candidates (S, n, 4, 4) at widths (S, n), in the order tried: per grasp (n,) the first candidate that
+    clears (-1: none; ``valid`` (S, n) bool may rule some out) and its back-off."""
+    S, n = widths.shape
+    s, _, _ = _backoffs(poses.reshape(-1, 4, 4), np.ascontiguousarray(widths).reshape(-1), points, depth, K, plane, **kw)
+    ok = ~np.isnan(s.reshape(S, n))
+    if valid is not None:
+        ok &= valid
+    step = np.where(ok.any(axis=0), ok.argmax(axis=0), -1)
+    return step, s.reshape(S, n)[np.maximum(step, 0), np.arange(n)]
+
+
+def _backoffs(poses, widths, points, depth, K, plane, *, margin, clearance, max_backoff, table_clearance,
+              shadow_depth, surface_backoff, box_arrays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(shift, table, reason), each (G,): the back-off along the approach at which each hand clears (NaN:
+    none does), whether the table alone rules it out, and the first rule it broke at the table's own
+    back-off (1 surface, 2 shadow, 0 none)."""
+    G = len(poses)
+    R = poses[:, :3, :3]
     table_plane = raised(plane, table_clearance)
     need = np.zeros(G)
     low0 = rise = None
     if table_plane is not None:
         centers, full = box_arrays(widths + 2 * clearance)
-        low0 = lowest_box_points(R, t, centers, full, table_plane.normal, table_plane.d)
+        low0 = lowest_box_points(R, poses[:, :3, 3], centers, full, table_plane.normal, table_plane.d)
         rise = -(R[:, :, 0] @ table_plane.normal)  # height gained per metre moved back along the approach
         need = np.where(low0 < 0, np.where(rise > 1e-6, -low0 / np.maximum(rise, 1e-6), np.inf), 0.0)
     table = need > max_backoff
-    shift = np.full(G, np.nan)  # chosen back-off; NaN: not cleared
-    reason = np.zeros(G, np.int8)  # 1 surface, 2 shadow (first failing rule at the table's own back-off)
+    shift = np.full(G, np.nan)
+    reason = np.zeros(G, np.int8)
     steps = BACKOFF_STEPS if surface_backoff else BACKOFF_STEPS[:1]
     for j, extra in enumerate(steps):
         idx = np.flatnonzero(~table & np.isnan(shift))
@@ -160,9 +231,4 @@ def clear_grasps(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, dept
             reason[idx] = np.where(surf, 1, np.where(shad, 2, 0))
         ok &= ~surf & ~shad
         shift[idx[ok]] = s[ok]
-    free = ~np.isnan(shift)
-    t[free] -= shift[free, None] * R[free, :, 0]
-    dropped = ~free & ~table
-    counts = {"cl_backed_off": int((free & (shift > 1e-5)).sum()), "cl_table": int(table.sum()),
-              "cl_surface": int((dropped & (reason != 2)).sum()), SHADOW_KEY: int((dropped & (reason == 2)).sum())}
-    return CollisionCheck(poses, free, counts)
+    return shift, table, reason

@@ -19,11 +19,14 @@ The steps, in the code's order (docs/conventions.md shows this list; a test keep
    depth D(center) (the paper), "learned" at D(center) + dz (dz >= `dz_min`); the translation
    moves along its camera ray; a grasp without valid depth there is dropped.
 7. Collision check (`collision`, `decode.collision`): the width opened by `width_margin`, fingers
-   opened `finger_clearance` beyond it; a hand reaching into the table plane (raised by `noise_k`
-   times the frame's depth noise, `decode.occlusion`) backs off along its approach up to
-   `max_backoff`, else it is dropped; a hand overlapping the observed surface by more than
-   `collision_margin` (negative: nearer than that) is dropped, and one reaching up to
-   `shadow_depth` behind it (the occluded space along the camera ray) too.
+   opened `finger_clearance` beyond it; with `level_angle`, a hand the table would lift is first
+   made top-down when its approach is within that many degrees of it, else rolled until its
+   closing axis lies in the table plane (`decode.level`); a hand reaching into the table plane
+   (raised by `noise_k` times the frame's depth noise, `decode.occlusion`) backs off along its
+   approach up to `max_backoff`, else it is dropped; a hand overlapping the observed surface by
+   more than `collision_margin` (negative: nearer than that) is dropped, and one reaching up to
+   `shadow_depth` behind it (the occluded space along the camera ray) too, unless opening it up
+   to `repair_width` wider or turning it up to `repair_turn` degrees about its approach clears it.
 8. Workspace filter (`workspace`, `decode.workspace`): centers beyond `max_range`, below
    `min_height` or above `max_height` over the table plane, or over a pixel that sees the table
    itself (`min_surface_height`) are dropped.
@@ -32,8 +35,9 @@ The steps, in the code's order (docs/conventions.md shows this list; a test keep
 10. Rank (`rank`): by score, descending, by reprojection error, ascending, or by success score, descending.
 <!-- /decode steps -->
 
-``counts``: above_threshold, after_orientation, valid_pnp, (within_reproj,) the collision
-check's ``collision.RULE_KEYS``, then with the workspace filter table_plane (1 found, 0 none: the plane rules passed everything) and the
+``counts``: above_threshold, after_orientation, valid_pnp, (within_reproj,) (levelled,) the collision
+check's ``collision.RULE_KEYS`` (with the clearance options also ``occlusion.SHADOW_KEY`` and
+``occlusion.REPAIRED_KEY`` / ``occlusion.TURNED_KEY``), then with the workspace filter table_plane (1 found, 0 none: the plane rules passed everything) and the
 removals per rule (``workspace.RULE_KEYS``), and shown.
 """
 
@@ -44,11 +48,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kgn_viz.decode.level import level_low_grasps
 from kgn_viz.decode.original import original_candidates
 from kgn_viz.decode.collision import RULE_KEYS as CL_KEYS, check_collisions, observed_points
-from kgn_viz.decode.occlusion import SHADOW_KEY, clear_grasps, plane_noise
+from kgn_viz.decode.occlusion import REPAIRED_KEY, SHADOW_KEY, TURNED_KEY, clear_grasps, plane_noise
 from kgn_viz.decode.score import success_scores
-from kgn_viz.gripper import collision_box_arrays
+from kgn_viz.gripper import PANDA_MAX_WIDTH, collision_box_arrays
 from kgn_viz.io.gripper_models import GripperModel, stroke_counts
 from kgn_viz.keypoints import KEYPOINT_TYPES, NUM_CLASSES, orientation_class
 from kgn_viz.decode.pnp import check_solver, solve_batch
@@ -173,7 +178,8 @@ def uses_success(params: DecodeParams) -> bool:
 
 def uses_clearance(params: DecodeParams) -> bool:
     """Whether the collision step runs decode.occlusion's clearance (shadow, noise margin, surface back-off)."""
-    return params.collision and (params.shadow_depth > 0 or params.noise_k > 0 or params.surface_backoff)
+    return params.collision and (params.shadow_depth > 0 or params.noise_k > 0 or params.surface_backoff
+                                 or params.repair_width > 0 or params.repair_turn > 0)
 
 
 def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: FrameGeometry | None = None,
@@ -188,6 +194,7 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
     check uses its boxes; None keeps the gripper-agnostic widths and the Panda's boxes.
     """
     check_solver(params.keypoint_type, params.solver)
+    boxes = collision_box_arrays if gripper is None else gripper.collision_box_arrays  # the hand every check sees
     lap = StageClock()
     geometry = geometry or frame_geometry(frame, params)
     plane = geometry.plane if params.workspace else None
@@ -228,21 +235,28 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
         lap("stroke")
     if params.width_margin > 0:  # wider than regressed: the executed hand opens by this too
         det.widths = det.widths + params.width_margin
+    if params.level_angle > 0 and plane is not None:
+        poses, levelled = level_low_grasps(poses, det.widths + 2 * params.finger_clearance, plane, params.level_angle,
+                                           boxes)
+        counts["levelled"] = int(levelled.sum())
     if params.collision:
         points = geometry.points if geometry.points is not None else observed_points(
             frame.depth, frame.K, params.max_range, plane)
-        boxes = collision_box_arrays if gripper is None else gripper.collision_box_arrays
         if uses_clearance(params):
             noise = geometry.noise if geometry.noise is not None else (
                 plane_noise(frame.depth, frame.K, plane, params.max_range) if params.noise_k > 0 else 0.0)
             cl = clear_grasps(poses, det.widths, points, frame.depth, frame.K, plane, margin=params.collision_margin,
                               clearance=params.finger_clearance, max_backoff=params.max_backoff,
                               table_clearance=params.noise_k * noise, shadow_depth=params.shadow_depth,
-                              surface_backoff=params.surface_backoff, box_arrays=boxes)
+                              surface_backoff=params.surface_backoff, repair_width=params.repair_width,
+                              repair_turn=params.repair_turn,
+                              max_width=PANDA_MAX_WIDTH if gripper is None else gripper.stroke, box_arrays=boxes)
         else:
             cl = check_collisions(poses, det.widths, points, plane, params.collision_margin, params.finger_clearance,
                                   params.max_backoff, boxes)
         counts.update(cl.counts)
+        if cl.widths is not None:
+            det.widths = cl.widths
         poses, reproj, det = cl.poses[cl.free], reproj[cl.free], _subset(det, cl.free)
         lap("collision")
     if params.workspace:
@@ -256,7 +270,6 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
     if uses_success(params):
         points = geometry.points if geometry.points is not None else observed_points(
             frame.depth, frame.K, params.max_range, plane)
-        boxes = collision_box_arrays if gripper is None else gripper.collision_box_arrays
         success = success_scores(poses, det.widths, det.scores, reproj, frame.depth, frame.K, plane, points,
                                  params.finger_clearance, boxes)
         if params.min_success > 0:
@@ -317,7 +330,9 @@ def _no_grasps(counts: dict, params: DecodeParams, plane: TablePlane | None, sta
     g = Grasps.empty()
     counts = {k: v for k, v in counts.items() if k != "shown"}
     if params.collision:
-        counts.update(dict.fromkeys(CL_KEYS + ((SHADOW_KEY,) if uses_clearance(params) else ()), 0))
+        counts.update(dict.fromkeys(CL_KEYS + ((SHADOW_KEY,) if uses_clearance(params) else ())
+                                    + ((REPAIRED_KEY,) if params.repair_width > 0 else ())
+                                    + ((TURNED_KEY,) if params.repair_turn > 0 else ()), 0))
     if params.workspace:
         counts.update(table_plane=int(plane is not None), **dict.fromkeys(RULE_KEYS, 0))
     if params.min_success > 0:

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kgn_viz.decode.collision import local_points
 from kgn_viz.decode.occlusion import hand_depths
 from kgn_viz.gripper import collision_box_arrays, lowest_box_points
 from kgn_viz.types import TablePlane
@@ -88,7 +89,7 @@ def _point_features(R, t, widths, points, clearance, box_arrays) -> dict:
     pts = points[np.all((points >= lo) & (points <= hi), axis=1)]
     if len(pts) == 0:
         return zero
-    local = np.matmul(pts[None] - t[:, None].astype(np.float32), R.astype(np.float32))  # (G, P, 3)
+    local = local_points(pts, R, t)  # (G, P, 3)
     x, ay, az = local[..., 0], np.abs(local[..., 1]), np.abs(local[..., 2])
     centers, halves = box_arrays(widths + 2 * clearance)
     c, h = centers[:, None].astype(np.float32), halves[:, None].astype(np.float32)

@@ -1,0 +1,48 @@
+"""In real Chromium: the KGN panel's "Decode preset" switches the whole decode (the module-scoped app, browser and
+page of tests/test_app_browser.py), the sliders follow it, and "coverage" brings the default back."""
+
+from __future__ import annotations
+
+from test_app_browser import app, browser, choose, dropdown_options, page, set_slider, wait_until  # noqa: F401
+from kgn_viz.types import DecodeParams
+
+
+def test_hold_preset_sets_the_decode_and_coverage_restores_it(page, app):
+    panels, s = app.panels, app.state
+    assert dropdown_options(page, panels.kgn.preset) == ["coverage", "hold", "paper", "custom"]
+    before = len(s.grasps)
+    choose(page, panels.kgn.preset, "hold")
+    hold = DecodeParams().with_preset("hold")
+    wait_until(lambda: s.params == hold, what="the hold preset's decode")
+    # the slider shows the preset's -3 mm (the renderer sets it after the re-decode)
+    wait_until(lambda: abs(panels.kgn.collision_margin.value - (-3.0)) < 1e-9, what="the collision margin slider")
+    wait_until(lambda: "levelled into the table plane" in panels.metrics_tab.metrics.content, what="the levelling row")
+    assert s.grasps.success is not None and (len(s.grasps) == 0 or s.grasps.success.min() >= 0.5)
+    assert len(s.grasps) <= before
+    choose(page, panels.kgn.preset, "paper")
+    wait_until(lambda: s.params.nms_kernel == 3 and s.params.threshold == 0.3 and s.params.min_success == 0.0,
+               what="the paper's decode")
+    wait_until(lambda: abs(panels.kgn.threshold.value - 0.3) < 1e-9, what="the threshold slider")
+    choose(page, panels.kgn.preset, "coverage")
+    wait_until(lambda: s.params == DecodeParams(), what="the default decode back")
+
+
+def test_a_slider_moved_off_a_preset_shows_custom(page, app):
+    """The dropdown names the decode shown: a moved slider makes it "custom" (choosing that changes nothing), a
+    preset chosen again names it again."""
+    panels, s = app.panels, app.state
+    box = page.locator(f'[id="{panels.kgn.preset._impl.uuid}"]')
+    choose(page, panels.kgn.preset, "coverage")
+    wait_until(lambda: s.params == DecodeParams(), what="the default decode")
+    set_slider(page, panels.kgn.threshold, 0.42)
+    wait_until(lambda: s.params.threshold == 0.42, what="the typed threshold")
+    wait_until(lambda: box.input_value() == "custom", what="the dropdown showing custom in the browser")
+    moved = s.params
+    choose(page, panels.kgn.preset, "custom")
+    page.wait_for_timeout(500)
+    assert s.params == moved and panels.kgn.preset.value == "custom"
+    choose(page, panels.kgn.preset, "hold")
+    wait_until(lambda: s.params == DecodeParams().with_preset("hold"), what="the hold preset's decode")
+    wait_until(lambda: box.input_value() == "hold", what="the dropdown showing hold")
+    choose(page, panels.kgn.preset, "coverage")
+    wait_until(lambda: s.params == DecodeParams(), what="the default decode back")
