@@ -1,6 +1,7 @@
 """Benchmark the KGN pipeline on one 640 x 480 frame with 100 detections (medians).
 
     .venv/bin/python benchmarks/bench_pipeline.py [--checkpoint assets/kgn.pt] [--model compact] [--repeats 30]
+    .venv/bin/python benchmarks/bench_pipeline.py --preset hold   # a decode preset at its own threshold and top-k
 
 Both runtimes in the same run, timed in alternation (so a load change on the shared machine
 hits both alike), one thread each as the Predictor: PyTorch eager and ONNX Runtime.
@@ -33,6 +34,9 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="torch threads (Predictor default: 1)")
     ap.add_argument("--solver", default="IPPE")
     ap.add_argument("--keypoints", default="box")
+    ap.add_argument("--preset", default=None,
+                    help="time a decode preset (coverage | hold | paper) at its own threshold and top-k, the default "
+                         "detections' instead of exactly 100 (threshold 0, top-k 100, orientation check off)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a DecodeParams field (repeatable), e.g. --set shadow_depth=0 to time the previous check")
     ap.add_argument("--depth-refine", default=None, help="off | surface | learned (default: DecodeParams' default)")
@@ -76,6 +80,9 @@ def main() -> None:
     ws = base.workspace if a.workspace is None else a.workspace
     params = DecodeParams(threshold=0.0, topk=100, keypoint_type=a.keypoints, solver=a.solver, orientation_check=False,
                           depth_refine=refine, workspace=ws)
+    if a.preset:  # the preset as the app and the CLI run it: its own (or the default) threshold, top-k, checks
+        params = DecodeParams(keypoint_type=a.keypoints, solver=a.solver, depth_refine=refine,
+                              workspace=ws).with_preset(a.preset)
     for kv in a.set:
         k, v = kv.split("=")
         kind = type(getattr(params, k))
@@ -116,6 +123,10 @@ def main() -> None:
     z_ms, _ = med(lambda: surface_depth(frame.depth, det.centers, window_radius(raw.scale)), n=a.repeats * 5)
     pl_ms, plane = med(lambda: frame_plane(frame, params.with_(workspace=True)), n=a.repeats * 5)
     full_ms, g = med(lambda: decode(raw, frame, params), n=a.repeats * 5)
+    stages = {}  # per-stage medians of the full decode (Grasps.stage_ms)
+    for _ in range(a.repeats * 2):
+        for k, v in decode(raw, frame, params).stage_ms.items():
+            stages.setdefault(k, []).append(v)
     # end-to-end as `predict` and `eval` run it: the forward computes only the decoded keypoint head
     et_ms, eo_ms, etc_ms, eoc_ms = med_pair(lambda: decode(pred_t.forward(frame, a.keypoints), frame, params),
                             lambda: decode(pred.forward(frame, a.keypoints), frame, params))
@@ -135,7 +146,9 @@ def main() -> None:
     print(f"depth       median {z_ms:7.2f} ms  (refinement's depth lookup, {len(det)} windows)")
     print(f"plane fit   median {pl_ms:7.2f} ms  ({'table plane found' if plane is not None else 'no dominant plane'})")
     print(f"decode+PnP  median {full_ms:7.2f} ms  (incl. depth refinement: {params.depth_refine}, "
-          f"workspace filter: {'on' if params.workspace else 'off'}; {len(g)} grasps kept)")
+          f"workspace filter: {'on' if params.workspace else 'off'}; {len(g)} grasps kept"
+          f"{', preset ' + a.preset if a.preset else ''})")
+    print("  stages    " + ", ".join(f"{k} {np.median(v):.2f}" for k, v in stages.items()) + " ms (medians)")
     print(f"end-to-end  median {et_ms:7.2f} ms  -> {1000.0 / et_ms:5.1f} FPS  PyTorch  "
           f"(CPU time {etc_ms:6.2f} ms -> {1000.0 / etc_ms:5.1f} FPS on a free core)")
     print(f"end-to-end  median {eo_ms:7.2f} ms  -> {1000.0 / eo_ms:5.1f} FPS  {pred.runtime:7s}  "

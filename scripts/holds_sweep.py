@@ -25,6 +25,7 @@ import numpy as np
 
 from kgn_viz.commands.predict import grasps_to_json
 from kgn_viz.decode.pipeline import decode, frame_geometry
+from kgn_viz.decode.score import SuccessModel, load_model
 from kgn_viz.evaluate.metrics import TOLERANCES, compute_metrics_multi
 from kgn_viz.evaluate.real_frames import frames_in
 from kgn_viz.io.frames import load_frame
@@ -101,7 +102,8 @@ def parse_variant(name: str) -> DecodeParams:
     return p
 
 
-def sim_sweep(data: Path, names: list[str], out: Path, max_grasps: int, checkpoint: Path) -> None:
+def sim_sweep(data: Path, names: list[str], out: Path, max_grasps: int, checkpoint: Path,
+              score_model: SuccessModel | None = None) -> None:
     params = {n: parse_variant(n) for n in names}
     rows_path = out / "sim.jsonl"
     done = set()
@@ -124,7 +126,7 @@ def sim_sweep(data: Path, names: list[str], out: Path, max_grasps: int, checkpoi
                 T_wc = frame.camera_pose
                 for n in todo:
                     p = params[n]
-                    g = decode(raw, frame, p, frame_geometry(frame, p))
+                    g = decode(raw, frame, p, frame_geometry(frame, p), score_model=score_model)
                     ms = compute_metrics_multi(g.poses, frame.gt, TOLERANCES)
                     shapes, matched = prediction_labels(frame, ms, len(g))
                     trials = []
@@ -182,7 +184,8 @@ def summarize_sim(rows_path: Path, names: list[str], md: Path) -> None:
     print(md.read_text())
 
 
-def real_sweep(folders: list[Path], names: list[str], out: Path, checkpoint: Path, judge_python: str) -> None:
+def real_sweep(folders: list[Path], names: list[str], out: Path, checkpoint: Path, judge_python: str,
+               score_model: SuccessModel | None = None) -> None:
     pred = Predictor.load(checkpoint)
     paths = frames_in(folders)
     frames = [(fp, load_frame(fp)) for fp in paths]
@@ -193,7 +196,7 @@ def real_sweep(folders: list[Path], names: list[str], out: Path, checkpoint: Pat
         d.mkdir(parents=True, exist_ok=True)
         p = parse_variant(n)
         for (fp, f), raw in zip(frames, raws):
-            g = decode(raw, f, p, frame_geometry(f, p))
+            g = decode(raw, f, p, frame_geometry(f, p), score_model=score_model)
             (d / f"{Path(fp).stem}.json").write_text(json.dumps(grasps_to_json(g, f, p, raw)))
         env = dict(os.environ, GRASPNET_BASELINE="/work/ext/graspnet+graspnet-baseline",
                    GRASPNETAPI="/work/ext/graspnet+graspnetAPI")
@@ -226,20 +229,16 @@ def main() -> None:
     ap.add_argument("--score-model", type=Path, default=None,
                     help="a success-score JSON to decode with instead of assets/success_score.json (a candidate's)")
     a = ap.parse_args()
-    if a.score_model is not None:  # the decode asks score.load_model() for the shipped file; this run uses another
-        from kgn_viz.decode import score
-
-        candidate = score.load_model(a.score_model)
-        score.load_model = lambda path=None: candidate
+    candidate = load_model(a.score_model) if a.score_model is not None else None  # None: the shipped score
     if a.list:
         print("\n".join(variants()))
         return
     names = list(variants()) if a.variants == "all" else a.variants.split(",")
     a.out.mkdir(parents=True, exist_ok=True)
     if a.sim:
-        sim_sweep(a.sim, names, a.out, a.max_grasps, a.checkpoint)
+        sim_sweep(a.sim, names, a.out, a.max_grasps, a.checkpoint, candidate)
     if a.real:
-        real_sweep(a.real, names, a.out, a.checkpoint, a.judge_python)
+        real_sweep(a.real, names, a.out, a.checkpoint, a.judge_python, candidate)
 
 
 if __name__ == "__main__":

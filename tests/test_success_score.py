@@ -68,6 +68,23 @@ def test_decode_thresholds_and_ranks_by_the_score(scene):
     assert feats.shape == (len(plain), len(FEATURES)) and np.isfinite(feats).all()
 
 
+def test_decode_uses_a_candidate_score_model_when_given_one(scene, tmp_path):
+    """A candidate score (holds_sweep --score-model) reaches the decode without touching the shipped one: the
+    shipped model with its output bias pushed far down scores every grasp near 0, so a threshold drops them all."""
+    _, f = scene
+    raw = encoded_labels(f)
+    params = DecodeParams(depth_refine="surface", max_reproj=0, success_score=True)
+    spec = json.loads(SCORE_FILE.read_text())
+    spec["layers"][-1]["b"] = [b - 50.0 for b in spec["layers"][-1]["b"]]
+    (tmp_path / "low.json").write_text(json.dumps(spec))
+    low = load_model(tmp_path / "low.json")
+    shipped = decode(raw, f, params)
+    lowered = decode(raw, f, params, score_model=low)
+    assert len(lowered) == len(shipped) and np.all(lowered.success < 1e-6) and np.median(shipped.success) > 0.01
+    assert len(decode(raw, f, params.with_(min_success=0.5), score_model=low)) == 0
+    assert np.allclose(decode(raw, f, params).success, shipped.success)  # the shipped model is untouched
+
+
 def test_bad_model_file_and_bad_threshold_name_the_problem(tmp_path):
     bad = tmp_path / "score.json"
     bad.write_text(json.dumps({"features": ["x"], "mean": [0], "std": [1], "layers": []}))

@@ -65,13 +65,36 @@ class CollisionCheck:
     widths: np.ndarray | None = None  # (G,) the widths the hands open to, where a check changed them (else None)
 
 
-def local_points(points: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """(G, P, 3) float32: points (P, 3) in each gripper frame (R, t). One (P, 3) x (3, 3G) product: numpy's
-    batched matmul over many 3 x 3 frames is several times slower."""
+def local_axes(points: np.ndarray, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x, |y|, |z|), each a contiguous (G, P) float32 array: points (P, 3) in each gripper frame (R, t).
+    The hand is mirror-symmetric in y and z, so its box tests need only the magnitudes there. One (G, 3) x
+    (3, P) product per axis: the tests on strided views of a (G, P, 3) array are several times slower."""
     Rf = np.asarray(R, np.float32)
-    G = len(Rf)
-    off = np.einsum("gj,gjk->gk", np.asarray(t, np.float32), Rf)
-    return (np.asarray(points, np.float32) @ Rf.transpose(1, 0, 2).reshape(3, G * 3)).reshape(-1, G, 3).transpose(1, 0, 2) - off[:, None]
+    pts = np.ascontiguousarray(np.asarray(points, np.float32).T)  # (3, P)
+    off = np.einsum("gj,gjk->gk", np.asarray(t, np.float32), Rf)  # (G, 3): t in each gripper frame
+    axes = []
+    for k in range(3):
+        a = Rf[:, :, k] @ pts
+        a -= off[:, k:k + 1]
+        if k:
+            np.abs(a, out=a)
+        axes.append(a)
+    return tuple(axes)
+
+
+def in_hand_boxes(x: np.ndarray, ay: np.ndarray, az: np.ndarray, centers: np.ndarray, halves: np.ndarray,
+                  grow: float = 0.0) -> np.ndarray:
+    """(G, P) bool: points (``local_axes``) inside a finger or the palm box (centers, halves (G, 3, 3):
+    ``box_arrays``), every box grown by ``grow``. Fingers are mirror images in z, so |z| tests both at
+    once; the palm is centred on z = 0."""
+    c, h = centers.astype(np.float32)[..., None], (halves + grow).astype(np.float32)[..., None]  # (G, 3, 3, 1)
+    finger = np.abs(x - c[:, 0, 0]) <= h[:, 0, 0]
+    finger &= ay <= h[:, 0, 1]
+    finger &= np.abs(az - c[:, 0, 2]) <= h[:, 0, 2]
+    palm = np.abs(x - c[:, 2, 0]) <= h[:, 2, 0]
+    palm &= ay <= h[:, 2, 1]
+    palm &= az <= h[:, 2, 2]
+    return finger | palm
 
 
 def _surface_hits(R, t, centers, halves, points) -> np.ndarray:
@@ -80,13 +103,7 @@ def _surface_hits(R, t, centers, halves, points) -> np.ndarray:
     pts = points[np.all((points >= lo) & (points <= hi), axis=1)]
     if len(pts) == 0:
         return np.zeros(len(t), bool)
-    local = local_points(pts, R, t)  # (G, P, 3)
-    x, ay, az = local[..., 0], np.abs(local[..., 1]), np.abs(local[..., 2])
-    c, h = centers[:, None].astype(np.float32), halves[:, None].astype(np.float32)  # (G, 1, 3, 3)
-    # Fingers are mirror images in z, so |z| tests both at once; the palm is centred on z = 0.
-    finger = (np.abs(x - c[..., 0, 0]) <= h[..., 0, 0]) & (ay <= h[..., 0, 1]) & (np.abs(az - c[..., 0, 2]) <= h[..., 0, 2])
-    palm = (np.abs(x - c[..., 2, 0]) <= h[..., 2, 0]) & (ay <= h[..., 2, 1]) & (az <= h[..., 2, 2])
-    return (finger | palm).any(axis=1)
+    return in_hand_boxes(*local_axes(pts, R, t), centers, halves).any(axis=1)
 
 
 def check_collisions(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, plane: TablePlane | None = None,

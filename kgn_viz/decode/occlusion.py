@@ -105,14 +105,15 @@ def hand_depths(poses: np.ndarray, widths: np.ndarray, depth: np.ndarray, K: np.
     """(z, D, inside), each (G, S): the camera z of the hand's sample points (``hand_samples``), the observed
     depth at the pixel each projects to (0 outside the image) and whether it projects inside."""
     local = hand_samples(widths, clearance, margin, box_arrays).astype(np.float32)
-    R, t = poses[:, :3, :3].astype(np.float32), poses[:, None, :3, 3].astype(np.float32)
-    # (G, S, 3) camera frame, as three broadcast products: numpy's batched matmul of 3 x 3 frames is far slower
-    pts = local[..., 0:1] * R[:, None, :, 0] + local[..., 1:2] * R[:, None, :, 1] + local[..., 2:3] * R[:, None, :, 2] + t
-    z = pts[..., 2]
+    R, t = poses[:, :3, :3].astype(np.float32), poses[:, :3, 3].astype(np.float32)
+    lx, ly, lz = local[..., 0], local[..., 1], local[..., 2]
+    # one contiguous (G, S) plane per camera axis: numpy's batched matmul of 3 x 3 frames, and strided
+    # views of a (G, S, 3) array, are several times slower
+    x, y, z = (lx * R[:, k, 0:1] + ly * R[:, k, 1:2] + lz * R[:, k, 2:3] + t[:, k:k + 1] for k in range(3))
     H, W = depth.shape
     with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.rint(K[0, 0] * pts[..., 0] / z + K[0, 2])
-        v = np.rint(K[1, 1] * pts[..., 1] / z + K[1, 2])
+        u = np.rint(K[0, 0] * x / z + K[0, 2])
+        v = np.rint(K[1, 1] * y / z + K[1, 2])
     inside = (z > 0) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
     D = np.zeros_like(z)
     D[inside] = depth[v[inside].astype(np.int64), u[inside].astype(np.int64)]
@@ -183,10 +184,11 @@ def _first_clearing(poses, widths, valid, points, depth, K, plane, kw) -> tuple[
     """Candidates (S, n, 4, 4) at widths (S, n), in the order tried: per grasp (n,) the first candidate that
     clears (-1: none; ``valid`` (S, n) bool may rule some out) and its back-off."""
     S, n = widths.shape
-    s, _, _ = _backoffs(poses.reshape(-1, 4, 4), np.ascontiguousarray(widths).reshape(-1), points, depth, K, plane, **kw)
+    tried = np.ones(S * n, bool) if valid is None else np.asarray(valid, bool).reshape(-1)
+    s = np.full(S * n, np.nan)  # only the valid candidates are checked: the rest could not be kept anyway
+    s[tried], _, _ = _backoffs(poses.reshape(-1, 4, 4)[tried], np.ascontiguousarray(widths).reshape(-1)[tried],
+                               points, depth, K, plane, **kw)
     ok = ~np.isnan(s.reshape(S, n))
-    if valid is not None:
-        ok &= valid
     step = np.where(ok.any(axis=0), ok.argmax(axis=0), -1)
     return step, s.reshape(S, n)[np.maximum(step, 0), np.arange(n)]
 

@@ -52,7 +52,7 @@ from kgn_viz.decode.level import level_low_grasps
 from kgn_viz.decode.original import original_candidates
 from kgn_viz.decode.collision import RULE_KEYS as CL_KEYS, check_collisions, observed_points
 from kgn_viz.decode.occlusion import REPAIRED_KEY, SHADOW_KEY, TURNED_KEY, clear_grasps, plane_noise
-from kgn_viz.decode.score import success_scores
+from kgn_viz.decode.score import SuccessModel, success_scores
 from kgn_viz.gripper import PANDA_MAX_WIDTH, collision_box_arrays
 from kgn_viz.io.gripper_models import GripperModel, stroke_counts
 from kgn_viz.keypoints import KEYPOINT_TYPES, NUM_CLASSES, orientation_class
@@ -183,7 +183,7 @@ def uses_clearance(params: DecodeParams) -> bool:
 
 
 def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: FrameGeometry | None = None,
-           gripper: GripperModel | None = None) -> Grasps:
+           gripper: GripperModel | None = None, score_model: SuccessModel | None = None) -> Grasps:
     """Detections -> PnP -> (depth refinement) -> collision check -> workspace filter -> ranked 6-DoF
     grasps (camera frame).
 
@@ -192,6 +192,8 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
     ``gripper``: a hand model applied after the network (io.gripper_models): grasps outside its
     stroke are dropped (counted ``gripper_too_wide`` / ``gripper_too_narrow``) and the collision
     check uses its boxes; None keeps the gripper-agnostic widths and the Panda's boxes.
+    ``score_model``: the success score to rank and threshold by (a candidate's, ``score.load_model(path)``);
+    None: the shipped one.
     """
     check_solver(params.keypoint_type, params.solver)
     boxes = collision_box_arrays if gripper is None else gripper.collision_box_arrays  # the hand every check sees
@@ -271,7 +273,7 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
         points = geometry.points if geometry.points is not None else observed_points(
             frame.depth, frame.K, params.max_range, plane)
         success = success_scores(poses, det.widths, det.scores, reproj, frame.depth, frame.K, plane, points,
-                                 params.finger_clearance, boxes)
+                                 params.finger_clearance, boxes, score_model)
         if params.min_success > 0:
             keep = success >= params.min_success
             counts[SUCCESS_KEY] = int((~keep).sum())

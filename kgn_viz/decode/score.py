@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kgn_viz.decode.collision import local_points
+from kgn_viz.decode.collision import REACH, in_hand_boxes, local_axes
 from kgn_viz.decode.occlusion import hand_depths
 from kgn_viz.gripper import collision_box_arrays, lowest_box_points
 from kgn_viz.types import TablePlane
@@ -85,21 +85,16 @@ def _point_features(R, t, widths, points, clearance, box_arrays) -> dict:
     zero = {k: np.zeros(G) for k in ("log_in_boxes", "log_in_boxes_5mm", "log_between", "fill")}
     if points is None or len(points) == 0:
         return zero
-    lo, hi = t.min(0) - 0.2, t.max(0) + 0.2
+    lo, hi = t.min(0) - REACH, t.max(0) + REACH
     pts = points[np.all((points >= lo) & (points <= hi), axis=1)]
     if len(pts) == 0:
         return zero
-    local = local_points(pts, R, t)  # (G, P, 3)
-    x, ay, az = local[..., 0], np.abs(local[..., 1]), np.abs(local[..., 2])
+    x, ay, az = local_axes(pts, R, t)  # (G, P) each
     centers, halves = box_arrays(widths + 2 * clearance)
     c, h = centers[:, None].astype(np.float32), halves[:, None].astype(np.float32)
 
     def inside(grow: float) -> np.ndarray:
-        finger = (np.abs(x - c[..., 0, 0]) <= h[..., 0, 0] + grow) & (ay <= h[..., 0, 1] + grow) \
-            & (np.abs(az - c[..., 0, 2]) <= h[..., 0, 2] + grow)
-        palm = (np.abs(x - c[..., 2, 0]) <= h[..., 2, 0] + grow) & (ay <= h[..., 2, 1] + grow) \
-            & (az <= h[..., 2, 2] + grow)
-        return (finger | palm).sum(1)
+        return in_hand_boxes(x, ay, az, centers, halves, grow).sum(1)
 
     half_w = (widths / 2.0)[:, None].astype(np.float32)
     between = (np.abs(x - c[..., 0, 0]) <= h[..., 0, 0]) & (ay <= h[..., 0, 1]) & (az < half_w)
