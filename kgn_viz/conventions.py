@@ -17,6 +17,11 @@ import numpy as np
 # Diagonal change of basis between the OpenCV and OpenGL camera frames (its own inverse).
 OPENGL_FROM_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])
 
+# Each finger opens this far (m) beyond the grasp's half width before the approach: the hand the trial
+# executes, the decode's collision check tests and the label generator keeps free of the table and
+# other objects (DecodeParams.finger_clearance, TrialParams.finger_clearance, synth.scene.world_grasps).
+FINGER_CLEARANCE = 0.01
+
 # Rotation by 180 degrees about gripper x: pose @ TWIN_FLIP is the same grasp.
 TWIN_FLIP = np.diag([1.0, -1.0, -1.0, 1.0])
 

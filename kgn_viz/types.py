@@ -12,6 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from kgn_viz.conventions import FINGER_CLEARANCE
 from kgn_viz.keypoints import KEYPOINT_TYPES
 
 TOPK_RANGE = (1, 1000)  # detections kept before PnP (the paper uses 100)
@@ -233,7 +234,7 @@ class DecodeParams:
     # collision_margin (m) is dropped.
     collision: bool = True
     collision_margin: float = 0.004
-    finger_clearance: float = 0.01
+    finger_clearance: float = FINGER_CLEARANCE
     max_backoff: float = 0.02
     # Clearance (kgn_viz.decode.occlusion): the space up to shadow_depth (m) behind an observed surface
     # counts as occupied; the table must be cleared by noise_k x the frame's measured depth noise;

@@ -6,10 +6,11 @@ from scipy.spatial import ConvexHull
 
 from kgn_viz.synth import cameras as synth_cameras
 from kgn_viz.synth import scene as S
-from kgn_viz.conventions import invert_pose, make_pose, pixels_to_points, transform_points
+from kgn_viz.conventions import FINGER_CLEARANCE, invert_pose, make_pose, pixels_to_points, transform_points
 from kgn_viz.gripper import collision_boxes
-from kgn_viz.synth.grasp_families import TEST_DENSITY, TRAIN_DENSITY
+from kgn_viz.synth.grasp_families import TEST_DENSITY, TRAIN_DENSITY, grasp_families
 from kgn_viz.synth.shapes import SHAPES, ShapeParams, make_mesh, signed_distance, surface_distance
+from kgn_viz.trials.world import TrialWorld
 
 # Small images keep the tests fast; an off-center principal point on purpose.
 W, H = 200, 150
@@ -194,10 +195,10 @@ def test_hollow_objects_use_concave_collision():
         g = S.world_grasps(desc, (1, 6))[0]
         return g.subset(g.family == g.family_names.index("top"))
 
-    # Sphere centred in the hole: fingers (2-3.4 cm off its center) stay in the 6 cm hole.
+    # Sphere centred in the hole: fingers, opened as executed (3-4.4 cm off its center), stay in the 6 cm hole.
     assert len(top_grasps(0.0)) == 6
     # Off-center: fingers closing along x reach into the wall and are removed, others stay.
-    g = top_grasps(0.035)
+    g = top_grasps(0.025)
     assert 0 < len(g) < 6
     assert np.all(np.abs(g.poses[:, 0, 2]) < 0.9)  # no survivor closes along x
 
@@ -247,3 +248,26 @@ def test_scene_json_rebuilds_ground_truth_at_any_density(single_scenes, tmp_path
     sparse = S.scene_ground_truth(back, 0, TRAIN_DENSITY)
     assert 0 < len(sparse) < len(gt)
     assert gt.object_types == [desc.objects[0].shape.kind]
+
+
+def test_labels_clear_the_table_with_the_hand_opened_as_executed():
+    """A tube lying on its side (docs/eval/holds_fifth_rule.txt): tilted side grasps through its axis clear the
+    table at their own width, but the hand opens each finger FINGER_CLEARANCE wider before it approaches, and
+    then the lower finger is in the table. Such grasps are not labels; the pybullet trial of one collides,
+    while a kept side grasp holds."""
+    tube = ShapeParams("cylinder", {"r_in": 0.033, "r_out": 0.033 * 1.15, "h": 0.075})
+    lying = make_pose(np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]), [0, 0, 0.033 * 1.15])
+    desc = S.SceneDesc("lying", "single", [S.ObjectDesc(tube, lying)], [])
+    every = grasp_families(tube, *TEST_DENSITY).transformed(lying)
+    at_width = ~S.table_collision(every.poses, every.widths)
+    opened = ~S.table_collision(every.poses, every.widths + 2 * FINGER_CLEARANCE)
+    removed = every.subset(at_width & ~opened)
+    assert len(removed) > 0 and np.all(removed.family == removed.family_names.index("side"))
+    labels = S.world_grasps(desc, TEST_DENSITY)[0]
+    assert len(labels) == int(opened.sum())
+    assert not S.table_collision(labels.poses, labels.widths + 2 * FINGER_CLEARANCE).any()
+    side = labels.subset(labels.family == labels.family_names.index("side"))
+    with TrialWorld(desc) as world:
+        assert world.run(removed.poses[len(removed) // 2], float(removed.widths[len(removed) // 2])).outcome \
+            == "collision_approach"
+        assert world.run(side.poses[len(side) // 2], float(side.widths[len(side) // 2])).outcome == "success"

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kgn_viz.conventions import FINGER_CLEARANCE
 from kgn_viz.gripper import collision_box_arrays, lowest_box_points
 from kgn_viz.types import TablePlane
 from kgn_viz.decode.workspace import RANSAC_TOL, sample_points  # points within the fit's tolerance are the table
@@ -107,7 +108,7 @@ def _surface_hits(R, t, centers, halves, points) -> np.ndarray:
 
 
 def check_collisions(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, plane: TablePlane | None = None,
-                     margin: float = 0.004, clearance: float = 0.01, max_backoff: float = 0.02,
+                     margin: float = 0.004, clearance: float = FINGER_CLEARANCE, max_backoff: float = 0.02,
                      box_arrays=collision_box_arrays) -> CollisionCheck:
     """Back grasps off the table plane, then keep the ones whose hand is free (module doc).
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from kgn_viz.conventions import FINGER_CLEARANCE
 from kgn_viz.decode.collision import RULE_KEYS as CL_KEYS, CollisionCheck, check_collisions
 from kgn_viz.decode.workspace import RANSAC_TOL, sample_points
 from kgn_viz.gripper import collision_box_arrays, lowest_box_points
@@ -87,7 +88,7 @@ def hand_samples(widths: np.ndarray, clearance: float, margin: float, box_arrays
 
 
 def shadow_hits(poses: np.ndarray, widths: np.ndarray, depth: np.ndarray, K: np.ndarray, shadow_depth: float,
-                margin: float = 0.004, clearance: float = 0.01, box_arrays=collision_box_arrays) -> np.ndarray:
+                margin: float = 0.004, clearance: float = FINGER_CLEARANCE, box_arrays=collision_box_arrays) -> np.ndarray:
     """(G,) True where some hand point lies behind the observed surface by more than ``margin`` and less
     than ``shadow_depth`` (m, camera z) at the pixel it projects to (module doc). Pixels without depth
     or outside the image say nothing."""
@@ -121,7 +122,7 @@ def hand_depths(poses: np.ndarray, widths: np.ndarray, depth: np.ndarray, K: np.
 
 
 def clear_grasps(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, depth: np.ndarray, K: np.ndarray,
-                 plane: TablePlane | None, *, margin: float = 0.004, clearance: float = 0.01, max_backoff: float = 0.02,
+                 plane: TablePlane | None, *, margin: float = 0.004, clearance: float = FINGER_CLEARANCE, max_backoff: float = 0.02,
                  table_clearance: float = 0.0, shadow_depth: float = 0.0,
                  surface_backoff: bool = False, repair_width: float = 0.0, max_width: float = np.inf,
                  repair_turn: float = 0.0, box_arrays=collision_box_arrays) -> CollisionCheck:

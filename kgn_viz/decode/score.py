@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kgn_viz.conventions import FINGER_CLEARANCE
 from kgn_viz.decode.collision import REACH, in_hand_boxes, local_axes
 from kgn_viz.decode.occlusion import hand_depths
 from kgn_viz.gripper import collision_box_arrays, lowest_box_points
@@ -36,7 +37,7 @@ SHADOW_MIN = 0.004  # m behind the surface before a hand point counts as occlude
 
 def grasp_features(poses: np.ndarray, widths: np.ndarray, scores: np.ndarray, reproj: np.ndarray,
                    depth: np.ndarray, K: np.ndarray, plane: TablePlane | None, points: np.ndarray | None,
-                   clearance: float = 0.01, box_arrays=collision_box_arrays) -> np.ndarray:
+                   clearance: float = FINGER_CLEARANCE, box_arrays=collision_box_arrays) -> np.ndarray:
     """(G, len(FEATURES)) float64, one row per grasp (camera-frame poses; ``points``: the collision
     check's observed points, off the table; None reads as none)."""
     poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
@@ -137,7 +138,7 @@ def load_model(path: str | Path = SCORE_FILE) -> SuccessModel:
         raise ValueError(f"cannot load the success score from {p}: {e}") from e
 
 
-def success_scores(poses, widths, scores, reproj, depth, K, plane, points, clearance: float = 0.01,
+def success_scores(poses, widths, scores, reproj, depth, K, plane, points, clearance: float = FINGER_CLEARANCE,
                    box_arrays=collision_box_arrays, model: SuccessModel | None = None) -> np.ndarray:
     """(G,) the shipped model's success probability of each grasp."""
     feats = grasp_features(poses, widths, scores, reproj, depth, K, plane, points, clearance, box_arrays)

@@ -8,10 +8,11 @@ turned into planar z-depth with ``z = far*near / (far - (far-near)*d)``.
 
 Ground truth of a view: each object's closed-form grasp families (kgn_viz.synth.grasp_families)
 at a chosen density, moved to the object's settled pose, minus grasps whose gripper
-collision volume (kgn_viz.gripper.collision_boxes at the grasp's width) hits the table or
-another object, then moved into the camera frame. Only grasps whose center projects
-inside the image (and in front of the camera) are kept in a view; an object hidden
-behind another still gets its in-image grasps.
+collision volume (kgn_viz.gripper.collision_boxes at the grasp's width, each finger opened
+conventions.FINGER_CLEARANCE further, as the hand is executed) hits the table or another
+object, then moved into the camera frame. Only grasps whose center projects inside the image
+(and in front of the camera) are kept in a view; an object hidden behind another still gets its
+in-image grasps.
 
 A scene is fully described by a ``SceneDesc`` (shapes, settled poses, cameras), stored
 as scene.json, so ``scene_ground_truth(desc, camera_pose, density)`` rebuilds ground
@@ -27,7 +28,7 @@ import numpy as np
 import pybullet as p
 
 from kgn_viz.conventions import (
-    DEFAULT_K, DEFAULT_SIZE, invert_pose, make_pose, matrix_to_quat_wxyz, project_points,
+    DEFAULT_K, DEFAULT_SIZE, FINGER_CLEARANCE, invert_pose, make_pose, matrix_to_quat_wxyz, project_points,
     quat_wxyz_to_matrix, rotation_from_axis_angle, wxyz_to_xyzw,
 )
 from kgn_viz.synth.cameras import (
@@ -447,7 +448,7 @@ def _object_collision(world_grasps: list[GraspSet], desc: SceneDesc, client: int
         for i, g in enumerate(world_grasps):
             if len(g) == 0:
                 continue
-            half, T = gripper_boxes_world(g.poses, g.widths)
+            half, T = gripper_boxes_world(g.poses, g.widths + 2 * FINGER_CLEARANCE)  # opened, as executed
             ext = np.einsum("nbjk,nbk->nbj", np.abs(T[..., :3, :3]), half)  # world AABB half sizes
             lo, hi = T[..., :3, 3] - ext, T[..., :3, 3] + ext
             for j in range(n_obj):
@@ -473,9 +474,13 @@ def _object_collision(world_grasps: list[GraspSet], desc: SceneDesc, client: int
 
 
 def world_grasps(desc: SceneDesc, density=TRAIN_DENSITY, client: int | None = None) -> list[GraspSet]:
-    """Collision-free grasps of every object in the world frame at ``density`` = (n_t, n_r)."""
+    """Collision-free grasps of every object in the world frame at ``density`` = (n_t, n_r).
+
+    The hand is tested opened as it is executed, each finger FINGER_CLEARANCE beyond the grasp's half
+    width: a grasp that only clears the table at its own width (a tilted side grasp of a lying tube) has
+    its opened finger in the table when the trial, or a robot, approaches (docs/eval/holds_fifth_rule.txt)."""
     gs = [grasp_families(o.shape, *density).transformed(o.pose) for o in desc.objects]
-    gs = [g.subset(~table_collision(g.poses, g.widths)) for g in gs]
+    gs = [g.subset(~table_collision(g.poses, g.widths + 2 * FINGER_CLEARANCE)) for g in gs]
     hits = _object_collision(gs, desc, client)
     return [g.subset(~h) for g, h in zip(gs, hits)]
 

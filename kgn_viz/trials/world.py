@@ -52,7 +52,7 @@ from typing import Sequence
 import numpy as np
 import pybullet as p
 
-from kgn_viz.conventions import make_pose
+from kgn_viz.conventions import FINGER_CLEARANCE, make_pose
 from kgn_viz.gripper import collision_boxes
 from kgn_viz.io.gripper_models import GripperModel
 from kgn_viz.synth.scene import (
@@ -77,7 +77,7 @@ class TrialParams:
     approach_speed: float = 0.1  # m/s, only for the playback clock of the kinematic approach
     contact_distance: float = 0.0  # m: hand and a body closer than this collide (0 = overlapping)
     touch_distance: float = 0.002  # m: a finger this close to an object holds it (contacts keep a small gap)
-    finger_clearance: float = 0.01  # m each finger opens beyond the grasp's half width
+    finger_clearance: float = FINGER_CLEARANCE  # m each finger opens beyond the grasp's half width
     max_opening: float = 0.18  # m: finger gap limit of the simulated hand (Panda: 0.08)
     finger_force: float = 20.0  # N per finger (position control force bound)
     finger_speed: float = 0.1  # m/s per finger while closing
