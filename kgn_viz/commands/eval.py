@@ -13,7 +13,10 @@ from kgn_viz.commands.options import (
     sim_max_grasps_option,
 )
 from kgn_viz.commands.inputs import color_topic_option, depth_topic_option, every_option, frame_option
-from kgn_viz.commands.robot import robot_setup
+from kgn_viz.commands.robot import (
+    approach_cone_option, cone_axis_option, gripper_option, max_width_option, min_width_option, object_mask_option,
+    robot_setup, workspace_box_option,
+)
 from kgn_viz.types import DecodeParams
 
 
@@ -42,13 +45,16 @@ def register(app: typer.Typer) -> None:
         every: Optional[int] = every_option(),
         color_topic: Optional[str] = color_topic_option(),
         depth_topic: Optional[str] = depth_topic_option(),
-        gripper: Optional[str] = typer.Option(None, "--gripper", help="Your hand (franka_panda | robotiq_2f85 | robotiq_2f140 | a .json / .yaml file): grasps wider than its stroke are dropped, the collision check and --sim use its boxes."),
-        approach_cone: Optional[float] = typer.Option(None, "--approach-cone", help="Keep grasps whose approach is within this many degrees of --cone-axis (--data: the generator's world frame, default straight down; --real: the camera frame, default into the fitted table plane)."),
-        cone_axis: Optional[str] = typer.Option(None, "--cone-axis", help="x,y,z of the approach cone's axis (--data: world frame, z up; --real: camera frame)."),
-        workspace_box: Optional[str] = typer.Option(None, "--workspace-box", help="xmin,ymin,zmin,xmax,ymax,zmax (m; --data: world frame, --real: camera frame): keep grasp points inside."),
-        object_mask_opt: Optional[str] = typer.Option(None, "--object-mask", help="'seg': keep grasps whose point lands on an object of the view's segmentation (--real: frames without one skip the rule)."),
-        min_width: Optional[float] = typer.Option(None, "--min-width", help="Keep grasps at least this wide (m)."),
-        max_width: Optional[float] = typer.Option(None, "--max-width", help="Keep grasps at most this wide (m)."),
+        gripper: Optional[str] = gripper_option("the collision check and --sim use its boxes"),
+        approach_cone: Optional[float] = approach_cone_option(
+            "--data: the generator's world frame, default straight down; --real: the camera frame, default into the "
+            "fitted table plane"),
+        cone_axis: Optional[str] = cone_axis_option("--data: world frame, z up; --real: camera frame"),
+        workspace_box: Optional[str] = workspace_box_option("--data: world frame, --real: camera frame"),
+        object_mask_opt: Optional[str] = object_mask_option(
+            "'seg', the view's segmentation (--real: frames without one skip the rule)"),
+        min_width: Optional[float] = min_width_option(),
+        max_width: Optional[float] = max_width_option(),
         *,
         params: DecodeParams,  # the decode options (commands.DECODE_OPTIONS but --rank), checked
         typed: frozenset = frozenset(),  # which of them the user typed (over an original checkpoint's own decode)

@@ -20,7 +20,10 @@ from kgn_viz.commands.bundles import (BUNDLE_HELP, bundle_params, checkpoint_ide
                                       write_predict_bundle)
 from kgn_viz.commands.inputs import (DEPTH_SCALE_HELP, INTRINSICS_HELP, SHIFT_HELP, color_topic_option,
                                      depth_topic_option, every_option, frame_option, open_frames, parse_fixes)
-from kgn_viz.commands.robot import apply_robot, describe_stroke, export_for, robot_setup
+from kgn_viz.commands.robot import (
+    apply_robot, approach_cone_option, cone_axis_option, describe_stroke, export_for, gripper_option, max_width_option,
+    min_width_option, object_mask_option, robot_setup, workspace_box_option,
+)
 from kgn_viz.decode.execution import FilterError, describe as describe_execution
 from kgn_viz.io.grasp_export import export_json, write_export
 
@@ -89,16 +92,16 @@ def register(app: typer.Typer) -> None:
         bundle: Optional[Path] = typer.Option(None, "--bundle", help=BUNDLE_HELP),
         color_topic: Optional[str] = color_topic_option(),
         depth_topic: Optional[str] = depth_topic_option(),
-        gripper: Optional[str] = typer.Option(None, "--gripper", help="Your hand: franka_panda | robotiq_2f85 | robotiq_2f140 | a .json / .yaml file (docs/grippers.md). Grasps wider than its stroke are dropped; the collision check and the export use it. Default: the gripper-agnostic widths, the Panda's boxes."),
+        gripper: Optional[str] = gripper_option("the collision check and the export use it"),
         tcp_offset: Optional[float] = typer.Option(None, "--tcp-offset", help="TCP: this far (m) behind the fingertip midpoint along the approach (default: the gripper's own)."),
         camera_to_base: Optional[Path] = typer.Option(None, "--camera-to-base", help="Camera pose in the robot's base frame: JSON 4x4 list, {translation, quaternion_xyzw}, or eye-in-hand {mode, T_flange_cam[, T_base_flange]}."),
         flange_pose: Optional[Path] = typer.Option(None, "--flange-pose", help="Eye-in-hand: the flange pose in the base frame when this frame was taken (same formats)."),
-        approach_cone: Optional[float] = typer.Option(None, "--approach-cone", help="Keep grasps whose approach is within this many degrees of --cone-axis (default straight down: base -z, else into the fitted table)."),
-        cone_axis: Optional[str] = typer.Option(None, "--cone-axis", help="x,y,z of the approach cone's axis (base frame with --camera-to-base, else camera frame)."),
-        workspace_box: Optional[str] = typer.Option(None, "--workspace-box", help="xmin,ymin,zmin,xmax,ymax,zmax (m): keep grasp points inside (base frame with --camera-to-base, else camera frame)."),
-        object_mask_opt: Optional[str] = typer.Option(None, "--object-mask", help="Keep grasps whose point lands on the object: 'seg' (the frame's segmentation) or a mask image (non-zero = object)."),
-        min_width: Optional[float] = typer.Option(None, "--min-width", help="Keep grasps at least this wide (m)."),
-        max_width: Optional[float] = typer.Option(None, "--max-width", help="Keep grasps at most this wide (m)."),
+        approach_cone: Optional[float] = approach_cone_option("default straight down: base -z, else into the fitted table"),
+        cone_axis: Optional[str] = cone_axis_option("base frame with --camera-to-base, else camera frame"),
+        workspace_box: Optional[str] = workspace_box_option("base frame with --camera-to-base, else camera frame"),
+        object_mask_opt: Optional[str] = object_mask_option("'seg' (the frame's segmentation) or a mask image (non-zero = object)"),
+        min_width: Optional[float] = min_width_option(),
+        max_width: Optional[float] = max_width_option(),
         export: Optional[Path] = typer.Option(None, "--export", help="Write the grasps for a robot: .json (TCP poses, camera and base frames), .npy (graspnetAPI GraspGroup), .mcap (ROS 2 PoseArray in the base frame + .mcap.json sidecar); docs/formats.md."),
         export_fmt: Optional[str] = typer.Option(None, "--format", help="json | graspnet | mcap (default: from --export's extension)."),
         *,

@@ -21,6 +21,40 @@ from kgn_viz.io.gripper_models import GripperModel, GripperModelError, load_grip
 from kgn_viz.io.robot_frames import CameraToBase, TransformError, load_camera_to_base
 
 MAX_MASK_BYTES = 64 * 1024 * 1024
+GRIPPER_CHOICES = "franka_panda | robotiq_2f85 | robotiq_2f140 | a .json / .yaml file (docs/grippers.md)"
+
+
+# The robot options of predict and eval, one factory each: the commands differ only in the frame an axis or a box
+# is read in and in what uses the gripper, which each passes in.
+def gripper_option(uses: str):
+    return typer.Option(None, "--gripper", help=f"Your hand: {GRIPPER_CHOICES}. Grasps wider than its stroke are "
+                                                f"dropped; {uses}. Default: the gripper-agnostic widths, the Panda's boxes.")
+
+
+def approach_cone_option(axis: str):
+    return typer.Option(None, "--approach-cone", help=f"Keep grasps whose approach is within this many degrees of "
+                                                      f"--cone-axis ({axis}).")
+
+
+def cone_axis_option(frame: str):
+    return typer.Option(None, "--cone-axis", help=f"x,y,z of the approach cone's axis ({frame}).")
+
+
+def workspace_box_option(frame: str):
+    return typer.Option(None, "--workspace-box", help=f"xmin,ymin,zmin,xmax,ymax,zmax (m): keep grasp points inside "
+                                                      f"({frame}).")
+
+
+def object_mask_option(choices: str):
+    return typer.Option(None, "--object-mask", help=f"Keep grasps whose point lands on an object: {choices}.")
+
+
+def min_width_option():
+    return typer.Option(None, "--min-width", help="Keep grasps at least this wide (m).")
+
+
+def max_width_option():
+    return typer.Option(None, "--max-width", help="Keep grasps at most this wide (m).")
 
 
 @dataclass(frozen=True)
