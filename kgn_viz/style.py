@@ -12,7 +12,8 @@ import numpy as np
 from kgn_viz.keypoints import NUM_CLASSES
 
 # ------------------------------------------------------------------------------ grasps
-COLOR_MODES = ("score", "match", "class", "simulation", "success score")  # success score: decode.score's learned trial success
+SUCCESS_MODE = "success score"  # decode.score's learned trial success (the app scores every grasp only in this mode)
+COLOR_MODES = ("score", "match", "class", "simulation", SUCCESS_MODE)
 
 MATCHED = np.array([40, 200, 80], dtype=np.uint8)  # prediction within tolerance of a GT grasp
 UNMATCHED = np.array([230, 50, 50], dtype=np.uint8)
@@ -75,7 +76,7 @@ def grasp_colors(mode: str, scores, classes, matched=None, lo: float = 0.0, outc
     ``outcomes`` (mode "simulation"): one trial outcome or None (not tried) per grasp;
     ``success`` (mode "success score"): the learned success probability per grasp (None: not computed)."""
     n = len(scores)
-    if mode == "success score":
+    if mode == SUCCESS_MODE:
         if success is None or len(success) != n:
             return np.tile(NOT_TRIED, (n, 1))
         return score_colors(success, 0.0, 1.0)

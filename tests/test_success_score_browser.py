@@ -11,11 +11,18 @@ from kgn_viz.style import score_colors
 
 def test_success_score_in_details_colour_and_rank(page, app):
     panels, s = app.panels, app.state
-    assert s.grasps.success is not None and len(s.grasps.success) == len(s.grasps) > 1
+    assert len(s.grasps) > 1 and s.grasps.success is None  # coloured by score: only a selected grasp is scored
+    app.pick(1)
+    alone = s.selected.success
+    assert alone is not None and 0.0 <= alone <= 1.0
+    page.get_by_role("tab", name="Selected grasp").click()
+    page.get_by_text(f"{alone:.2f} (learned trial-success probability)", exact=False).first.wait_for()
     assert "success score" in dropdown_options(page, panels.display.color_by)
     choose(page, panels.display.color_by, "success score")
     wait_until(lambda: "success score" in panels.display.legend.content, what="the success score legend")
     page.get_by_text("learned trial success", exact=False).first.wait_for()
+    assert s.grasps.success is not None and len(s.grasps.success) == len(s.grasps)
+    assert np.isclose(s.grasps.success[1], alone) and s.selected is not None and s.selected.index == 1  # kept
     assert np.array_equal(app.renderer.pred_colors(), score_colors(s.grasps.success, 0.0, 1.0))
     choose(page, panels.kgn.rank, "success")
     wait_until(lambda: s.params.rank == "success" and s.grasps.success is not None

@@ -7,8 +7,8 @@ import numpy as np
 from kgn_viz.keypoints import NUM_CLASSES, class_range_deg
 from kgn_viz.rates import tolerance_label
 from kgn_viz.style import (
-    CLASS_COLORS, GT_COLOR, MATCHED, NO_GT, NOT_TRIED, OUTCOME_COLORS, OVER_STROKE, REF_COLOR, SELECTED, UNMATCHED,
-    score_colors,
+    CLASS_COLORS, GT_COLOR, MATCHED, NO_GT, NOT_TRIED, OUTCOME_COLORS, OVER_STROKE, REF_COLOR, SELECTED, SUCCESS_MODE,
+    UNMATCHED, score_colors,
 )
 
 
@@ -32,7 +32,7 @@ def legend_markdown(mode: str, has_gt: bool, threshold: float, tolerance: tuple[
         stops = [threshold, (threshold + 1) / 2, 1.0]
         body = " &nbsp; ".join(_swatch(score_colors(np.array([s]), lo=threshold)[0], f"{s:.2f}") for s in stops)
         body = "score: " + body
-    elif mode == "success score":  # decode.score's learned trial-success probability
+    elif mode == SUCCESS_MODE:  # decode.score's learned trial-success probability
         body = "success score (learned trial success): " + " &nbsp; ".join(
             _swatch(score_colors(np.array([v]))[0], f"{v:.1f}") for v in (0.0, 0.5, 1.0))
     elif mode == "simulation":

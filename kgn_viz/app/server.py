@@ -30,6 +30,7 @@ from kgn_viz.limits import DEFAULT_LIMITS, Limits, size_text
 from kgn_viz.rates import tolerance_label
 from kgn_viz.settings import DEFAULT_RUNTIME, recordings_dir
 from kgn_viz.types import DecodeParams, RGBDFrame
+from kgn_viz.style import SUCCESS_MODE
 from kgn_viz.app import upload_guard
 from kgn_viz.app.ablation_tab import AblationControl
 from kgn_viz.app.bundle_control import BundleControl
@@ -295,7 +296,13 @@ class KgnApp:
         bind_view_buttons(display, self.layers, locked)
         for h in (display.style, display.draw_max):  # the reference layer follows the style and the cap
             h.on_update(locked(lambda _e: renderer.draw_reference() if self.state.frame is not None else None))
-        for h in (display.color_by, display.style, display.gt_max, display.draw_max, images.show_gt_kpts):
+        @display.color_by.on_update
+        @locked
+        def _(event) -> None:
+            self.state.set_score_every(display.color_by.value == SUCCESS_MODE)
+            renderer.render(decode=True)
+
+        for h in (display.style, display.gt_max, display.draw_max, images.show_gt_kpts):
             h.on_update(locked(lambda _e: renderer.render(decode=True)))
         images.heatmap_choice.on_update(locked(lambda _e: renderer.draw_images()))
         for h in (display.show_cloud, display.show_camera, display.show_pred, display.show_gt, display.show_ref,

@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
 
-from kgn_viz.decode.pipeline import decode, frame_geometry
+from kgn_viz.decode.pipeline import decode, frame_geometry, score_grasps
 from kgn_viz.evaluate.metrics import TOLERANCES, compute_metrics
 from kgn_viz.decode.pnp import check_solver
 from kgn_viz.decode.pnp import solver_support as _support
@@ -125,6 +125,9 @@ class AppState:
         self.grasps: Grasps = Grasps.empty()
         self.metrics = None
         self.selected: Selection | None = None
+        # Whether each decode scores every grasp with the learned success score (the "success score" colouring
+        # needs them all, ~3 ms of a slider update); otherwise only the selected grasp's is computed, for its details
+        self.score_every = False
         self.stats = Stats()
         self.frame_index = -1  # bumps per frame (rerun's frame timeline)
         self.decode_step = -1  # bumps per decode (rerun's decode timeline)
@@ -327,7 +330,7 @@ class AppState:
                 pose=np.array(g.poses[i]),
                 keypoints=np.array(g.keypoints[i]),
                 center=np.array(g.centers[i]),
-                success=None if g.success is None else float(g.success[i]),
+                success=float(g.success[i]) if g.success is not None else self._success_of(i),
             )
             m = self.metrics
             if m is not None and len(m.nearest_gt) > i and m.n_gt > 0:
@@ -338,7 +341,23 @@ class AppState:
             self.selected = sel
             return sel
 
+    def set_score_every(self, on: bool) -> None:
+        """Score every grasp of each decode (on: the success colouring shows them), or only the selected one.
+        Turning it on scores the grasps shown now, without a re-decode, so the selection stays."""
+        with self.lock:
+            self.score_every = bool(on)
+            g = self.grasps
+            if self.score_every and g.success is None and len(g) and self.frame is not None:
+                self.grasps = replace(g, success=score_grasps(g, self.frame, self.params, self._geometry(),
+                                                              self.robot.gripper))
+
     # ---- internals -----------------------------------------------------------------------
+    def _success_of(self, i: int) -> float | None:
+        """The learned success score of shown grasp ``i`` alone (its details show it)."""
+        if self.frame is None:
+            return None
+        return float(score_grasps(self.grasps, self.frame, self.params, self._geometry(), self.robot.gripper, i)[0])
+
     def _redecode(self) -> None:
         if self.raw is None or self.frame is None:
             self.grasps = Grasps.empty()
@@ -347,9 +366,8 @@ class AppState:
                 # new outputs (another checkpoint) without a dz head: the paper's refinement instead
                 self.params = self.params.with_(depth_refine="surface")
             t0 = time.perf_counter()
-            # the app always computes the learned success score: its details and "Colour by" show it
-            self.grasps = self.robot.apply(decode(self.raw, self.frame, self.params.with_(success_score=True),
-                                                  geometry=self._geometry(),
+            params = self.params.with_(success_score=True) if self.score_every else self.params
+            self.grasps = self.robot.apply(decode(self.raw, self.frame, params, geometry=self._geometry(),
                                                   gripper=self.robot.gripper), self.frame)
             self.stats.decode_ms = (time.perf_counter() - t0) * 1e3
             self.stats.n_decode += 1

@@ -242,8 +242,7 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
                                            boxes)
         counts["levelled"] = int(levelled.sum())
     if params.collision:
-        points = geometry.points if geometry.points is not None else observed_points(
-            frame.depth, frame.K, params.max_range, plane)
+        points = _observed_points(frame, params, geometry, plane)
         if uses_clearance(params):
             noise = geometry.noise if geometry.noise is not None else (
                 plane_noise(frame.depth, frame.K, plane, params.max_range) if params.noise_k > 0 else 0.0)
@@ -270,10 +269,9 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
         poses, reproj, det = poses[keep], reproj[keep], _subset(det, keep)
     success = None
     if uses_success(params):
-        points = geometry.points if geometry.points is not None else observed_points(
-            frame.depth, frame.K, params.max_range, plane)
-        success = success_scores(poses, det.widths, det.scores, reproj, frame.depth, frame.K, plane, points,
-                                 params.finger_clearance, boxes, score_model)
+        success = success_scores(poses, det.widths, det.scores, reproj, frame.depth, frame.K, plane,
+                                 _observed_points(frame, params, geometry, plane), params.finger_clearance, boxes,
+                                 score_model)
         if params.min_success > 0:
             keep = success >= params.min_success
             counts[SUCCESS_KEY] = int((~keep).sum())
@@ -299,6 +297,28 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
         stage_ms=lap.ms,
         success=None if success is None else success[order],
     )
+
+
+def score_grasps(grasps: Grasps, frame: RGBDFrame, params: DecodeParams, geometry: FrameGeometry | None = None,
+                 gripper: GripperModel | None = None, index=None) -> np.ndarray:
+    """The learned success score of decoded ``grasps`` (those at ``index``; default all), as ``decode`` computes
+    it with ``success_score`` on, for the same frame, settings and hand: for a caller that shows one grasp's
+    score without scoring every grasp (each grasp's score depends on that grasp alone)."""
+    idx = np.arange(len(grasps)) if index is None else np.atleast_1d(np.asarray(index, np.int64))
+    if len(idx) == 0:
+        return np.zeros(0)
+    geometry = geometry or frame_geometry(frame, params)
+    plane = grasps.plane if params.workspace else None
+    boxes = collision_box_arrays if gripper is None else gripper.collision_box_arrays
+    return success_scores(grasps.poses[idx], grasps.widths[idx], grasps.scores[idx], grasps.reproj_errors[idx],
+                          frame.depth, frame.K, plane, _observed_points(frame, params, geometry, plane),
+                          params.finger_clearance, boxes)
+
+
+def _observed_points(frame: RGBDFrame, params: DecodeParams, geometry: FrameGeometry, plane) -> np.ndarray:
+    """The collision check's observed points (off the table): the frame geometry's, else made now."""
+    return geometry.points if geometry.points is not None else observed_points(frame.depth, frame.K, params.max_range,
+                                                                               plane)
 
 
 def stage_times(raw: RawOutputs, grasps: Grasps) -> dict[str, float]:
