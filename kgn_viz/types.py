@@ -169,6 +169,8 @@ class Bound(NamedTuple):
     whole: bool = False  # a whole number (an int field)
 
 
+SURFACE_POINTS = 6000  # the collision check's observed points on the pixel grid (about 7 px apart at 640 x 480)
+
 # Every numeric DecodeParams field's (lo, hi), in one table: DecodeParams.__post_init__ checks
 # against it and the app clamps typed slider values to it.
 DECODE_BOUNDS: dict[str, Bound] = {
@@ -186,6 +188,8 @@ DECODE_BOUNDS: dict[str, Bound] = {
     "repair_width": Bound(0.0, 0.05, "repair_width (m, 0 = off)"),
     "repair_turn": Bound(0.0, 30.0, "repair_turn (deg, 0 = off)"),
     "level_angle": Bound(0.0, 45.0, "level_angle (deg, 0 = off)"),
+    "pregrasp_check": Bound(0.0, 0.2, "pregrasp_check (m, 0 = off)"),
+    "surface_points": Bound(500, 200_000, "surface_points", whole=True),
     "min_success": Bound(0.0, 1.0, "min_success (learned success probability, 0 = off)"),
     "max_range": Bound(1e-6, 100.0, "max_range (m)"),
     "max_height": Bound(1e-6, 10.0, "max_height (m)"),
@@ -254,6 +258,12 @@ class DecodeParams:
     # within this many degrees of straight down made straight down, else a closing axis within this many degrees
     # of the table plane rolled into it (0 = off; needs the workspace filter's table plane).
     level_angle: float = 0.0
+    # The hand backed off this far (m) along its approach, where the trial and a robot start it (5 cm), must also
+    # clear the table plane and the observed surface (0 = off): with the grasp pose it bounds the whole approach.
+    pregrasp_check: float = 0.0
+    # Observed points on the depth image's pixel grid that the surface test reads (finer: a finger clipping an edge
+    # between grid points is seen; the success score keeps its own 6000).
+    surface_points: int = SURFACE_POINTS
     # Learned success score (kgn_viz.decode.score, docs/holds.md): drop grasps whose predicted trial-success
     # probability is below min_success (0 = off); success_score computes it (for display) without
     # dropping; rank="success" ranks by it. Off by default (the selection rule kept it an option).

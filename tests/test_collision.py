@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from kgn_viz.decode.collision import RULE_KEYS, check_collisions, observed_points
+from kgn_viz.decode.collision import PREGRASP_KEY, RULE_KEYS, check_collisions, observed_points, pregrasp_clear
 from kgn_viz.gripper import boxes_below_plane
 from kgn_viz.conventions import make_pose
 from kgn_viz.decode.pipeline import decode, encoded_labels
@@ -123,3 +123,35 @@ def test_decode_drops_colliding_grasps_and_counts_them(scene_frame):
     assert len(on) == len(off) - removed
     kept = {tuple(np.round(p[:3, 3], 6)) for p in on.poses}
     assert kept <= {tuple(np.round(p[:3, 3], 6)) for p in off.poses}
+
+
+def test_pregrasp_check_drops_a_hand_that_meets_the_table_where_its_approach_starts():
+    """An approach pointing 30 deg up, just above the table: the hand clears it at the grasp but, backed off 5 cm to
+    where the approach starts, its palm is below the table (the trial's collision_pregrasp). A top-down grasp at
+    the same point clears both; a point in the pregrasp hand's palm rules that one out too."""
+    table = TablePlane(np.array([0.0, 0.0, 1.0]), 0.0, 1.0, 1000)  # z up, the table at z = 0 (a world-like frame)
+    up = np.radians(30.0)
+    approach = np.array([np.cos(up), 0.0, np.sin(up)])  # +x and 30 deg up
+    closing = np.array([0.0, 1.0, 0.0])
+    tilted = make_pose(np.stack([approach, np.cross(closing, approach), closing], 1), [0.0, 0.0, 0.10])
+    down = make_pose(np.stack([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], 1), [0.0, 0.0, 0.10])
+    poses, widths, none = np.stack([tilted, down]), np.array([0.03, 0.03]), np.zeros((0, 3), np.float32)
+    assert check_collisions(poses, widths, none, table, max_backoff=0.0).free.all()  # both clear at the grasp
+    assert pregrasp_clear(poses, widths, none, table, 0.05).tolist() == [False, True]
+    assert pregrasp_clear(poses, widths, none, table, 0.0).all()
+    palm = (down[:3, 3] - 0.05 * down[:3, 0] + down[:3, :3] @ collision_box_arrays([0.05])[0][0, 2]).astype(np.float32)
+    assert not pregrasp_clear(down[None], widths[:1], palm[None], table, 0.05)[0]
+    assert check_collisions(down[None], widths[:1], palm[None], table, max_backoff=0.0).free[0]  # not at the grasp
+
+
+def test_decode_counts_the_pregrasp_check_and_reads_a_finer_surface_grid(scene_frame):
+    f = scene_frame
+    raw = encoded_labels(f)
+    base = DecodeParams(depth_refine="surface", max_reproj=0)
+    plain = decode(raw, f, base)
+    checked = decode(raw, f, base.with_(pregrasp_check=0.05))
+    assert PREGRASP_KEY not in plain.counts and PREGRASP_KEY in checked.counts
+    assert len(checked) == len(plain) - checked.counts[PREGRASP_KEY]
+    fine = decode(raw, f, base.with_(surface_points=24000))  # labels are collision-free: a finer grid keeps them
+    assert len(fine) >= 0.9 * len(plain) > 0
+    assert len(observed_points(f.depth, f.K, 1.5, None, 24000)) > 3 * len(observed_points(f.depth, f.K, 1.5, None))

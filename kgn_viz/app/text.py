@@ -72,6 +72,8 @@ def collision_rows(c: dict) -> str:
         f"| collision: removed, {SHADOW_LABEL} | {c[SHADOW_KEY]} |\n" if SHADOW_KEY in c else "") + (
         f"| collision: kept, {REPAIRED_LABEL} | {c[REPAIRED_KEY]} |\n" if REPAIRED_KEY in c else "") + (
         f"| collision: kept, {TURNED_LABEL} | {c[TURNED_KEY]} |\n" if TURNED_KEY in c else "") + (
+        f"| collision: removed, {collision.PREGRASP_LABEL} | {c[collision.PREGRASP_KEY]} |\n"
+        if collision.PREGRASP_KEY in c else "") + (
         f"| collision: levelled into the table plane | {c['levelled']} |\n" if "levelled" in c else "")
 
 

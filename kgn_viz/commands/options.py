@@ -61,6 +61,10 @@ DECODE_OPTIONS = {
     "level_angle": ("--level-angle", "Before the collision check, a grasp the table would lift is made top-down when its "
                     "approach is within this many degrees of straight down, else its closing axis is rolled into the "
                     "table plane when within this many degrees of it (deg; 0 = off)."),
+    "pregrasp_check": ("--pregrasp-check", "Collision check: the hand backed off this far along its approach (m; the "
+                       "pregrasp, 5 cm in the trial) must clear the table plane and the observed surface too (0 = off)."),
+    "surface_points": ("--surface-points", "Collision check: observed points on the depth image's pixel grid that the "
+                       "surface test reads (more: finer, slower)."),
     "min_success": ("--min-success", "Drop grasps whose learned trial-success probability (decode.score) is below "
                     "this (0 = off; docs/holds.md)."),
     "success_score": ("--success-score/--no-success-score", "Compute the learned success score of every grasp "

@@ -28,14 +28,16 @@ import numpy as np
 
 from kgn_viz.conventions import FINGER_CLEARANCE
 from kgn_viz.gripper import collision_box_arrays, lowest_box_points
-from kgn_viz.types import TablePlane
+from kgn_viz.types import SURFACE_POINTS, TablePlane
 from kgn_viz.decode.workspace import RANSAC_TOL, sample_points  # points within the fit's tolerance are the table
 
-SAMPLE_POINTS = 6000  # depth pixels on a regular grid (about 8 px apart at 640 x 480)
+SAMPLE_POINTS = SURFACE_POINTS  # depth pixels on a regular grid (DecodeParams.surface_points' default)
 REACH = 0.2  # m: no part of the hand is farther than this from the grasp center
 
 # Grasps.counts keys: backed off the table and kept; dropped for the table; for the surface (once each).
 RULE_KEYS = ("cl_backed_off", "cl_table", "cl_surface")
+PREGRASP_KEY = "cl_pregrasp"  # Grasps.counts: dropped because the hand at the pregrasp meets the table or the surface
+PREGRASP_LABEL = "into the table or the surface at the pregrasp"
 RULE_LABELS = dict(zip(RULE_KEYS, ("backed off the table", "into the table", "into the observed surface")))
 
 
@@ -54,7 +56,8 @@ def describe(counts: dict) -> str:
         return ""
     line = (f"collision check removed {counts['cl_table'] + counts['cl_surface']} ({counts['cl_table']} "
             f"{RULE_LABELS['cl_table']}, {counts['cl_surface']} {RULE_LABELS['cl_surface']})")
-    return line + (f"; {counts['cl_backed_off']} {RULE_LABELS['cl_backed_off']}" if counts["cl_backed_off"] else "")
+    return line + (f"; {counts['cl_backed_off']} {RULE_LABELS['cl_backed_off']}" if counts["cl_backed_off"] else "") + (
+        f"; {counts[PREGRASP_KEY]} {PREGRASP_LABEL}" if PREGRASP_KEY in counts else "")
 
 
 
@@ -139,3 +142,15 @@ def check_collisions(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, 
     free = ~table & ~surface
     return CollisionCheck(poses, free, {"cl_backed_off": int((backed & free).sum()), "cl_table": int(table.sum()),
                                         "cl_surface": int((surface & ~table).sum())})
+
+
+def pregrasp_clear(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, plane: TablePlane | None,
+                   distance: float, margin: float = 0.004, clearance: float = FINGER_CLEARANCE,
+                   box_arrays=collision_box_arrays) -> np.ndarray:
+    """(G,) True where the hand backed off ``distance`` along its approach (the pregrasp, where the trial and a
+    robot start it) clears the table plane and the observed points. With the grasp pose this bounds the whole
+    approach: a box corner's height is linear along the straight path, and the palm's two positions overlap
+    (5 cm < its 9 cm length) while the fingers sweep through where the palm and fingers stand at the grasp."""
+    poses = np.array(poses, np.float64, copy=True).reshape(-1, 4, 4)
+    poses[:, :3, 3] -= distance * poses[:, :3, 0]
+    return check_collisions(poses, widths, points, plane, margin, clearance, 0.0, box_arrays).free

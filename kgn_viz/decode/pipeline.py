@@ -50,7 +50,9 @@ import numpy as np
 
 from kgn_viz.decode.level import level_low_grasps
 from kgn_viz.decode.original import original_candidates
-from kgn_viz.decode.collision import RULE_KEYS as CL_KEYS, check_collisions, observed_points
+from kgn_viz.decode.collision import (
+    PREGRASP_KEY, RULE_KEYS as CL_KEYS, SAMPLE_POINTS, check_collisions, observed_points, pregrasp_clear,
+)
 from kgn_viz.decode.occlusion import REPAIRED_KEY, SHADOW_KEY, TURNED_KEY, clear_grasps, plane_noise
 from kgn_viz.decode.score import SuccessModel, success_scores
 from kgn_viz.gripper import PANDA_MAX_WIDTH, collision_box_arrays
@@ -156,8 +158,9 @@ class FrameGeometry:
     callers that re-decode it often (the app's sliders, the ablation's pairs)."""
 
     plane: TablePlane | None  # the workspace filter's table plane (None: filter off or no plane)
-    points: np.ndarray | None  # the collision check's observed points (None: check off)
+    points: np.ndarray | None  # the collision check's observed points (None: check off), the success score's too
     noise: float | None = None  # the frame's depth noise at the table (decode.occlusion.plane_noise; None: not measured)
+    surface: np.ndarray | None = None  # the surface test's points at surface_points (None: ``points``)
 
 
 def frame_geometry(frame: RGBDFrame, params: DecodeParams) -> FrameGeometry:
@@ -165,7 +168,14 @@ def frame_geometry(frame: RGBDFrame, params: DecodeParams) -> FrameGeometry:
     plane = frame_plane(frame, params)
     points = observed_points(frame.depth, frame.K, params.max_range, plane) if params.collision else None
     noise = plane_noise(frame.depth, frame.K, plane, params.max_range) if params.collision and params.noise_k > 0 else None
-    return FrameGeometry(plane, points, noise)
+    return FrameGeometry(plane, points, noise, _surface_points(frame, params, plane, points))
+
+
+def _surface_points(frame: RGBDFrame, params: DecodeParams, plane, points) -> np.ndarray | None:
+    """The surface test's grid when it differs from the default one (None: ``points``)."""
+    if not params.collision or params.surface_points == SAMPLE_POINTS:
+        return None
+    return observed_points(frame.depth, frame.K, params.max_range, plane, params.surface_points)
 
 
 SUCCESS_KEY = "success_low"  # Grasps.counts: dropped because the learned success score is below min_success
@@ -243,6 +253,8 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
         counts["levelled"] = int(levelled.sum())
     if params.collision:
         points = _observed_points(frame, params, geometry, plane)
+        if params.surface_points != SAMPLE_POINTS:  # a finer (or coarser) grid for the surface tests
+            points = geometry.surface if geometry.surface is not None else _surface_points(frame, params, plane, points)
         if uses_clearance(params):
             noise = geometry.noise if geometry.noise is not None else (
                 plane_noise(frame.depth, frame.K, plane, params.max_range) if params.noise_k > 0 else 0.0)
@@ -259,6 +271,11 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
         if cl.widths is not None:
             det.widths = cl.widths
         poses, reproj, det = cl.poses[cl.free], reproj[cl.free], _subset(det, cl.free)
+        if params.pregrasp_check > 0:  # the hand where the approach starts (the grasp pose is checked above)
+            ok = pregrasp_clear(poses, det.widths, points, plane, params.pregrasp_check, params.collision_margin,
+                                params.finger_clearance, boxes)
+            counts[PREGRASP_KEY] = int((~ok).sum())
+            poses, reproj, det = poses[ok], reproj[ok], _subset(det, ok)
         lap("collision")
     if params.workspace:
         surface = None if plane is None else window_heights(frame.depth, frame.K, det.centers,
