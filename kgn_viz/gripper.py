@@ -43,6 +43,7 @@ _HAND_HALF_Y = 0.104  # hand half extent along y_panda (= z_kgn), the hand's lon
 # KGN-frame derived numbers.
 FINGER_TIP_X = _FINGER_JOINT_Z + _FINGER_LENGTH - _GRASPTARGET_Z  # +0.0073: tips past origin
 FINGER_BASE_X = _FINGER_JOINT_Z - _GRASPTARGET_Z  # -0.0466
+FINGER_HALF_DEPTH = _FINGER_HALF_DEPTH  # across the gripper plane (y)
 PALM_X = (_HAND_Z[0] - _GRASPTARGET_Z, _HAND_Z[1] - _GRASPTARGET_Z)  # (-0.1309, -0.039)
 
 # p_kgn = R @ p_panda + t

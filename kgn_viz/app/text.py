@@ -74,7 +74,8 @@ def collision_rows(c: dict) -> str:
         f"| collision: kept, {TURNED_LABEL} | {c[TURNED_KEY]} |\n" if TURNED_KEY in c else "") + (
         f"| collision: removed, {collision.PREGRASP_LABEL} | {c[collision.PREGRASP_KEY]} |\n"
         if collision.PREGRASP_KEY in c else "") + (
-        f"| collision: levelled into the table plane | {c['levelled']} |\n" if "levelled" in c else "")
+        f"| collision: levelled into the table plane | {c['levelled']} |\n" if "levelled" in c else "") + (
+        f"| collision: centred on what lies between the fingers | {c['centred']} |\n" if "centred" in c else "")
 
 
 def gcr_note(n_pred: int, n_gt: int, n_objects: int) -> str:

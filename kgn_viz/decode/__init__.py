@@ -11,6 +11,7 @@ and their order are listed once, in pipeline.py's docstring.
 - workspace.py: the table plane fit and the workspace filter
 - collision.py: the collision check against the table plane and the observed surface
 - level.py: levelling low grasps (nearly top-down made top-down, closing axes rolled into the table) before the collision check
+- centering.py: centring narrow grasps on what lies between their fingers before the collision check
 - occlusion.py: clearance against the occluded space behind observed surfaces and the frame's depth noise, and the width and turn repairs
 - score.py: a learned trial-success score of decoded grasps (geometric features, a small JSON model)
 - execution.py: execution filters (approach cone, workspace box, object mask, width range), each rule counted

@@ -27,6 +27,10 @@ The steps, in the code's order (docs/conventions.md shows this list; a test keep
    more than `collision_margin` (negative: nearer than that) is dropped, and one reaching up to
    `shadow_depth` behind it (the occluded space along the camera ray) too, unless opening it up
    to `repair_width` wider or turning it up to `repair_turn` degrees about its approach clears it.
+   With `center_narrow`, a grasp at most that wide is first moved along its closing axis to the
+   middle of the observed points between its pads (`decode.centering`); the surface test reads
+   `surface_points` grid points; with `pregrasp_check`, the hand that far back along its approach
+   (where the approach starts) must clear the table plane and the observed surface too.
 8. Workspace filter (`workspace`, `decode.workspace`): centers beyond `max_range`, below
    `min_height` or above `max_height` over the table plane, or over a pixel that sees the table
    itself (`min_surface_height`) are dropped.
@@ -54,6 +58,7 @@ from kgn_viz.decode.collision import (
     PREGRASP_KEY, RULE_KEYS as CL_KEYS, SAMPLE_POINTS, check_collisions, observed_points, pregrasp_clear,
 )
 from kgn_viz.decode.occlusion import REPAIRED_KEY, SHADOW_KEY, TURNED_KEY, clear_grasps, plane_noise
+from kgn_viz.decode.centering import CENTER_POINTS, center_narrow
 from kgn_viz.decode.score import SuccessModel, success_scores
 from kgn_viz.gripper import PANDA_MAX_WIDTH, collision_box_arrays
 from kgn_viz.io.gripper_models import GripperModel, stroke_counts
@@ -161,6 +166,7 @@ class FrameGeometry:
     points: np.ndarray | None  # the collision check's observed points (None: check off), the success score's too
     noise: float | None = None  # the frame's depth noise at the table (decode.occlusion.plane_noise; None: not measured)
     surface: np.ndarray | None = None  # the surface test's points at surface_points (None: ``points``)
+    fine: np.ndarray | None = None  # centring's fine grid (decode.centering.CENTER_POINTS; None: centring off)
 
 
 def frame_geometry(frame: RGBDFrame, params: DecodeParams) -> FrameGeometry:
@@ -168,7 +174,14 @@ def frame_geometry(frame: RGBDFrame, params: DecodeParams) -> FrameGeometry:
     plane = frame_plane(frame, params)
     points = observed_points(frame.depth, frame.K, params.max_range, plane) if params.collision else None
     noise = plane_noise(frame.depth, frame.K, plane, params.max_range) if params.collision and params.noise_k > 0 else None
-    return FrameGeometry(plane, points, noise, _surface_points(frame, params, plane, points))
+    return FrameGeometry(plane, points, noise, _surface_points(frame, params, plane, points), _fine_points(frame, params, plane))
+
+
+def _fine_points(frame: RGBDFrame, params: DecodeParams, plane) -> np.ndarray | None:
+    """Centring's fine grid of observed points off the table (None: centring off)."""
+    if params.center_narrow <= 0:
+        return None
+    return observed_points(frame.depth, frame.K, params.max_range, plane, CENTER_POINTS)
 
 
 def _surface_points(frame: RGBDFrame, params: DecodeParams, plane, points) -> np.ndarray | None:
@@ -251,6 +264,10 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
         poses, levelled = level_low_grasps(poses, det.widths + 2 * params.finger_clearance, plane, params.level_angle,
                                            boxes)
         counts["levelled"] = int(levelled.sum())
+    if params.center_narrow > 0:  # before the check, so that it sees the moved hand
+        fine = geometry.fine if geometry.fine is not None else _fine_points(frame, params, plane)
+        poses, centred = center_narrow(poses, det.widths, fine, params.center_narrow)
+        counts["centred"] = int(centred.sum())
     if params.collision:
         points = _observed_points(frame, params, geometry, plane)
         if params.surface_points != SAMPLE_POINTS:  # a finer (or coarser) grid for the surface tests

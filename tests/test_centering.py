@@ -1,0 +1,39 @@
+"""Centring (kgn_viz.decode.centering): a narrow grasp beside a lying stick's axis moves onto it; wide grasps and
+grasps with nothing between their fingers stay."""
+
+import numpy as np
+
+from kgn_viz.conventions import make_pose
+from kgn_viz.decode.centering import center_narrow
+from kgn_viz.decode.pipeline import decode, encoded_labels
+from kgn_viz.synth.scene import generate_scene
+from kgn_viz.types import DecodeParams
+
+# Top-down in a z-up frame: approach -z, closing axis x, gripper-plane normal y.
+R_DOWN = np.stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]], 1)
+
+
+def _stick_points(x_axis: float, r: float = 0.008, top: float = 0.016) -> np.ndarray:
+    """The visible top half of a stick lying along y at x = x_axis (a grid of points on its upper surface)."""
+    a = np.linspace(-np.pi / 2, np.pi / 2, 21)
+    y = np.linspace(-0.05, 0.05, 41)
+    A, Y = np.meshgrid(a, y)
+    return np.stack([x_axis + r * np.sin(A), Y, top - r + r * np.cos(A)], -1).reshape(-1, 3).astype(np.float32)
+
+
+def test_a_narrow_grasp_moves_onto_the_stick_and_others_stay():
+    pts = _stick_points(0.004)  # the stick's axis 4 mm along the closing axis from the grasp
+    narrow = make_pose(R_DOWN, [0.0, 0.0, 0.01])
+    far = make_pose(R_DOWN, [0.3, 0.0, 0.01])  # nothing between its fingers
+    poses, moved = center_narrow(np.stack([narrow, narrow, far]), np.array([0.026, 0.06, 0.026]), pts, 0.03)
+    assert moved.tolist() == [True, False, False]
+    assert abs(poses[0, 0, 3] - 0.004) < 5e-4 and np.allclose(poses[0, 1:3, 3], narrow[1:3, 3])
+    assert np.allclose(poses[1], narrow) and np.allclose(poses[2], far)  # too wide; no points
+
+
+def test_decode_counts_centred_grasps():
+    _, frames = generate_scene(seed=4, index=0, mode="single", density=(5, 11), n_views=1)
+    f = frames[0]
+    base = DecodeParams(depth_refine="surface", max_reproj=0)
+    g = decode(encoded_labels(f), f, base.with_(center_narrow=0.04))
+    assert "centred" in g.counts and "centred" not in decode(encoded_labels(f), f, base).counts
