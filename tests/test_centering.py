@@ -4,7 +4,7 @@ grasps with nothing between their fingers stay."""
 import numpy as np
 
 from kgn_viz.conventions import make_pose
-from kgn_viz.decode.centering import center_narrow
+from kgn_viz.decode.centering import center_on_points
 from kgn_viz.decode.pipeline import decode, encoded_labels
 from kgn_viz.synth.scene import generate_scene
 from kgn_viz.types import DecodeParams
@@ -25,7 +25,7 @@ def test_a_narrow_grasp_moves_onto_the_stick_and_others_stay():
     pts = _stick_points(0.004)  # the stick's axis 4 mm along the closing axis from the grasp
     narrow = make_pose(R_DOWN, [0.0, 0.0, 0.01])
     far = make_pose(R_DOWN, [0.3, 0.0, 0.01])  # nothing between its fingers
-    poses, moved = center_narrow(np.stack([narrow, narrow, far]), np.array([0.026, 0.06, 0.026]), pts, 0.03)
+    poses, moved = center_on_points(np.stack([narrow, narrow, far]), np.array([0.026, 0.06, 0.026]), pts, 0.03)
     assert moved.tolist() == [True, False, False]
     assert abs(poses[0, 0, 3] - 0.004) < 5e-4 and np.allclose(poses[0, 1:3, 3], narrow[1:3, 3])
     assert np.allclose(poses[1], narrow) and np.allclose(poses[2], far)  # too wide; no points

@@ -2,45 +2,82 @@
 
 A lying stick rolls away from the finger that reaches it first: a grasp a few millimetres off the stick's axis
 closes empty or slips, one on it holds (docs/holds.md, seventh pass). Big objects do not roll, and their grasps are
-left alone: only grasps at most ``max_width`` wide (as the hand opens them) move. The observed points between the
-fingers (within the finger's span along the approach and its depth across the gripper plane) give the object's
+left alone: only grasps at most ``max_width`` wide move. The observed points between the pads (within the finger's
+span along the approach and its depth across the gripper plane), read on a fine pixel grid, give the object's
 extent along the closing axis; the grasp moves to its middle. Fewer than ``MIN_POINTS`` there: the grasp stays.
+The grid is read only in the pixel box that can hold such points (the same grid points, so the same result).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from kgn_viz.decode.collision import local_axes
+from kgn_viz.decode.collision import local_axes, observed_points
 from kgn_viz.gripper import FINGER_BASE_X, FINGER_HALF_DEPTH, FINGER_TIP_X
+from kgn_viz.types import TablePlane
 
 CENTER_POINTS = 48000  # the grid the extent is read on (~2.5 px apart at 640 x 480): a stick is a few pixels wide
 MIN_POINTS = 3
-REACH = 0.15  # m: a point farther than this from every narrow grasp's origin cannot lie between its fingers
+CHUNK = 24  # grasps per group whose points are cropped together
 
 
-def center_narrow(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, max_width: float) -> tuple[np.ndarray, np.ndarray]:
-    """(poses (G, 4, 4), (G,) bool: moved). ``points``: observed points off the table (camera frame), a fine grid."""
+def center_narrow(poses: np.ndarray, widths: np.ndarray, depth: np.ndarray, K: np.ndarray, max_range: float,
+                  plane: TablePlane | None, max_width: float) -> tuple[np.ndarray, np.ndarray]:
+    """(poses (G, 4, 4), (G,) bool: moved): camera-frame grasps, the frame's depth and the table plane (its
+    points are not the object)."""
     poses = np.array(poses, np.float64, copy=True).reshape(-1, 4, 4)
+    widths = np.asarray(widths, np.float64).reshape(-1)
     moved = np.zeros(len(poses), bool)
-    idx = np.flatnonzero(np.asarray(widths) <= max_width + 1e-9)
-    if len(idx) == 0 or len(points) == 0:
+    idx = np.flatnonzero(widths <= max_width + 1e-9)
+    if len(idx) == 0:
         return poses, moved
     t = poses[idx, :3, 3]
-    pts = points[np.all((points >= t.min(0) - REACH) & (points <= t.max(0) + REACH), axis=1)]
-    if len(pts) == 0:
+    # No point between the pads of a grasp at most max_width wide lies farther than this from its origin.
+    reach = float(np.linalg.norm([max(-FINGER_BASE_X, FINGER_TIP_X), FINGER_HALF_DEPTH, max_width / 2])) + 1e-3
+    pts = observed_points(depth, K, max_range, plane, CENTER_POINTS, _pixel_window(t, K, reach, depth.shape))
+    # Nearby grasps together, each group against the points within reach of its own box: the same points
+    # between the pads, far fewer pairs where the grasps spread over the frame.
+    order = idx[np.argsort(t[:, 0], kind="stable")]
+    for group in np.array_split(order, max(1, len(order) // CHUNK)):
+        g = poses[group, :3, 3]
+        near = pts[np.all((pts >= g.min(0) - reach) & (pts <= g.max(0) + reach), axis=1)]
+        poses[group], moved[group] = center_on_points(poses[group], widths[group], near, max_width)
+    return poses, moved
+
+
+def center_on_points(poses: np.ndarray, widths: np.ndarray, points: np.ndarray,
+                     max_width: float) -> tuple[np.ndarray, np.ndarray]:
+    """``center_narrow`` on given observed points (P, 3), camera frame."""
+    poses = np.array(poses, np.float64, copy=True).reshape(-1, 4, 4)
+    widths = np.asarray(widths, np.float64).reshape(-1)
+    moved = np.zeros(len(poses), bool)
+    idx = np.flatnonzero(widths <= max_width + 1e-9)
+    if len(idx) == 0 or len(points) == 0:
         return poses, moved
-    R = poses[idx, :3, :3]
-    x, ay, _ = local_axes(pts, R, t)
-    z = np.asarray(R[:, :, 2], np.float32) @ np.ascontiguousarray(pts.T, np.float32) \
+    t, R = poses[idx, :3, 3], poses[idx, :3, :3]
+    x, ay, _ = local_axes(points, R, t)
+    z = np.asarray(R[:, :, 2], np.float32) @ np.ascontiguousarray(np.asarray(points, np.float32).T) \
         - np.einsum("gj,gj->g", t, R[:, :, 2]).astype(np.float32)[:, None]  # signed: the side matters here
-    half = (np.asarray(widths, np.float32)[idx] / 2)[:, None]
+    half = (widths[idx] / 2).astype(np.float32)[:, None]
     between = (x >= FINGER_BASE_X) & (x <= FINGER_TIP_X) & (ay <= FINGER_HALF_DEPTH) & (np.abs(z) < half)
-    n = between.sum(1)
-    ok = n >= MIN_POINTS
+    ok = between.sum(1) >= MIN_POINTS
     lo = np.where(between, z, np.inf).min(1)
     hi = np.where(between, z, -np.inf).max(1)
     shift = 0.5 * (np.where(ok, lo, 0.0) + np.where(ok, hi, 0.0))  # rows without points stay put
     poses[idx, :3, 3] += shift[:, None] * poses[idx, :3, 2]
     moved[idx[ok & (np.abs(shift) > 1e-6)]] = True
     return poses, moved
+
+
+def _pixel_window(t: np.ndarray, K: np.ndarray, reach: float, shape: tuple[int, int]) -> tuple[int, int, int, int] | None:
+    """The pixel box (u0, v0, u1, v1) that holds every point within ``reach`` of the centers ``t`` (None: the
+    whole image, when a center is too close to the camera for a bound)."""
+    z = t[:, 2]
+    if np.any(z - reach < 0.05):
+        return None
+    u = K[0, 0] * t[:, 0] / z + K[0, 2]
+    v = K[1, 1] * t[:, 1] / z + K[1, 2]
+    ru, rv = K[0, 0] * reach / (z - reach), K[1, 1] * reach / (z - reach)  # a sphere's image radius, bounded
+    H, W = shape
+    return (max(int(np.floor((u - ru).min())) - 1, 0), max(int(np.floor((v - rv).min())) - 1, 0),
+            min(int(np.ceil((u + ru).max())) + 2, W), min(int(np.ceil((v + rv).max())) + 2, H))

@@ -42,9 +42,10 @@ RULE_LABELS = dict(zip(RULE_KEYS, ("backed off the table", "into the table", "in
 
 
 def observed_points(depth: np.ndarray, K: np.ndarray, max_range: float, plane: TablePlane | None = None,
-                    n: int = SAMPLE_POINTS) -> np.ndarray:
-    """Camera-frame points (P, 3) float32 of valid depth on a regular pixel grid, off the table plane."""
-    pts = sample_points(depth, K, max_range, n)
+                    n: int = SAMPLE_POINTS, window: tuple[int, int, int, int] | None = None) -> np.ndarray:
+    """Camera-frame points (P, 3) float32 of valid depth on a regular pixel grid, off the table plane
+    (``window``: only the grid's points in that pixel box, ``workspace.sample_points``)."""
+    pts = sample_points(depth, K, max_range, n, window)
     if plane is not None:
         pts = pts[plane.height(pts) > RANSAC_TOL]
     return pts.astype(np.float32)

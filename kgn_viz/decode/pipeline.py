@@ -58,7 +58,7 @@ from kgn_viz.decode.collision import (
     PREGRASP_KEY, RULE_KEYS as CL_KEYS, SAMPLE_POINTS, check_collisions, observed_points, pregrasp_clear,
 )
 from kgn_viz.decode.occlusion import REPAIRED_KEY, SHADOW_KEY, TURNED_KEY, clear_grasps, plane_noise
-from kgn_viz.decode.centering import CENTER_POINTS, center_narrow
+from kgn_viz.decode.centering import center_narrow
 from kgn_viz.decode.score import SuccessModel, success_scores
 from kgn_viz.gripper import PANDA_MAX_WIDTH, collision_box_arrays
 from kgn_viz.io.gripper_models import GripperModel, stroke_counts
@@ -166,7 +166,6 @@ class FrameGeometry:
     points: np.ndarray | None  # the collision check's observed points (None: check off), the success score's too
     noise: float | None = None  # the frame's depth noise at the table (decode.occlusion.plane_noise; None: not measured)
     surface: np.ndarray | None = None  # the surface test's points at surface_points (None: ``points``)
-    fine: np.ndarray | None = None  # centring's fine grid (decode.centering.CENTER_POINTS; None: centring off)
 
 
 def frame_geometry(frame: RGBDFrame, params: DecodeParams) -> FrameGeometry:
@@ -174,14 +173,7 @@ def frame_geometry(frame: RGBDFrame, params: DecodeParams) -> FrameGeometry:
     plane = frame_plane(frame, params)
     points = observed_points(frame.depth, frame.K, params.max_range, plane) if params.collision else None
     noise = plane_noise(frame.depth, frame.K, plane, params.max_range) if params.collision and params.noise_k > 0 else None
-    return FrameGeometry(plane, points, noise, _surface_points(frame, params, plane, points), _fine_points(frame, params, plane))
-
-
-def _fine_points(frame: RGBDFrame, params: DecodeParams, plane) -> np.ndarray | None:
-    """Centring's fine grid of observed points off the table (None: centring off)."""
-    if params.center_narrow <= 0:
-        return None
-    return observed_points(frame.depth, frame.K, params.max_range, plane, CENTER_POINTS)
+    return FrameGeometry(plane, points, noise, _surface_points(frame, params, plane, points))
 
 
 def _surface_points(frame: RGBDFrame, params: DecodeParams, plane, points) -> np.ndarray | None:
@@ -265,8 +257,8 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
                                            boxes)
         counts["levelled"] = int(levelled.sum())
     if params.center_narrow > 0:  # before the check, so that it sees the moved hand
-        fine = geometry.fine if geometry.fine is not None else _fine_points(frame, params, plane)
-        poses, centred = center_narrow(poses, det.widths, fine, params.center_narrow)
+        poses, centred = center_narrow(poses, det.widths, frame.depth, frame.K, params.max_range, plane,
+                                       params.center_narrow)
         counts["centred"] = int(centred.sum())
     if params.collision:
         points = _observed_points(frame, params, geometry, plane)
