@@ -89,15 +89,13 @@ def test_tcp_offset_moves_the_selected_gripper(page, app):
     with app.state.lock:
         app.pick(0)
         pose = app.state.selected.pose.copy()
-    page.wait_for_function(f"() => ({NODE_POS_JS})('/scene/robot/hand') !== null", timeout=20_000)
-    p0 = np.array(page.evaluate(NODE_POS_JS, "/scene/robot/hand"))
-    assert np.allclose(p0, pose[:3, 3], atol=1e-5)
+    at = f"(w) => {{ const p = ({NODE_POS_JS})('/scene/robot/hand'); return p && Math.hypot(p[0]-w[0], p[1]-w[1], p[2]-w[2]) < 1e-5; }}"
+    # the hand node may exist already (an earlier selection), its new pose a message later: wait for the pose
+    page.wait_for_function(at, arg=pose[:3, 3].tolist(), timeout=20_000)
     set_slider(page, app.panels.robot.tcp_offset, 30)
     wait_until(lambda: abs(app.state.robot.offset() - 0.03) < 1e-9, what="(TCP offset 30 mm)")
     want = pose[:3, 3] - 0.03 * pose[:3, 0]
-    page.wait_for_function(
-        f"(w) => {{ const p = ({NODE_POS_JS})('/scene/robot/hand'); return p && Math.hypot(p[0]-w[0], p[1]-w[1], p[2]-w[2]) < 1e-5; }}",
-        arg=want.tolist(), timeout=20_000)
+    page.wait_for_function(at, arg=want.tolist(), timeout=20_000)
     tcp = np.array(page.evaluate(NODE_POS_JS, "/scene/robot/tcp"))
     tip_x = app.state.robot.hand.tip_x
     assert np.allclose(tcp, pose[:3, :3] @ np.array([tip_x - 0.03, 0, 0]) + pose[:3, 3], atol=1e-5)
