@@ -378,7 +378,8 @@ class AppState:
     def _geometry(self):
         """The frame's table plane and observed points, fitted once per frame and settings."""
         p = self.params
-        key = (self.frame_index, id(self.frame), p.workspace, p.collision, p.max_range, p.surface_points)
+        key = (self.frame_index, id(self.frame), p.workspace, p.collision, p.max_range, p.surface_points,
+               p.center_narrow > 0)
         if key != self._geometry_key:
             self._geometry_key, self._frame_geometry = key, frame_geometry(self.frame, p)
         return self._frame_geometry

@@ -5,7 +5,6 @@ closes empty or slips, one on it holds (docs/holds.md, seventh pass). Big object
 left alone: only grasps at most ``max_width`` wide move. The observed points between the pads (within the finger's
 span along the approach and its depth across the gripper plane), read on a fine pixel grid, give the object's
 extent along the closing axis; the grasp moves to its middle. Fewer than ``MIN_POINTS`` there: the grasp stays.
-The grid is read only in the pixel box that can hold such points (the same grid points, so the same result).
 """
 
 from __future__ import annotations
@@ -21,28 +20,32 @@ MIN_POINTS = 3
 CHUNK = 24  # grasps per group whose points are cropped together
 
 
-def center_narrow(poses: np.ndarray, widths: np.ndarray, depth: np.ndarray, K: np.ndarray, max_range: float,
-                  plane: TablePlane | None, max_width: float) -> tuple[np.ndarray, np.ndarray]:
-    """(poses (G, 4, 4), (G,) bool: moved): camera-frame grasps, the frame's depth and the table plane (its
-    points are not the object)."""
+def center_narrow(poses: np.ndarray, widths: np.ndarray, grid: np.ndarray,
+                  max_width: float) -> tuple[np.ndarray, np.ndarray]:
+    """(poses (G, 4, 4), (G,) bool: moved): camera-frame grasps; ``grid``: the frame's ``fine_grid``."""
     poses = np.array(poses, np.float64, copy=True).reshape(-1, 4, 4)
     widths = np.asarray(widths, np.float64).reshape(-1)
     moved = np.zeros(len(poses), bool)
     idx = np.flatnonzero(widths <= max_width + 1e-9)
     if len(idx) == 0:
         return poses, moved
-    t = poses[idx, :3, 3]
     # No point between the pads of a grasp at most max_width wide lies farther than this from its origin.
     reach = float(np.linalg.norm([max(-FINGER_BASE_X, FINGER_TIP_X), FINGER_HALF_DEPTH, max_width / 2])) + 1e-3
-    pts = observed_points(depth, K, max_range, plane, CENTER_POINTS, _pixel_window(t, K, reach, depth.shape))
     # Nearby grasps together, each group against the points within reach of its own box: the same points
     # between the pads, far fewer pairs where the grasps spread over the frame.
+    t = poses[idx, :3, 3]
+    grid = grid[np.all((grid >= t.min(0) - reach) & (grid <= t.max(0) + reach), axis=1)]  # once, for every group
     order = idx[np.argsort(t[:, 0], kind="stable")]
     for group in np.array_split(order, max(1, len(order) // CHUNK)):
         g = poses[group, :3, 3]
-        near = pts[np.all((pts >= g.min(0) - reach) & (pts <= g.max(0) + reach), axis=1)]
+        near = grid[np.all((grid >= g.min(0) - reach) & (grid <= g.max(0) + reach), axis=1)]
         poses[group], moved[group] = center_on_points(poses[group], widths[group], near, max_width)
     return poses, moved
+
+
+def fine_grid(depth: np.ndarray, K: np.ndarray, max_range: float, plane: TablePlane | None) -> np.ndarray:
+    """Centring's grid of observed points off the table, made once per frame (``FrameGeometry.fine``)."""
+    return observed_points(depth, K, max_range, plane, CENTER_POINTS)
 
 
 def center_on_points(poses: np.ndarray, widths: np.ndarray, points: np.ndarray,
@@ -55,11 +58,9 @@ def center_on_points(poses: np.ndarray, widths: np.ndarray, points: np.ndarray,
     if len(idx) == 0 or len(points) == 0:
         return poses, moved
     t, R = poses[idx, :3, 3], poses[idx, :3, :3]
-    x, ay, _ = local_axes(points, R, t)
-    z = np.asarray(R[:, :, 2], np.float32) @ np.ascontiguousarray(np.asarray(points, np.float32).T) \
-        - np.einsum("gj,gj->g", t, R[:, :, 2]).astype(np.float32)[:, None]  # signed: the side matters here
+    x, y, z = local_axes(points, R, t, signed=True)  # signed z: the side the object lies on matters here
     half = (widths[idx] / 2).astype(np.float32)[:, None]
-    between = (x >= FINGER_BASE_X) & (x <= FINGER_TIP_X) & (ay <= FINGER_HALF_DEPTH) & (np.abs(z) < half)
+    between = (x >= FINGER_BASE_X) & (x <= FINGER_TIP_X) & (np.abs(y) <= FINGER_HALF_DEPTH) & (np.abs(z) < half)
     ok = between.sum(1) >= MIN_POINTS
     lo = np.where(between, z, np.inf).min(1)
     hi = np.where(between, z, -np.inf).max(1)
@@ -67,17 +68,3 @@ def center_on_points(poses: np.ndarray, widths: np.ndarray, points: np.ndarray,
     poses[idx, :3, 3] += shift[:, None] * poses[idx, :3, 2]
     moved[idx[ok & (np.abs(shift) > 1e-6)]] = True
     return poses, moved
-
-
-def _pixel_window(t: np.ndarray, K: np.ndarray, reach: float, shape: tuple[int, int]) -> tuple[int, int, int, int] | None:
-    """The pixel box (u0, v0, u1, v1) that holds every point within ``reach`` of the centers ``t`` (None: the
-    whole image, when a center is too close to the camera for a bound)."""
-    z = t[:, 2]
-    if np.any(z - reach < 0.05):
-        return None
-    u = K[0, 0] * t[:, 0] / z + K[0, 2]
-    v = K[1, 1] * t[:, 1] / z + K[1, 2]
-    ru, rv = K[0, 0] * reach / (z - reach), K[1, 1] * reach / (z - reach)  # a sphere's image radius, bounded
-    H, W = shape
-    return (max(int(np.floor((u - ru).min())) - 1, 0), max(int(np.floor((v - rv).min())) - 1, 0),
-            min(int(np.ceil((u + ru).max())) + 2, W), min(int(np.ceil((v + rv).max())) + 2, H))

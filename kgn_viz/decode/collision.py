@@ -42,10 +42,9 @@ RULE_LABELS = dict(zip(RULE_KEYS, ("backed off the table", "into the table", "in
 
 
 def observed_points(depth: np.ndarray, K: np.ndarray, max_range: float, plane: TablePlane | None = None,
-                    n: int = SAMPLE_POINTS, window: tuple[int, int, int, int] | None = None) -> np.ndarray:
-    """Camera-frame points (P, 3) float32 of valid depth on a regular pixel grid, off the table plane
-    (``window``: only the grid's points in that pixel box, ``workspace.sample_points``)."""
-    pts = sample_points(depth, K, max_range, n, window)
+                    n: int = SAMPLE_POINTS) -> np.ndarray:
+    """Camera-frame points (P, 3) float32 of valid depth on a regular pixel grid, off the table plane."""
+    pts = sample_points(depth, K, max_range, n)
     if plane is not None:
         pts = pts[plane.height(pts) > RANSAC_TOL]
     return pts.astype(np.float32)
@@ -70,10 +69,12 @@ class CollisionCheck:
     widths: np.ndarray | None = None  # (G,) the widths the hands open to, where a check changed them (else None)
 
 
-def local_axes(points: np.ndarray, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def local_axes(points: np.ndarray, R: np.ndarray, t: np.ndarray,
+               signed: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(x, |y|, |z|), each a contiguous (G, P) float32 array: points (P, 3) in each gripper frame (R, t).
-    The hand is mirror-symmetric in y and z, so its box tests need only the magnitudes there. One (G, 3) x
-    (3, P) product per axis: the tests on strided views of a (G, P, 3) array are several times slower."""
+    The hand is mirror-symmetric in y and z, so its box tests need only the magnitudes there (``signed``: y
+    and z as they are). One (G, 3) x (3, P) product per axis: the tests on strided views of a (G, P, 3)
+    array are several times slower."""
     Rf = np.asarray(R, np.float32)
     pts = np.ascontiguousarray(np.asarray(points, np.float32).T)  # (3, P)
     off = np.einsum("gj,gjk->gk", np.asarray(t, np.float32), Rf)  # (G, 3): t in each gripper frame
@@ -81,7 +82,7 @@ def local_axes(points: np.ndarray, R: np.ndarray, t: np.ndarray) -> tuple[np.nda
     for k in range(3):
         a = Rf[:, :, k] @ pts
         a -= off[:, k:k + 1]
-        if k:
+        if k and not signed:
             np.abs(a, out=a)
         axes.append(a)
     return tuple(axes)

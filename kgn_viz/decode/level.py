@@ -46,10 +46,18 @@ def level_poses(poses: np.ndarray, plane: TablePlane | None, max_angle_deg: floa
     b = np.arctan2(z @ n, y @ n)
     b = (b + np.pi / 2) % np.pi - np.pi / 2  # the smaller of the two solutions, in [-90, 90) deg
     side = ~down & (tilt > limit) & (np.abs(b) <= limit) & (np.abs(b) > 1e-9)
-    c, s = np.cos(b[side])[:, None], np.sin(b[side])[:, None]
-    poses[side, :3, 1] = c * y[side] + s * z[side]
-    poses[side, :3, 2] = -s * y[side] + c * z[side]
+    poses[side] = rolled(poses[side], b[side])
     return poses, down | side
+
+
+def rolled(poses: np.ndarray, angles) -> np.ndarray:
+    """Poses (..., 4, 4) turned about their own approach axis (x, through the origin) by ``angles`` (rad,
+    broadcast over the leading axes): y -> cos b y + sin b z, z -> -sin b y + cos b z (still right-handed)."""
+    out = np.array(poses, np.float64, copy=True)
+    c, s = np.cos(angles)[..., None], np.sin(angles)[..., None]
+    y, z = out[..., :3, 1].copy(), out[..., :3, 2].copy()
+    out[..., :3, 1], out[..., :3, 2] = c * y + s * z, -s * y + c * z
+    return out
 
 
 def level_low_grasps(poses: np.ndarray, widths: np.ndarray, plane: TablePlane | None, max_angle_deg: float,

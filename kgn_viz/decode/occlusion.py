@@ -26,6 +26,7 @@ import numpy as np
 
 from kgn_viz.conventions import FINGER_CLEARANCE
 from kgn_viz.decode.collision import RULE_KEYS as CL_KEYS, CollisionCheck, check_collisions
+from kgn_viz.decode.level import rolled
 from kgn_viz.decode.workspace import RANSAC_TOL, sample_points
 from kgn_viz.gripper import collision_box_arrays, lowest_box_points
 from kgn_viz.types import TablePlane
@@ -161,10 +162,7 @@ def clear_grasps(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, dept
     turns = np.deg2rad([d for d in TURN_STEPS if abs(d) <= repair_turn + 1e-9])
     idx = np.flatnonzero(np.isnan(shift) & ~table)
     if len(turns) and len(idx):  # every turn of every hand still dropped in one check; the smallest that clears
-        q = np.repeat(poses[idx][None], len(turns), axis=0)
-        c, s_ = np.cos(turns)[:, None, None], np.sin(turns)[:, None, None]
-        y, z = q[..., :3, 1].copy(), q[..., :3, 2].copy()
-        q[..., :3, 1], q[..., :3, 2] = c * y + s_ * z, -s_ * y + c * z  # a rotation about x: stays right-handed
+        q = rolled(np.repeat(poses[idx][None], len(turns), axis=0), turns[:, None])
         step, s = _first_clearing(q, np.broadcast_to(widths[idx], (len(turns), len(idx))), None,
                                   points, depth, K, plane, kw)
         ok = step >= 0
@@ -210,8 +208,8 @@ def _backoffs(poses, widths, points, depth, K, plane, *, margin, clearance, max_
         rise = -(R[:, :, 0] @ table_plane.normal)  # height gained per metre moved back along the approach
         need = np.where(low0 < 0, np.where(rise > 1e-6, -low0 / np.maximum(rise, 1e-6), np.inf), 0.0)
     table = need > max_backoff
-    shift = np.full(G, np.nan)
-    reason = np.zeros(G, np.int8)
+    shift = np.full(G, np.nan)  # chosen back-off; NaN: not cleared
+    reason = np.zeros(G, np.int8)  # 1 surface, 2 shadow (first failing rule at the table's own back-off)
     steps = BACKOFF_STEPS if surface_backoff else BACKOFF_STEPS[:1]
     for j, extra in enumerate(steps):
         idx = np.flatnonzero(~table & np.isnan(shift))

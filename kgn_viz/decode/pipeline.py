@@ -58,7 +58,7 @@ from kgn_viz.decode.collision import (
     PREGRASP_KEY, RULE_KEYS as CL_KEYS, SAMPLE_POINTS, check_collisions, observed_points, pregrasp_clear,
 )
 from kgn_viz.decode.occlusion import REPAIRED_KEY, SHADOW_KEY, TURNED_KEY, clear_grasps, plane_noise
-from kgn_viz.decode.centering import center_narrow
+from kgn_viz.decode.centering import center_narrow, fine_grid
 from kgn_viz.decode.score import SuccessModel, success_scores
 from kgn_viz.gripper import PANDA_MAX_WIDTH, collision_box_arrays
 from kgn_viz.io.gripper_models import GripperModel, stroke_counts
@@ -166,6 +166,7 @@ class FrameGeometry:
     points: np.ndarray | None  # the collision check's observed points (None: check off), the success score's too
     noise: float | None = None  # the frame's depth noise at the table (decode.occlusion.plane_noise; None: not measured)
     surface: np.ndarray | None = None  # the surface test's points at surface_points (None: ``points``)
+    fine: np.ndarray | None = None  # centring's grid (decode.centering.fine_grid; None: centring off)
 
 
 def frame_geometry(frame: RGBDFrame, params: DecodeParams) -> FrameGeometry:
@@ -173,7 +174,8 @@ def frame_geometry(frame: RGBDFrame, params: DecodeParams) -> FrameGeometry:
     plane = frame_plane(frame, params)
     points = observed_points(frame.depth, frame.K, params.max_range, plane) if params.collision else None
     noise = plane_noise(frame.depth, frame.K, plane, params.max_range) if params.collision and params.noise_k > 0 else None
-    return FrameGeometry(plane, points, noise, _surface_points(frame, params, plane, points))
+    fine = fine_grid(frame.depth, frame.K, params.max_range, plane) if params.center_narrow > 0 else None
+    return FrameGeometry(plane, points, noise, _surface_points(frame, params, plane, points), fine)
 
 
 def _surface_points(frame: RGBDFrame, params: DecodeParams, plane, points) -> np.ndarray | None:
@@ -211,7 +213,7 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
     None: the shipped one.
     """
     check_solver(params.keypoint_type, params.solver)
-    boxes = collision_box_arrays if gripper is None else gripper.collision_box_arrays  # the hand every check sees
+    boxes = _hand_boxes(gripper)  # the hand every check sees
     lap = StageClock()
     geometry = geometry or frame_geometry(frame, params)
     plane = geometry.plane if params.workspace else None
@@ -257,8 +259,8 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
                                            boxes)
         counts["levelled"] = int(levelled.sum())
     if params.center_narrow > 0:  # before the check, so that it sees the moved hand
-        poses, centred = center_narrow(poses, det.widths, frame.depth, frame.K, params.max_range, plane,
-                                       params.center_narrow)
+        fine = geometry.fine if geometry.fine is not None else fine_grid(frame.depth, frame.K, params.max_range, plane)
+        poses, centred = center_narrow(poses, det.widths, fine, params.center_narrow)
         counts["centred"] = int(centred.sum())
     if params.collision:
         points = _observed_points(frame, params, geometry, plane)
@@ -335,10 +337,14 @@ def score_grasps(grasps: Grasps, frame: RGBDFrame, params: DecodeParams, geometr
         return np.zeros(0)
     geometry = geometry or frame_geometry(frame, params)
     plane = grasps.plane if params.workspace else None
-    boxes = collision_box_arrays if gripper is None else gripper.collision_box_arrays
     return success_scores(grasps.poses[idx], grasps.widths[idx], grasps.scores[idx], grasps.reproj_errors[idx],
                           frame.depth, frame.K, plane, _observed_points(frame, params, geometry, plane),
-                          params.finger_clearance, boxes)
+                          params.finger_clearance, _hand_boxes(gripper))
+
+
+def _hand_boxes(gripper: GripperModel | None):
+    """widths -> (centers, halves) of the hand's boxes: a gripper model's, else the Panda's."""
+    return collision_box_arrays if gripper is None else gripper.collision_box_arrays
 
 
 def _observed_points(frame: RGBDFrame, params: DecodeParams, geometry: FrameGeometry, plane) -> np.ndarray:

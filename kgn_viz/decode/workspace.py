@@ -46,16 +46,11 @@ RULE_KEYS = ("ws_beyond_range", "ws_below_plane", "ws_above_max_height", "ws_on_
 
 
 
-def sample_points(depth: np.ndarray, K: np.ndarray, max_range: float, n: int = SAMPLE_POINTS,
-                  window: tuple[int, int, int, int] | None = None) -> np.ndarray:
-    """Camera-frame points (N, 3) of valid depth within ``max_range`` on a regular pixel grid of about n points.
-    ``window`` (u0, v0, u1, v1), pixels: only the grid's points inside it (the same grid, so the same points)."""
+def sample_points(depth: np.ndarray, K: np.ndarray, max_range: float, n: int = SAMPLE_POINTS) -> np.ndarray:
+    """Camera-frame points (N, 3) of valid depth within ``max_range`` on a regular pixel grid of about n points."""
     H, W = depth.shape
     step = max(1, int(np.sqrt(H * W / n)))
-    u0, v0, u1, v1 = (0, 0, W, H) if window is None else window
-    first = step // 2
-    start = lambda lo: first + max(0, -(-(lo - first) // step)) * step  # the grid's first line at or after lo
-    v, u = np.mgrid[start(max(v0, 0)) : min(v1, H) : step, start(max(u0, 0)) : min(u1, W) : step]
+    v, u = np.mgrid[step // 2 : H : step, step // 2 : W : step]
     z = depth[v, u].astype(np.float64)
     pts = pixels_to_points(np.stack([u, v], -1).astype(np.float64), z, K).reshape(-1, 3)
     r = np.linalg.norm(pts, axis=1)
