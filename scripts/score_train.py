@@ -34,7 +34,10 @@ from kgn_viz.types import DecodeParams
 DECODES = {"default": DecodeParams(),
            "clearance": DecodeParams(collision_margin=-0.003, width_margin=0.01, shadow_depth=0.02, noise_k=3.0),
            # the grasps the hold preset scores: levelled and repaired, before its threshold (fourth pass)
-           "hold": DecodeParams().with_preset("hold").with_(min_success=0.0)}
+           "hold": DecodeParams().with_preset("hold").with_(min_success=0.0),
+           # hold with the surface back-off capped at 6 mm / 1 cm, before its threshold (eighth pass)
+           "hold_sb6": DecodeParams().with_preset("hold").with_(min_success=0.0, surface_backoff=True, max_backoff=0.006),
+           "hold_sb10": DecodeParams().with_preset("hold").with_(min_success=0.0, surface_backoff=True, max_backoff=0.01)}
 
 
 def collect(data: Path, out: Path, max_grasps: int, checkpoint: Path, decodes: list[str]) -> None:
