@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from kgn_viz.decode.pipeline import decode, frame_geometry, score_grasps
+from kgn_viz.decode.pipeline import decode, frame_geometry, geometry_key, score_grasps
 from kgn_viz.evaluate.metrics import TOLERANCES, compute_metrics
 from kgn_viz.decode.pnp import check_solver
 from kgn_viz.decode.pnp import solver_support as _support
@@ -378,8 +378,7 @@ class AppState:
     def _geometry(self):
         """The frame's table plane and observed points, fitted once per frame and settings."""
         p = self.params
-        key = (self.frame_index, id(self.frame), p.workspace, p.collision, p.max_range, p.surface_points,
-               p.center_narrow > 0)
+        key = (self.frame_index, id(self.frame)) + geometry_key(p)
         if key != self._geometry_key:
             self._geometry_key, self._frame_geometry = key, frame_geometry(self.frame, p)
         return self._frame_geometry

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kgn_viz.decode.collision import local_axes, observed_points
+from kgn_viz.decode.collision import local_axes, observed_points, points_near
 from kgn_viz.gripper import FINGER_BASE_X, FINGER_HALF_DEPTH, FINGER_TIP_X
 from kgn_viz.types import TablePlane
 
@@ -23,10 +23,7 @@ CHUNK = 24  # grasps per group whose points are cropped together
 def center_narrow(poses: np.ndarray, widths: np.ndarray, grid: np.ndarray,
                   max_width: float) -> tuple[np.ndarray, np.ndarray]:
     """(poses (G, 4, 4), (G,) bool: moved): camera-frame grasps; ``grid``: the frame's ``fine_grid``."""
-    poses = np.array(poses, np.float64, copy=True).reshape(-1, 4, 4)
-    widths = np.asarray(widths, np.float64).reshape(-1)
-    moved = np.zeros(len(poses), bool)
-    idx = np.flatnonzero(widths <= max_width + 1e-9)
+    poses, widths, moved, idx = _narrow(poses, widths, max_width)
     if len(idx) == 0:
         return poses, moved
     # No point between the pads of a grasp at most max_width wide lies farther than this from its origin.
@@ -34,11 +31,10 @@ def center_narrow(poses: np.ndarray, widths: np.ndarray, grid: np.ndarray,
     # Nearby grasps together, each group against the points within reach of its own box: the same points
     # between the pads, far fewer pairs where the grasps spread over the frame.
     t = poses[idx, :3, 3]
-    grid = grid[np.all((grid >= t.min(0) - reach) & (grid <= t.max(0) + reach), axis=1)]  # once, for every group
+    grid = points_near(grid, t, reach)  # once, for every group
     order = idx[np.argsort(t[:, 0], kind="stable")]
     for group in np.array_split(order, max(1, len(order) // CHUNK)):
-        g = poses[group, :3, 3]
-        near = grid[np.all((grid >= g.min(0) - reach) & (grid <= g.max(0) + reach), axis=1)]
+        near = points_near(grid, poses[group, :3, 3], reach)
         poses[group], moved[group] = center_on_points(poses[group], widths[group], near, max_width)
     return poses, moved
 
@@ -51,10 +47,7 @@ def fine_grid(depth: np.ndarray, K: np.ndarray, max_range: float, plane: TablePl
 def center_on_points(poses: np.ndarray, widths: np.ndarray, points: np.ndarray,
                      max_width: float) -> tuple[np.ndarray, np.ndarray]:
     """``center_narrow`` on given observed points (P, 3), camera frame."""
-    poses = np.array(poses, np.float64, copy=True).reshape(-1, 4, 4)
-    widths = np.asarray(widths, np.float64).reshape(-1)
-    moved = np.zeros(len(poses), bool)
-    idx = np.flatnonzero(widths <= max_width + 1e-9)
+    poses, widths, moved, idx = _narrow(poses, widths, max_width)
     if len(idx) == 0 or len(points) == 0:
         return poses, moved
     t, R = poses[idx, :3, 3], poses[idx, :3, :3]
@@ -68,3 +61,10 @@ def center_on_points(poses: np.ndarray, widths: np.ndarray, points: np.ndarray,
     poses[idx, :3, 3] += shift[:, None] * poses[idx, :3, 2]
     moved[idx[ok & (np.abs(shift) > 1e-6)]] = True
     return poses, moved
+
+
+def _narrow(poses, widths, max_width: float):
+    """(poses, a float64 copy (G, 4, 4); widths (G,); moved, all False; indices of the grasps at most max_width wide)."""
+    poses = np.array(poses, np.float64, copy=True).reshape(-1, 4, 4)
+    widths = np.asarray(widths, np.float64).reshape(-1)
+    return poses, widths, np.zeros(len(poses), bool), np.flatnonzero(widths <= max_width + 1e-9)

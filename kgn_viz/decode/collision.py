@@ -103,10 +103,16 @@ def in_hand_boxes(x: np.ndarray, ay: np.ndarray, az: np.ndarray, centers: np.nda
     return finger | palm
 
 
+def points_near(points: np.ndarray, t: np.ndarray, reach: float = REACH) -> np.ndarray:
+    """The points (P, 3) inside the box around the grasp centers ``t`` (G, 3) grown by ``reach``: the only ones a
+    hand (or the part of it a test reads) reaching at most that far from its center can meet."""
+    lo, hi = t.min(0) - reach, t.max(0) + reach
+    return points[np.all((points >= lo) & (points <= hi), axis=1)]
+
+
 def _surface_hits(R, t, centers, halves, points) -> np.ndarray:
     """(G,) bool: an observed point inside a palm or finger box."""
-    lo, hi = t.min(0) - REACH, t.max(0) + REACH
-    pts = points[np.all((points >= lo) & (points <= hi), axis=1)]
+    pts = points_near(points, t)
     if len(pts) == 0:
         return np.zeros(len(t), bool)
     return in_hand_boxes(*local_axes(pts, R, t), centers, halves).any(axis=1)

@@ -178,6 +178,12 @@ def frame_geometry(frame: RGBDFrame, params: DecodeParams) -> FrameGeometry:
     return FrameGeometry(plane, points, noise, _surface_points(frame, params, plane, points), fine)
 
 
+def geometry_key(params: DecodeParams) -> tuple:
+    """The settings ``frame_geometry`` reads: a cached FrameGeometry of the same frame serves while these stay."""
+    return (params.workspace, params.collision, params.max_range, params.noise_k > 0, params.surface_points,
+            params.center_narrow > 0)
+
+
 def _surface_points(frame: RGBDFrame, params: DecodeParams, plane, points) -> np.ndarray | None:
     """The surface test's grid when it differs from the default one (None: ``points``)."""
     if not params.collision or params.surface_points == SAMPLE_POINTS:

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from kgn_viz.conventions import FINGER_CLEARANCE
-from kgn_viz.decode.collision import REACH, in_hand_boxes, local_axes
+from kgn_viz.decode.collision import in_hand_boxes, local_axes, points_near
 from kgn_viz.decode.occlusion import hand_depths
 from kgn_viz.gripper import collision_box_arrays, lowest_box_points
 from kgn_viz.types import TablePlane
@@ -86,8 +86,7 @@ def _point_features(R, t, widths, points, clearance, box_arrays) -> dict:
     zero = {k: np.zeros(G) for k in ("log_in_boxes", "log_in_boxes_5mm", "log_between", "fill")}
     if points is None or len(points) == 0:
         return zero
-    lo, hi = t.min(0) - REACH, t.max(0) + REACH
-    pts = points[np.all((points >= lo) & (points <= hi), axis=1)]
+    pts = points_near(points, t)
     if len(pts) == 0:
         return zero
     x, ay, az = local_axes(pts, R, t)  # (G, P) each
