@@ -3,6 +3,8 @@
     nice -n 10 .venv/bin/python scripts/score_train.py collect --data data/score_train --out artifacts/score
     .venv/bin/python scripts/score_train.py fit --out artifacts/score --model assets/success_score.json
     (fourth pass: --decodes default,clearance,hold on several splits, one OUT each; fit --rows OUT1 --rows OUT2 ...)
+    .venv/bin/python scripts/score_train.py refeature --data data/score_train5 --rows artifacts/score8_5 --out NEW
+    (ninth pass: the same rows' features recomputed with new features, outcomes kept, no trials)
 
 collect: per view one network forward, the default and the clearance decode (docs/holds.md), at most
 ``--max-grasps`` evenly spaced grasps of each, one pybullet trial per distinct grasp (as `kgn-viz eval
@@ -40,6 +42,25 @@ DECODES = {"default": DecodeParams(),
            "hold_sb10": DecodeParams().with_preset("hold").with_(min_success=0.0, surface_backoff=True, max_backoff=0.01)}
 
 
+def _decoded(pred: Predictor, frame, decodes: list[str], max_grasps: int):
+    """Per decode with grasps: (name, grasps, features, shapes, the evenly spaced indices that get trials)."""
+    raw = pred.forward(frame)
+    for dname in decodes:
+        p = DECODES[dname]
+        geo = frame_geometry(frame, p)
+        g = decode(raw, frame, p, geo)
+        if len(g) == 0:
+            continue
+        feats = grasp_features(g.poses, g.widths, g.scores, g.reproj_errors, frame.depth, frame.K, g.plane,
+                               geo.points, p.finger_clearance)
+        shapes, _ = prediction_labels(frame, compute_metrics_multi(g.poses, frame.gt, TOLERANCES), len(g))
+        yield dname, g, feats, shapes, subset(len(g), max_grasps)
+
+
+def _view_name(data: Path, path) -> str:
+    return f"{data.name}/{Path(path).parent.name}/{Path(path).stem}"  # splits share scene names
+
+
 def collect(data: Path, out: Path, max_grasps: int, checkpoint: Path, decodes: list[str]) -> None:
     rows_path = out / "trials.jsonl"
     done = set()
@@ -49,24 +70,15 @@ def collect(data: Path, out: Path, max_grasps: int, checkpoint: Path, decodes: l
     views = list_views(data, "test")
     with rows_path.open("a") as fo:
         for vi, path in enumerate(views):
-            vname = f"{data.name}/{Path(path).parent.name}/{Path(path).stem}"  # splits share scene names
+            vname = _view_name(data, path)
             if vname in done:
                 continue
             frame = load_npz(path)
-            raw = pred.forward(frame)
             cache: dict[bytes, str] = {}
             rows = []
             with TrialWorld(load_scene(path), TrialParams()) as world:
-                for dname in decodes:
-                    p = DECODES[dname]
-                    geo = frame_geometry(frame, p)
-                    g = decode(raw, frame, p, geo)
-                    if len(g) == 0:
-                        continue
-                    feats = grasp_features(g.poses, g.widths, g.scores, g.reproj_errors, frame.depth, frame.K, g.plane,
-                                           geo.points, p.finger_clearance)
-                    shapes, _ = prediction_labels(frame, compute_metrics_multi(g.poses, frame.gt, TOLERANCES), len(g))
-                    for i in subset(len(g), max_grasps):
+                for dname, g, feats, shapes, idx in _decoded(pred, frame, decodes, max_grasps):
+                    for i in idx:
                         key = np.round(g.poses[i], 6).tobytes() + np.float64(round(g.widths[i], 6)).tobytes()
                         if key not in cache:
                             cache[key] = world.run(frame.camera_pose @ g.poses[i], float(g.widths[i])).outcome
@@ -78,6 +90,35 @@ def collect(data: Path, out: Path, max_grasps: int, checkpoint: Path, decodes: l
                 fo.write(json.dumps({"view": vname, "decode": None, "shape": None, "outcome": None, "features": None}) + "\n")
             fo.flush()
             print(f"[{vi + 1}/{len(views)}] {vname}: {len(rows)} rows", flush=True)
+
+
+def refeature(data: Path, src: Path, out: Path, max_grasps: int, checkpoint: Path) -> None:
+    """Recompute the features of ``src``'s rows (collected on ``data``) with this code, keeping their outcomes: the
+    decode is re-run as collected (same decodes, same grasps); a view whose grasps no longer match the features it
+    was collected with (1e-4) is dropped and counted. No trials are run."""
+    by_view: dict[str, list[dict]] = {}
+    for x in (src / "trials.jsonl").read_text().splitlines():
+        r = json.loads(x)
+        by_view.setdefault(r["view"], []).append(r)
+    pred = Predictor.load(checkpoint)
+    kept = dropped = 0
+    with (out / "trials.jsonl").open("w") as fo:
+        for path in list_views(data, "test"):
+            old = [r for r in by_view.get(_view_name(data, path), []) if r["features"] is not None]
+            if not old:
+                continue
+            decodes = list(dict.fromkeys(r["decode"] for r in old))
+            new = [(dname, i, feats[i]) for dname, g, feats, shapes, idx in _decoded(pred, load_npz(path), decodes,
+                                                                                   max_grasps) for i in idx]
+            n_old = len(old[0]["features"])
+            if len(new) != len(old) or any(d != r["decode"] or np.abs(f[:n_old] - r["features"]).max() > 1e-4
+                                           for (d, _, f), r in zip(new, old)):
+                dropped += len(old)
+                continue
+            for (_, _, f), r in zip(new, old):
+                fo.write(json.dumps({**r, "features": [round(float(v), 6) for v in f]}) + "\n")
+            kept += len(old)
+    print(f"{src} -> {out}: {kept} rows refeatured, {dropped} dropped (decode no longer reproduces them)")
 
 
 def load_rows(outs: list[Path]):
@@ -166,19 +207,22 @@ def fit(out: Path, model_path: Path, rows_from: list[Path], hiddens: tuple[int, 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("step", choices=("collect", "fit"))
+    ap.add_argument("step", choices=("collect", "refeature", "fit"))
     ap.add_argument("--data", type=Path)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--model", type=Path, default=Path("assets/success_score.json"))
     ap.add_argument("--max-grasps", type=int, default=25)
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
     ap.add_argument("--decodes", default="default,clearance", help=f"collect: which of {', '.join(DECODES)}")
-    ap.add_argument("--rows", type=Path, action="append", default=[], help="fit: pool the trials of these OUT folders")
+    ap.add_argument("--rows", type=Path, action="append", default=[],
+                    help="fit: pool the trials of these OUT folders; refeature: the one folder to recompute")
     ap.add_argument("--hidden", default="0,16", help="fit: hidden sizes to cross-validate (0 = logistic)")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     if a.step == "collect":
         collect(a.data, a.out, a.max_grasps, a.checkpoint, a.decodes.split(","))
+    elif a.step == "refeature":
+        refeature(a.data, a.rows[0], a.out, a.max_grasps, a.checkpoint)
     else:
         fit(a.out, a.model, a.rows, tuple(int(h) for h in a.hidden.split(",")))
 

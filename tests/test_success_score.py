@@ -95,3 +95,44 @@ def test_bad_model_file_and_bad_threshold_name_the_problem(tmp_path):
     with pytest.raises(ParamError, match="min_success"):
         DecodeParams(min_success=1.5)
     assert SCORE_FILE.stat().st_size < 50_000  # a small shipped file
+
+
+def _top_down_grasp(y: float) -> np.ndarray:
+    """A camera-frame grasp approaching along +z (the camera's view), closing along x, centred at (0, y, 0.5)."""
+    pose = np.eye(4)
+    pose[:3, :3] = np.column_stack([[0, 0, 1], [0, -1, 0], [1, 0, 0]])  # approach, the fingers' depth, closing
+    pose[:3, 3] = [0.0, y, 0.5]
+    return pose
+
+
+def test_side_and_pad_features_see_a_stick_held_near_its_end_and_a_grasp_backed_off_its_top():
+    """A stick 12 cm long along camera y (its observed top at z = 0.49, 1 cm above the grasp point): a grasp at
+    its middle sees it run 6 cm on both sides of the fingers, one 1 cm from its end 1 cm on the nearer (and 8 cm, as far as the features read, on the other)
+    side; backing a grasp off 1.5 cm along its approach shortens how far the stick reaches up the pads."""
+    from kgn_viz.decode.score import _point_features
+    from kgn_viz.gripper import collision_box_arrays
+
+    ys = np.arange(-0.06, 0.0601, 0.002)
+    xs = np.arange(-0.01, 0.0101, 0.002)
+    stick = np.array([[x, y, 0.49] for x in xs for y in ys], np.float32)
+    poses = np.stack([_top_down_grasp(0.0), _top_down_grasp(0.05), _top_down_grasp(0.0)])
+    poses[2, :3, 3] -= 0.015 * poses[2, :3, 0]  # backed off along its approach
+    f = _point_features(poses[:, :3, :3], poses[:, :3, 3], np.full(3, 0.04), stick, 0.01, collision_box_arrays)
+    assert f["side_min"][0] == pytest.approx(0.06, abs=0.003) and f["side_min"][1] == pytest.approx(0.01, abs=0.003)
+    assert f["side_span"][0] == pytest.approx(0.12, abs=0.005) and f["side_span"][1] == pytest.approx(0.09, abs=0.005)  # read to 8 cm each side
+    assert f["pad_overlap"][2] == pytest.approx(f["pad_overlap"][0] - 0.015, abs=1e-4) and f["pad_overlap"][2] > 0
+
+
+def test_a_score_file_uses_the_features_it_names(tmp_path):
+    """A model naming only some of FEATURES (an older score) reads just those columns: the same logistic weights on
+    one feature give the same probabilities whatever the other columns hold."""
+    spec = {"features": ["score"], "mean": [0.5], "std": [0.1], "layers": [{"W": [[2.0]], "b": [0.0]}]}
+    (tmp_path / "one.json").write_text(json.dumps(spec))
+    m = load_model(tmp_path / "one.json")
+    rng = np.random.default_rng(0)
+    feats = rng.normal(size=(5, len(FEATURES)))
+    other = rng.normal(size=(5, len(FEATURES)))
+    other[:, FEATURES.index("score")] = feats[:, FEATURES.index("score")]
+    assert np.allclose(m.predict(feats), m.predict(other))
+    z = np.clip((feats[:, FEATURES.index("score")] - 0.5) / 0.1, -6, 6)  # standardised, clipped as the model does
+    assert np.allclose(m.predict(feats), 1 / (1 + np.exp(-2.0 * z)))

@@ -5,7 +5,8 @@ A small model (logistic regression or a one-hidden-layer MLP, plain JSON of its 
 around it (``FEATURES``): the network's score and PnP error, the width, the approach's angle to the
 table normal, the heights of the center and of the hand's lowest point over the table, how much of
 the hand lies just behind the observed surface (the shadow) or just in front of it, how many observed
-points the hand boxes and the closing region hold. Trained on trial
+points the hand boxes and the closing region hold, how far the object between the pads reaches up them, and
+how far it extends on either side of the fingers (a stick held near its end). Trained on trial
 outcomes of generated scenes only (scripts/score_train.py; docs/holds.md). ``DecodeParams``:
 ``min_success`` drops grasps scored below it, ``rank="success"`` ranks by it, ``success_score``
 computes it without either (for display).
@@ -22,15 +23,16 @@ import numpy as np
 from kgn_viz.conventions import FINGER_CLEARANCE
 from kgn_viz.decode.collision import in_hand_boxes, local_axes, points_near
 from kgn_viz.decode.occlusion import hand_depths
-from kgn_viz.gripper import collision_box_arrays, lowest_box_points
+from kgn_viz.gripper import FINGER_TIP_X, collision_box_arrays, lowest_box_points
 from kgn_viz.types import TablePlane
 
 SCORE_FILE = Path(__file__).resolve().parents[2] / "assets" / "success_score.json"
 FEATURES = (
     "score", "log_reproj", "width", "approach_down", "center_height", "low_height", "cam_dist",
     "shadow_2cm", "shadow_5cm", "near_surface", "front_gap", "log_in_boxes", "log_in_boxes_5mm",
-    "log_between", "fill",
+    "log_between", "fill", "pad_overlap", "side_min", "side_span",
 )  # not the frame's depth noise: renders have none, so the trials cannot teach what it does
+SIDE_REACH = 0.08  # m along the fingers' depth axis: the side features read the object this far either side
 CLIP = 6.0  # standardised features are clipped to +-CLIP: a frame unlike the training scenes cannot saturate the score
 SHADOW_MIN = 0.004  # m behind the surface before a hand point counts as occluded (the collision margin)
 
@@ -81,15 +83,19 @@ def _depth_features(poses, widths, depth, K, clearance, box_arrays) -> dict:
 
 
 def _point_features(R, t, widths, points, clearance, box_arrays) -> dict:
-    """Observed points inside the hand boxes (as they are, and grown by 5 mm) and between the fingers."""
+    """Observed points inside the hand boxes (as they are, and grown by 5 mm) and between the fingers: how many,
+    how far across the jaws (fill) and up the pads (pad_overlap) they reach, and how far the object between the
+    jaws runs on either side of the fingers, along their depth axis y (side_min, side_span)."""
     G = len(t)
-    zero = {k: np.zeros(G) for k in ("log_in_boxes", "log_in_boxes_5mm", "log_between", "fill")}
+    names = ("log_in_boxes", "log_in_boxes_5mm", "log_between", "fill", "pad_overlap", "side_min", "side_span")
+    zero = {k: np.zeros(G) for k in names}
     if points is None or len(points) == 0:
         return zero
     pts = points_near(points, t)
     if len(pts) == 0:
         return zero
-    x, ay, az = local_axes(pts, R, t)  # (G, P) each
+    x, y, z = local_axes(pts, R, t, signed=True)  # (G, P) each
+    ay, az = np.abs(y), np.abs(z)
     centers, halves = box_arrays(widths + 2 * clearance)
     c, h = centers[:, None].astype(np.float32), halves[:, None].astype(np.float32)
 
@@ -97,26 +103,38 @@ def _point_features(R, t, widths, points, clearance, box_arrays) -> dict:
         return in_hand_boxes(x, ay, az, centers, halves, grow).sum(1)
 
     half_w = (widths / 2.0)[:, None].astype(np.float32)
-    between = (np.abs(x - c[..., 0, 0]) <= h[..., 0, 0]) & (ay <= h[..., 0, 1]) & (az < half_w)
+    jaws = (np.abs(x - c[..., 0, 0]) <= h[..., 0, 0]) & (az < half_w)  # along the pads, inside the opening
+    between = jaws & (ay <= h[..., 0, 1])
     fill = np.where(between, az, 0.0).max(1) / np.maximum(widths / 2.0, 1e-3)
+    top = np.where(between, x, np.inf).min(1)  # the object's observed point nearest the palm
+    overlap = np.where(np.isfinite(top), FINGER_TIP_X - top, 0.0)
+    side = jaws & (ay <= SIDE_REACH)
+    y_hi = np.where(side, y, -np.inf).max(1)
+    y_lo = np.where(side, y, np.inf).min(1)
+    any_side = side.any(1)
     return {"log_in_boxes": np.log1p(inside(0.0)), "log_in_boxes_5mm": np.log1p(inside(0.005)),
-            "log_between": np.log1p(between.sum(1)), "fill": np.clip(fill, 0.0, 1.0)}
+            "log_between": np.log1p(between.sum(1)), "fill": np.clip(fill, 0.0, 1.0),
+            "pad_overlap": np.clip(overlap, 0.0, 0.06),
+            "side_min": np.where(any_side, np.clip(np.minimum(y_hi, -y_lo), 0.0, SIDE_REACH), 0.0),
+            "side_span": np.where(any_side, np.clip(y_hi - y_lo, 0.0, 2 * SIDE_REACH), 0.0)}
 
 
 class SuccessModel:
     """Standardised features -> logistic regression, or one tanh hidden layer then a logistic output."""
 
     def __init__(self, spec: dict):
-        if tuple(spec["features"]) != FEATURES:
-            raise ValueError(f"success score file has features {spec['features']}, this code computes {list(FEATURES)}")
+        unknown = [f for f in spec["features"] if f not in FEATURES]
+        if unknown:
+            raise ValueError(f"success score file has features {unknown} this code does not compute ({list(FEATURES)})")
         self.spec = spec
+        self.columns = [FEATURES.index(f) for f in spec["features"]]  # a model reads the columns it names
         self.mean = np.asarray(spec["mean"], np.float64)
         self.std = np.asarray(spec["std"], np.float64)
         self.layers = [(np.asarray(L["W"], np.float64), np.asarray(L["b"], np.float64)) for L in spec["layers"]]
 
     def predict(self, feats: np.ndarray) -> np.ndarray:
-        """(G,) success probability in [0, 1]."""
-        h = np.clip((np.asarray(feats, np.float64) - self.mean) / self.std, -CLIP, CLIP)
+        """(G,) success probability in [0, 1] of ``grasp_features`` rows (all of FEATURES)."""
+        h = np.clip((np.asarray(feats, np.float64)[:, self.columns] - self.mean) / self.std, -CLIP, CLIP)
         for i, (W, b) in enumerate(self.layers):
             h = h @ W + b
             if i < len(self.layers) - 1:
