@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from kgn_viz.decode.pipeline import decode, frame_geometry
-from kgn_viz.decode.score import CLIP, FEATURES, SuccessModel, grasp_features
+from kgn_viz.decode.score import CLIP, FEATURES, SuccessModel, grasp_features, load_model
 from kgn_viz.evaluate.metrics import TOLERANCES, compute_metrics_multi
 from kgn_viz.io.npz import load_npz
 from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor
@@ -175,6 +175,17 @@ def auc(p, y) -> float:
     return float((ranks[pos].sum() - n1 * (n1 + 1) / 2) / max(n1 * n0, 1))
 
 
+def breakdown(rows: list[dict], y: np.ndarray, P: np.ndarray, shipped: np.ndarray) -> list[str]:
+    """AUC per decode, and per shape of the hold decode's grasps: cross-validated ``P`` against the shipped score on
+    the same rows (a pooled AUC also rewards telling one decode's grasps from another's)."""
+    dec = np.array([r["decode"] for r in rows])
+    shape = np.array([r["shape"] for r in rows])
+    groups = [(f"decode {d}", dec == d) for d in np.unique(dec)]
+    groups += [(f"hold, {s}", (dec == "hold") & (shape == s)) for s in np.unique(shape[dec == "hold"])]
+    return [f"  {name}: {m.sum()} rows, {100 * y[m].mean():.1f} % success, AUC shipped {auc(shipped[m], y[m]):.3f}, "
+            f"cross-validated {auc(P[m], y[m]):.3f}" for name, m in groups if m.sum() >= 50]
+
+
 def fit(out: Path, model_path: Path, rows_from: list[Path], hiddens: tuple[int, ...]) -> None:
     rows, X, y, groups = load_rows(rows_from or [out])
     scenes = np.unique(groups)
@@ -193,6 +204,7 @@ def fit(out: Path, model_path: Path, rows_from: list[Path], hiddens: tuple[int, 
             keep = P >= t
             line += f"; p>={t}: keeps {100 * keep.mean():.1f} %, success {100 * y[keep].mean():.1f} %"
         report.append(line)
+        report += breakdown(rows, y, P, load_model().predict(X))
         a_ = auc(P, y)
         if best is None or a_ > best[0]:  # ranking is what the score is for: the higher cross-validated AUC
             best = (a_, hidden)
