@@ -37,20 +37,3 @@ def test_decode_counts_centred_grasps():
     base = DecodeParams(depth_refine="surface", max_reproj=0)
     g = decode(encoded_labels(f), f, base.with_(center_narrow=0.04))
     assert "centred" in g.counts and "centred" not in decode(encoded_labels(f), f, base).counts
-
-
-def test_along_moves_a_grasp_near_a_sticks_end_towards_its_middle_and_leaves_a_long_one():
-    """The stick runs y in [-5, 5] cm. A grasp 1 cm from its end (y = 4 cm) slides towards the middle by the cap;
-    one at its middle stays; without ``along`` neither slides; on a stick longer than the window both ways, a grasp
-    away from the middle stays too."""
-    pts = _stick_points(0.0)
-    end, middle = make_pose(R_DOWN, [0.0, 0.04, 0.01]), make_pose(R_DOWN, [0.0, 0.0, 0.01])
-    poses, moved = center_on_points(np.stack([end, middle]), np.full(2, 0.026), pts, 0.03, along=0.02)
-    assert abs(poses[0, 1, 3] - 0.02) < 1e-3 and moved[0]  # the extent's middle is 4 cm away: capped at 2 cm
-    assert abs(poses[1, 1, 3]) < 1e-3
-    plain, _ = center_on_points(np.stack([end]), np.full(1, 0.026), pts, 0.03)
-    assert abs(plain[0, 1, 3] - 0.04) < 1e-9
-    long = _stick_points(0.0)
-    long = np.concatenate([long + [0, dy, 0] for dy in (-0.1, 0.0, 0.1)]).astype(np.float32)  # y in [-15, 15] cm
-    off, _ = center_on_points(np.stack([end]), np.full(1, 0.026), long, 0.03, along=0.02)
-    assert abs(off[0, 1, 3] - 0.04) < 2e-3

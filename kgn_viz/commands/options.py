@@ -63,8 +63,6 @@ DECODE_OPTIONS = {
                     "table plane when within this many degrees of it (deg; 0 = off)."),
     "center_narrow": ("--center-narrow", "Before the collision check, a grasp at most this wide (m, --width-margin in) moves "
                       "along its closing axis to the middle of the observed points between its fingers (0 = off)."),
-    "center_along": ("--center-along", "With --center-narrow, a centred grasp also moves up to this far (m) along its "
-                     "fingers' depth axis to the middle of the object between its jaws, away from a stick's end (0 = off)."),
     "pregrasp_check": ("--pregrasp-check", "Collision check: the hand backed off this far along its approach (m; the "
                        "pregrasp, 5 cm in the trial) must clear the table plane and the observed surface too (0 = off)."),
     "surface_points": ("--surface-points", "Collision check: observed points on the depth image's pixel grid that the "

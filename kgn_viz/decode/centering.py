@@ -5,9 +5,6 @@ closes empty or slips, one on it holds (docs/holds.md, seventh pass). Big object
 left alone: only grasps at most ``max_width`` wide move. The observed points between the pads (within the finger's
 span along the approach and its depth across the gripper plane), read on a fine pixel grid, give the object's
 extent along the closing axis; the grasp moves to its middle. Fewer than ``MIN_POINTS`` there: the grasp stays.
-With ``along`` > 0 it also moves, by at most that far, along the fingers' depth axis (y) to the middle of the
-object's extent between the jaws, read up to ``ALONG_REACH`` either side: a stick grasped near its end slips, one
-held at its middle does not; an object running past the window on both sides leaves the grasp where it is.
 """
 
 from __future__ import annotations
@@ -21,18 +18,16 @@ from kgn_viz.types import TablePlane
 CENTER_POINTS = 48000  # the grid the extent is read on (~2.5 px apart at 640 x 480): a stick is a few pixels wide
 MIN_POINTS = 3
 CHUNK = 24  # grasps per group whose points are cropped together
-ALONG_REACH = 0.08  # m either side along y that lengthwise centring reads the object's extent
 
 
 def center_narrow(poses: np.ndarray, widths: np.ndarray, grid: np.ndarray,
-                  max_width: float, along: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+                  max_width: float) -> tuple[np.ndarray, np.ndarray]:
     """(poses (G, 4, 4), (G,) bool: moved): camera-frame grasps; ``grid``: the frame's ``fine_grid``."""
     poses, widths, moved, idx = _narrow(poses, widths, max_width)
     if len(idx) == 0:
         return poses, moved
     # No point between the pads of a grasp at most max_width wide lies farther than this from its origin.
-    depth = ALONG_REACH if along > 0 else FINGER_HALF_DEPTH
-    reach = float(np.linalg.norm([max(-FINGER_BASE_X, FINGER_TIP_X), depth, max_width / 2])) + 1e-3
+    reach = float(np.linalg.norm([max(-FINGER_BASE_X, FINGER_TIP_X), FINGER_HALF_DEPTH, max_width / 2])) + 1e-3
     # Nearby grasps together, each group against the points within reach of its own box: the same points
     # between the pads, far fewer pairs where the grasps spread over the frame.
     t = poses[idx, :3, 3]
@@ -40,7 +35,7 @@ def center_narrow(poses: np.ndarray, widths: np.ndarray, grid: np.ndarray,
     order = idx[np.argsort(t[:, 0], kind="stable")]
     for group in np.array_split(order, max(1, len(order) // CHUNK)):
         near = points_near(grid, poses[group, :3, 3], reach)
-        poses[group], moved[group] = center_on_points(poses[group], widths[group], near, max_width, along)
+        poses[group], moved[group] = center_on_points(poses[group], widths[group], near, max_width)
     return poses, moved
 
 
@@ -50,7 +45,7 @@ def fine_grid(depth: np.ndarray, K: np.ndarray, max_range: float, plane: TablePl
 
 
 def center_on_points(poses: np.ndarray, widths: np.ndarray, points: np.ndarray,
-                     max_width: float, along: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+                     max_width: float) -> tuple[np.ndarray, np.ndarray]:
     """``center_narrow`` on given observed points (P, 3), camera frame."""
     poses, widths, moved, idx = _narrow(poses, widths, max_width)
     if len(idx) == 0 or len(points) == 0:
@@ -65,13 +60,6 @@ def center_on_points(poses: np.ndarray, widths: np.ndarray, points: np.ndarray,
     shift = 0.5 * (np.where(ok, lo, 0.0) + np.where(ok, hi, 0.0))  # rows without points stay put
     poses[idx, :3, 3] += shift[:, None] * poses[idx, :3, 2]
     moved[idx[ok & (np.abs(shift) > 1e-6)]] = True
-    if along > 0:  # between the jaws as centred (z moved by -shift), along y up to ALONG_REACH either side
-        jaws = (x >= FINGER_BASE_X) & (x <= FINGER_TIP_X) & (np.abs(y) <= ALONG_REACH) & (np.abs(z - shift[:, None]) < half)
-        y_lo = np.where(jaws, y, np.inf).min(1)
-        y_hi = np.where(jaws, y, -np.inf).max(1)
-        slide = np.where(ok, np.clip(0.5 * (np.where(ok, y_lo, 0.0) + np.where(ok, y_hi, 0.0)), -along, along), 0.0)
-        poses[idx, :3, 3] += slide[:, None] * poses[idx, :3, 1]
-        moved[idx[np.abs(slide) > 1e-6]] = True
     return poses, moved
 
 
