@@ -190,6 +190,7 @@ DECODE_BOUNDS: dict[str, Bound] = {
     "level_angle": Bound(0.0, 45.0, "level_angle (deg, 0 = off)"),
     "pregrasp_check": Bound(0.0, 0.2, "pregrasp_check (m, 0 = off)"),
     "center_narrow": Bound(0.0, 0.1, "center_narrow (m, 0 = off)"),
+    "square_narrow": Bound(0.0, 45.0, "square_narrow (deg, 0 = off)"),
     "surface_points": Bound(500, 200_000, "surface_points", whole=True),
     "min_success": Bound(0.0, 1.0, "min_success (learned success probability, 0 = off)"),
     "max_range": Bound(1e-6, 100.0, "max_range (m)"),
@@ -262,6 +263,9 @@ class DecodeParams:
     # Centring (kgn_viz.decode.centering), before the collision check: a grasp at most this wide (m, width margin in) moves
     # along its closing axis to the middle of the observed points between its fingers (0 = off): lying sticks roll.
     center_narrow: float = 0.0
+    # ... after first turning it about its approach, by at most this many degrees (0 = off), to close square across
+    # the object between and beside its pads (a stick's labels close at 90 deg to it; docs/eval/holds_eleventh_rule.txt).
+    square_narrow: float = 0.0
     # The hand backed off this far (m) along its approach, where the trial and a robot start it (5 cm), must also
     # clear the table plane and the observed surface (0 = off): with the grasp pose it bounds the whole approach.
     pregrasp_check: float = 0.0

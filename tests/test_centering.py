@@ -37,3 +37,23 @@ def test_decode_counts_centred_grasps():
     base = DecodeParams(depth_refine="surface", max_reproj=0)
     g = decode(encoded_labels(f), f, base.with_(center_narrow=0.04))
     assert "centred" in g.counts and "centred" not in decode(encoded_labels(f), f, base).counts
+
+
+def test_square_turns_a_skewed_grasp_square_across_the_stick_and_leaves_a_round_object():
+    """A top-down grasp whose closing axis is 8 deg off perpendicular to a lying stick turns to exactly
+    perpendicular (the stick runs along y: the closing axis becomes x); a sphere's points do not turn it."""
+    from kgn_viz.decode.centering import square_on_points
+
+    a = np.deg2rad(8.0)
+    Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    skewed = make_pose(Rz @ R_DOWN, [0.0, 0.0, 0.01])
+    poses, turned = square_on_points(skewed[None], np.array([0.026]), _stick_points(0.0), 0.03, 20.0)
+    assert turned[0] and abs(abs(poses[0, :3, 2] @ [0, 1, 0])) < 0.02  # closing axis now across the stick
+    assert np.allclose(poses[0, :3, 0], skewed[:3, 0]) and np.allclose(poses[0, :3, 3], skewed[:3, 3])
+    assert np.allclose(poses[0, :3, :3].T @ poses[0, :3, :3], np.eye(3), atol=1e-9)
+    small, _ = square_on_points(skewed[None], np.array([0.026]), _stick_points(0.0), 0.03, 5.0)
+    assert np.allclose(small, skewed)  # a turn over the limit is not made
+    u, v = np.meshgrid(np.linspace(0, np.pi / 2, 15), np.linspace(0, 2 * np.pi, 40))
+    ball = np.stack([0.012 * np.sin(u) * np.cos(v), 0.012 * np.sin(u) * np.sin(v), 0.012 * np.cos(u)], -1).reshape(-1, 3)
+    round_, t2 = square_on_points(skewed[None], np.array([0.026]), ball.astype(np.float32), 0.03, 20.0)
+    assert not t2[0] and np.allclose(round_, skewed)

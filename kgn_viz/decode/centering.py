@@ -5,6 +5,9 @@ closes empty or slips, one on it holds (docs/holds.md, seventh pass). Big object
 left alone: only grasps at most ``max_width`` wide move. The observed points between the pads (within the finger's
 span along the approach and its depth across the gripper plane), read on a fine pixel grid, give the object's
 extent along the closing axis; the grasp moves to its middle. Fewer than ``MIN_POINTS`` there: the grasp stays.
+With ``square`` > 0 (deg) a narrow grasp is first turned about its approach so that its closing axis is perpendicular
+to the principal direction of the points between and beside its pads (up to ``SQUARE_REACH`` along the fingers'
+depth axis), when they are elongated and the turn is at most ``square``: a stick's labels close square across it.
 """
 
 from __future__ import annotations
@@ -18,16 +21,21 @@ from kgn_viz.types import TablePlane
 CENTER_POINTS = 48000  # the grid the extent is read on (~2.5 px apart at 640 x 480): a stick is a few pixels wide
 MIN_POINTS = 3
 CHUNK = 24  # grasps per group whose points are cropped together
+SQUARE_REACH = 0.08  # m along the fingers' depth axis that squaring reads the object's direction
+SQUARE_BAND = 0.01  # m beyond the jaws' half opening, across, that it reads (a skewed stick leaves the jaws)
+SQUARE_MIN_POINTS = 10
+ELONGATION = 3.0  # the principal spread (std) at least this many times the other: an elongated object
 
 
 def center_narrow(poses: np.ndarray, widths: np.ndarray, grid: np.ndarray,
-                  max_width: float) -> tuple[np.ndarray, np.ndarray]:
+                  max_width: float, square: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """(poses (G, 4, 4), (G,) bool: moved): camera-frame grasps; ``grid``: the frame's ``fine_grid``."""
     poses, widths, moved, idx = _narrow(poses, widths, max_width)
     if len(idx) == 0:
         return poses, moved
     # No point between the pads of a grasp at most max_width wide lies farther than this from its origin.
-    reach = float(np.linalg.norm([max(-FINGER_BASE_X, FINGER_TIP_X), FINGER_HALF_DEPTH, max_width / 2])) + 1e-3
+    depth, across = (SQUARE_REACH, max_width / 2 + SQUARE_BAND) if square > 0 else (FINGER_HALF_DEPTH, max_width / 2)
+    reach = float(np.linalg.norm([max(-FINGER_BASE_X, FINGER_TIP_X), depth, across])) + 1e-3
     # Nearby grasps together, each group against the points within reach of its own box: the same points
     # between the pads, far fewer pairs where the grasps spread over the frame.
     t = poses[idx, :3, 3]
@@ -35,7 +43,11 @@ def center_narrow(poses: np.ndarray, widths: np.ndarray, grid: np.ndarray,
     order = idx[np.argsort(t[:, 0], kind="stable")]
     for group in np.array_split(order, max(1, len(order) // CHUNK)):
         near = points_near(grid, poses[group, :3, 3], reach)
+        if square > 0:
+            poses[group], turned = square_on_points(poses[group], widths[group], near, max_width, square)
         poses[group], moved[group] = center_on_points(poses[group], widths[group], near, max_width)
+        if square > 0:
+            moved[group] |= turned
     return poses, moved
 
 
@@ -61,6 +73,34 @@ def center_on_points(poses: np.ndarray, widths: np.ndarray, points: np.ndarray,
     poses[idx, :3, 3] += shift[:, None] * poses[idx, :3, 2]
     moved[idx[ok & (np.abs(shift) > 1e-6)]] = True
     return poses, moved
+
+
+def square_on_points(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, max_width: float,
+                     max_angle_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """(poses, (G,) bool: turned): narrow grasps turned about their approach (x) so that their closing axis (z) is
+    perpendicular to the principal direction, in the gripper's y-z plane, of the observed points (P, 3) between and
+    beside their pads (module doc); the grasp origin stays put."""
+    poses, widths, turned, idx = _narrow(poses, widths, max_width)
+    if len(idx) == 0 or len(points) == 0:
+        return poses, turned
+    R = poses[idx, :3, :3]
+    x, y, z = local_axes(points, R, poses[idx, :3, 3], signed=True)
+    across = (widths[idx] / 2 + SQUARE_BAND).astype(np.float32)[:, None]
+    m = (x >= FINGER_BASE_X) & (x <= FINGER_TIP_X) & (np.abs(y) <= SQUARE_REACH) & (np.abs(z) < across)
+    n = np.maximum(m.sum(1), 1)
+    dy = np.where(m, y - np.where(m, y, 0).sum(1, keepdims=True) / n[:, None], 0.0)
+    dz = np.where(m, z - np.where(m, z, 0).sum(1, keepdims=True) / n[:, None], 0.0)
+    syy, szz, syz = (dy * dy).sum(1) / n, (dz * dz).sum(1) / n, (dy * dz).sum(1) / n
+    theta = 0.5 * np.arctan2(2 * syz, syy - szz)  # the major axis, from y towards z, in (-90, 90] deg
+    mid, rad = (syy + szz) / 2, np.sqrt(((syy - szz) / 2) ** 2 + syz ** 2)
+    ok = (m.sum(1) >= SQUARE_MIN_POINTS) & (mid + rad >= ELONGATION ** 2 * np.maximum(mid - rad, 1e-12))
+    ok &= np.abs(theta) <= np.deg2rad(max_angle_deg)
+    c, s = np.cos(np.where(ok, theta, 0.0)), np.sin(np.where(ok, theta, 0.0))
+    y_new = c[:, None] * R[:, :, 1] + s[:, None] * R[:, :, 2]  # the gripper's y onto the object's direction
+    z_new = -s[:, None] * R[:, :, 1] + c[:, None] * R[:, :, 2]
+    poses[idx, :3, 1], poses[idx, :3, 2] = y_new, z_new
+    turned[idx[ok & (np.abs(theta) > 1e-6)]] = True
+    return poses, turned
 
 
 def _narrow(poses, widths, max_width: float):

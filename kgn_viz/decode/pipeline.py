@@ -266,7 +266,7 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
         counts["levelled"] = int(levelled.sum())
     if params.center_narrow > 0:  # before the check, so that it sees the moved hand
         fine = geometry.fine if geometry.fine is not None else fine_grid(frame.depth, frame.K, params.max_range, plane)
-        poses, centred = center_narrow(poses, det.widths, fine, params.center_narrow)
+        poses, centred = center_narrow(poses, det.widths, fine, params.center_narrow, params.square_narrow)
         counts["centred"] = int(centred.sum())
     if params.collision:
         points = _observed_points(frame, params, geometry, plane)
