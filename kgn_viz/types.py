@@ -326,7 +326,8 @@ DECODE_PRESETS: dict[str, dict] = {
                  level_angle=20.0, repair_width=0.03, repair_turn=20.0,
                  topk=300,  # the fourth pass
                  pregrasp_check=0.05, surface_points=12000,  # the sixth pass (docs/eval/holds_sixth_rule.txt)
-                 center_narrow=0.04),  # the seventh (docs/eval/holds_seventh_rule.txt)
+                 center_narrow=0.04,  # the seventh (docs/eval/holds_seventh_rule.txt)
+                 square_narrow=10.0),  # the eleventh (docs/eval/holds_eleventh_rule.txt)
     "paper": dict(threshold=0.3, nms_kernel=3, max_reproj=0.0),
 }
 PRESET_FIELDS = tuple(dict.fromkeys(f for kw in DECODE_PRESETS.values() for f in kw))
