@@ -55,8 +55,9 @@ def test_switch_to_an_original_checkpoint_and_compare(app):
         wait_until(lambda: app.drawn_counts()["pred"] == min(len(state.grasps), cap) > 0, 30, "its grasps drawn")
         assert state.params.topk == 100 and state.params.threshold == 0.3  # the original's decode
         page.get_by_text("original KGN v2").first.wait_for(timeout=20_000)  # the model note
-        assert dropdown_options(page, app.panels.kgn.kpt_type) == ["box"]
-        assert "IPPE_SQUARE" not in dropdown_options(page, app.panels.kgn.solver)
+        # The dropdowns' new options can reach the browser after the model note: wait for them too
+        wait_until(lambda: dropdown_options(page, app.panels.kgn.kpt_type) == ["box"], 20, "box-only keypoint types")
+        wait_until(lambda: "IPPE_SQUARE" not in dropdown_options(page, app.panels.kgn.solver), 20, "the solvers offered")
 
         choose(page, panel.compare, "shipped (kgn.pt)")
         wait_until(lambda: state.comparison is not None and state.comparison.grasps is not None, 120,
