@@ -28,7 +28,9 @@ The steps, in the code's order (docs/conventions.md shows this list; a test keep
    `shadow_depth` behind it (the occluded space along the camera ray) too, unless opening it up
    to `repair_width` wider or turning it up to `repair_turn` degrees about its approach clears it.
    With `center_narrow`, a grasp at most that wide is first moved along its closing axis to the
-   middle of the observed points between its pads (`decode.centering`); the surface test reads
+   middle of the observed points between its pads (`decode.centering`), after, with `square_narrow`,
+   turning it about its approach (up to that many degrees) to close square across an elongated
+   object; the surface test reads
    `surface_points` grid points; with `pregrasp_check`, the hand that far back along its approach
    (where the approach starts) must clear the table plane and the observed surface too.
 8. Workspace filter (`workspace`, `decode.workspace`): centers beyond `max_range`, below
