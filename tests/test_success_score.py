@@ -107,8 +107,9 @@ def _top_down_grasp(y: float) -> np.ndarray:
 
 def test_side_and_pad_features_see_a_stick_held_near_its_end_and_a_grasp_backed_off_its_top():
     """A stick 12 cm long along camera y (its observed top at z = 0.49, 1 cm above the grasp point): a grasp at
-    its middle sees it run 6 cm on both sides of the fingers, one 1 cm from its end 1 cm on the nearer (and 8 cm, as far as the features read, on the other)
-    side; backing a grasp off 1.5 cm along its approach shortens how far the stick reaches up the pads."""
+    its middle sees it run 6 cm on both sides of the fingers; one 1 cm from its end sees 1 cm on the nearer side and
+    8 cm (as far as the features read) on the other; backing a grasp off 1.5 cm along its approach shortens how far
+    the stick reaches up the pads by as much."""
     from kgn_viz.decode.score import _point_features
     from kgn_viz.gripper import collision_box_arrays
 
