@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kgn_viz.decode.collision import local_axes, observed_points, points_near
+from kgn_viz.decode.collision import local_axes, nearby_groups, observed_points, points_near
 from kgn_viz.gripper import FINGER_BASE_X, FINGER_HALF_DEPTH, FINGER_TIP_X
 from kgn_viz.types import TablePlane
 
@@ -40,8 +40,7 @@ def center_narrow(poses: np.ndarray, widths: np.ndarray, grid: np.ndarray,
     # between the pads, far fewer pairs where the grasps spread over the frame.
     t = poses[idx, :3, 3]
     grid = points_near(grid, t, reach)  # once, for every group
-    order = idx[np.argsort(t[:, 0], kind="stable")]
-    for group in np.array_split(order, max(1, len(order) // CHUNK)):
+    for group in (idx[g] for g in nearby_groups(t, CHUNK)):
         near = points_near(grid, poses[group, :3, 3], reach)
         if square > 0:
             poses[group], turned = square_on_points(poses[group], widths[group], near, max_width, square)
@@ -88,8 +87,7 @@ def square_on_points(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, 
     across = (widths[idx] / 2 + SQUARE_BAND).astype(np.float32)[:, None]
     m = (x >= FINGER_BASE_X) & (x <= FINGER_TIP_X) & (np.abs(y) <= SQUARE_REACH) & (np.abs(z) < across)
     n = np.maximum(m.sum(1), 1)
-    dy = np.where(m, y - np.where(m, y, 0).sum(1, keepdims=True) / n[:, None], 0.0)
-    dz = np.where(m, z - np.where(m, z, 0).sum(1, keepdims=True) / n[:, None], 0.0)
+    dy, dz = _deviations(y, m, n), _deviations(z, m, n)
     syy, szz, syz = (dy * dy).sum(1) / n, (dz * dz).sum(1) / n, (dy * dz).sum(1) / n
     theta = 0.5 * np.arctan2(2 * syz, syy - szz)  # the major axis, from y towards z, in (-90, 90] deg
     mid, rad = (syy + szz) / 2, np.sqrt(((syy - szz) / 2) ** 2 + syz ** 2)
@@ -101,6 +99,13 @@ def square_on_points(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, 
     poses[idx, :3, 1], poses[idx, :3, 2] = y_new, z_new
     turned[idx[ok & (np.abs(theta) > 1e-6)]] = True
     return poses, turned
+
+
+def _deviations(v: np.ndarray, m: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """(G, P) float64: v minus its mean over the points m (n of them) of each row there, 0 elsewhere."""
+    mean = np.where(m, v, 0).sum(1, keepdims=True) / n[:, None]
+    out = np.zeros(v.shape)
+    return np.subtract(v, mean, out=out, where=m)  # only where m: no full-size float64 difference to mask after
 
 
 def _narrow(poses, widths, max_width: float):

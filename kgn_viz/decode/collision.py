@@ -17,7 +17,7 @@ overlaps what the camera sees can be neither. Two tests:
   tolerated for depth noise, boxes a little larger than the Panda's rounded hand, and pads whose
   inner faces touch the object (as the labels put them).
 
-Vectorised over (grasps x points) on the points within reach of some grasp.
+Vectorised over (grasps x points): groups of nearby grasps, each on the points within its hands' bounds.
 """
 
 from __future__ import annotations
@@ -33,6 +33,8 @@ from kgn_viz.decode.workspace import RANSAC_TOL, sample_points  # points within 
 
 SAMPLE_POINTS = SURFACE_POINTS  # depth pixels on a regular grid (DecodeParams.surface_points' default)
 REACH = 0.2  # m: no part of the hand is farther than this from the grasp center
+SURFACE_CHUNK = 64  # grasps per group whose points the surface test crops together
+BOUNDS_SLACK = 1e-3  # m: far more than the float32 box tests' rounding, so a crop to hand_bounds loses no hit
 
 # Grasps.counts keys: backed off the table and kept; dropped for the table; for the surface (once each).
 RULE_KEYS = ("cl_backed_off", "cl_table", "cl_surface")
@@ -106,16 +108,51 @@ def in_hand_boxes(x: np.ndarray, ay: np.ndarray, az: np.ndarray, centers: np.nda
 def points_near(points: np.ndarray, t: np.ndarray, reach: float = REACH) -> np.ndarray:
     """The points (P, 3) inside the box around the grasp centers ``t`` (G, 3) grown by ``reach``: the only ones a
     hand (or the part of it a test reads) reaching at most that far from its center can meet."""
-    lo, hi = t.min(0) - reach, t.max(0) + reach
-    return points[np.all((points >= lo) & (points <= hi), axis=1)]
+    return points_in_box(points, t.min(0) - reach, t.max(0) + reach)
+
+
+def points_in_box(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The points (P, 3) with lo <= p <= hi in every camera axis."""
+    lo, hi = np.asarray(lo), np.asarray(hi)  # as ``points >= lo`` would read them
+    inside = np.ones(len(points), bool)
+    for k in range(3):  # a column at a time: np.all over the rows of a (P, 3) mask is several times slower
+        inside &= (points[:, k] >= lo[k]) & (points[:, k] <= hi[k])
+    return points[inside]
+
+
+def nearby_groups(t: np.ndarray, size: int) -> list[np.ndarray]:
+    """Indices of the grasp centers ``t`` (G, 3) in groups of at least ``size`` (all in one when fewer), neighbours
+    along the camera x axis together: each group's points can be cropped to its own box."""
+    return np.array_split(np.argsort(t[:, 0], kind="stable"), max(1, len(t) // size))
+
+
+def hand_bounds(R, t, centers, halves) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi), each (G, 3): the camera-frame box around each hand's boxes (centers, halves (G, B, 3) in the
+    gripper frames R, t), grown by ``BOUNDS_SLACK``."""
+    mid = np.einsum("gik,gbk->gbi", R, centers) + t[:, None]
+    ext = np.einsum("gik,gbk->gbi", np.abs(R), halves) + BOUNDS_SLACK
+    return (mid - ext).min(1), (mid + ext).max(1)
 
 
 def _surface_hits(R, t, centers, halves, points) -> np.ndarray:
-    """(G,) bool: an observed point inside a palm or finger box."""
+    """(G,) bool: an observed point inside a palm or finger box. Many grasps go in ``nearby_groups``, each against
+    the points within its hands' ``hand_bounds``: the same hits for far fewer (grasp, point) pairs."""
     pts = points_near(points, t)
+    G = len(t)
+    hits = np.zeros(G, bool)
     if len(pts) == 0:
-        return np.zeros(len(t), bool)
-    return in_hand_boxes(*local_axes(pts, R, t), centers, halves).any(axis=1)
+        return hits
+    if len(pts) == 1 or G == 1:  # one product: see below
+        return in_hand_boxes(*local_axes(pts, R, t), centers, halves).any(axis=1)
+    lo, hi = hand_bounds(R, t, centers, halves)
+    for g in nearby_groups(t, SURFACE_CHUNK):
+        near = points_in_box(pts, lo[g].min(0), hi[g].max(0))
+        # numpy rounds a (G, 3) x (3, P) product otherwise (BLAS's matrix-vector product) for a single grasp or
+        # point; with two or more of each, every value is the one the product over all of them gives
+        near = pts if len(near) == 1 else near
+        if len(near):
+            hits[g] = in_hand_boxes(*local_axes(near, R[g], t[g]), centers[g], halves[g]).any(axis=1)
+    return hits
 
 
 def check_collisions(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, plane: TablePlane | None = None,
