@@ -33,6 +33,7 @@ from kgn_viz.io.npz import load_npz
 from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor
 from kgn_viz.rates import COUNT_KEYS, Pool
 from kgn_viz.synth.dataset import list_views
+from kgn_viz.trials import DEFAULT_PHYSICS, PHYSICS
 from kgn_viz.trials.evaluate import prediction_labels, subset
 from kgn_viz.trials.world import OUTCOMES, TrialParams, TrialWorld, load_scene
 from kgn_viz.types import DecodeParams
@@ -103,7 +104,7 @@ def parse_variant(name: str) -> DecodeParams:
 
 
 def sim_sweep(data: Path, names: list[str], out: Path, max_grasps: int, checkpoint: Path,
-              score_model: SuccessModel | None = None) -> None:
+              score_model: SuccessModel | None = None, physics: str = DEFAULT_PHYSICS) -> None:
     params = {n: parse_variant(n) for n in names}
     rows_path = out / "sim.jsonl"
     done = set()
@@ -122,7 +123,7 @@ def sim_sweep(data: Path, names: list[str], out: Path, max_grasps: int, checkpoi
             frame = load_npz(path)
             raw = pred.forward(frame)
             cache: dict[bytes, dict] = {}
-            with (TrialWorld(load_scene(path), TrialParams()) if max_grasps >= 0 else _NoWorld()) as world:
+            with (TrialWorld(load_scene(path), TrialParams.physics(physics)) if max_grasps >= 0 else _NoWorld()) as world:
                 T_wc = frame.camera_pose
                 for n in todo:
                     p = params[n]
@@ -223,6 +224,8 @@ def main() -> None:
     ap.add_argument("--variants", default="base")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--max-grasps", type=int, default=20)
+    ap.add_argument("--physics", default=DEFAULT_PHYSICS, choices=list(PHYSICS),
+                    help="trial physics (kgn_viz.trials.PHYSICS); 'fast' reproduces the sweeps before 23 Dec, 21:20 UTC")
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
     ap.add_argument("--judge-python", default="/work/judge-venv/bin/python")
     ap.add_argument("--list", action="store_true")
@@ -236,7 +239,7 @@ def main() -> None:
     names = list(variants()) if a.variants == "all" else a.variants.split(",")
     a.out.mkdir(parents=True, exist_ok=True)
     if a.sim:
-        sim_sweep(a.sim, names, a.out, a.max_grasps, a.checkpoint, candidate)
+        sim_sweep(a.sim, names, a.out, a.max_grasps, a.checkpoint, candidate, a.physics)
     if a.real:
         real_sweep(a.real, names, a.out, a.checkpoint, a.judge_python, candidate)
 

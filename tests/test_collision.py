@@ -155,3 +155,31 @@ def test_decode_counts_the_pregrasp_check_and_reads_a_finer_surface_grid(scene_f
     fine = decode(raw, f, base.with_(surface_points=24000))  # labels are collision-free: a finer grid keeps them
     assert len(fine) >= 0.9 * len(plain) > 0
     assert len(observed_points(f.depth, f.K, 1.5, None, 24000)) > 3 * len(observed_points(f.depth, f.K, 1.5, None))
+
+
+@pytest.mark.parametrize("G, P", [(1, 500), (2, 1), (2, 500), (63, 40), (64, 40), (300, 200)])
+def test_grouped_surface_test_hits_what_the_single_product_hits(G, P):
+    """The surface test crops points per group of nearby grasps (speed); every grasp's hit must be the one the
+    product over all grasps and points gives, with one grasp, one point and group edges included."""
+    from kgn_viz.decode.collision import _surface_hits, in_hand_boxes, local_axes, points_near
+
+    rng = np.random.default_rng(G * 7 + P)
+    q = rng.normal(size=(G, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T  # random rotations from unit quaternions
+    R = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                  2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                  2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], 1).reshape(G, 3, 3)
+    t = rng.uniform([-0.2, -0.15, 0.4], [0.2, 0.15, 0.6], (G, 3))
+    # points around random hands (many near a box face, where a crop too tight would lose a hit), and far ones
+    own = rng.integers(0, G, P)
+    local = rng.uniform([-0.09, -0.03, -0.08], [0.02, 0.03, 0.08], (P, 3))
+    pts = np.einsum("pij,pj->pi", R[own], local) + t[own]
+    pts[::5] = rng.uniform([-0.3, -0.25, 0.3], [0.3, 0.25, 0.7], (len(pts[::5]), 3))
+    pts = pts.astype(np.float32)
+    centers, halves = collision_box_arrays(rng.uniform(0.0, 0.1, G))
+    near = points_near(pts, t)
+    want = in_hand_boxes(*local_axes(near, R, t), centers, halves).any(axis=1)
+    got = _surface_hits(R, t, centers, halves, pts)
+    assert np.array_equal(got, want)
+    assert 0 < want.sum() < G or G <= 2 or P <= 2  # the case tests something: some hands hit, some do not

@@ -134,6 +134,27 @@ def test_bad_inputs_name_the_problem(cuboid_world, tmp_path):
         trial_view(tmp_path / "view_0.npz", np.eye(4)[None], [0.05], np.eye(4))
 
 
+def test_physics_by_name_default_is_vgns_and_a_bad_name_is_named(cuboid_world, tmp_path):
+    from typer.testing import CliRunner
+
+    from kgn_viz.commands.cli import app
+    from kgn_viz.trials import DEFAULT_PHYSICS, PHYSICS
+
+    assert DEFAULT_PHYSICS == "vgn" and TrialParams() == TrialParams.physics("vgn")
+    assert (TrialParams().time_step, TrialParams().solver_iterations) == (1 / 240, 150)
+    fast = TrialParams.physics("fast", lift_height=0.05)
+    assert (fast.time_step, fast.solver_iterations, fast.lift_height) == (1 / 120, 30, 0.05)
+    with pytest.raises(ValueError, match="unknown trial physics 'rk4'.*vgn, fast"):
+        TrialParams.physics("rk4")
+    # the same face grasp holds at both settings (the cheap one is for sweeps, not a different hand)
+    desc, _ = cuboid_world
+    poses, widths = _family(CUBOID, desc.objects[0].pose, "face+z_closex")
+    with TrialWorld(desc, fast) as w:
+        assert w.run(poses[1], widths[1]).outcome == "success"
+    res = CliRunner().invoke(app, ["eval", "--data", str(tmp_path), "--sim", "--sim-physics", "rk4"])
+    assert res.exit_code != 0 and "unknown trial physics 'rk4'" in res.output
+
+
 @pytest.mark.parametrize("shape", [TUBE, ShapeParams("ring", {"r_in": 0.02, "r_out": 0.023, "h": 0.01}),
                                    ShapeParams("semi_sphere", {"r": 0.06, "r_in": 0.06 / 1.15})], ids=lambda s: s.kind)
 @pytest.mark.parametrize("sections", [16, 32])

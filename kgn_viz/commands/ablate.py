@@ -9,7 +9,7 @@ from typing import Optional
 import typer
 
 from kgn_viz.commands.options import (check_network, decode_options, load_predictor, params_for, runtime_option,
-                                      sim_max_grasps_option)
+                                      sim_max_grasps_option, sim_params, sim_physics_option)
 from kgn_viz.rates import coverage_label
 from kgn_viz.types import DecodeParams
 
@@ -29,8 +29,9 @@ def register(app: typer.Typer) -> None:
         max_views: int = typer.Option(0, "--max-views", help="Use only the first N views (0 = all)."),
         runtime: str = runtime_option(),
         gt_outputs: int = typer.Option(0, "--gt-outputs", help="Network mode without a network: decode GT-encoded outputs at this stride in frame pixels (8 = the compact model's grid); the decode's own ceiling. 0 = off."),
-        sim: bool = typer.Option(False, "--sim", help="Network mode: also execute each pair's decoded grasps with a Panda hand in pybullet (as `eval --sim`): an SSR column per pair. About 40 ms CPU per trial, so up to 17 pairs x --sim-max-grasps trials per view: bound the cost with --max-views and --sim-max-grasps."),
+        sim: bool = typer.Option(False, "--sim", help="Network mode: also execute each pair's decoded grasps with a Panda hand in pybullet (as `eval --sim`): an SSR column per pair. About 0.2 s CPU per trial (--sim-physics fast: 40 ms), so up to 17 pairs x --sim-max-grasps trials per view: bound the cost with --max-views and --sim-max-grasps."),
         sim_max_grasps: int = sim_max_grasps_option(" Here per pair and view."),
+        sim_physics: str = sim_physics_option(),
         rrd: str = typer.Option("", "--rrd", help="rerun recording path, or 'off' (default: OUT/<mode>.rrd)."),
         name: str = typer.Option("", "--name", help="File stem for the results (default: network | oracle)."),
         progress: bool = typer.Option(True, "--progress/--no-progress"),
@@ -45,6 +46,7 @@ def register(app: typer.Typer) -> None:
         from kgn_viz.jsonout import write_json
 
         t_start = time.perf_counter()
+        trial_params = sim_params(sim_physics) if sim else None  # a bad name fails before any work
         try:
             views = list_views(data, split=split)
         except Exception as e:  # a wrong folder -> one clear line, not a traceback
@@ -95,7 +97,7 @@ def register(app: typer.Typer) -> None:
             if sim:
                 from kgn_viz.trials.evaluate import SimJob
 
-                sim_job = SimJob(max_grasps=sim_max_grasps)
+                sim_job = SimJob(max_grasps=sim_max_grasps, params=trial_params)
             try:
                 rows, timing = ablation.run_network(views, forward, params, progress=progress, on_view=history,
                                                     sim=sim_job, pairs=pairs)

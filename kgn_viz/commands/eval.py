@@ -10,7 +10,7 @@ import typer
 
 from kgn_viz.commands.options import (
     check_network, check_output, check_rrd_output, decode_options, load_predictor, params_for, runtime_option,
-    sim_max_grasps_option,
+    sim_max_grasps_option, sim_params, sim_physics_option,
 )
 from kgn_viz.commands.inputs import color_topic_option, depth_topic_option, every_option, frame_option
 from kgn_viz.commands.robot import (
@@ -40,6 +40,7 @@ def register(app: typer.Typer) -> None:
         sim: bool = typer.Option(False, "--sim", help="Also execute the predicted grasps with a Panda hand in pybullet (kgn_viz.trials.world): simulated success rate (SSR) per shape with the outcome breakdown."),
         sim_gt: bool = typer.Option(False, "--sim-gt", help="Also execute the ground-truth grasps (checks the labels)."),
         sim_max_grasps: int = sim_max_grasps_option(),
+        sim_physics: str = sim_physics_option(),
         compare: Optional[List[Path]] = typer.Option(None, "--compare", help="Another checkpoint (repeatable; e.g. the official kgnv2.pth) evaluated on the same views, each with the decode it serves; a table of every model side by side."),
         frame_i: Optional[int] = frame_option(),
         every: Optional[int] = every_option(),
@@ -69,6 +70,7 @@ def register(app: typer.Typer) -> None:
         from kgn_viz.network.predictor import DEFAULT_CHECKPOINT
 
         check_output(json_out, "--json")
+        trial_params = sim_params(sim_physics) if sim or sim_gt else None  # a bad name fails before any work
         if object_mask_opt not in (None, "seg"):
             raise typer.BadParameter("eval takes only 'seg' (each view's segmentation)", param_hint="--object-mask")
         robot = robot_setup(gripper, None, None, None, approach_cone, cone_axis, workspace_box, object_mask_opt,
@@ -111,7 +113,8 @@ def register(app: typer.Typer) -> None:
         if sim or sim_gt:
             from kgn_viz.trials.evaluate import SimJob
 
-            sim_job = SimJob(predictions=sim, ground_truth=sim_gt, max_grasps=sim_max_grasps, gripper=robot.gripper)
+            sim_job = SimJob(predictions=sim, ground_truth=sim_gt, max_grasps=sim_max_grasps, gripper=robot.gripper,
+                             params=trial_params)
         job = EvalJob(str((checkpoint or DEFAULT_CHECKPOINT).resolve()), params, runtime=runtime, sim=sim_job,
                       gripper=robot.gripper, filters=robot.filters if robot.filters.active else None)
         rec = recorder_for(rrd, source=f"eval_{data.name}")

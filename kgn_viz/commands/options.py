@@ -17,7 +17,7 @@ import typer
 
 from kgn_viz.settings import DEFAULT_RUNTIME, RUNTIMES
 from kgn_viz.types import check_mode
-from kgn_viz.trials import MAX_TRIALS_PER_VIEW
+from kgn_viz.trials import DEFAULT_PHYSICS, MAX_TRIALS_PER_VIEW, PHYSICS
 from kgn_viz.types import DECODE_PRESETS, DEFAULT_PRESET, TOPK_RANGE, DecodeParams
 
 DEFAULTS = DecodeParams()  # the one set of decode defaults: every command and the app start from it
@@ -253,6 +253,23 @@ def load_predictor(checkpoint, runtime: str = DEFAULT_RUNTIME, demo_extras: bool
         raise typer.BadParameter(str(e), param_hint="--runtime") from e
 
 
+
+
+def sim_physics_option():
+    """``--sim-physics`` (eval, ablate): the trials' physics setting by name (kgn_viz.trials.PHYSICS)."""
+    return typer.Option(DEFAULT_PHYSICS, "--sim-physics", help=f"Trial physics: {' | '.join(PHYSICS)}. vgn (default): "
+                        "VGN's 1/240 s steps x 150 solver iterations, converged; fast: 1/120 s x 30, 4-5x cheaper, "
+                        "but it lets grasps a millimetre or a degree off a thin stick slip (docs/sim_trials.md).")
+
+
+def sim_params(physics: str):
+    """TrialParams for ``--sim-physics``; an unknown name is a BadParameter naming the choices."""
+    from kgn_viz.trials.world import TrialParams  # lazy: pybullet loads only when trials run
+
+    try:
+        return TrialParams.physics(physics)
+    except ValueError as e:
+        raise typer.BadParameter(str(e), param_hint="--sim-physics") from e
 
 
 def sim_max_grasps_option(extra: str = ""):

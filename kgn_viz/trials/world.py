@@ -55,6 +55,7 @@ import pybullet as p
 from kgn_viz.conventions import FINGER_CLEARANCE, make_pose
 from kgn_viz.gripper import collision_boxes
 from kgn_viz.io.gripper_models import GripperModel
+from kgn_viz.trials import DEFAULT_PHYSICS, PHYSICS
 from kgn_viz.synth.scene import (
     OBJECT_DYNAMICS, TABLE_DYNAMICS, TABLE_SIZE, TABLE_THICKNESS, SceneDesc, _pose_from_pb, _quat_xyzw,
     object_mass_inertia,
@@ -69,8 +70,8 @@ OUTCOMES = ("success", "empty", "slip", "collision_pregrasp", "collision_approac
 class TrialParams:
     """Every constant of a trial (SI units). Defaults follow VGN where it documents one."""
 
-    time_step: float = 1.0 / 120.0  # s per physics step (VGN: 1/240; see docs/sim_trials.md)
-    solver_iterations: int = 30  # constraint solver iterations per step (VGN: 150)
+    time_step: float = PHYSICS[DEFAULT_PHYSICS][0]  # s per physics step (VGN: 1/240; kgn_viz.trials.PHYSICS)
+    solver_iterations: int = PHYSICS[DEFAULT_PHYSICS][1]  # constraint solver iterations per step (VGN: 150)
     contact_erp: float = 0.8  # contact error reduction per step: pybullet's default lets pads sink through sticks
     pregrasp_offset: float = 0.05  # m back along the approach axis (VGN: 5 cm)
     approach_step: float = 0.002  # m per approach step (VGN: 2 mm)
@@ -104,6 +105,14 @@ class TrialParams:
 
     def steps(self, seconds: float) -> int:
         return max(1, int(round(seconds / self.time_step)))
+
+    @classmethod
+    def physics(cls, name: str, **kw) -> "TrialParams":
+        """The defaults with a named physics setting (kgn_viz.trials.PHYSICS); a clear error for an unknown name."""
+        if name not in PHYSICS:
+            raise ValueError(f"unknown trial physics {name!r}: choose one of {', '.join(PHYSICS)}")
+        dt, it = PHYSICS[name]
+        return cls(time_step=dt, solver_iterations=it, **kw)
 
 
 @dataclass
