@@ -1,8 +1,8 @@
 """Grasp trial benchmark (not a test): wall and CPU time per pybullet trial on one core.
 
-Run: .venv/bin/python benchmarks/bench_trial.py [--scenes 3] [--grasps 20]
+Run: .venv/bin/python benchmarks/bench_trial.py [--scenes 3] [--grasps 20] [--physics vgn|fast]
 Single-object: ``--scenes`` generated scenes per shape (seed 0), ``--grasps`` training-density
-ground-truth grasps each (evenly spaced), default TrialParams. Multi-object: ``--scenes``
+ground-truth grasps each (evenly spaced), TrialParams at the named physics (default: the trials' own). Multi-object: ``--scenes``
 multi scenes (all six shapes), the same number of grasps. The process is pinned to one CPU.
 Prints medians per shape and pooled, the share of full trials (close + lift + hold run,
 i.e. success / slip, the slow kind), and the one-off world build per scene.
@@ -20,16 +20,17 @@ import numpy as np
 from kgn_viz.synth.scene import build_scene, get_client, scene_rng, world_grasps
 from kgn_viz.synth.shapes import SHAPES
 from kgn_viz.trials.evaluate import subset
-from kgn_viz.trials.world import TrialWorld
+from kgn_viz.trials import DEFAULT_PHYSICS, PHYSICS
+from kgn_viz.trials.world import TrialParams, TrialWorld
 
 
-def _trials(desc, n: int) -> tuple[list[float], list[float], list[str], float]:
+def _trials(desc, n: int, params: TrialParams) -> tuple[list[float], list[float], list[str], float]:
     g = [x for x in world_grasps(desc) if len(x)]
     poses = np.concatenate([x.poses for x in g])
     widths = np.concatenate([x.widths for x in g])
     idx = subset(len(poses), n)
     t0 = time.perf_counter()
-    world = TrialWorld(desc)
+    world = TrialWorld(desc, params)
     build = (time.perf_counter() - t0) * 1e3
     wall, cpu, out = [], [], []
     with world:
@@ -52,6 +53,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenes", type=int, default=3)
     ap.add_argument("--grasps", type=int, default=20)
+    ap.add_argument("--physics", default=DEFAULT_PHYSICS, choices=list(PHYSICS))
     a = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
@@ -62,7 +64,7 @@ def main() -> None:
         acc = ([], [], [], [])
         for i in range(a.scenes):
             desc, _ = build_scene(scene_rng(0, 100 + i), "single", cid, shapes=[shape])
-            w, c, o, b = _trials(desc, a.grasps)
+            w, c, o, b = _trials(desc, a.grasps, TrialParams.physics(a.physics))
             for dst, v in zip(acc, (w, c, o, [b])):
                 dst.extend(v)
         for dst, v in zip(pooled, acc):
@@ -72,7 +74,7 @@ def main() -> None:
     multi = ([], [], [], [])
     for i in range(a.scenes):
         desc, _ = build_scene(scene_rng(0, 200 + i), "multi", cid)
-        w, c, o, b = _trials(desc, a.grasps)
+        w, c, o, b = _trials(desc, a.grasps, TrialParams.physics(a.physics))
         for dst, v in zip(multi, (w, c, o, [b])):
             dst.extend(v)
     print(_line("multi", *multi))

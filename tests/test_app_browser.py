@@ -322,6 +322,12 @@ def test_try_in_simulation_plays_the_trial_back(page, app):
         assert r.hand_poses[-1][2, 3] - r.hand_poses[0][2, 3] > 0.0  # it moved during playback
         assert abs(end[2] - start_z[0]) > 0.01 or app.simulation.simulator.played_samples > 10
     page.screenshot(path=str(ARTIFACTS / "app_simulation.png"))
+    # the Physics dropdown (eval's --sim-physics) sets the trials' solver; the cheap one for the many trials below
+    sim = app.simulation.simulator
+    assert panels.simulation_tab.physics.value == "vgn" and sim.params.solver_iterations == 150
+    choose(page, panels.simulation_tab.physics, "fast")
+    wait_until(lambda: sim.params.solver_iterations == 30 and sim.params.time_step == 1 / 120, timeout=10,
+               what="fast physics")
     # Try all shown colours the grippers by outcome and puts SSR beside GSR / GCR / OSR
     page.get_by_role("button", name="Try all shown").click()
     page.get_by_text("shown grasps succeed in simulation").first.wait_for(timeout=300_000)
@@ -329,4 +335,7 @@ def test_try_in_simulation_plays_the_trial_back(page, app):
     assert app.state.shown_outcomes() is not None and len(app.state.shown_outcomes()) == len(app.state.grasps)
     page.get_by_text("SSR").first.wait_for()
     page.screenshot(path=str(ARTIFACTS / "app_simulation_all.png"))
+    assert sim._world is not None and sim._world.params.solver_iterations == 30  # the trials ran at it
+    choose(page, panels.simulation_tab.physics, "vgn")
+    wait_until(lambda: sim.params.solver_iterations == 150, timeout=10, what="vgn physics back")
     panels.display.color_by.value = "score"

@@ -15,6 +15,7 @@ import viser
 
 from kgn_viz.keypoints import KEYPOINT_TYPES
 from kgn_viz.style import COLOR_MODES
+from kgn_viz.trials import DEFAULT_PHYSICS, PHYSICS
 from kgn_viz.types import DECODE_BOUNDS, DECODE_PRESETS, RANKS, REFINE_MODES, DecodeParams, preset_name
 from kgn_viz.app import text
 from kgn_viz.app.doctor_panel import DoctorPanel, build_doctor_panel
@@ -212,6 +213,7 @@ class SimulationTab:
 
     try_selected: viser.GuiButtonHandle
     try_all: viser.GuiButtonHandle
+    physics: viser.GuiDropdownHandle  # kgn_viz.trials.PHYSICS by name, as eval's --sim-physics
     sim_result: viser.GuiMarkdownHandle
 
 
@@ -359,6 +361,9 @@ def build_simulation(gui: viser.GuiApi) -> SimulationTab:
     return SimulationTab(
         try_selected=gui.add_button("Try in simulation", hint="Execute the selected grasp with a Panda hand in pybullet"),
         try_all=gui.add_button("Try all shown", hint="Execute every shown grasp; colours grippers by outcome"),
+        physics=gui.add_dropdown("Physics", tuple(PHYSICS), initial_value=DEFAULT_PHYSICS,
+                                 hint="vgn: VGN's 1/240 s x 150 solver iterations (converged); fast: 1/120 s x 30, "
+                                      "4-5x cheaper, slips some grasps on thin sticks that hold (as eval --sim-physics)"),
         sim_result=gui.add_markdown(text.SIM_READY),
     )
 

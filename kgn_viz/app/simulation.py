@@ -86,11 +86,19 @@ class Simulator:
         poses = scene.T_world_cam @ np.asarray(poses_cam, float).reshape(-1, 4, 4)
         return [w.run(pose, float(wd)) for pose, wd in zip(poses, np.asarray(widths, float).reshape(-1))]
 
-    def close(self) -> None:
-        self.stop_playback()
+    def set_params(self, params: TrialParams) -> None:
+        """New trial constants (the Physics dropdown): the cached world is rebuilt on the next trial."""
+        self.params = params
+        self._drop_world()
+
+    def _drop_world(self) -> None:
         if self._world is not None:
             self._world.close()
             self._world = None
+
+    def close(self) -> None:
+        self.stop_playback()
+        self._drop_world()
 
     # ----------------------------------------------------------------- playback
     def stop_playback(self) -> None:
@@ -183,6 +191,12 @@ class SimulationControl:
     def bind(self) -> None:
         self.tab.try_selected.on_click(self.callbacks.locked(lambda _e: self.try_selected()))
         self.tab.try_all.on_click(self.callbacks.locked(lambda _e: self.try_all()))
+        self.tab.physics.on_update(self.callbacks.locked(lambda _e: self.set_physics(self.tab.physics.value)))
+
+    def set_physics(self, name: str) -> None:
+        """The Physics dropdown: later trials run at that setting (kgn_viz.trials.PHYSICS)."""
+        with self.state.lock:
+            self.simulator.set_params(TrialParams.physics(name))
 
     def _check_scene(self) -> None:
         if not self.scene.ok:
