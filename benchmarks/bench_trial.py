@@ -55,6 +55,7 @@ def main() -> None:
     ap.add_argument("--grasps", type=int, default=20)
     ap.add_argument("--physics", default=DEFAULT_PHYSICS, choices=list(PHYSICS))
     a = ap.parse_args()
+    params = TrialParams.physics(a.physics)
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
     cid = get_client()
@@ -64,7 +65,7 @@ def main() -> None:
         acc = ([], [], [], [])
         for i in range(a.scenes):
             desc, _ = build_scene(scene_rng(0, 100 + i), "single", cid, shapes=[shape])
-            w, c, o, b = _trials(desc, a.grasps, TrialParams.physics(a.physics))
+            w, c, o, b = _trials(desc, a.grasps, params)
             for dst, v in zip(acc, (w, c, o, [b])):
                 dst.extend(v)
         for dst, v in zip(pooled, acc):
@@ -74,7 +75,7 @@ def main() -> None:
     multi = ([], [], [], [])
     for i in range(a.scenes):
         desc, _ = build_scene(scene_rng(0, 200 + i), "multi", cid)
-        w, c, o, b = _trials(desc, a.grasps, TrialParams.physics(a.physics))
+        w, c, o, b = _trials(desc, a.grasps, params)
         for dst, v in zip(multi, (w, c, o, [b])):
             dst.extend(v)
     print(_line("multi", *multi))

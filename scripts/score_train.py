@@ -193,6 +193,7 @@ def fit(out: Path, model_path: Path, rows_from: list[Path], hiddens: tuple[int, 
     fid = np.array([fold[s] for s in groups])
     report = [f"{len(y)} trial rows from {len(scenes)} scenes, {100 * y.mean():.1f} % success"]
     best = None
+    shipped = load_model().predict(X)  # the shipped score on the same rows, for every breakdown
     for hidden in hiddens:
         P = np.zeros(len(y))
         for k in range(5):
@@ -204,7 +205,7 @@ def fit(out: Path, model_path: Path, rows_from: list[Path], hiddens: tuple[int, 
             keep = P >= t
             line += f"; p>={t}: keeps {100 * keep.mean():.1f} %, success {100 * y[keep].mean():.1f} %"
         report.append(line)
-        report += breakdown(rows, y, P, load_model().predict(X))
+        report += breakdown(rows, y, P, shipped)
         a_ = auc(P, y)
         if best is None or a_ > best[0]:  # ranking is what the score is for: the higher cross-validated AUC
             best = (a_, hidden)

@@ -198,6 +198,10 @@ class SimulationControl:
         with self.state.lock:
             self.simulator.set_params(TrialParams.physics(name))
 
+    def _physics_note(self) -> str:
+        """The physics these outcomes ran at (set_physics applies the dropdown under the same lock)."""
+        return f"\n\nPhysics: {self.tab.physics.value}."
+
     def _check_scene(self) -> None:
         if not self.scene.ok:
             raise ValueError(f"cannot simulate: {self.scene.reason}")
@@ -212,7 +216,7 @@ class SimulationControl:
             self.simulator.gripper = self.state.robot.gripper
             r = self.simulator.run(self.scene, sel.pose[None], [sel.width])[0]
             self.last_trial = r
-            self.tab.sim_result.content = text.trial_markdown(r, sel.index)
+            self.tab.sim_result.content = text.trial_markdown(r, sel.index) + self._physics_note()
             self.recording.log_trial(r, self.scene.desc, f"grasp #{sel.index}")
             self.simulator.play(self.scene, r, background=background)
             return r
@@ -227,7 +231,7 @@ class SimulationControl:
             res = self.simulator.run(self.scene, s.grasps.poses, s.grasps.widths)
             s.set_trial_outcomes([r.outcome for r in res])
             self.tab.sim_result.content = text.ssr_markdown(res, s.metrics, s.tolerance,
-                                                            (time.perf_counter() - t0) * 1e3)
+                                                            (time.perf_counter() - t0) * 1e3) + self._physics_note()
             with self.callbacks.programmatic():
                 self.display.color_by.value = "simulation"
             self.renderer.render(decode=True)

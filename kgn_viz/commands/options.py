@@ -258,7 +258,7 @@ def load_predictor(checkpoint, runtime: str = DEFAULT_RUNTIME, demo_extras: bool
 def sim_physics_option():
     """``--sim-physics`` (eval, ablate): the trials' physics setting by name (kgn_viz.trials.PHYSICS)."""
     return typer.Option(DEFAULT_PHYSICS, "--sim-physics", help=f"Trial physics: {' | '.join(PHYSICS)}. vgn (default): "
-                        "VGN's 1/240 s steps x 150 solver iterations, converged; fast: 1/120 s x 30, 4-5x cheaper, "
+                        "VGN's 1/240 s steps x 150 solver iterations, converged; fast: 1/120 s x 30, about 5x cheaper, "
                         "but it lets grasps a millimetre or a degree off a thin stick slip (docs/sim_trials.md).")
 
 
