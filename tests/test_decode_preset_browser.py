@@ -17,7 +17,7 @@ def test_hold_preset_sets_the_decode_and_coverage_restores_it(page, app):
     # the slider shows the preset's -3 mm (the renderer sets it after the re-decode)
     wait_until(lambda: abs(panels.kgn.collision_margin.value - (-3.0)) < 1e-9, what="the collision margin slider")
     wait_until(lambda: "levelled into the table plane" in panels.metrics_tab.metrics.content, what="the levelling row")
-    assert s.grasps.success is not None and (len(s.grasps) == 0 or s.grasps.success.min() >= 0.5)
+    assert s.grasps.success is not None and (len(s.grasps) == 0 or s.grasps.success.min() >= hold.min_success)
     assert len(s.grasps) <= before
     choose(page, panels.kgn.preset, "paper")
     wait_until(lambda: s.params.nms_kernel == 3 and s.params.threshold == 0.3 and s.params.min_success == 0.0,

@@ -223,3 +223,32 @@ def test_pipeline_table_names_the_repairs():
     assert "| collision: kept, turned about the approach to clear the surface | 6 |" in rows
     assert "| collision: levelled into the table plane | 7 |" in rows
     assert "opened wider" not in collision_rows({k: v for k, v in c.items() if k != REPAIRED_KEY})
+
+
+def test_surface_backoff_keeps_a_hand_that_dips_into_the_surface_up_to_its_cap():
+    """--preset hold's surface back-off: a top-down hand a few mm into the box top backs off along its approach (by
+    a BACKOFF_STEPS step) instead of being dropped, and one deeper than max_backoff allows is still dropped."""
+    depth = box_depth()
+    pts = observed_points(depth, K, 1.5, None)
+    w = np.array([0.04])
+
+    def top_down(z: float) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, 0], T[:3, 1], T[:3, 2] = [0, 0, 1], [1, 0, 0], [0, 1, 0]  # approach down the camera ray
+        T[:3, 3] = [0.0, 0.0, z]
+        return T
+
+    def kept(z: float, **kw):
+        return clear_grasps(top_down(z)[None], w, pts, depth, K, None, **kw)
+
+    zs = np.arange(0.50, TOP_Z, 0.0005)
+    z0 = max(z for z in zs if kept(z).free[0])  # the deepest hand the plain check keeps
+    shallow, deep = z0 + 0.0025, z0 + 0.012
+    assert not kept(shallow).free[0] and not kept(deep).free[0]  # without the back-off both are dropped
+    on = kept(shallow, surface_backoff=True, max_backoff=0.006)
+    assert on.free[0] and on.counts["cl_backed_off"] == 1
+    backed = shallow - on.poses[0, 2, 3]  # how far it moved back up the approach
+    assert 0.0025 <= backed <= 0.006 + 1e-9 and on.poses[0, 2, 3] <= z0 + 1e-9
+    assert not kept(deep, surface_backoff=True, max_backoff=0.006).free[0]  # 12 mm: more than the cap
+    far = kept(deep, surface_backoff=True, max_backoff=0.02)
+    assert far.free[0] and 0.012 <= deep - far.poses[0, 2, 3] <= 0.02 + 1e-9

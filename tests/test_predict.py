@@ -172,6 +172,6 @@ def test_predict_preset_hold_and_typed_options_on_top(tmp_path):
     assert p_plain["params"]["min_success"] == 0.0 and p_mine["params"]["min_success"] == 0.7
     assert p_mine["params"]["repair_turn"] == 20.0  # the rest of the preset stays
     assert len(p_mine["grasps"]) <= len(p_hold["grasps"])
-    assert all(g["success"] >= 0.5 for g in p_hold["grasps"])
+    assert all(g["success"] >= want.min_success for g in p_hold["grasps"])
     r = CliRunner().invoke(app, ["predict", frame, "--rrd", "off", "--preset", "fast"])
     assert r.exit_code == 2 and "coverage, hold, paper" in r.output

@@ -107,7 +107,8 @@ def test_presets_replace_each_other_and_are_recognised():
     base = DecodeParams()
     assert preset_name(base) == "coverage" and base.with_preset("coverage") == base
     hold = base.with_preset("hold")
-    assert preset_name(hold) == "hold" and hold.min_success == 0.5 and hold.repair_turn == 20.0
+    assert preset_name(hold) == "hold" and hold.min_success == 0.3 and hold.repair_turn == 20.0
+    assert hold.surface_backoff and hold.max_backoff == 0.006
     paper = hold.with_preset("paper")  # every field a preset sets is reset: nothing of hold stays
     assert preset_name(paper) == "paper" and paper.min_success == 0.0 and paper.nms_kernel == 3
     assert paper.with_preset("coverage") == base
