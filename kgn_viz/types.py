@@ -316,9 +316,9 @@ class DecodeParams:
 
 # Named decodes (CLI --preset, the app's "Decode preset"). coverage is the default; hold is the setting for grasps
 # a robot will execute (docs/holds.md: chosen on validation splits by docs/eval/holds_level_rule.txt, its top-k by
-# holds_fourth_rule.txt; it holds more often in pybullet and passes graspnet-baseline's collision judge on real
-# frames, for fewer grasps and less coverage); paper is the paper's decode (3x3 peaks, threshold 0.3, no
-# reprojection cap).
+# holds_fourth_rule.txt, its surface back-off by holds_fifteenth_rule.txt; it holds more often in pybullet and passes
+# graspnet-baseline's collision judge on real frames, at about the default's coverage and half its frame rate); paper
+# is the paper's decode (3x3 peaks, threshold 0.3, no reprojection cap).
 DEFAULT_PRESET = "coverage"  # the name of DecodeParams() among the presets
 DECODE_PRESETS: dict[str, dict] = {
     "coverage": {},
