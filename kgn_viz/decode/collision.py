@@ -36,11 +36,12 @@ REACH = 0.2  # m: no part of the hand is farther than this from the grasp center
 SURFACE_CHUNK = 64  # grasps per group whose points the surface test crops together
 BOUNDS_SLACK = 1e-3  # m: far more than the float32 box tests' rounding, so a crop to hand_bounds loses no hit
 
-# Grasps.counts keys: backed off the table and kept; dropped for the table; for the surface (once each).
+# Grasps.counts keys: backed off (the table; with surface_backoff the surface too) and kept; dropped for the table;
+# for the surface (once each).
 RULE_KEYS = ("cl_backed_off", "cl_table", "cl_surface")
 PREGRASP_KEY = "cl_pregrasp"  # Grasps.counts: dropped because the hand at the pregrasp meets the table or the surface
 PREGRASP_LABEL = "into the table or the surface at the pregrasp"
-RULE_LABELS = dict(zip(RULE_KEYS, ("backed off the table", "into the table", "into the observed surface")))
+RULE_LABELS = dict(zip(RULE_KEYS, ("backed off along the approach", "into the table", "into the observed surface")))
 
 
 def observed_points(depth: np.ndarray, K: np.ndarray, max_range: float, plane: TablePlane | None = None,
