@@ -10,7 +10,6 @@ from kgn_viz.types import DecodeParams
 def test_hold_preset_sets_the_decode_and_coverage_restores_it(page, app):
     panels, s = app.panels, app.state
     assert dropdown_options(page, panels.kgn.preset) == ["coverage", "hold", "paper", "custom"]
-    before = len(s.grasps)
     choose(page, panels.kgn.preset, "hold")
     hold = DecodeParams().with_preset("hold")
     wait_until(lambda: s.params == hold, what="the hold preset's decode")
@@ -18,7 +17,9 @@ def test_hold_preset_sets_the_decode_and_coverage_restores_it(page, app):
     wait_until(lambda: abs(panels.kgn.collision_margin.value - (-3.0)) < 1e-9, what="the collision margin slider")
     wait_until(lambda: "levelled into the table plane" in panels.metrics_tab.metrics.content, what="the levelling row")
     assert s.grasps.success is not None and (len(s.grasps) == 0 or s.grasps.success.min() >= hold.min_success)
-    assert len(s.grasps) <= before
+    # hold backs hands off the surface (its fifteenth pass): the row counts them, whichever way the scene goes
+    assert f"| collision: kept, backed off along the approach | {s.grasps.counts['cl_backed_off']} |" in \
+        panels.metrics_tab.metrics.content
     choose(page, panels.kgn.preset, "paper")
     wait_until(lambda: s.params.nms_kernel == 3 and s.params.threshold == 0.3 and s.params.min_success == 0.0,
                what="the paper's decode")
