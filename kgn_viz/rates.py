@@ -84,7 +84,8 @@ def coverage_label(p: dict) -> str:
     """The decode's coverage options (docs/coverage.md) for a report line, from a params dict."""
     k, r, e = p.get("nms_kernel", 3), p.get("class_ratio", 0.0), p.get("max_reproj", 0.0)
     b = p.get("max_backoff", 0.0)
+    off = " off the table and the surface" if p.get("surface_backoff") else ""
     collision = (f", collision check (margin {1e3 * p.get('collision_margin', 0.0):g} mm"
-                 + (f", back-off up to {1e2 * b:g} cm)" if b else ")")) if p.get("collision") else ""
+                 + (f", back-off up to {1e2 * b:g} cm{off})" if b else ")")) if p.get("collision") else ""
     return ((f", peak suppression {k}x{k}" if k != 1 else ", no peak suppression")
             + (f", class ratio {r:g}" if r else "") + (f", max reprojection {e:g} px" if e else "") + collision)
