@@ -2,11 +2,12 @@
 
 Run: .venv/bin/python benchmarks/bench_trial.py [--scenes 3] [--grasps 20] [--physics vgn|fast]
 Single-object: ``--scenes`` generated scenes per shape (seed 0), ``--grasps`` training-density
-ground-truth grasps each (evenly spaced), TrialParams at the named physics (default: the trials' own). Multi-object: ``--scenes``
-multi scenes (all six shapes), the same number of grasps. The process is pinned to one CPU.
+ground-truth grasps each (evenly spaced), TrialParams at the named physics (default: the trials' own).
+Multi-object: ``--scenes`` multi scenes (all six shapes), the same number of grasps. The process is pinned to one CPU.
 Prints medians per shape and pooled, the share of full trials (close + lift + hold run,
 i.e. success / slip, the slow kind), and the one-off world build per scene.
-Target: at most 50 ms per single-object trial (Try all shown on 100 grasps in about 5 s).
+Target: at most 50 ms per single-object trial (Try all shown on 100 grasps in about 5 s), met with
+``--physics fast``; the default (vgn) costs about 5x that (docs/sim_trials.md).
 """
 
 from __future__ import annotations

@@ -324,8 +324,8 @@ DECODE_PRESETS: dict[str, dict] = {
     "coverage": {},
     "hold": dict(collision_margin=-0.003, width_margin=0.01, shadow_depth=0.02, noise_k=3.0,
                  level_angle=20.0, repair_width=0.03, repair_turn=20.0,
-                 # the fifteenth pass (docs/eval/holds_fifteenth_rule.txt): a hand touching the observed surface backs
-                 # off up to 6 mm (the table's back-off too) instead of being dropped, and the score bar is 0.3 (was 0.5)
+                 # the fifteenth pass (docs/eval/holds_fifteenth_rule.txt): a hand touching the observed surface
+                 # backs off up to 6 mm (the table's back-off too) instead of being dropped; the score bar is 0.3
                  surface_backoff=True, max_backoff=0.006, min_success=0.3,
                  topk=300,  # the fourth pass
                  pregrasp_check=0.05, surface_points=12000,  # the sixth pass (docs/eval/holds_sixth_rule.txt)

@@ -363,7 +363,8 @@ def build_simulation(gui: viser.GuiApi) -> SimulationTab:
         try_all=gui.add_button("Try all shown", hint="Execute every shown grasp; colours grippers by outcome"),
         physics=gui.add_dropdown("Physics", tuple(PHYSICS), initial_value=DEFAULT_PHYSICS,
                                  hint="vgn: VGN's 1/240 s x 150 solver iterations (converged); fast: 1/120 s x 30, "
-                                      "about 5x cheaper, slips some grasps on thin sticks that hold (as eval --sim-physics)"),
+                                      "about 5x cheaper, slips some grasps on thin sticks that hold "
+                                      "(as eval --sim-physics)"),
         sim_result=gui.add_markdown(text.SIM_READY),
     )
 
