@@ -57,3 +57,17 @@ def test_square_turns_a_skewed_grasp_square_across_the_stick_and_leaves_a_round_
     ball = np.stack([0.012 * np.sin(u) * np.cos(v), 0.012 * np.sin(u) * np.sin(v), 0.012 * np.cos(u)], -1).reshape(-1, 3)
     round_, t2 = square_on_points(skewed[None], np.array([0.026]), ball.astype(np.float32), 0.03, 20.0)
     assert not t2[0] and np.allclose(round_, skewed)
+
+
+def test_grasps_with_no_point_between_their_pads_stay_when_points_lie_elsewhere():
+    """Centring reads only the points between some grasp's pads (speed): grasps none of whose pads hold a point
+    stay put, whether the points lie beside them or nowhere near."""
+    from kgn_viz.decode.centering import center_narrow, square_on_points
+
+    far = make_pose(R_DOWN, [0.3, 0.0, 0.01])
+    pts = _stick_points(0.0)  # 30 cm from the grasps
+    for fn in (lambda p: center_on_points(p, np.array([0.026, 0.02]), pts, 0.03),
+               lambda p: square_on_points(p, np.array([0.026, 0.02]), pts, 0.03, 20.0),
+               lambda p: center_narrow(p, np.array([0.026, 0.02]), pts, 0.03, 20.0)):
+        poses, moved = fn(np.stack([far, far]))
+        assert not moved.any() and np.allclose(poses, far)

@@ -183,3 +183,22 @@ def test_grouped_surface_test_hits_what_the_single_product_hits(G, P):
     got = _surface_hits(R, t, centers, halves, pts)
     assert np.array_equal(got, want)
     assert 0 < want.sum() < G or G <= 2 or P <= 2  # the case tests something: some hands hit, some do not
+
+
+def test_stays_inside_holds_a_point_only_if_every_back_off_up_to_the_sweep_keeps_it_in_a_box():
+    """The back-off search skips the steps a surface point rules out (collision.stays_inside): backing off by s moves
+    a point from gripper x to x + s, so a point is inside for every s in [0, sweep] only if x + sweep is too."""
+    from kgn_viz.decode.collision import STAYS_SLACK, in_hand_boxes, stays_inside
+
+    centers, halves = collision_box_arrays([0.04])
+    c, h = centers[0, 0], halves[0, 0]  # the +z finger box
+    tip = c[0] + h[0]  # its far face along the approach
+    xs = np.array([tip - 0.010, tip - 0.004, c[0] - h[0] + 1e-4], np.float32)  # 1 cm and 4 mm short of the tip; rear
+    x = xs[None]
+    ay = np.zeros_like(x)
+    az = np.full_like(x, c[2])
+    assert in_hand_boxes(x, ay, az, centers, halves).all()  # all three inside at the grasp itself
+    got = stays_inside(x, ay, az, centers, halves, np.array([0.006]))[0]
+    assert got.tolist() == [True, False, True]  # 4 mm from the tip leaves the box within 6 mm; the others stay
+    assert not stays_inside(x, ay, az, centers, halves, np.array([0.0101]))[0, 0]
+    assert stays_inside(x, ay, az, centers, halves, np.array([0.010 - 2 * STAYS_SLACK]))[0, 0]

@@ -252,3 +252,44 @@ def test_surface_backoff_keeps_a_hand_that_dips_into_the_surface_up_to_its_cap()
     assert not kept(deep, surface_backoff=True, max_backoff=0.006).free[0]  # 12 mm: more than the cap
     far = kept(deep, surface_backoff=True, max_backoff=0.02)
     assert far.free[0] and 0.012 <= deep - far.poses[0, 2, 3] <= 0.02 + 1e-9
+
+
+def test_surface_backoff_search_finds_the_first_step_every_step_tried_in_turn_finds():
+    """clear_grasps skips the back-off steps a surface point inside the hand all the way rules out (speed); the
+    back-off it finds for each hand must be the first BACKOFF_STEPS step at which the surface and shadow tests,
+    run step by step, both pass."""
+    from kgn_viz.decode.collision import check_collisions
+    from kgn_viz.decode.occlusion import BACKOFF_STEPS
+
+    depth = box_depth()
+    pts = observed_points(depth, K, 1.5, None, 12000)
+    rng = np.random.default_rng(3)
+    G = 240
+    poses = np.repeat(np.eye(4)[None], G, axis=0)
+    for i in range(G):  # top-down hands over the box's edge, up to 3 cm into its top, tilted and turned at random
+        a, b = rng.uniform(-0.4, 0.4), rng.uniform(-np.pi, np.pi)
+        approach = np.array([np.sin(a), 0.0, np.cos(a)])
+        side = np.array([np.cos(a), 0.0, -np.sin(a)])
+        y = np.cos(b) * side + np.sin(b) * np.cross(approach, side)
+        poses[i, :3, 0], poses[i, :3, 1], poses[i, :3, 2] = approach, y, np.cross(approach, y)
+        poses[i, :3, 3] = [rng.uniform(0.08, 0.16), rng.uniform(-0.05, 0.05), rng.uniform(0.575, 0.63)]
+    w = rng.uniform(0.01, 0.07, G)
+    kw = dict(margin=-0.003, max_backoff=0.02, shadow_depth=0.02)
+    got = clear_grasps(poses, w, pts, depth, K, None, surface_backoff=True, **kw)
+
+    def first_step(pose, width):
+        for j, extra in enumerate(BACKOFF_STEPS):
+            s = extra + (1e-6 if j == 0 else 0.0)
+            moved = pose.copy()
+            moved[:3, 3] -= s * pose[:3, 0]
+            if (check_collisions(moved[None], [width], pts, None, kw["margin"], max_backoff=0.0).free[0]
+                    and not shadow_hits(moved[None], [width], depth, K, kw["shadow_depth"], kw["margin"])[0]):
+                return s
+        return np.nan
+
+    want = np.array([first_step(p, wi) for p, wi in zip(poses, w)])
+    shift = np.einsum("gi,gi->g", poses[:, :3, 3] - got.poses[:, :3, 3], poses[:, :3, 0])
+    assert np.array_equal(got.free, ~np.isnan(want))
+    assert np.allclose(shift[got.free], want[got.free], atol=1e-9)
+    steps = np.unique(np.round(want[~np.isnan(want)], 4))
+    assert len(steps) >= 4 and (~got.free).sum() >= 20  # the hands clear at several steps, and some at none

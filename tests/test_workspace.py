@@ -92,3 +92,26 @@ def test_without_a_plane_decode_says_so_and_keeps_the_grasps():
     g = decode(encoded_labels(frame, 8), frame, NO_CL)
     assert g.plane is None and g.counts["table_plane"] == 0 and len(g) == 2
     assert all(g.counts[k] == 0 for k in RULE_KEYS)
+
+
+def test_sample_points_is_pixels_to_points_on_the_valid_grid_pixels():
+    """sample_points reads a strided view and converts only the valid pixels (speed); its points must be the ones
+    pixels_to_points gives on every grid pixel, filtered by depth and range, in the same order, bit for bit."""
+    from kgn_viz.decode.workspace import MIN_DEPTH, sample_points
+
+    rng = np.random.default_rng(5)
+    for H, W, dtype, n in [(480, 640, np.float32, 48000), (480, 640, np.float64, 4000), (97, 131, np.float32, 900),
+                           (50, 70, np.float32, 10**6)]:
+        depth = rng.uniform(0.0, 2.0, (H, W)).astype(dtype)
+        depth[rng.random((H, W)) < 0.2] = 0.0
+        depth[rng.random((H, W)) < 0.05] = np.nan
+        K = np.array([[rng.uniform(300, 700), 0, W / 2 + 0.3], [0, rng.uniform(300, 700), H / 2 - 0.7], [0, 0, 1]],
+                     np.float32)
+        step = max(1, int(np.sqrt(H * W / n)))
+        v, u = np.mgrid[step // 2 : H : step, step // 2 : W : step]
+        z = depth[v, u].astype(np.float64).reshape(-1)
+        pts = pixels_to_points(np.stack([u, v], -1).astype(np.float64), z.reshape(v.shape), K).reshape(-1, 3)
+        want = pts[(z > MIN_DEPTH) & (np.linalg.norm(pts, axis=1) <= 1.5)]
+        got = sample_points(depth, K, 1.5, n)
+        assert got.shape == want.shape and np.array_equal(got, want)
+        assert 0 < len(got) < len(z)

@@ -65,6 +65,7 @@ def center_on_points(poses: np.ndarray, widths: np.ndarray, points: np.ndarray,
     x, y, z = local_axes(points, R, t, signed=True)  # signed z: the side the object lies on matters here
     half = (widths[idx] / 2).astype(np.float32)[:, None]
     between = (x >= FINGER_BASE_X) & (x <= FINGER_TIP_X) & (np.abs(y) <= FINGER_HALF_DEPTH) & (np.abs(z) < half)
+    z, between = _columns_read(between, z)
     ok = between.sum(1) >= MIN_POINTS
     lo = np.where(between, z, np.inf).min(1)
     hi = np.where(between, z, -np.inf).max(1)
@@ -86,6 +87,7 @@ def square_on_points(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, 
     x, y, z = local_axes(points, R, poses[idx, :3, 3], signed=True)
     across = (widths[idx] / 2 + SQUARE_BAND).astype(np.float32)[:, None]
     m = (x >= FINGER_BASE_X) & (x <= FINGER_TIP_X) & (np.abs(y) <= SQUARE_REACH) & (np.abs(z) < across)
+    y, z, m = _columns_read(m, y, z)
     n = np.maximum(m.sum(1), 1)
     dy, dz = _deviations(y, m, n), _deviations(z, m, n)
     syy, szz, syz = (dy * dy).sum(1) / n, (dz * dz).sum(1) / n, (dy * dz).sum(1) / n
@@ -99,6 +101,14 @@ def square_on_points(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, 
     poses[idx, :3, 1], poses[idx, :3, 2] = y_new, z_new
     turned[idx[ok & (np.abs(theta) > 1e-6)]] = True
     return poses, turned
+
+
+def _columns_read(m: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(arrays..., m), each (G, P) cut to the points some row of m reads: the rest change no sum, min or max."""
+    cols = m.any(axis=0)
+    if cols.all() or not cols.any():  # none read: the full arrays, so that every row still has a min and a max
+        return (*arrays, m)
+    return (*(a[:, cols] for a in arrays), m[:, cols])
 
 
 def _deviations(v: np.ndarray, m: np.ndarray, n: np.ndarray) -> np.ndarray:

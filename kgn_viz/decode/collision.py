@@ -135,25 +135,52 @@ def hand_bounds(R, t, centers, halves) -> tuple[np.ndarray, np.ndarray]:
     return (mid - ext).min(1), (mid + ext).max(1)
 
 
-def _surface_hits(R, t, centers, halves, points) -> np.ndarray:
+def _surface_hits(R, t, centers, halves, points, sweep=None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """(G,) bool: an observed point inside a palm or finger box. Many grasps go in ``nearby_groups``, each against
-    the points within its hands' ``hand_bounds``: the same hits for far fewer (grasp, point) pairs."""
+    the points within its hands' ``hand_bounds``: the same hits for far fewer (grasp, point) pairs.
+
+    ``sweep`` (G,) m: also (hits, stays), stays True where a point stays inside a box however far the hand backs
+    off along its approach, up to sweep: every back-off in that range hits too (``stays_inside``; False where
+    sweep is 0 or not known)."""
     pts = points_near(points, t)
     G = len(t)
     hits = np.zeros(G, bool)
+    stays = np.zeros(G, bool)
+    out = (lambda: hits) if sweep is None else (lambda: (hits, stays))
     if len(pts) == 0:
-        return hits
+        return out()
     if len(pts) == 1 or G == 1:  # one product: see below
-        return in_hand_boxes(*local_axes(pts, R, t), centers, halves).any(axis=1)
-    lo, hi = hand_bounds(R, t, centers, halves)
-    for g in nearby_groups(t, SURFACE_CHUNK):
-        near = points_in_box(pts, lo[g].min(0), hi[g].max(0))
-        # numpy rounds a (G, 3) x (3, P) product otherwise (BLAS's matrix-vector product) for a single grasp or
-        # point; with two or more of each, every value is the one the product over all of them gives
-        near = pts if len(near) == 1 else near
+        g, near = slice(None), pts
+        groups = [(g, near)]
+    else:
+        lo, hi = hand_bounds(R, t, centers, halves)
+        groups = []
+        for g in nearby_groups(t, SURFACE_CHUNK):
+            near = points_in_box(pts, lo[g].min(0), hi[g].max(0))
+            # numpy rounds a (G, 3) x (3, P) product otherwise (BLAS's matrix-vector product) for a single grasp or
+            # point; with two or more of each, every value is the one the product over all of them gives
+            groups.append((g, pts if len(near) == 1 else near))
+    for g, near in groups:
         if len(near):
-            hits[g] = in_hand_boxes(*local_axes(near, R[g], t[g]), centers[g], halves[g]).any(axis=1)
-    return hits
+            axes = local_axes(near, R[g], t[g])
+            hits[g] = in_hand_boxes(*axes, centers[g], halves[g]).any(axis=1)
+            if sweep is not None and hits[g].any() and sweep[g].max() > 0:
+                stays[g] = stays_inside(*axes, centers[g], halves[g], sweep[g]).any(axis=1)
+    return out()
+
+
+STAYS_SLACK = 1e-5  # m: far more than the float32 local axes' rounding, so a point that stays inside by this much
+# is inside at every back-off the check computes afresh
+
+
+def stays_inside(x, ay, az, centers, halves, sweep) -> np.ndarray:
+    """(G, P) bool: points (``local_axes``) inside a finger or the palm box for every back-off 0..sweep (G,) m along
+    the approach, with ``STAYS_SLACK`` to spare. Backing off by s moves a point's x to x + s, and y, z not at all."""
+    sweep = np.asarray(sweep, np.float64)[:, None]
+    c, h = np.array(centers, np.float64), np.array(halves, np.float64) - STAYS_SLACK
+    c[:, :, 0] -= sweep / 2  # x + s within [c - h, c + h] for all s in [0, sweep]
+    h[:, :, 0] -= sweep / 2
+    return in_hand_boxes(x, ay, az, c, h)  # a half below 0 (sweep longer than the box) holds no point
 
 
 def check_collisions(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, plane: TablePlane | None = None,

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from kgn_viz.conventions import FINGER_CLEARANCE
-from kgn_viz.decode.collision import RULE_KEYS as CL_KEYS, CollisionCheck, check_collisions
+from kgn_viz.decode.collision import RULE_KEYS as CL_KEYS, CollisionCheck, _surface_hits
 from kgn_viz.decode.level import rolled
 from kgn_viz.decode.workspace import RANSAC_TOL, sample_points
 from kgn_viz.gripper import collision_box_arrays, lowest_box_points
@@ -211,8 +211,15 @@ def _backoffs(poses, widths, points, depth, K, plane, *, margin, clearance, max_
     shift = np.full(G, np.nan)  # chosen back-off; NaN: not cleared
     reason = np.zeros(G, np.int8)  # 1 surface, 2 shadow (first failing rule at the table's own back-off)
     steps = BACKOFF_STEPS if surface_backoff else BACKOFF_STEPS[:1]
+    # the farthest back-off each grasp may be tried at: a surface point inside its hand all the way there rules out
+    # every step between, which then need no test (collision.stays_inside)
+    last = need + max([e for e in steps if e <= max_backoff + 1e-9] or [0.0])
+    last = np.where(last <= max_backoff + 1e-9, last, need + max_backoff)
+    hopeless = np.zeros(G, bool)
+    centers, halves = box_arrays(widths + 2 * clearance)
+    halves = np.maximum(halves - margin, 0.0)  # the surface test's boxes (collision.check_collisions)
     for j, extra in enumerate(steps):
-        idx = np.flatnonzero(~table & np.isnan(shift))
+        idx = np.flatnonzero(~table & np.isnan(shift) & ~hopeless)
         s = need[idx] + extra + (1e-6 if j == 0 else 0.0)
         ok_s = s <= max_backoff + 1e-9
         idx, s = idx[ok_s], s[ok_s]
@@ -223,7 +230,9 @@ def _backoffs(poses, widths, points, depth, K, plane, *, margin, clearance, max_
         ok = np.ones(len(idx), bool)
         if low0 is not None:  # an approach pointing up lowers the hand as it backs off
             ok &= low0[idx] + s * rise[idx] >= -1e-9
-        surf = ~check_collisions(moved, widths[idx], points, None, margin, clearance, 0.0, box_arrays).free
+        surf, stays = _surface_hits(moved[:, :3, :3], moved[:, :3, 3], centers[idx], halves[idx], points,
+                                    np.maximum(last[idx] - s, 0.0))
+        hopeless[idx[surf & stays]] = True
         shad = np.zeros(len(idx), bool)
         if shadow_depth > 0:  # only where the surface test passed: the cheaper test first
             shad[~surf] = shadow_hits(moved[~surf], widths[idx][~surf], depth, K, shadow_depth, margin, clearance,

@@ -47,14 +47,19 @@ RULE_KEYS = ("ws_beyond_range", "ws_below_plane", "ws_above_max_height", "ws_on_
 
 
 def sample_points(depth: np.ndarray, K: np.ndarray, max_range: float, n: int = SAMPLE_POINTS) -> np.ndarray:
-    """Camera-frame points (N, 3) of valid depth within ``max_range`` on a regular pixel grid of about n points."""
+    """Camera-frame points (N, 3) of valid depth within ``max_range`` on a regular pixel grid of about n points,
+    row by row. ``pixels_to_points``' arithmetic, on the valid pixels only (a strided view, not a pixel index:
+    the fine grids of the clearance decode are most of its per-frame cost otherwise)."""
     H, W = depth.shape
     step = max(1, int(np.sqrt(H * W / n)))
-    v, u = np.mgrid[step // 2 : H : step, step // 2 : W : step]
-    z = depth[v, u].astype(np.float64)
-    pts = pixels_to_points(np.stack([u, v], -1).astype(np.float64), z, K).reshape(-1, 3)
-    r = np.linalg.norm(pts, axis=1)
-    return pts[(z.reshape(-1) > MIN_DEPTH) & (r <= max_range)]
+    z = depth[step // 2 :: step, step // 2 :: step].astype(np.float64)
+    keep = z > MIN_DEPTH
+    zk = z[keep]
+    x = np.broadcast_to((np.arange(step // 2, W, step, dtype=np.float64) - K[0, 2]) / K[0, 0], z.shape)[keep] * zk
+    y = np.broadcast_to(((np.arange(step // 2, H, step, dtype=np.float64) - K[1, 2]) / K[1, 1])[:, None],
+                        z.shape)[keep] * zk
+    near = np.sqrt(x * x + y * y + zk * zk) <= max_range
+    return np.stack([x[near], y[near], zk[near]], -1)  # masking the columns: a (N, 3) row mask is several times slower
 
 
 def fit_plane_ransac(points: np.ndarray, iters: int = RANSAC_ITERS, tol: float = RANSAC_TOL,
