@@ -161,7 +161,7 @@ def test_decode_counts_the_pregrasp_check_and_reads_a_finer_surface_grid(scene_f
 def test_grouped_surface_test_hits_what_the_single_product_hits(G, P):
     """The surface test crops points per group of nearby grasps (speed); every grasp's hit must be the one the
     product over all grasps and points gives, with one grasp, one point and group edges included."""
-    from kgn_viz.decode.collision import _surface_hits, in_hand_boxes, local_axes, points_near
+    from kgn_viz.decode.collision import surface_hits, in_hand_boxes, local_axes, points_near
 
     rng = np.random.default_rng(G * 7 + P)
     q = rng.normal(size=(G, 4))
@@ -180,7 +180,7 @@ def test_grouped_surface_test_hits_what_the_single_product_hits(G, P):
     centers, halves = collision_box_arrays(rng.uniform(0.0, 0.1, G))
     near = points_near(pts, t)
     want = in_hand_boxes(*local_axes(near, R, t), centers, halves).any(axis=1)
-    got = _surface_hits(R, t, centers, halves, pts)
+    got = surface_hits(R, t, centers, halves, pts)
     assert np.array_equal(got, want)
     assert 0 < want.sum() < G or G <= 2 or P <= 2  # the case tests something: some hands hit, some do not
 

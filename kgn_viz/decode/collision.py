@@ -135,7 +135,7 @@ def hand_bounds(R, t, centers, halves) -> tuple[np.ndarray, np.ndarray]:
     return (mid - ext).min(1), (mid + ext).max(1)
 
 
-def _surface_hits(R, t, centers, halves, points, sweep=None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+def surface_hits(R, t, centers, halves, points, sweep=None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """(G,) bool: an observed point inside a palm or finger box. Many grasps go in ``nearby_groups``, each against
     the points within its hands' ``hand_bounds``: the same hits for far fewer (grasp, point) pairs.
 
@@ -211,7 +211,7 @@ def check_collisions(poses: np.ndarray, widths: np.ndarray, points: np.ndarray, 
         table = (low < 0) & ~backed
     surface = np.zeros(G, bool)
     if len(points):
-        surface = _surface_hits(R, t, centers, halves, points)
+        surface = surface_hits(R, t, centers, halves, points)
     free = ~table & ~surface
     return CollisionCheck(poses, free, {"cl_backed_off": int((backed & free).sum()), "cl_table": int(table.sum()),
                                         "cl_surface": int((surface & ~table).sum())})

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from kgn_viz.conventions import FINGER_CLEARANCE
-from kgn_viz.decode.collision import RULE_KEYS as CL_KEYS, CollisionCheck, _surface_hits
+from kgn_viz.decode.collision import RULE_KEYS as CL_KEYS, CollisionCheck, surface_hits
 from kgn_viz.decode.level import rolled
 from kgn_viz.decode.workspace import RANSAC_TOL, sample_points
 from kgn_viz.gripper import collision_box_arrays, lowest_box_points
@@ -230,7 +230,7 @@ def _backoffs(poses, widths, points, depth, K, plane, *, margin, clearance, max_
         ok = np.ones(len(idx), bool)
         if low0 is not None:  # an approach pointing up lowers the hand as it backs off
             ok &= low0[idx] + s * rise[idx] >= -1e-9
-        surf, stays = _surface_hits(moved[:, :3, :3], moved[:, :3, 3], centers[idx], halves[idx], points,
+        surf, stays = surface_hits(moved[:, :3, :3], moved[:, :3, 3], centers[idx], halves[idx], points,
                                     np.maximum(last[idx] - s, 0.0))
         hopeless[idx[surf & stays]] = True
         shad = np.zeros(len(idx), bool)
