@@ -189,7 +189,6 @@ DECODE_BOUNDS: dict[str, Bound] = {
     "repair_turn": Bound(0.0, 30.0, "repair_turn (deg, 0 = off)"),
     "level_angle": Bound(0.0, 45.0, "level_angle (deg, 0 = off)"),
     "pregrasp_check": Bound(0.0, 0.2, "pregrasp_check (m, 0 = off)"),
-    "approach_shadow": Bound(0.0, 0.2, "approach_shadow (m, 0 = off)"),
     "center_narrow": Bound(0.0, 0.1, "center_narrow (m, 0 = off)"),
     "square_narrow": Bound(0.0, 45.0, "square_narrow (deg, 0 = off)"),
     "surface_points": Bound(500, 200_000, "surface_points", whole=True),
@@ -270,9 +269,6 @@ class DecodeParams:
     # The hand backed off this far (m) along its approach, where the trial and a robot start it (5 cm), must also
     # clear the table plane and the observed surface (0 = off): with the grasp pose it bounds the whole approach.
     pregrasp_check: float = 0.0
-    # The shadow test (shadow_depth) also with the hand backed off along its approach every APPROACH_STEP (1 cm) up to
-    # this far (m, 0 = off): a finger that passes through the unseen back of a box on its way in (docs/holds.md).
-    approach_shadow: float = 0.0
     # Observed points on the depth image's pixel grid that the surface test reads (finer: a finger clipping an edge
     # between grid points is seen; the success score keeps its own 6000).
     surface_points: int = SURFACE_POINTS

@@ -7,9 +7,7 @@ import numpy as np
 from kgn_viz.keypoints import class_range_deg
 from kgn_viz.rates import pct, tolerance_label
 from kgn_viz.decode import collision
-from kgn_viz.decode.occlusion import (
-    APPROACH_KEY, APPROACH_LABEL, REPAIRED_KEY, REPAIRED_LABEL, SHADOW_KEY, SHADOW_LABEL, TURNED_KEY, TURNED_LABEL,
-)
+from kgn_viz.decode.occlusion import REPAIRED_KEY, REPAIRED_LABEL, SHADOW_KEY, SHADOW_LABEL, TURNED_KEY, TURNED_LABEL
 from kgn_viz.types import RGBDFrame
 from kgn_viz.decode.workspace import RULE_KEYS, RULE_LABELS
 from kgn_viz.app.robot_view import execution_rows, gripper_rows
@@ -76,7 +74,6 @@ def collision_rows(c: dict) -> str:
         f"| collision: kept, {TURNED_LABEL} | {c[TURNED_KEY]} |\n" if TURNED_KEY in c else "") + (
         f"| collision: removed, {collision.PREGRASP_LABEL} | {c[collision.PREGRASP_KEY]} |\n"
         if collision.PREGRASP_KEY in c else "") + (
-        f"| collision: removed, {APPROACH_LABEL} | {c[APPROACH_KEY]} |\n" if APPROACH_KEY in c else "") + (
         f"| collision: levelled into the table plane | {c['levelled']} |\n" if "levelled" in c else "") + (
         f"| collision: centred on what lies between the fingers | {c['centred']} |\n" if "centred" in c else "")
 

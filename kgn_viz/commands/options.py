@@ -67,8 +67,6 @@ DECODE_OPTIONS = {
                       "this many degrees, to close square across the elongated object between its pads (0 = off)."),
     "pregrasp_check": ("--pregrasp-check", "Collision check: the hand backed off this far along its approach (m; the "
                        "pregrasp, 5 cm in the trial) must clear the table plane and the observed surface too (0 = off)."),
-    "approach_shadow": ("--approach-shadow", "Collision check: the occluded-space test (--shadow-depth) also with "
-                        "the hand backed off along its approach every 1 cm up to this far (m; 0 = off)."),
     "surface_points": ("--surface-points", "Collision check: observed points on the depth image's pixel grid that the "
                        "surface test reads (more: finer, slower)."),
     "min_success": ("--min-success", "Drop grasps whose learned trial-success probability (decode.score) is below "

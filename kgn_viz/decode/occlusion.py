@@ -34,9 +34,6 @@ from kgn_viz.types import TablePlane
 SHADOW_KEY = "cl_shadow"  # Grasps.counts: dropped because the hand reaches into an occluded region
 RULE_KEYS = CL_KEYS + (SHADOW_KEY,)
 SHADOW_LABEL = "into the occluded space behind the surface"
-APPROACH_KEY = "cl_approach_shadow"  # Grasps.counts: dropped because the hand meets the occluded space on its way in
-APPROACH_LABEL = "through the occluded space on the approach"
-APPROACH_STEP = 0.01  # m between the hand positions along the approach that approach_shadow tests
 BACKOFF_STEPS = (0.0, 0.003, 0.006, 0.01, 0.015, 0.02)  # m beyond the table's own back-off
 WIDEN_STEPS = (0.005, 0.01, 0.015, 0.02, 0.03)  # m: the openings a repair tries, narrowest first
 REPAIRED_KEY = "cl_widened"  # Grasps.counts: kept by opening the hand wider (repair_width)
@@ -52,10 +49,7 @@ NOISE_SAMPLES = 1000  # depth pixels on a regular grid: a few hundred table inli
 
 def describe(counts: dict) -> str:
     """One line on what the shadow test removed ('' when it did not run)."""
-    if SHADOW_KEY not in counts:
-        return ""
-    line = f"clearance removed {counts[SHADOW_KEY]} {SHADOW_LABEL}"
-    return line + (f", {counts[APPROACH_KEY]} {APPROACH_LABEL}" if APPROACH_KEY in counts else "")
+    return f"clearance removed {counts[SHADOW_KEY]} {SHADOW_LABEL}" if SHADOW_KEY in counts else ""
 
 
 def plane_noise(depth: np.ndarray, K: np.ndarray, plane: TablePlane | None, max_range: float) -> float:
@@ -106,25 +100,6 @@ def shadow_hits(poses: np.ndarray, widths: np.ndarray, depth: np.ndarray, K: np.
     z, D, inside = hand_depths(poses, widths, depth, K, clearance, margin, box_arrays)
     behind = z - D
     return (inside & (D > 0) & (behind > margin) & (behind < shadow_depth)).any(axis=1)
-
-
-def approach_shadow_hits(poses: np.ndarray, widths: np.ndarray, depth: np.ndarray, K: np.ndarray, distance: float,
-                         shadow_depth: float, margin: float = 0.004, clearance: float = FINGER_CLEARANCE,
-                         box_arrays=collision_box_arrays) -> np.ndarray:
-    """(G,) True where the hand backed off along its approach by some multiple of ``APPROACH_STEP`` up to
-    ``distance`` meets the occluded space (``shadow_hits``): the way in, which the grasp pose's own test does not
-    see, passes through the unseen back of an object."""
-    poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
-    hits = np.zeros(len(poses), bool)
-    for s in np.arange(1, int(round(distance / APPROACH_STEP)) + 1) * APPROACH_STEP:
-        todo = np.flatnonzero(~hits)
-        if len(todo) == 0:
-            break
-        moved = poses[todo].copy()
-        moved[:, :3, 3] -= s * moved[:, :3, 0]
-        hits[todo] = shadow_hits(moved, np.asarray(widths).reshape(-1)[todo], depth, K, shadow_depth, margin,
-                                 clearance, box_arrays)
-    return hits
 
 
 def hand_depths(poses: np.ndarray, widths: np.ndarray, depth: np.ndarray, K: np.ndarray, clearance: float,

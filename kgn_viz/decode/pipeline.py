@@ -32,8 +32,7 @@ The steps, in the code's order (docs/conventions.md shows this list; a test keep
    turning it about its approach (up to that many degrees) to close square across an elongated
    object; the surface test reads
    `surface_points` grid points; with `pregrasp_check`, the hand that far back along its approach
-   (where the approach starts) must clear the table plane and the observed surface too, and with
-   `approach_shadow` the hand every 1 cm back along its approach up to that far the occluded space.
+   (where the approach starts) must clear the table plane and the observed surface too.
 8. Workspace filter (`workspace`, `decode.workspace`): centers beyond `max_range`, below
    `min_height` or above `max_height` over the table plane, or over a pixel that sees the table
    itself (`min_surface_height`) are dropped.
@@ -60,9 +59,7 @@ from kgn_viz.decode.original import original_candidates
 from kgn_viz.decode.collision import (
     PREGRASP_KEY, RULE_KEYS as CL_KEYS, SAMPLE_POINTS, check_collisions, observed_points, pregrasp_clear,
 )
-from kgn_viz.decode.occlusion import (
-    APPROACH_KEY, REPAIRED_KEY, SHADOW_KEY, TURNED_KEY, approach_shadow_hits, clear_grasps, plane_noise,
-)
+from kgn_viz.decode.occlusion import REPAIRED_KEY, SHADOW_KEY, TURNED_KEY, clear_grasps, plane_noise
 from kgn_viz.decode.centering import center_narrow, fine_grid
 from kgn_viz.decode.score import SuccessModel, success_scores
 from kgn_viz.gripper import PANDA_MAX_WIDTH, collision_box_arrays
@@ -297,11 +294,6 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
             ok = pregrasp_clear(poses, det.widths, points, plane, params.pregrasp_check, params.collision_margin,
                                 params.finger_clearance, boxes)
             counts[PREGRASP_KEY] = int((~ok).sum())
-            poses, reproj, det = poses[ok], reproj[ok], _subset(det, ok)
-        if params.approach_shadow > 0 and params.shadow_depth > 0:  # the way in, through what the camera cannot see
-            ok = ~approach_shadow_hits(poses, det.widths, frame.depth, frame.K, params.approach_shadow,
-                                       params.shadow_depth, params.collision_margin, params.finger_clearance, boxes)
-            counts[APPROACH_KEY] = int((~ok).sum())
             poses, reproj, det = poses[ok], reproj[ok], _subset(det, ok)
         lap("collision")
     if params.workspace:
