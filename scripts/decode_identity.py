@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
@@ -46,7 +47,7 @@ def save(out: Path, sims: list[str], reals: list[str], presets: list[str]) -> No
             t0 = time.perf_counter()
             g = decode(raw, frame, DecodeParams().with_preset(preset))
             ms[preset].append(time.perf_counter() - t0)
-            key = f"{path}|{preset}|"
+            key = f"{os.path.abspath(path)}|{preset}|"  # absolute: saves made from other folders compare
             res.update({key + "poses": g.poses, key + "widths": g.widths, key + "scores": g.scores,
                         key + "success": np.zeros(0) if g.success is None else g.success,
                         key + "counts": np.array(json.dumps(g.counts, sort_keys=True))})

@@ -213,8 +213,7 @@ def _backoffs(poses, widths, points, depth, K, plane, *, margin, clearance, max_
     steps = BACKOFF_STEPS if surface_backoff else BACKOFF_STEPS[:1]
     # the farthest back-off each grasp may be tried at: a surface point inside its hand all the way there rules out
     # every step between, which then need no test (collision.stays_inside)
-    last = need + max([e for e in steps if e <= max_backoff + 1e-9] or [0.0])
-    last = np.where(last <= max_backoff + 1e-9, last, need + max_backoff)
+    last = np.minimum(need + max(e for e in steps), max_backoff + 1e-9)
     hopeless = np.zeros(G, bool)
     centers, halves = box_arrays(widths + 2 * clearance)
     halves = np.maximum(halves - margin, 0.0)  # the surface test's boxes (collision.check_collisions)
