@@ -146,12 +146,10 @@ def surface_hits(R, t, centers, halves, points, sweep=None) -> np.ndarray | tupl
     G = len(t)
     hits = np.zeros(G, bool)
     stays = np.zeros(G, bool)
-    out = (lambda: hits) if sweep is None else (lambda: (hits, stays))
-    if len(pts) == 0:
-        return out()
     if len(pts) == 1 or G == 1:  # one product: see below
-        g, near = slice(None), pts
-        groups = [(g, near)]
+        groups = [(slice(None), pts)]
+    elif len(pts) == 0:
+        groups = []
     else:
         lo, hi = hand_bounds(R, t, centers, halves)
         groups = []
@@ -166,7 +164,7 @@ def surface_hits(R, t, centers, halves, points, sweep=None) -> np.ndarray | tupl
             hits[g] = in_hand_boxes(*axes, centers[g], halves[g]).any(axis=1)
             if sweep is not None and hits[g].any() and sweep[g].max() > 0:
                 stays[g] = stays_inside(*axes, centers[g], halves[g], sweep[g]).any(axis=1)
-    return out()
+    return hits if sweep is None else (hits, stays)
 
 
 STAYS_SLACK = 1e-5  # m: far more than the float32 local axes' rounding, so a point that stays inside by this much

@@ -202,8 +202,9 @@ def _backoffs(poses, widths, points, depth, K, plane, *, margin, clearance, max_
     table_plane = raised(plane, table_clearance)
     need = np.zeros(G)
     low0 = rise = None
+    centers, full = box_arrays(widths + 2 * clearance)  # the hand opened as executed: the plane meets it exactly
+    halves = np.maximum(full - margin, 0.0)  # the surface test's boxes (collision.check_collisions)
     if table_plane is not None:
-        centers, full = box_arrays(widths + 2 * clearance)
         low0 = lowest_box_points(R, poses[:, :3, 3], centers, full, table_plane.normal, table_plane.d)
         rise = -(R[:, :, 0] @ table_plane.normal)  # height gained per metre moved back along the approach
         need = np.where(low0 < 0, np.where(rise > 1e-6, -low0 / np.maximum(rise, 1e-6), np.inf), 0.0)
@@ -215,8 +216,6 @@ def _backoffs(poses, widths, points, depth, K, plane, *, margin, clearance, max_
     # every step between, which then need no test (collision.stays_inside)
     last = np.minimum(need + max(e for e in steps), max_backoff + 1e-9)
     hopeless = np.zeros(G, bool)
-    centers, halves = box_arrays(widths + 2 * clearance)
-    halves = np.maximum(halves - margin, 0.0)  # the surface test's boxes (collision.check_collisions)
     for j, extra in enumerate(steps):
         idx = np.flatnonzero(~table & np.isnan(shift) & ~hopeless)
         s = need[idx] + extra + (1e-6 if j == 0 else 0.0)
