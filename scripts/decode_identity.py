@@ -45,7 +45,7 @@ def save(out: Path, sims: list[str], reals: list[str], presets: list[str]) -> No
         raw = pred.forward(frame)
         for preset in presets:
             t0 = time.perf_counter()
-            g = decode(raw, frame, DecodeParams().with_preset(preset))
+            g = decode(raw, frame, _params(DecodeParams, preset))
             ms[preset].append(time.perf_counter() - t0)
             key = f"{os.path.abspath(path)}|{preset}|"  # absolute: saves made from other folders compare
             res.update({key + "poses": g.poses, key + "widths": g.widths, key + "scores": g.scores,
@@ -54,6 +54,16 @@ def save(out: Path, sims: list[str], reals: list[str], presets: list[str]) -> No
     np.savez(out, **res)
     print(f"{len(paths)} frames to {out}; median decode " +
           ", ".join(f"{p} {np.median(v) * 1e3:.2f} ms" for p, v in ms.items()))
+
+
+def _params(DecodeParams, spec: str):
+    """A preset, with fields on top: ``hold+surface_points=48000``."""
+    name, *fields = spec.split("+")
+    p = DecodeParams().with_preset(name)
+    for f in fields:
+        k, v = f.split("=")
+        p = p.with_(**{k: type(getattr(p, k))(float(v)) if not isinstance(getattr(p, k), str) else v})
+    return p
 
 
 def compare(a_path: Path, b_path: Path, tol: float) -> int:
@@ -91,7 +101,7 @@ def main() -> None:
     s.add_argument("out", type=Path)
     s.add_argument("--sim", action="append", default=[], help="a generated split: every test view")
     s.add_argument("--real", action="append", default=[], help="a folder of real frames")
-    s.add_argument("--preset", action="append", default=None, help="default: coverage and hold")
+    s.add_argument("--preset", action="append", default=None, help="default: coverage and hold; fields on top: hold+surface_points=48000")
     c = sub.add_parser("compare")
     c.add_argument("a", type=Path)
     c.add_argument("b", type=Path)
