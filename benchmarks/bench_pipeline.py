@@ -35,7 +35,7 @@ def main() -> None:
     ap.add_argument("--solver", default="IPPE")
     ap.add_argument("--keypoints", default="box")
     ap.add_argument("--preset", default=None,
-                    help="time a decode preset (coverage | hold | paper) at its own threshold and top-k, the default "
+                    help="time a decode preset (coverage | hold | hold-fine | paper) at its own threshold and top-k, the default "
                          "detections' instead of exactly 100 (threshold 0, top-k 100, orientation check off)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a DecodeParams field (repeatable), e.g. --set shadow_depth=0 to time the previous check")

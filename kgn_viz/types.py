@@ -317,20 +317,24 @@ class DecodeParams:
 # Named decodes (CLI --preset, the app's "Decode preset"). coverage is the default; hold is the setting for grasps
 # a robot will execute (docs/holds.md: chosen on validation splits by docs/eval/holds_level_rule.txt, its top-k by
 # holds_fourth_rule.txt, its surface back-off by holds_fifteenth_rule.txt; it holds more often in pybullet and passes
-# graspnet-baseline's collision judge on real frames, at about the default's coverage and half its frame rate); paper
-# is the paper's decode (3x3 peaks, threshold 0.3, no reprojection cap).
+# graspnet-baseline's collision judge on real frames, at about the default's coverage and half its frame rate);
+# hold-fine is hold with its surface test on every 2nd pixel (the nineteenth pass, docs/eval/holds_nineteenth_rule.txt:
+# more of its grasps hold and pass the judge, a little coverage less, its decode up to 1.5 x hold's); paper is the
+# paper's decode (3x3 peaks, threshold 0.3, no reprojection cap).
 DEFAULT_PRESET = "coverage"  # the name of DecodeParams() among the presets
+_HOLD = dict(collision_margin=-0.003, width_margin=0.01, shadow_depth=0.02, noise_k=3.0,
+             level_angle=20.0, repair_width=0.03, repair_turn=20.0,
+             # the fifteenth pass (docs/eval/holds_fifteenth_rule.txt): a hand touching the observed surface
+             # backs off up to 6 mm (the table's back-off too) instead of being dropped; the score bar is 0.3
+             surface_backoff=True, max_backoff=0.006, min_success=0.3,
+             topk=300,  # the fourth pass
+             pregrasp_check=0.05, surface_points=12000,  # the sixth pass (docs/eval/holds_sixth_rule.txt)
+             center_narrow=0.04,  # the seventh (docs/eval/holds_seventh_rule.txt)
+             square_narrow=10.0)  # the eleventh (docs/eval/holds_eleventh_rule.txt)
 DECODE_PRESETS: dict[str, dict] = {
     "coverage": {},
-    "hold": dict(collision_margin=-0.003, width_margin=0.01, shadow_depth=0.02, noise_k=3.0,
-                 level_angle=20.0, repair_width=0.03, repair_turn=20.0,
-                 # the fifteenth pass (docs/eval/holds_fifteenth_rule.txt): a hand touching the observed surface
-                 # backs off up to 6 mm (the table's back-off too) instead of being dropped; the score bar is 0.3
-                 surface_backoff=True, max_backoff=0.006, min_success=0.3,
-                 topk=300,  # the fourth pass
-                 pregrasp_check=0.05, surface_points=12000,  # the sixth pass (docs/eval/holds_sixth_rule.txt)
-                 center_narrow=0.04,  # the seventh (docs/eval/holds_seventh_rule.txt)
-                 square_narrow=10.0),  # the eleventh (docs/eval/holds_eleventh_rule.txt)
+    "hold": _HOLD,
+    "hold-fine": dict(_HOLD, surface_points=48000),
     "paper": dict(threshold=0.3, nms_kernel=3, max_reproj=0.0),
 }
 PRESET_FIELDS = tuple(dict.fromkeys(f for kw in DECODE_PRESETS.values() for f in kw))

@@ -9,7 +9,7 @@ from kgn_viz.types import DecodeParams
 
 def test_hold_preset_sets_the_decode_and_coverage_restores_it(page, app):
     panels, s = app.panels, app.state
-    assert dropdown_options(page, panels.kgn.preset) == ["coverage", "hold", "paper", "custom"]
+    assert dropdown_options(page, panels.kgn.preset) == ["coverage", "hold", "hold-fine", "paper", "custom"]
     choose(page, panels.kgn.preset, "hold")
     hold = DecodeParams().with_preset("hold")
     wait_until(lambda: s.params == hold, what="the hold preset's decode")
@@ -20,6 +20,9 @@ def test_hold_preset_sets_the_decode_and_coverage_restores_it(page, app):
     # hold backs hands off the surface (its fifteenth pass): the row counts them, whichever way the scene goes
     assert f"| collision: kept, backed off along the approach | {s.grasps.counts['cl_backed_off']} |" in \
         panels.metrics_tab.metrics.content
+    choose(page, panels.kgn.preset, "hold-fine")  # hold's decode with the finer surface grid
+    wait_until(lambda: s.params == DecodeParams().with_preset("hold-fine"), what="the hold-fine preset's decode")
+    wait_until(lambda: s.grasps.counts.get("cl_surface") is not None, what="hold-fine's collision counts")
     choose(page, panels.kgn.preset, "paper")
     wait_until(lambda: s.params.nms_kernel == 3 and s.params.threshold == 0.3 and s.params.min_success == 0.0,
                what="the paper's decode")

@@ -174,4 +174,5 @@ def test_predict_preset_hold_and_typed_options_on_top(tmp_path):
     assert len(p_mine["grasps"]) <= len(p_hold["grasps"])
     assert all(g["success"] >= want.min_success for g in p_hold["grasps"])
     r = CliRunner().invoke(app, ["predict", frame, "--rrd", "off", "--preset", "fast"])
-    assert r.exit_code == 2 and "coverage, hold, paper" in r.output
+    said = " ".join(r.output.replace("│", " ").split())  # the error box wraps its lines
+    assert r.exit_code == 2 and "coverage, hold, hold-fine, paper" in said

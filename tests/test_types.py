@@ -114,10 +114,12 @@ def test_presets_replace_each_other_and_are_recognised():
     assert paper.with_preset("coverage") == base
     assert preset_name(hold.with_(min_success=0.7)) is None
     assert base.with_(solver="EPNP").with_preset("hold").solver == "EPNP"  # fields no preset sets stay
-    assert set(DECODE_PRESETS) == {"coverage", "hold", "paper"}
+    fine = paper.with_preset("hold-fine")  # hold with its surface test on a finer grid, nothing else
+    assert preset_name(fine) == "hold-fine" and fine.surface_points == 48000 and fine.with_(surface_points=12000) == hold
+    assert set(DECODE_PRESETS) == {"coverage", "hold", "hold-fine", "paper"}
     try:
         base.with_preset("fast")
     except ParamError as e:
-        assert "coverage, hold, paper" in str(e)
+        assert "coverage, hold, hold-fine, paper" in str(e)
     else:
         raise AssertionError("an unknown preset must be refused")

@@ -95,11 +95,12 @@ def decode_option(field: str):
 
 
 def preset_option():
-    """``--preset coverage|hold|paper`` (DECODE_PRESETS): a named decode; options typed beside it win."""
+    """``--preset coverage|hold|hold-fine|paper`` (DECODE_PRESETS): a named decode; options typed beside it win."""
     return typer.Option(DEFAULT_PRESET, "--preset", callback=_check_preset,
                         help="A named decode: coverage (the default), hold (grasps to execute: they hold in physics "
-                             "and clear real surfaces, at half the frame rate; docs/holds.md) or paper (the paper's "
-                             "decode). Options typed beside it override its values.")
+                             "and clear real surfaces, at half the frame rate; docs/holds.md), hold-fine (hold with a "
+                             "finer surface test: more of its grasps hold, its decode up to 1.5 x slower) or paper "
+                             "(the paper's decode). Options typed beside it override its values.")
 
 
 def _check_preset(value: str) -> str:
