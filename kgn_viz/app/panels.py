@@ -31,8 +31,9 @@ from kgn_viz.rates import tolerance_label
 
 NO_FILE = "(choose a file)"
 PRESET_HINT = ("coverage: the default, the fastest; hold: grasps to execute (they hold in pybullet and clear real "
-               "surfaces, at about the default's coverage and half its speed: docs/holds.md); paper: the paper's "
-               "decode; custom: shown when the sliders match no preset (choosing it changes nothing).")
+               "surfaces, at about the default's coverage and half its speed: docs/holds.md); hold-fine: hold with "
+               "a finer surface test (more grasps hold, a slower decode); paper: the paper's decode; custom: shown "
+               "when the sliders match no preset (choosing it changes nothing).")
 CUSTOM_PRESET = "custom"  # the dropdown's entry for a decode that matches no preset
 PRESET_OPTIONS = (*DECODE_PRESETS, CUSTOM_PRESET)
 
