@@ -33,7 +33,7 @@ def save(out: Path, sims: list[str], reals: list[str], presets: list[str]) -> No
     from kgn_viz.io.npz import load_npz
     from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor
     from kgn_viz.synth.dataset import list_views
-    from kgn_viz.types import DecodeParams
+    from holds_sweep import parse_variant  # presets with fields on top: hold+surface_points=48000
 
     print("kgn_viz from", kgn_viz.__file__, flush=True)
     pred = Predictor.load(DEFAULT_CHECKPOINT, runtime="auto")
@@ -45,7 +45,7 @@ def save(out: Path, sims: list[str], reals: list[str], presets: list[str]) -> No
         raw = pred.forward(frame)
         for preset in presets:
             t0 = time.perf_counter()
-            g = decode(raw, frame, _params(DecodeParams, preset))
+            g = decode(raw, frame, parse_variant(preset))
             ms[preset].append(time.perf_counter() - t0)
             key = f"{os.path.abspath(path)}|{preset}|"  # absolute: saves made from other folders compare
             res.update({key + "poses": g.poses, key + "widths": g.widths, key + "scores": g.scores,
@@ -54,16 +54,6 @@ def save(out: Path, sims: list[str], reals: list[str], presets: list[str]) -> No
     np.savez(out, **res)
     print(f"{len(paths)} frames to {out}; median decode " +
           ", ".join(f"{p} {np.median(v) * 1e3:.2f} ms" for p, v in ms.items()))
-
-
-def _params(DecodeParams, spec: str):
-    """A preset, with fields on top: ``hold+surface_points=48000``."""
-    name, *fields = spec.split("+")
-    p = DecodeParams().with_preset(name)
-    for f in fields:
-        k, v = f.split("=")
-        p = p.with_(**{k: type(getattr(p, k))(float(v)) if not isinstance(getattr(p, k), str) else v})
-    return p
 
 
 def compare(a_path: Path, b_path: Path, tol: float) -> int:

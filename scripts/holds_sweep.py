@@ -78,10 +78,10 @@ def variants() -> dict[str, DecodeParams]:
         for t in (0.5, 0.7, 0.8):
             v[f"base_s{t * 100:g}"] = dict(min_success=t)
             v[f"clear_s{t * 100:g}"] = dict(clear, min_success=t)
-    if "repair_turn" in fields:  # the third pass's choice (docs/eval/holds_level_rule.txt), the "hold" preset
+    if "repair_turn" in fields:  # the named decodes (coverage, hold, hold-fine, paper) where the code has them
         from kgn_viz.types import DECODE_PRESETS
 
-        v["hold"] = DECODE_PRESETS["hold"]
+        v.update(DECODE_PRESETS)
     return {k: BASE.with_(**kw) for k, kw in v.items()}
 
 

@@ -160,6 +160,7 @@ def test_decode_counts_the_pregrasp_check_and_reads_a_finer_surface_grid(scene_f
 def test_hold_fine_sees_a_rod_thinner_than_the_hold_grids_spacing():
     """hold reads every 5th pixel, hold-fine every 2nd (the nineteenth pass): a 3-pixel rod between hold's grid columns
     (its fingertips clipped box edges so) is in a finger to hold-fine only."""
+    from kgn_viz.conventions import FINGER_CLEARANCE
     from kgn_viz.types import DECODE_PRESETS
 
     K = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
@@ -167,7 +168,7 @@ def test_hold_fine_sees_a_rod_thinner_than_the_hold_grids_spacing():
     depth[:, 303:306] = 0.6  # hold's grid reads columns 2, 7, ..., 302, 307; hold-fine's 1, 3, ..., 303, 305
     rod_x = (304 - K[0, 2]) * 0.6 / K[0, 0]
     width = 0.04
-    (fhalf, T_finger), _, _ = collision_boxes(width + 2 * 0.01)
+    (_, T_finger), _, _ = collision_boxes(width + 2 * FINGER_CLEARANCE)
     # approach along the camera's z, closing axis along its x, the +z finger's middle on the rod
     R = np.array([[0.0, 0, 1], [0, -1, 0], [1, 0, 0]])  # gripper x = camera z, gripper z = camera x
     pose = make_pose(R, np.array([rod_x - T_finger[2, 3], 0.0, 0.6 - T_finger[0, 3]]))
