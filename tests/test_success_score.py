@@ -137,3 +137,24 @@ def test_a_score_file_uses_the_features_it_names(tmp_path):
     assert np.allclose(m.predict(feats), m.predict(other))
     z = np.clip((feats[:, FEATURES.index("score")] - 0.5) / 0.1, -6, 6)  # standardised, clipped as the model does
     assert np.allclose(m.predict(feats), 1 / (1 + np.exp(-2.0 * z)))
+
+
+def test_tip_and_ray_features_read_where_the_fingertips_go():
+    """tip_behind: how far the fingertips lie behind the observed depth (a wall 5 cm in front of them reads 5 cm);
+    ray_closing: 1 when the closing axis runs along the camera ray, 0 across it (the far finger's side unseen)."""
+    from kgn_viz.conventions import DEFAULT_K
+    from kgn_viz.gripper import FINGER_TIP_X
+
+    depth = np.full((480, 640), 0.5, np.float32)  # a wall 0.5 m from the camera
+    tip_z = 0.55
+    along = np.eye(4)  # approach +z (away from the camera), closing axis along camera x: across the ray
+    along[:3, :3] = np.array([[0, 0, 1], [0, 1, 0], [-1, 0, 0]], float).T  # columns: approach, y, closing
+    along[:3, 3] = [0.0, 0.0, tip_z - FINGER_TIP_X]
+    side = np.eye(4)  # approach along camera x, closing axis along the ray (camera z)
+    side[:3, 3] = [0.0, 0.0, 0.6]
+    f = grasp_features(np.stack([along, side]), np.array([0.04, 0.04]), np.full(2, 0.5), np.full(2, 0.5), depth,
+                       DEFAULT_K, None, None)
+    tip, ray = f[:, FEATURES.index("tip_behind")], f[:, FEATURES.index("ray_closing")]
+    assert tip[0] == pytest.approx(tip_z - 0.5, abs=1e-3)
+    assert ray[0] == pytest.approx(0.0, abs=1e-9) and ray[1] == pytest.approx(1.0, abs=1e-9)
+    assert f[0, FEATURES.index("shadow_10cm")] > f[0, FEATURES.index("shadow_2cm")]  # the whole hand 2-10 cm behind

@@ -76,6 +76,8 @@ def _unit_grid(n: tuple[int, int, int]) -> np.ndarray:
 
 
 _FINGER_UNIT, _PALM_UNIT = _unit_grid(FINGER_GRID), _unit_grid(PALM_GRID)
+# hand_samples' columns on the two fingers' tip faces (approach x at its largest: the fingers reach that far)
+TIP_SAMPLES = np.concatenate([np.flatnonzero(_FINGER_UNIT[:, 0] == 1.0) + k * len(_FINGER_UNIT) for k in (0, 1)])
 
 
 def hand_samples(widths: np.ndarray, clearance: float, margin: float, box_arrays=collision_box_arrays) -> np.ndarray:

@@ -4,7 +4,8 @@ A small model (logistic regression or a one-hidden-layer MLP, plain JSON of its 
 ``assets/success_score.json``) on cheap geometric features of each decoded grasp and the depth
 around it (``FEATURES``): the network's score and PnP error, the width, the approach's angle to the
 table normal, the heights of the center and of the hand's lowest point over the table, how much of
-the hand lies just behind the observed surface (the shadow) or just in front of it, how many observed
+the hand lies just behind the observed surface (the shadow) or just in front of it, how far behind it the fingertips
+reach and how much the closing axis runs along the camera ray (the far finger's side unseen), how many observed
 points the hand boxes and the closing region hold, how far the object between the pads reaches up them, and
 how far it extends on either side of the fingers (a stick held near its end). Trained on trial
 outcomes of generated scenes only (scripts/score_train.py; docs/holds.md). ``DecodeParams``:
@@ -22,7 +23,7 @@ import numpy as np
 
 from kgn_viz.conventions import FINGER_CLEARANCE
 from kgn_viz.decode.collision import in_hand_boxes, local_axes, points_near
-from kgn_viz.decode.occlusion import hand_depths
+from kgn_viz.decode.occlusion import TIP_SAMPLES, hand_depths
 from kgn_viz.gripper import FINGER_TIP_X, collision_box_arrays, lowest_box_points
 from kgn_viz.types import TablePlane
 
@@ -30,7 +31,7 @@ SCORE_FILE = Path(__file__).resolve().parents[2] / "assets" / "success_score.jso
 FEATURES = (
     "score", "log_reproj", "width", "approach_down", "center_height", "low_height", "cam_dist",
     "shadow_2cm", "shadow_5cm", "near_surface", "front_gap", "log_in_boxes", "log_in_boxes_5mm",
-    "log_between", "fill", "pad_overlap", "side_min", "side_span",
+    "log_between", "fill", "pad_overlap", "side_min", "side_span", "ray_closing", "shadow_10cm", "tip_behind",
 )  # not the frame's depth noise: renders have none, so the trials cannot teach what it does
 SIDE_REACH = 0.08  # m along the fingers' depth axis: the side features read the object this far either side
 CLIP = 6.0  # standardised features are clipped to +-CLIP: a frame unlike the training scenes cannot saturate the score
@@ -63,6 +64,8 @@ def grasp_features(poses: np.ndarray, widths: np.ndarray, scores: np.ndarray, re
          "width": widths, "approach_down": -(approach @ up), "center_height": np.clip(center_h, -0.05, 0.3),
          "low_height": np.clip(low, -0.02, 0.05), "cam_dist": np.linalg.norm(t, axis=1)}
     f.update(_depth_features(poses, widths, depth, K, clearance, box_arrays))
+    # the far finger's side of the object is unseen when the closing axis runs along the camera ray (twenty-second pass)
+    f["ray_closing"] = np.abs(np.einsum("gi,gi->g", R[:, :, 2], t / np.maximum(np.linalg.norm(t, axis=1), 1e-9)[:, None]))
     f.update(_point_features(R, t, widths, points, clearance, box_arrays))
     for j, name in enumerate(FEATURES):
         out[:, j] = f[name]
@@ -76,8 +79,12 @@ def _depth_features(poses, widths, depth, K, clearance, box_arrays) -> dict:
     behind = np.where(seen, z - D, np.nan)
     n = np.maximum(seen.sum(1), 1)
     front = np.where(seen & (behind <= SHADOW_MIN), D - z, np.inf).min(1)
+    tip = np.where(seen[:, TIP_SAMPLES], z[:, TIP_SAMPLES] - D[:, TIP_SAMPLES], -np.inf).max(1)
     return {"shadow_2cm": ((behind > SHADOW_MIN) & (behind < 0.02)).sum(1) / n,
             "shadow_5cm": ((behind > SHADOW_MIN) & (behind < 0.05)).sum(1) / n,
+            "shadow_10cm": ((behind > SHADOW_MIN) & (behind < 0.10)).sum(1) / n,
+            # the farthest a fingertip lies behind the observed surface: a wide box's unseen far side is there
+            "tip_behind": np.clip(np.where(np.isfinite(tip), tip, 0.0), -0.05, 0.15),
             "near_surface": ((behind > -0.005) & (behind <= SHADOW_MIN)).sum(1) / n,
             "front_gap": np.clip(np.where(np.isfinite(front), front, 0.05), -0.004, 0.05)}
 
