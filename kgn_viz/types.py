@@ -17,6 +17,7 @@ from kgn_viz.keypoints import KEYPOINT_TYPES
 
 TOPK_RANGE = (1, 1000)  # detections kept before PnP (the paper uses 100)
 NMS_KERNEL_MAX = 99  # peak suppression window, output pixels
+SUCCESS_MODELS = ("base", "far-tip")  # the shipped success scores (decode.score.SCORE_FILES)
 RANKS = ("score", "reproj", "success")  # success: decode.score's learned trial-success probability, descending
 SOLVERS = ("ITERATIVE", "EPNP", "P3P", "AP3P", "IPPE", "IPPE_SQUARE", "SQPNP")  # OpenCV PnP solvers (decode.pnp says which takes which keypoint set)
 REFINE_MODES = ("off", "surface", "learned")  # depth refinement (decode.refine)
@@ -277,6 +278,9 @@ class DecodeParams:
     # dropping; rank="success" ranks by it. Off by default (the selection rule kept it an option).
     min_success: float = 0.0
     success_score: bool = False
+    # Which shipped score (SUCCESS_MODELS) computes it: "base" (15 features) or "far-tip" (21, also reading how far
+    # behind the observed surface the fingertips reach; hold's, docs/eval/holds_twentythird_rule.txt).
+    success_model: str = "base"
 
     def __post_init__(self):
         """Every field checked here, so the CLI, the app and library callers get the same message;
@@ -287,7 +291,8 @@ class DecodeParams:
         if self.nms_kernel % 2 == 0:
             raise ParamError("nms_kernel", f"nms_kernel must be an odd number >= 1, got {self.nms_kernel}")
         for name, value, allowed in (("keypoint_type", self.keypoint_type, KEYPOINT_TYPES),
-                                     ("solver", self.solver, SOLVERS), ("rank", self.rank, RANKS)):
+                                     ("solver", self.solver, SOLVERS), ("rank", self.rank, RANKS),
+                                     ("success_model", self.success_model, SUCCESS_MODELS)):
             if not isinstance(value, str) or value not in allowed:
                 raise ParamError(name, f"{name.replace('_', ' ')} must be one of {', '.join(allowed)}, got {value!r}")
         for name in ("orientation_check", "workspace", "collision", "surface_backoff", "success_score"):
@@ -325,8 +330,10 @@ DEFAULT_PRESET = "coverage"  # the name of DecodeParams() among the presets
 _HOLD = dict(collision_margin=-0.003, width_margin=0.01, shadow_depth=0.02, noise_k=3.0,
              level_angle=20.0, repair_width=0.03, repair_turn=20.0,
              # the fifteenth pass (docs/eval/holds_fifteenth_rule.txt): a hand touching the observed surface
-             # backs off up to 6 mm (the table's back-off too) instead of being dropped; the score bar is 0.3
-             surface_backoff=True, max_backoff=0.006, min_success=0.3,
+             # backs off up to 6 mm (the table's back-off too) instead of being dropped
+             surface_backoff=True, max_backoff=0.006,
+             # the twenty-third pass (docs/eval/holds_twentythird_rule.txt): the far-tip score, at a bar of 0.5
+             success_model="far-tip", min_success=0.5,
              topk=300,  # the fourth pass
              pregrasp_check=0.05, surface_points=12000,  # the sixth pass (docs/eval/holds_sixth_rule.txt)
              center_narrow=0.04,  # the seventh (docs/eval/holds_seventh_rule.txt)
@@ -334,7 +341,8 @@ _HOLD = dict(collision_margin=-0.003, width_margin=0.01, shadow_depth=0.02, nois
 DECODE_PRESETS: dict[str, dict] = {
     "coverage": {},
     "hold": _HOLD,
-    "hold-fine": dict(_HOLD, surface_points=48000),
+    # hold-fine keeps the base score at 0.3: the far-tip one did not pass its fresh gate (the twenty-second pass)
+    "hold-fine": dict(_HOLD, surface_points=48000, success_model="base", min_success=0.3),
     "paper": dict(threshold=0.3, nms_kernel=3, max_reproj=0.0),
 }
 PRESET_FIELDS = tuple(dict.fromkeys(f for kw in DECODE_PRESETS.values() for f in kw))

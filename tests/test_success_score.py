@@ -8,7 +8,9 @@ import pytest
 
 from kgn_viz.decode.collision import observed_points
 from kgn_viz.decode.pipeline import SUCCESS_KEY, decode, encoded_labels, frame_geometry
-from kgn_viz.decode.score import FEATURES, SCORE_FILE, grasp_features, load_model, success_scores
+from kgn_viz.decode.score import (
+    FEATURES, SCORE_FILE, SCORE_FILES, grasp_features, load_model, shipped_model, success_scores,
+)
 from kgn_viz.decode.workspace import fit_table_plane
 from kgn_viz.synth.scene import generate_scene
 from kgn_viz.trials.world import TrialWorld
@@ -21,7 +23,8 @@ def scene():
     return desc, frames[0]
 
 
-def test_shipped_score_ranks_a_successful_grasp_above_a_colliding_one(scene):
+@pytest.mark.parametrize("name", ["base", "far-tip"])
+def test_shipped_score_ranks_a_successful_grasp_above_a_colliding_one(scene, name):
     """Ground-truth grasps that hold in the trial, and the same grasps pushed 3 cm along their approach into the
     object (the trial says they collide): the score puts every holding grasp above its pushed twin."""
     desc, f = scene
@@ -44,7 +47,8 @@ def test_shipped_score_ranks_a_successful_grasp_above_a_colliding_one(scene):
     n = len(good)
     poses = np.concatenate([good, bad])
     widths = np.array(widths * 2)
-    s = success_scores(poses, widths, np.full(2 * n, 0.5), np.full(2 * n, 0.5), f.depth, f.K, plane, points)
+    s = success_scores(poses, widths, np.full(2 * n, 0.5), np.full(2 * n, 0.5), f.depth, f.K, plane, points,
+                       model=shipped_model(name))
     assert np.all((s >= 0) & (s <= 1))
     assert np.all(s[:n] > s[n:]), (s[:n], s[n:])
 
@@ -158,3 +162,26 @@ def test_tip_and_ray_features_read_where_the_fingertips_go():
     assert tip[0] == pytest.approx(tip_z - 0.5, abs=1e-3)
     assert ray[0] == pytest.approx(0.0, abs=1e-9) and ray[1] == pytest.approx(1.0, abs=1e-9)
     assert f[0, FEATURES.index("shadow_10cm")] > f[0, FEATURES.index("shadow_2cm")]  # the whole hand 2-10 cm behind
+
+
+def test_a_decode_scores_with_the_shipped_model_its_settings_name(scene):
+    """success_model picks the shipped score file: hold's far-tip score, the base one elsewhere; every name in
+    SUCCESS_MODELS has a file, and the two scores differ."""
+    from kgn_viz.decode.pipeline import score_grasps
+    from kgn_viz.types import SUCCESS_MODELS
+
+    assert set(SCORE_FILES) == set(SUCCESS_MODELS) and all(p.is_file() for p in SCORE_FILES.values())
+    _, f = scene
+    raw = encoded_labels(f)
+    base = DecodeParams(depth_refine="surface", max_reproj=0, success_score=True)
+    g = decode(raw, f, base)
+    tip = decode(raw, f, base.with_(success_model="far-tip"))
+    assert len(g) == len(tip) > 3 and not np.allclose(g.success, tip.success)
+    plane = g.plane
+    points = observed_points(f.depth, f.K, base.max_range, plane)
+    want = success_scores(tip.poses, tip.widths, tip.scores, tip.reproj_errors, f.depth, f.K, plane, points,
+                          model=shipped_model("far-tip"))
+    assert np.allclose(tip.success, want)
+    assert np.allclose(score_grasps(tip, f, base.with_(success_model="far-tip")), tip.success)
+    with pytest.raises(ParamError):
+        DecodeParams(success_model="other")

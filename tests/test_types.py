@@ -107,15 +107,18 @@ def test_presets_replace_each_other_and_are_recognised():
     base = DecodeParams()
     assert preset_name(base) == "coverage" and base.with_preset("coverage") == base
     hold = base.with_preset("hold")
-    assert preset_name(hold) == "hold" and hold.min_success == 0.3 and hold.repair_turn == 20.0
+    assert preset_name(hold) == "hold" and hold.min_success == 0.5 and hold.repair_turn == 20.0
+    assert hold.success_model == "far-tip"  # the twenty-third pass
     assert hold.surface_backoff and hold.max_backoff == 0.006
     paper = hold.with_preset("paper")  # every field a preset sets is reset: nothing of hold stays
     assert preset_name(paper) == "paper" and paper.min_success == 0.0 and paper.nms_kernel == 3
+    assert paper.success_model == "base"
     assert paper.with_preset("coverage") == base
     assert preset_name(hold.with_(min_success=0.7)) is None
     assert base.with_(solver="EPNP").with_preset("hold").solver == "EPNP"  # fields no preset sets stay
-    fine = paper.with_preset("hold-fine")  # hold with its surface test on a finer grid, nothing else
-    assert preset_name(fine) == "hold-fine" and fine.surface_points == 48000 and fine.with_(surface_points=12000) == hold
+    fine = paper.with_preset("hold-fine")  # hold with its surface test on a finer grid and the base score at 0.3
+    assert preset_name(fine) == "hold-fine" and fine.surface_points == 48000
+    assert fine.with_(surface_points=12000, success_model="far-tip", min_success=0.5) == hold
     assert set(DECODE_PRESETS) == {"coverage", "hold", "hold-fine", "paper"}
     try:
         base.with_preset("fast")

@@ -71,6 +71,8 @@ DECODE_OPTIONS = {
                        "surface test reads (more: finer, slower)."),
     "min_success": ("--min-success", "Drop grasps whose learned trial-success probability (decode.score) is below "
                     "this (0 = off; docs/holds.md)."),
+    "success_model": ("--success-model", "Which shipped success score: base (15 features) | far-tip (21: also how "
+                      "far behind the observed surface the fingertips reach; hold's)."),
     "success_score": ("--success-score/--no-success-score", "Compute the learned success score of every grasp "
                       "(shown and exported; on whenever --min-success or --rank success asks for it)."),
     "workspace": ("--workspace/--no-workspace", "Workspace filter: fit the table plane to the depth image and drop "

@@ -37,7 +37,8 @@ The steps, in the code's order (docs/conventions.md shows this list; a test keep
    `min_height` or above `max_height` over the table plane, or over a pixel that sees the table
    itself (`min_surface_height`) are dropped.
 9. Success score (`min_success`, `success_score`, `rank` "success"; `decode.score`): a learned
-   trial-success probability per grasp; grasps below `min_success` are dropped.
+   trial-success probability per grasp, by the shipped score `success_model` names; grasps below `min_success`
+   are dropped.
 10. Rank (`rank`): by score, descending, by reprojection error, ascending, or by success score, descending.
 <!-- /decode steps -->
 
@@ -61,7 +62,7 @@ from kgn_viz.decode.collision import (
 )
 from kgn_viz.decode.occlusion import REPAIRED_KEY, SHADOW_KEY, TURNED_KEY, clear_grasps, plane_noise
 from kgn_viz.decode.centering import center_narrow, fine_grid
-from kgn_viz.decode.score import SuccessModel, success_scores
+from kgn_viz.decode.score import SuccessModel, shipped_model, success_scores
 from kgn_viz.gripper import PANDA_MAX_WIDTH, collision_box_arrays
 from kgn_viz.io.gripper_models import GripperModel, stroke_counts
 from kgn_viz.keypoints import KEYPOINT_TYPES, NUM_CLASSES, orientation_class
@@ -307,7 +308,7 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
     if uses_success(params):
         success = success_scores(poses, det.widths, det.scores, reproj, frame.depth, frame.K, plane,
                                  _observed_points(frame, params, geometry, plane), params.finger_clearance, boxes,
-                                 score_model)
+                                 score_model or shipped_model(params.success_model))
         if params.min_success > 0:
             keep = success >= params.min_success
             counts[SUCCESS_KEY] = int((~keep).sum())
@@ -347,7 +348,7 @@ def score_grasps(grasps: Grasps, frame: RGBDFrame, params: DecodeParams, geometr
     plane = grasps.plane if params.workspace else None
     return success_scores(grasps.poses[idx], grasps.widths[idx], grasps.scores[idx], grasps.reproj_errors[idx],
                           frame.depth, frame.K, plane, _observed_points(frame, params, geometry, plane),
-                          params.finger_clearance, _hand_boxes(gripper))
+                          params.finger_clearance, _hand_boxes(gripper), shipped_model(params.success_model))
 
 
 def _hand_boxes(gripper: GripperModel | None):

@@ -28,6 +28,10 @@ from kgn_viz.gripper import FINGER_TIP_X, collision_box_arrays, lowest_box_point
 from kgn_viz.types import TablePlane
 
 SCORE_FILE = Path(__file__).resolve().parents[2] / "assets" / "success_score.json"
+# The shipped scores, by DecodeParams.success_model (types.SUCCESS_MODELS): "base" (15 features; trial outcomes at the
+# old fast physics, fourth pass) and "far-tip" (these 21 features; VGN physics, docs/eval/holds_twentysecond_rule.txt:
+# it also reads how far the fingertips reach behind the observed surface; hold's, by the twenty-third rule).
+SCORE_FILES = {"base": SCORE_FILE, "far-tip": SCORE_FILE.with_name("success_score_far_tip.json")}
 FEATURES = (
     "score", "log_reproj", "width", "approach_down", "center_height", "low_height", "cam_dist",
     "shadow_2cm", "shadow_5cm", "near_surface", "front_gap", "log_in_boxes", "log_in_boxes_5mm",
@@ -162,8 +166,13 @@ def load_model(path: str | Path = SCORE_FILE) -> SuccessModel:
         raise ValueError(f"cannot load the success score from {p}: {e}") from e
 
 
+def shipped_model(name: str = "base") -> SuccessModel:
+    """One of the shipped scores (``SCORE_FILES``), by its DecodeParams.success_model name."""
+    return load_model(SCORE_FILES[name])
+
+
 def success_scores(poses, widths, scores, reproj, depth, K, plane, points, clearance: float = FINGER_CLEARANCE,
                    box_arrays=collision_box_arrays, model: SuccessModel | None = None) -> np.ndarray:
-    """(G,) the shipped model's success probability of each grasp."""
+    """(G,) a model's success probability of each grasp (default the shipped "base" score)."""
     feats = grasp_features(poses, widths, scores, reproj, depth, K, plane, points, clearance, box_arrays)
-    return (model or load_model()).predict(feats)
+    return (model or shipped_model()).predict(feats)
