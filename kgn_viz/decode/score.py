@@ -1,7 +1,7 @@
 """A learned success score: the probability that a decoded grasp succeeds in the pybullet trial.
 
 A small model (logistic regression or a one-hidden-layer MLP, plain JSON of its weights in
-``assets/success_score.json``) on cheap geometric features of each decoded grasp and the depth
+``assets/success_score.json``, or in ``success_score_far_tip.json`` for hold: ``SCORE_FILES``) on cheap geometric features of each decoded grasp and the depth
 around it (``FEATURES``): the network's score and PnP error, the width, the approach's angle to the
 table normal, the heights of the center and of the hand's lowest point over the table, how much of
 the hand lies just behind the observed surface (the shadow) or just in front of it, how far behind it the fingertips
