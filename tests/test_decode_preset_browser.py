@@ -20,8 +20,10 @@ def test_hold_preset_sets_the_decode_and_coverage_restores_it(page, app):
     # hold backs hands off the surface (its fifteenth pass): the row counts them, whichever way the scene goes
     assert f"| collision: kept, backed off along the approach | {s.grasps.counts['cl_backed_off']} |" in \
         panels.metrics_tab.metrics.content
-    choose(page, panels.kgn.preset, "hold-fine")  # hold's decode with the finer surface grid
+    wait_until(lambda: panels.kgn.success_model.value == "far-tip", what="hold's far-tip score in the dropdown")
+    choose(page, panels.kgn.preset, "hold-fine")  # hold's decode with the finer surface grid, the base score
     wait_until(lambda: s.params == DecodeParams().with_preset("hold-fine"), what="the hold-fine preset's decode")
+    wait_until(lambda: panels.kgn.success_model.value == "base", what="hold-fine's base score in the dropdown")
     wait_until(lambda: s.grasps.counts.get("cl_surface") is not None, what="hold-fine's collision counts")
     choose(page, panels.kgn.preset, "paper")
     wait_until(lambda: s.params.nms_kernel == 3 and s.params.threshold == 0.3 and s.params.min_success == 0.0,
@@ -50,3 +52,24 @@ def test_a_slider_moved_off_a_preset_shows_custom(page, app):
     wait_until(lambda: box.input_value() == "hold", what="the dropdown showing hold")
     choose(page, panels.kgn.preset, "coverage")
     wait_until(lambda: s.params == DecodeParams(), what="the default decode back")
+
+
+def test_the_success_score_dropdown_picks_the_shipped_score(page, app):
+    """Choosing the other shipped score re-decodes with it: hold with the base score is a custom decode whose grasps
+    are scored by the base file."""
+    from kgn_viz.decode.pipeline import score_grasps
+
+    panels, s = app.panels, app.state
+    box = page.locator(f'[id="{panels.kgn.preset._impl.uuid}"]')
+    assert dropdown_options(page, panels.kgn.success_model) == ["base", "far-tip"]
+    choose(page, panels.kgn.preset, "hold")
+    wait_until(lambda: s.params == DecodeParams().with_preset("hold"), what="the hold preset's decode")
+    choose(page, panels.kgn.success_model, "base")
+    wait_until(lambda: s.params.success_model == "base", what="the base score chosen")
+    wait_until(lambda: box.input_value() == "custom", what="the dropdown showing custom")
+    g = s.grasps
+    if len(g):
+        assert abs(score_grasps(g, s.frame, s.params, index=0)[0] - g.success[0]) < 1e-9
+    choose(page, panels.kgn.preset, "coverage")
+    wait_until(lambda: s.params == DecodeParams(), what="the default decode back")
+    wait_until(lambda: panels.kgn.success_model.value == "base", what="the default's score in the dropdown")

@@ -91,6 +91,7 @@ class BundleControl:
                 handle.value = slider.shown(p)
             kgn.orientation.value = p.orientation_check
             kgn.rank.value = p.rank
+            kgn.success_model.value = p.success_model
             lab = peak_label(p.nms_kernel)
             if lab not in kgn.peaks.options:
                 kgn.peaks.options = (*kgn.peaks.options, lab)

@@ -37,6 +37,7 @@ class DecodeControls:
         kgn.collision.on_update(locked(change(collision=lambda: bool(kgn.collision.value))))
         kgn.peaks.on_update(locked(change(nms_kernel=lambda: peak_kernel(kgn.peaks.value))))
         kgn.rank.on_update(locked(change(rank=lambda: kgn.rank.value)))
+        kgn.success_model.on_update(locked(change(success_model=lambda: kgn.success_model.value)))
         kgn.kpt_type.on_update(locked(change(keypoint_type=lambda: kgn.kpt_type.value)))
 
         @kgn.preset.on_update

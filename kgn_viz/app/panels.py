@@ -16,7 +16,7 @@ import viser
 from kgn_viz.keypoints import KEYPOINT_TYPES
 from kgn_viz.style import COLOR_MODES
 from kgn_viz.trials import DEFAULT_PHYSICS, PHYSICS
-from kgn_viz.types import DECODE_BOUNDS, DECODE_PRESETS, RANKS, REFINE_MODES, DecodeParams, preset_name
+from kgn_viz.types import DECODE_BOUNDS, DECODE_PRESETS, RANKS, REFINE_MODES, SUCCESS_MODELS, DecodeParams, preset_name
 from kgn_viz.app import text
 from kgn_viz.app.doctor_panel import DoctorPanel, build_doctor_panel
 from kgn_viz.app.recording_source import FramePanel, build_frame_panel
@@ -141,6 +141,7 @@ class KgnPanel:
     peaks: viser.GuiDropdownHandle[str]
     max_reproj: viser.GuiSliderHandle[float]
     rank: viser.GuiDropdownHandle[str]
+    success_model: viser.GuiDropdownHandle[str]
     timing: viser.GuiMarkdownHandle
 
     def sliders(self) -> tuple[tuple[DecodeSlider, viser.GuiSliderHandle], ...]:
@@ -296,6 +297,10 @@ def build_kgn(gui: viser.GuiApi, params: DecodeParams, solvers: list[str], note:
             ),
             max_reproj=_add_slider(gui, "max_reproj", params),
             rank=gui.add_dropdown("Ranking", RANKS, initial_value=params.rank),
+            success_model=gui.add_dropdown(
+                "Success score", SUCCESS_MODELS, initial_value=params.success_model,
+                hint="The learned score grasps are thresholded, ranked and coloured by: base, or far-tip (hold's: it also "
+                     "reads how far behind the observed surface the fingertips reach; docs/holds.md)"),
             timing=gui.add_markdown(""),
         )
 

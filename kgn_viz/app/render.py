@@ -175,6 +175,7 @@ class Renderer:
                     handle.value = slider.shown(p)
             kgn.orientation.value = p.orientation_check
             kgn.rank.value = p.rank
+            kgn.success_model.value = p.success_model
         self.draw_preset()
         kgn.solver_note.content = model_note(s) or solver_note(p.keypoint_type)
         has_gt = s.frame.gt is not None
