@@ -299,8 +299,8 @@ def build_kgn(gui: viser.GuiApi, params: DecodeParams, solvers: list[str], note:
             rank=gui.add_dropdown("Ranking", RANKS, initial_value=params.rank),
             success_model=gui.add_dropdown(
                 "Success score", SUCCESS_MODELS, initial_value=params.success_model,
-                hint="The learned score grasps are thresholded, ranked and coloured by: base, or far-tip (hold's: it also "
-                     "reads how far behind the observed surface the fingertips reach; docs/holds.md)"),
+                hint="The learned success score (the grasp details, ranking and colour by success): base, or "
+                     "far-tip (hold's: it also reads how far behind the observed surface the fingertips reach)"),
             timing=gui.add_markdown(""),
         )
 

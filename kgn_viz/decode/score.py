@@ -1,8 +1,8 @@
 """A learned success score: the probability that a decoded grasp succeeds in the pybullet trial.
 
 A small model (logistic regression or a one-hidden-layer MLP, plain JSON of its weights in
-``assets/success_score.json``, or in ``success_score_far_tip.json`` for hold: ``SCORE_FILES``) on cheap geometric features of each decoded grasp and the depth
-around it (``FEATURES``): the network's score and PnP error, the width, the approach's angle to the
+``assets/success_score.json``, or ``success_score_far_tip.json`` for hold: ``SCORE_FILES``) on cheap geometric
+features of each decoded grasp and the depth around it (``FEATURES``): the network's score and PnP error, the width, the approach's angle to the
 table normal, the heights of the center and of the hand's lowest point over the table, how much of
 the hand lies just behind the observed surface (the shadow) or just in front of it, how far behind it the fingertips
 reach and how much the closing axis runs along the camera ray (the far finger's side unseen), how many observed
@@ -25,13 +25,15 @@ from kgn_viz.conventions import FINGER_CLEARANCE
 from kgn_viz.decode.collision import in_hand_boxes, local_axes, points_near
 from kgn_viz.decode.occlusion import TIP_SAMPLES, hand_depths
 from kgn_viz.gripper import FINGER_TIP_X, collision_box_arrays, lowest_box_points
-from kgn_viz.types import TablePlane
+from kgn_viz.types import SUCCESS_MODELS, TablePlane
 
 SCORE_FILE = Path(__file__).resolve().parents[2] / "assets" / "success_score.json"
 # The shipped scores, by DecodeParams.success_model (types.SUCCESS_MODELS): "base" (15 features; trial outcomes at the
 # old fast physics, fourth pass) and "far-tip" (these 21 features; VGN physics, docs/eval/holds_twentysecond_rule.txt:
 # it also reads how far the fingertips reach behind the observed surface; hold's, by the twenty-third rule).
-SCORE_FILES = {"base": SCORE_FILE, "far-tip": SCORE_FILE.with_name("success_score_far_tip.json")}
+# named after them: a new name in SUCCESS_MODELS needs only its file in assets/
+SCORE_FILES = {name: SCORE_FILE.with_name("success_score.json" if name == "base"
+                                          else f"success_score_{name.replace('-', '_')}.json") for name in SUCCESS_MODELS}
 FEATURES = (
     "score", "log_reproj", "width", "approach_down", "center_height", "low_height", "cam_dist",
     "shadow_2cm", "shadow_5cm", "near_surface", "front_gap", "log_in_boxes", "log_in_boxes_5mm",
@@ -69,7 +71,8 @@ def grasp_features(poses: np.ndarray, widths: np.ndarray, scores: np.ndarray, re
          "low_height": np.clip(low, -0.02, 0.05), "cam_dist": np.linalg.norm(t, axis=1)}
     f.update(_depth_features(poses, widths, depth, K, clearance, box_arrays))
     # the far finger's side of the object is unseen when the closing axis runs along the camera ray (twenty-second pass)
-    f["ray_closing"] = np.abs(np.einsum("gi,gi->g", R[:, :, 2], t / np.maximum(np.linalg.norm(t, axis=1), 1e-9)[:, None]))
+    ray = t / np.maximum(np.linalg.norm(t, axis=1), 1e-9)[:, None]
+    f["ray_closing"] = np.abs(np.einsum("gi,gi->g", R[:, :, 2], ray))
     f.update(_point_features(R, t, widths, points, clearance, box_arrays))
     for j, name in enumerate(FEATURES):
         out[:, j] = f[name]
