@@ -39,6 +39,7 @@ from kgn_viz.trials.world import OUTCOMES, TrialParams, TrialWorld, load_scene
 from kgn_viz.types import DecodeParams
 
 BASE = DecodeParams()
+FIRST_SHOWN = 5  # the summary's "first 5": --first 5 tries them
 PAPER = dict(threshold=0.3, nms_kernel=3, max_reproj=0.0)
 
 
@@ -103,8 +104,16 @@ def parse_variant(name: str) -> DecodeParams:
     return p
 
 
+def trial_indices(n: int, max_grasps: int, first: int) -> tuple[np.ndarray, np.ndarray]:
+    """(indices, spread): the even spread of at most ``max_grasps`` of n grasps (``subset``; none when < 0) and the
+    first ``first`` in their order, sorted; spread marks the even spread's (the pooled SSR's)."""
+    spread = subset(n, max_grasps) if max_grasps >= 0 else np.zeros(0, int)
+    idx = np.union1d(spread, np.arange(min(max(first, 0), n)))
+    return idx, np.isin(idx, spread)
+
+
 def sim_sweep(data: Path, names: list[str], out: Path, max_grasps: int, checkpoint: Path,
-              score_model: SuccessModel | None = None, physics: str = DEFAULT_PHYSICS) -> None:
+              score_model: SuccessModel | None = None, physics: str = DEFAULT_PHYSICS, first: int = 0) -> None:
     params = {n: parse_variant(n) for n in names}
     rows_path = out / "sim.jsonl"
     done = set()
@@ -123,7 +132,8 @@ def sim_sweep(data: Path, names: list[str], out: Path, max_grasps: int, checkpoi
             frame = load_npz(path)
             raw = pred.forward(frame)
             cache: dict[bytes, dict] = {}
-            with (TrialWorld(load_scene(path), TrialParams.physics(physics)) if max_grasps >= 0 else _NoWorld()) as world:
+            runs = max_grasps >= 0 or first > 0
+            with (TrialWorld(load_scene(path), TrialParams.physics(physics)) if runs else _NoWorld()) as world:
                 T_wc = frame.camera_pose
                 for n in todo:
                     p = params[n]
@@ -131,7 +141,8 @@ def sim_sweep(data: Path, names: list[str], out: Path, max_grasps: int, checkpoi
                     ms = compute_metrics_multi(g.poses, frame.gt, TOLERANCES)
                     shapes, matched = prediction_labels(frame, ms, len(g))
                     trials = []
-                    for i in (subset(len(g), max_grasps) if max_grasps >= 0 else []):  # < 0: metrics only
+                    idx, spread = trial_indices(len(g), max_grasps, first)
+                    for i, even in zip(idx, spread):
                         key = np.round(g.poses[i], 6).tobytes() + np.float64(round(g.widths[i], 6)).tobytes()
                         if key not in cache:
                             T = T_wc @ g.poses[i]
@@ -141,9 +152,10 @@ def sim_sweep(data: Path, names: list[str], out: Path, max_grasps: int, checkpoi
                             cache[key] = {"outcome": r.outcome, "contact": r.contact_body, "short_m": round(short, 4)}
                         trials.append({**cache[key], "i": int(i), "shape": shapes[i],
                                        "matched": bool(matched[i]) if matched is not None else None,
-                                       "width": float(g.widths[i]), "score": float(g.scores[i])})
+                                       "width": float(g.widths[i]), "score": float(g.scores[i]), "spread": bool(even)})
                     row = {"view": vname, "variant": n, "counts": g.counts, "n_pred": len(g),
-                           "metrics": [{k: int(getattr(m, k)) for k in COUNT_KEYS} for m in ms], "trials": trials}
+                           "metrics": [{k: int(getattr(m, k)) for k in COUNT_KEYS} for m in ms], "trials": trials,
+                           "first": first}
                     fo.write(json.dumps(row) + "\n")
                     fo.flush()
             print(f"[{vi + 1}/{len(views)}] {vname}", flush=True)
@@ -165,6 +177,7 @@ def summarize_sim(rows_path: Path, names: list[str], md: Path) -> None:
     shapes = sorted({t["shape"] for r in rows for t in r["trials"]})
     lines = ["| variant | views | GSR/GCR/OSR 1cm | 2cm | 3cm | trials | SSR % | " + " | ".join(shapes)
              + " | " + " | ".join(OUTCOMES) + " |", "|---" * (7 + len(shapes) + len(OUTCOMES)) + "|"]
+    first_lines = []  # the first grasps in each view's order, where the rows have them (--first)
     for n in names:
         rs = [r for r in rows if r["variant"] == n]
         if not rs:
@@ -174,19 +187,35 @@ def summarize_sim(rows_path: Path, names: list[str], md: Path) -> None:
             for i, m in enumerate(r["metrics"]):
                 pool.add(i, **m)
         rates = pool.rates()
-        tr = [t for r in rs for t in r["trials"]]
+        tr = [t for r in rs for t in r["trials"] if t.get("spread", True)]  # rows before --first: all spread
         ok = lambda ts: 100.0 * sum(t["outcome"] == "success" for t in ts) / max(len(ts), 1)
+        first_lines += first_grasps_line(n, rs, shapes, ok)
         per = [f"{ok([t for t in tr if t['shape'] == s]):.1f} ({sum(t['shape'] == s for t in tr)})" for s in shapes]
         oc = [str(sum(t["outcome"] == o for t in tr)) for o in OUTCOMES]
         tol = [f"{100 * x['gsr']:.1f}/{100 * x['gcr']:.1f}/{100 * x['osr']:.1f}" for x in rates]
         lines.append(f"| {n} | {len(rs)} | " + " | ".join(tol) + f" | {len(tr)} | {ok(tr):.1f} | " + " | ".join(per)
                      + " | " + " | ".join(oc) + " |")
+    if first_lines:
+        lines += ["", "First grasps in each view's order (what the app draws first and a robot tries first):", "",
+                  "| variant | views | first grasp SSR % | first 5 SSR % (trials) | " + " | ".join(shapes) + " |",
+                  "|---" * (4 + len(shapes)) + "|", *first_lines]
     md.write_text("\n".join(lines) + "\n")
     print(md.read_text())
 
 
+def first_grasps_line(name: str, rows: list[dict], shapes: list[str], ok) -> list[str]:
+    """The summary's line on each view's first grasps (top 1 and top ``FIRST_SHOWN``); [] unless every row tried
+    them (--first)."""
+    if not rows or any(r.get("first", 0) < FIRST_SHOWN for r in rows):
+        return []
+    top1 = [t for r in rows for t in r["trials"] if t["i"] == 0]
+    top = [t for r in rows for t in r["trials"] if t["i"] < FIRST_SHOWN]
+    per = [f"{ok([t for t in top if t['shape'] == s]):.1f} ({sum(t['shape'] == s for t in top)})" for s in shapes]
+    return [f"| {name} | {len(rows)} | {ok(top1):.1f} | {ok(top):.1f} ({len(top)}) | " + " | ".join(per) + " |"]
+
+
 def real_sweep(folders: list[Path], names: list[str], out: Path, checkpoint: Path, judge_python: str,
-               score_model: SuccessModel | None = None) -> None:
+               score_model: SuccessModel | None = None, first: int = 0) -> None:
     pred = Predictor.load(checkpoint)
     paths = frames_in(folders)
     frames = [(fp, load_frame(fp)) for fp in paths]
@@ -198,6 +227,8 @@ def real_sweep(folders: list[Path], names: list[str], out: Path, checkpoint: Pat
         p = parse_variant(n)
         for (fp, f), raw in zip(frames, raws):
             g = decode(raw, f, p, frame_geometry(f, p), score_model=score_model)
+            if first > 0:  # the first grasps in the decode's order only (the app draws its best 30)
+                g = g.subset(np.arange(min(first, len(g))))
             (d / f"{Path(fp).stem}.json").write_text(json.dumps(grasps_to_json(g, f, p, raw)))
         env = dict(os.environ, GRASPNET_BASELINE="/work/ext/graspnet+graspnet-baseline",
                    GRASPNETAPI="/work/ext/graspnet+graspnetAPI")
@@ -224,6 +255,9 @@ def main() -> None:
     ap.add_argument("--variants", default="base")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--max-grasps", type=int, default=20)
+    ap.add_argument("--first", type=int, default=0,
+                    help="sim: also try each view's first N grasps in the decode's order (the summary's first 1 and 5); "
+                         "real: judge only each frame's first N (the app draws 30)")
     ap.add_argument("--physics", default=DEFAULT_PHYSICS, choices=list(PHYSICS),
                     help="trial physics (kgn_viz.trials.PHYSICS); 'fast' reproduces the sweeps before 23 Dec, 21:20 UTC")
     ap.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT)
@@ -239,9 +273,9 @@ def main() -> None:
     names = list(variants()) if a.variants == "all" else a.variants.split(",")
     a.out.mkdir(parents=True, exist_ok=True)
     if a.sim:
-        sim_sweep(a.sim, names, a.out, a.max_grasps, a.checkpoint, candidate, a.physics)
+        sim_sweep(a.sim, names, a.out, a.max_grasps, a.checkpoint, candidate, a.physics, a.first)
     if a.real:
-        real_sweep(a.real, names, a.out, a.checkpoint, a.judge_python, candidate)
+        real_sweep(a.real, names, a.out, a.checkpoint, a.judge_python, candidate, a.first)
 
 
 if __name__ == "__main__":

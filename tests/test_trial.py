@@ -252,3 +252,37 @@ def test_trial_timeline_draws_the_chosen_grippers_boxes(name, tmp_path):
         assert np.allclose(h, [fh]) and np.allclose(c, [[T_left[0, 3], 0, 0]])
     assert not np.allclose(got["world/trial/hand"][1], [pph]) and not np.allclose(got["world/trial/hand/left"][1], [pfh])
     assert model.label in text
+
+
+def test_first_grasps_are_tried_and_pooled_apart_from_the_even_spread(tmp_path):
+    """SimJob.first: each view's first grasps in their order are tried besides the even spread; the pooled SSR
+    reads only the spread, and "first" reports the first grasp per view and the first N."""
+    from types import SimpleNamespace
+
+    from kgn_viz.app.models import labels_forward
+    from kgn_viz.commands.generate import generate_dataset
+    from kgn_viz.evaluate.views import evaluate, format_table
+    from kgn_viz.synth.dataset import list_views
+    from kgn_viz.trials.evaluate import SimJob, SimViewResult, pool_sim
+
+    # pooling, on outcomes made up so that the spread and the first ones disagree
+    a = SimViewResult("s/a", shapes=["cuboid"] * 3, outcomes=["collision_approach", "empty", "success"],
+                      ranks=[0, 1, 7], spread=[True, False, True], first=2)
+    b = SimViewResult("s/b", shapes=["sphere"] * 2, outcomes=["success", "success"], ranks=[0, 4], spread=[True, True],
+                      first=2)
+    pooled = pool_sim([a, b])
+    assert pooled["overall"]["n"] == 4 and pooled["overall"]["success"] == 3  # the empty rank-1 trial is not spread
+    assert pooled["per_type"]["cuboid"]["n"] == 2
+    first = pooled["first"]
+    assert first["n"] == 2 and first["top1"]["n"] == 2 and first["top1"]["success"] == 1
+    assert first["top_n"]["n"] == 3 and first["top_n"]["success"] == 1
+    assert "first" not in pool_sim([SimViewResult("s/c", shapes=["x"], outcomes=["success"], ranks=[0], spread=[True])])
+
+    # a real evaluation: the first 5 of a view's label grasps join a spread of 3
+    generate_dataset(tmp_path, 1, "single", seed=3, test_fraction=1.0, views=1, progress=False)
+    res = evaluate(list_views(tmp_path, "test"), SimpleNamespace(forward=labels_forward), progress=False,
+                   sim=SimJob(predictions=True, ground_truth=True, max_grasps=3, first=5))
+    assert res.sim["overall"]["n"] == 3
+    assert res.sim["first"]["top1"]["n"] == 1 and res.sim["first"]["top_n"]["n"] == 5
+    assert "first" not in res.sim_gt and res.sim_gt["overall"]["n"] == 3  # labels have no order
+    assert "First grasps in each view's order" in format_table(res)

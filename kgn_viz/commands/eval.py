@@ -40,6 +40,7 @@ def register(app: typer.Typer) -> None:
         sim: bool = typer.Option(False, "--sim", help="Also execute the predicted grasps with a Panda hand in pybullet (kgn_viz.trials.world): simulated success rate (SSR) per shape with the outcome breakdown."),
         sim_gt: bool = typer.Option(False, "--sim-gt", help="Also execute the ground-truth grasps (checks the labels)."),
         sim_max_grasps: int = sim_max_grasps_option(),
+        sim_first: int = typer.Option(0, "--sim-first", min=0, help="Also try each view's first N predicted grasps in the decode's order (what the app draws first and a robot tries first) and report them apart: the first grasp's SSR and the first N's."),
         sim_physics: str = sim_physics_option(),
         compare: Optional[List[Path]] = typer.Option(None, "--compare", help="Another checkpoint (repeatable; e.g. the official kgnv2.pth) evaluated on the same views, each with the decode it serves; a table of every model side by side."),
         frame_i: Optional[int] = frame_option(),
@@ -113,8 +114,8 @@ def register(app: typer.Typer) -> None:
         if sim or sim_gt:
             from kgn_viz.trials.evaluate import SimJob
 
-            sim_job = SimJob(predictions=sim, ground_truth=sim_gt, max_grasps=sim_max_grasps, gripper=robot.gripper,
-                             params=trial_params)
+            sim_job = SimJob(predictions=sim, ground_truth=sim_gt, max_grasps=sim_max_grasps, first=sim_first,
+                             gripper=robot.gripper, params=trial_params)
         job = EvalJob(str((checkpoint or DEFAULT_CHECKPOINT).resolve()), params, runtime=runtime, sim=sim_job,
                       gripper=robot.gripper, filters=robot.filters if robot.filters.active else None)
         rec = recorder_for(rrd, source=f"eval_{data.name}")

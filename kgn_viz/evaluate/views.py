@@ -10,7 +10,7 @@ excluded; FPS = 1000 / median end-to-end ms.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -62,7 +62,7 @@ def _sim_view(path, frame, g, ms, sim):
     if sim.ground_truth and gt is not None:
         types = gt.object_types
         shapes = [types[int(o)] if 0 <= int(o) < len(types) else "unassigned" for o in gt.object_ids]
-        gt_res = sim_view(path, gt.poses, gt.widths, shapes, T, sim)
+        gt_res = sim_view(path, gt.poses, gt.widths, shapes, T, replace(sim, first=0))  # labels have no order
     return pred, gt_res
 
 

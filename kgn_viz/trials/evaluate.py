@@ -4,7 +4,8 @@
 (this process, worker processes, Ray) can run it; ``pool_sim`` sums its outcomes over views.
 Each view runs at most ``max_grasps`` trials: an evenly spaced subset of the grasps in their
 given order (predictions come sorted by score, so the subset keeps the score spread), which
-is deterministic. Per shape: a prediction counts for the object of its nearest ground truth
+is deterministic. With ``first`` the first grasps in the order (what the app draws first and a robot
+tries first) are tried too, and reported apart: the pooled SSR reads only the even spread. Per shape: a prediction counts for the object of its nearest ground truth
 (as in ``kgn_viz.evaluate.views``); a ground-truth grasp for its own object.
 
 Agreement with GSR: each simulated prediction is also marked matched / unmatched at the
@@ -31,6 +32,7 @@ class SimJob:
     predictions: bool = True
     ground_truth: bool = False
     max_grasps: int = MAX_TRIALS_PER_VIEW  # trials per view and grasp set (0 = all)
+    first: int = 0  # also the first this many grasps of each view in their order (pool_sim's "first")
     params: TrialParams = TrialParams()
     gripper: object | None = None  # io.gripper_models.GripperModel: the hand's boxes and stroke (None: the Panda's boxes)
 
@@ -44,6 +46,9 @@ class SimViewResult:
     outcomes: list[str] = field(default_factory=list)
     matched: list[bool] = field(default_factory=list)  # predictions: matched a GT at the middle tolerance
     trial_ms: list[float] = field(default_factory=list)
+    ranks: list[int] = field(default_factory=list)  # each trial's place in the grasps' order
+    spread: list[bool] = field(default_factory=list)  # in the even spread (the pooled SSR's); else only a first one
+    first: int = 0  # the SimJob's first
 
 
 def subset(n: int, max_grasps: int) -> np.ndarray:
@@ -63,8 +68,9 @@ def sim_view(
     matched: Sequence[bool] | None = None,
 ) -> SimViewResult:
     """Trials of (a subset of) one view's camera-frame grasps in the view's scene (scene.json)."""
-    idx = subset(len(poses_cam), job.max_grasps)
-    out = SimViewResult(f"{Path(view_path).parent.name}/{Path(view_path).stem}")
+    spread = subset(len(poses_cam), job.max_grasps)
+    idx = np.union1d(spread, np.arange(min(job.first, len(poses_cam))))
+    out = SimViewResult(f"{Path(view_path).parent.name}/{Path(view_path).stem}", first=job.first)
     if len(idx) == 0:
         return out
     res = trial_view(view_path, np.asarray(poses_cam)[idx], np.asarray(widths)[idx], T_world_cam, job.params,
@@ -72,6 +78,8 @@ def sim_view(
     out.shapes = [str(shapes[i]) for i in idx]
     out.outcomes = [r.outcome for r in res]
     out.trial_ms = [r.wall_ms for r in res]
+    out.ranks = [int(i) for i in idx]
+    out.spread = np.isin(idx, spread).tolist()
     if matched is not None:
         out.matched = [bool(matched[i]) for i in idx]
     return out
@@ -102,20 +110,29 @@ def _counts(outcomes: Sequence[str]) -> dict:
 
 
 def pool_sim(results: Sequence[SimViewResult]) -> dict:
-    """Pooled SSR with the outcome breakdown, overall and per shape; agreement with GSR matches."""
-    outcomes = [o for r in results for o in r.outcomes]
-    shapes = [s for r in results for s in r.shapes]
+    """Pooled SSR with the outcome breakdown, overall and per shape, over the even spread; agreement with GSR
+    matches; with ``SimJob.first``, "first": the first grasp of each view and the first N, apart."""
+    def spread(r, values):  # results made before ``spread`` existed: every trial
+        return [v for v, s in zip(values, r.spread or [True] * len(values)) if s]
+
+    outcomes = [o for r in results for o in spread(r, r.outcomes)]
+    shapes = [s for r in results for s in spread(r, r.shapes)]
     per_type = {t: _counts([o for o, s in zip(outcomes, shapes) if s == t]) for t in sorted(set(shapes))}
     ms = [m for r in results for m in r.trial_ms]
     out = {"overall": _counts(outcomes), "per_type": per_type,
            "trial_ms_median": float(np.median(ms)) if ms else float("nan")}
-    pairs = [(m, o == "success") for r in results for m, o in zip(r.matched, r.outcomes)]
+    pairs = [(m, o == "success") for r in results for m, o in zip(spread(r, r.matched), spread(r, r.outcomes))]
     if pairs:
         a = np.array(pairs, bool).reshape(-1, 2)
         out["agreement"] = {
             "matched_success": int((a[:, 0] & a[:, 1]).sum()), "matched_fail": int((a[:, 0] & ~a[:, 1]).sum()),
             "unmatched_success": int((~a[:, 0] & a[:, 1]).sum()), "unmatched_fail": int((~a[:, 0] & ~a[:, 1]).sum()),
         }
+    n = min((r.first for r in results), default=0)
+    if n > 0:
+        ranked = [(k, o) for r in results for k, o in zip(r.ranks, r.outcomes)]
+        out["first"] = {"n": n, "top1": _counts([o for k, o in ranked if k == 0]),
+                        "top_n": _counts([o for k, o in ranked if k < n])}
     return out
 
 
@@ -140,5 +157,12 @@ def format_sim_table(sim: dict, title: str, gsr_per_type: dict | None = None) ->
             f"({ag['matched_success']} of {n_m}); unmatched ones {pct(rate(ag['unmatched_success'], n_u))}% "
             f"({ag['unmatched_success']} of {n_u})."
         )
+    first = sim.get("first")
+    if first:
+        one, top = first["top1"], first["top_n"]
+        lines.append("")
+        lines.append(f"First grasps in each view's order (what the app draws first and a robot tries first): the first "
+                     f"holds in {pct(one['ssr']).strip()}% of {one['n']} views; the first {first['n']}, "
+                     f"{pct(top['ssr']).strip()}% of {top['n']} trials.")
     lines.append(f"Median wall time per trial: {sim['trial_ms_median']:.1f} ms.")
     return "\n".join(lines) + "\n"
