@@ -223,7 +223,10 @@ class DecodeParams:
     # (metres; dz >= dz_min): a grasp center lies between the fingers, at or behind what the camera
     # sees there. The dz head trained on renders undershoots on real depth (docs/real_frames.md).
     dz_min: float = -0.01
-    rank: str = "score"  # "score" or "reproj" (reprojection error, ascending)
+    # The order grasps are listed, drawn (the app draws the best 30) and exported in: "success" (the learned success
+    # score, descending: the twenty-fifth pass, docs/eval/holds_twentyfifth_rule.txt; the first grasps are the ones
+    # likeliest to hold, the set is unchanged), "score" (the network's) or "reproj" (reprojection error, ascending).
+    rank: str = "success"
     nms_kernel: int = 1  # peak suppression window per class channel (odd; 1 = none, paper: 3); decode.peak_mask
     class_ratio: float = 0.0  # also other classes at a peak's location scoring >= ratio * peak (0 = off)
     max_reproj: float = 3.0  # drop grasps whose PnP reprojection error exceeds this many frame px (0 = off)
@@ -275,7 +278,8 @@ class DecodeParams:
     surface_points: int = SURFACE_POINTS
     # Learned success score (kgn_viz.decode.score, docs/holds.md): drop grasps whose predicted trial-success
     # probability is below min_success (0 = off); success_score computes it (for display) without
-    # dropping; rank="success" ranks by it. Off by default (the selection rule kept it an option).
+    # dropping; rank="success" (the default) ranks by it. No threshold by default (the selection rule kept it an
+    # option: it would drop the default's coverage).
     min_success: float = 0.0
     success_score: bool = False
     # Which shipped score (SUCCESS_MODELS) computes it: "base" (15 features) or "far-tip" (21, also reading how far
@@ -334,6 +338,7 @@ _HOLD = dict(collision_margin=-0.003, width_margin=0.01, shadow_depth=0.02, nois
              surface_backoff=True, max_backoff=0.006,
              # the twenty-third pass (docs/eval/holds_twentythird_rule.txt): the far-tip score, at a bar of 0.5
              success_model="far-tip", min_success=0.5,
+             rank="score",  # the twenty-fifth pass: ranking hold by the score put fewer first grasps clear on real frames
              topk=300,  # the fourth pass
              pregrasp_check=0.05, surface_points=12000,  # the sixth pass (docs/eval/holds_sixth_rule.txt)
              center_narrow=0.04,  # the seventh (docs/eval/holds_seventh_rule.txt)
@@ -343,7 +348,7 @@ DECODE_PRESETS: dict[str, dict] = {
     "hold": _HOLD,
     # hold-fine keeps the base score at 0.3: the far-tip one did not pass its fresh gate (the twenty-second pass)
     "hold-fine": dict(_HOLD, surface_points=48000, success_model="base", min_success=0.3),
-    "paper": dict(threshold=0.3, nms_kernel=3, max_reproj=0.0),
+    "paper": dict(threshold=0.3, nms_kernel=3, max_reproj=0.0, rank="score"),  # the paper ranks by the network's score
 }
 PRESET_FIELDS = tuple(dict.fromkeys(f for kw in DECODE_PRESETS.values() for f in kw))
 

@@ -40,7 +40,7 @@ from kgn_viz.types import DecodeParams
 
 BASE = DecodeParams()
 FIRST_SHOWN = 5  # the summary's "first 5": --first 5 tries them
-PAPER = dict(threshold=0.3, nms_kernel=3, max_reproj=0.0)
+PAPER = dict(threshold=0.3, nms_kernel=3, max_reproj=0.0, rank="score")
 
 
 def variants() -> dict[str, DecodeParams]:

@@ -15,7 +15,7 @@ from kgn_viz.types import DecodeParams, GroundTruth, RGBDFrame
 from test_targets import random_grasps
 
 # Decode geometry only: these outputs have no dz head and these frames no table plane.
-BARE = DecodeParams(depth_refine="off", workspace=False, collision=False)
+BARE = DecodeParams(depth_refine="off", workspace=False, collision=False, rank="score")  # the network's order
 
 
 def _frame(depth=0.8):

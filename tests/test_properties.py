@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from kgn_viz.io.uploads import load_bytes
 from kgn_viz.io.frames import load_frame
 from kgn_viz.limits import Limits
-from kgn_viz.types import DecodeParams, FrameError, ParamError, RGBDFrame
+from kgn_viz.types import RANKS, DecodeParams, FrameError, ParamError, RGBDFrame
 
 from test_io import make_frame
 
@@ -124,7 +124,7 @@ def test_random_intrinsics_and_depth(tmp_path_factory, K, dmax, side):
 
 
 anything = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6), st.floats(allow_nan=True, allow_infinity=True),
-                     st.text(max_size=12), st.sampled_from(["box", "tetra", "tail", "IPPE", "SQPNP", "score", "reproj",
+                     st.text(max_size=12), st.sampled_from(["box", "tetra", "tail", "IPPE", "SQPNP", "score", "reproj", "success",
                                                              "off", "surface", "learned"]))
 
 
@@ -140,7 +140,7 @@ def test_random_decode_params(kw):
         return
     assert isinstance(p.threshold, float) and math.isfinite(p.threshold) and 0 <= p.threshold <= 1
     assert isinstance(p.topk, int) and 1 <= p.topk <= 1000
-    assert p.keypoint_type in ("box", "tetra", "tail") and p.rank in ("score", "reproj")
+    assert p.keypoint_type in ("box", "tetra", "tail") and p.rank in RANKS
     assert p.depth_refine in ("off", "surface", "learned") and isinstance(p.orientation_check, bool)
     assert isinstance(p.nms_kernel, int) and p.nms_kernel % 2 == 1 and 0 <= p.class_ratio <= 1
     assert math.isfinite(p.max_reproj) and p.max_reproj >= 0

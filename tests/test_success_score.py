@@ -56,13 +56,19 @@ def test_shipped_score_ranks_a_successful_grasp_above_a_colliding_one(scene, nam
 def test_decode_thresholds_and_ranks_by_the_score(scene):
     _, f = scene
     raw = encoded_labels(f)
-    base = DecodeParams(depth_refine="surface", max_reproj=0)
+    base = DecodeParams(depth_refine="surface", max_reproj=0, rank="score")
     plain = decode(raw, f, base)
-    assert plain.success is None and SUCCESS_KEY not in plain.counts  # off by default
+    assert plain.success is None and SUCCESS_KEY not in plain.counts  # not computed when nothing reads it
     shown = decode(raw, f, base.with_(success_score=True))
     assert shown.success is not None and len(shown) == len(plain)
+    assert np.all(np.diff(shown.scores) <= 1e-12)  # ranked by the network's score
     ranked = decode(raw, f, base.with_(rank="success"))
-    assert np.all(np.diff(ranked.success) <= 1e-12)
+    assert np.all(np.diff(ranked.success) <= 1e-12) and not np.array_equal(ranked.success, shown.success)
+    # the default ranks by the success score and keeps every grasp: the same set, another order
+    default = decode(raw, f, DecodeParams(depth_refine="surface", max_reproj=0))
+    assert DecodeParams().rank == "success" and SUCCESS_KEY not in default.counts
+    np.testing.assert_allclose(default.success, ranked.success)
+    assert sorted(map(tuple, default.poses[:, :3, 3].round(9))) == sorted(map(tuple, plain.poses[:, :3, 3].round(9)))
     cut = float(np.median(shown.success))
     kept = decode(raw, f, base.with_(min_success=cut))
     assert len(kept) == int((shown.success >= cut).sum())

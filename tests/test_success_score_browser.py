@@ -1,5 +1,5 @@
 """In real Chromium: the app shows the learned success score in the selected grasp's details, colours by it and
-ranks by it (the module-scoped app, browser and page of tests/test_app_browser.py)."""
+ranks by it, as the default decode does (the module-scoped app, browser and page of tests/test_app_browser.py)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,16 @@ from kgn_viz.style import score_colors
 
 def test_success_score_in_details_colour_and_rank(page, app):
     panels, s = app.panels, app.state
-    assert len(s.grasps) > 1 and s.grasps.success is None  # coloured by score: only a selected grasp is scored
+    # the default ranks by the success score: every grasp is scored, the likeliest to hold first
+    assert s.params.rank == "success" and panels.kgn.rank.value == "success"
+    assert len(s.grasps) > 1 and s.grasps.success is not None and np.all(np.diff(s.grasps.success) <= 1e-12)
+    app.pick(0)
+    best = float(s.grasps.success[0])
+    page.get_by_role("tab", name="Selected grasp").click()
+    page.get_by_text(f"{best:.2f} (learned trial-success probability)", exact=False).first.wait_for()
+    choose(page, panels.kgn.rank, "score")
+    wait_until(lambda: s.params.rank == "score" and s.grasps.success is None  # only a selected grasp is scored
+               and bool(np.all(np.diff(s.grasps.scores) <= 1e-12)), what="grasps ranked by the network's score")
     app.pick(1)
     alone = s.selected.success
     assert alone is not None and 0.0 <= alone <= 1.0
@@ -27,10 +36,4 @@ def test_success_score_in_details_colour_and_rank(page, app):
     choose(page, panels.kgn.rank, "success")
     wait_until(lambda: s.params.rank == "success" and s.grasps.success is not None
                and bool(np.all(np.diff(s.grasps.success) <= 1e-12)), what="grasps ranked by success")
-    app.pick(0)
-    best = float(s.grasps.success[0])
-    page.get_by_role("tab", name="Selected grasp").click()
-    page.get_by_text(f"{best:.2f} (learned trial-success probability)", exact=False).first.wait_for()
-    choose(page, panels.kgn.rank, "score")
-    wait_until(lambda: s.params.rank == "score")
     choose(page, panels.display.color_by, "score")

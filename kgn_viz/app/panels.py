@@ -296,7 +296,10 @@ def build_kgn(gui: viser.GuiApi, params: DecodeParams, solvers: list[str], note:
                 hint="Off: every heatmap cell above the threshold is a grasp (more coverage, docs/coverage.md)",
             ),
             max_reproj=_add_slider(gui, "max_reproj", params),
-            rank=gui.add_dropdown("Ranking", RANKS, initial_value=params.rank),
+            rank=gui.add_dropdown("Ranking", RANKS, initial_value=params.rank,
+                                  hint="The order grasps are drawn (the best N), listed and exported in: success (the "
+                                       "learned success score: the first are the likeliest to hold), score (the "
+                                       "network's) or reproj (PnP error)"),
             success_model=gui.add_dropdown(
                 "Success score", SUCCESS_MODELS, initial_value=params.success_model,
                 hint="The learned success score (the grasp details, ranking and colour by success): base, or "

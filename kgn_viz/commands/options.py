@@ -33,7 +33,8 @@ DECODE_OPTIONS = {
                           "Drop detections whose keypoints disagree with their orientation class."),
     "depth_refine": ("--depth-refine", "Depth scale refinement: off | surface (the paper: center on the observed "
                      "depth) | learned (observed depth + the network's dz offset)."),
-    "rank": ("--rank", "score | reproj | success (the learned success score, descending)"),
+    "rank": ("--rank", "success (the learned success score, descending: the first grasps are the likeliest to hold) "
+                       "| score (the network's; the paper) | reproj."),
     "nms_kernel": ("--nms-kernel", "Peak suppression window per class (odd; 1 = none: more grasps, see "
                    "docs/coverage.md; the paper: 3)."),
     "class_ratio": ("--class-ratio", "Also keep other orientation classes at a peak's location scoring >= this x "

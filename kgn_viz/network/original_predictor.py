@@ -29,7 +29,7 @@ from kgn_viz.types import DecodeParams, RawOutputs, RGBDFrame
 # orientation filter, IPPE on the box keypoints, no reprojection cap, and none of our filters.
 ORIGINAL_DECODE = DecodeParams(threshold=0.3, topk=100, keypoint_type="box", solver="IPPE", orientation_check=True,
                                depth_refine="off", nms_kernel=1, class_ratio=0.0, max_reproj=0.0, collision=False,
-                               workspace=False)
+                               workspace=False, rank="score")  # the original ranks by its heatmap score
 
 
 @dataclass
