@@ -12,6 +12,7 @@ import pytest
 
 from devkit.browser import CHROMIUM, launch_chromium
 from kgn_viz.app.scene_layers import shade_for_3d
+from kgn_viz.evaluate.compare import nearest_in
 from kgn_viz.io.grasp_files import kgn_to_graspnet, write_cgn_npz
 from kgn_viz.settings import free_port
 from test_app_browser import wait_until
@@ -121,11 +122,14 @@ def test_two_layers_colours_rows_and_hiding(page, app):
     page.locator(f'[id="{a.visible._impl.uuid}"]').click()
     page.wait_for_function(f"() => ({VISIBLE_JS})('/scene/layers/{a.key}') === true", timeout=20_000)
 
-    # a network grasp selected: its layer and the nearest grasp in each file layer (the copy: 0 cm away)
-    app.pick(0)
+    # a network grasp selected: its layer and the nearest grasp in each file layer (the copy: 0 cm away; the pushed
+    # layer: its own twin 2 cm on, for a grasp with no other pushed grasp nearer)
+    own = [i for i in range(len(g)) if nearest_in(pushed, g.poses[i])[0] == i]
+    assert own, "every grasp has another's pushed twin nearer than its own"
+    app.pick(own[0])
     note = app.panels.selection_tab.layers.content
     assert "kgn-viz (shown)" in note and "| baseline_copy | #" in note and "| 0.0 cm | 0 deg |" in note
-    assert "| predictions_pushed | #" in note and "2.0 cm" in note
+    assert f"| predictions_pushed | #{own[0]} | 2.0 cm" in note
 
 
 def test_refused_upload_names_the_problem_and_keeps_the_layers(page, app):
