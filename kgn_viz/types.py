@@ -338,7 +338,9 @@ _HOLD = dict(collision_margin=-0.003, width_margin=0.01, shadow_depth=0.02, nois
              surface_backoff=True, max_backoff=0.006,
              # the twenty-third pass (docs/eval/holds_twentythird_rule.txt): the far-tip score, at a bar of 0.5
              success_model="far-tip", min_success=0.5,
-             rank="score",  # the twenty-fifth pass: ranking hold by the score put fewer first grasps clear on real frames
+             # the twenty-fifth pass: the network's order; by its success score fewer of hold's first 30 grasps
+             # passed the judge on the real frames
+             rank="score",
              topk=300,  # the fourth pass
              pregrasp_check=0.05, surface_points=12000,  # the sixth pass (docs/eval/holds_sixth_rule.txt)
              center_narrow=0.04,  # the seventh (docs/eval/holds_seventh_rule.txt)

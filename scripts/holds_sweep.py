@@ -34,7 +34,7 @@ from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor
 from kgn_viz.rates import COUNT_KEYS, Pool
 from kgn_viz.synth.dataset import list_views
 from kgn_viz.trials import DEFAULT_PHYSICS, PHYSICS
-from kgn_viz.trials.evaluate import prediction_labels, subset
+from kgn_viz.trials.evaluate import prediction_labels, trial_indices
 from kgn_viz.trials.world import OUTCOMES, TrialParams, TrialWorld, load_scene
 from kgn_viz.types import DecodeParams
 
@@ -102,14 +102,6 @@ def parse_variant(name: str) -> DecodeParams:
         kind = type(getattr(BASE, k))
         p = p.with_(**{k: bool(int(val)) if kind is bool else kind(float(val)) if kind is int else kind(val)})
     return p
-
-
-def trial_indices(n: int, max_grasps: int, first: int) -> tuple[np.ndarray, np.ndarray]:
-    """(indices, spread): the even spread of at most ``max_grasps`` of n grasps (``subset``; none when < 0) and the
-    first ``first`` in their order, sorted; spread marks the even spread's (the pooled SSR's)."""
-    spread = subset(n, max_grasps) if max_grasps >= 0 else np.zeros(0, int)
-    idx = np.union1d(spread, np.arange(min(max(first, 0), n)))
-    return idx, np.isin(idx, spread)
 
 
 def sim_sweep(data: Path, names: list[str], out: Path, max_grasps: int, checkpoint: Path,

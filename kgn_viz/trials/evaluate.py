@@ -3,10 +3,11 @@
 ``sim_view`` is a plain function of a view file and its grasps (camera frame), so any backend
 (this process, worker processes, Ray) can run it; ``pool_sim`` sums its outcomes over views.
 Each view runs at most ``max_grasps`` trials: an evenly spaced subset of the grasps in their
-given order (predictions come sorted by score, so the subset keeps the score spread), which
-is deterministic. With ``first`` the first grasps in the order (what the app draws first and a robot
-tries first) are tried too, and reported apart: the pooled SSR reads only the even spread. Per shape: a prediction counts for the object of its nearest ground truth
-(as in ``kgn_viz.evaluate.views``); a ground-truth grasp for its own object.
+given order (predictions come in the decode's ranking, so the subset keeps its spread), which
+is deterministic. With ``first`` the first grasps in that order (what the app draws first and a
+robot tries first) are tried too, and reported apart: the pooled SSR reads only the even spread.
+Per shape: a prediction counts for the object of its nearest ground truth (as in
+``kgn_viz.evaluate.views``); a ground-truth grasp for its own object.
 
 Agreement with GSR: each simulated prediction is also marked matched / unmatched at the
 middle tolerance (2 cm, 30 deg), giving a 2 x 2 table of (matched, success).
@@ -58,6 +59,14 @@ def subset(n: int, max_grasps: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, max_grasps).round().astype(int))
 
 
+def trial_indices(n: int, max_grasps: int, first: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(indices, spread): the even spread of at most ``max_grasps`` of n grasps (``subset``; none when negative)
+    and the first ``first`` in their order, sorted; ``spread`` marks the even spread's (the pooled SSR's)."""
+    spread = subset(n, max_grasps) if max_grasps >= 0 else np.zeros(0, int)
+    idx = np.union1d(spread, np.arange(min(max(first, 0), n)))
+    return idx, np.isin(idx, spread)
+
+
 def sim_view(
     view_path: str | Path,
     poses_cam: np.ndarray,
@@ -68,8 +77,7 @@ def sim_view(
     matched: Sequence[bool] | None = None,
 ) -> SimViewResult:
     """Trials of (a subset of) one view's camera-frame grasps in the view's scene (scene.json)."""
-    spread = subset(len(poses_cam), job.max_grasps)
-    idx = np.union1d(spread, np.arange(min(job.first, len(poses_cam))))
+    idx, spread = trial_indices(len(poses_cam), job.max_grasps, job.first)
     out = SimViewResult(f"{Path(view_path).parent.name}/{Path(view_path).stem}", first=job.first)
     if len(idx) == 0:
         return out
@@ -79,7 +87,7 @@ def sim_view(
     out.outcomes = [r.outcome for r in res]
     out.trial_ms = [r.wall_ms for r in res]
     out.ranks = [int(i) for i in idx]
-    out.spread = np.isin(idx, spread).tolist()
+    out.spread = spread.tolist()
     if matched is not None:
         out.matched = [bool(matched[i]) for i in idx]
     return out
