@@ -182,10 +182,11 @@ def summarize_sim(rows_path: Path, names: list[str], md: Path) -> None:
         tr = [t for r in rs for t in r["trials"] if t.get("spread", True)]  # rows before --first: all spread
         ok = lambda ts: 100.0 * sum(t["outcome"] == "success" for t in ts) / max(len(ts), 1)
         first_lines += first_grasps_line(n, rs, shapes, ok)
-        per = [f"{ok([t for t in tr if t['shape'] == s]):.1f} ({sum(t['shape'] == s for t in tr)})" for s in shapes]
+        cell = lambda ts: f"{ok(ts):.1f}" if ts else "-"  # --max-grasps -1: no spread trials, no SSR
+        per = [f"{cell([t for t in tr if t['shape'] == s])} ({sum(t['shape'] == s for t in tr)})" for s in shapes]
         oc = [str(sum(t["outcome"] == o for t in tr)) for o in OUTCOMES]
         tol = [f"{100 * x['gsr']:.1f}/{100 * x['gcr']:.1f}/{100 * x['osr']:.1f}" for x in rates]
-        lines.append(f"| {n} | {len(rs)} | " + " | ".join(tol) + f" | {len(tr)} | {ok(tr):.1f} | " + " | ".join(per)
+        lines.append(f"| {n} | {len(rs)} | " + " | ".join(tol) + f" | {len(tr)} | {cell(tr)} | " + " | ".join(per)
                      + " | " + " | ".join(oc) + " |")
     if first_lines:
         lines += ["", "First grasps in each view's order (what the app draws first and a robot tries first):", "",

@@ -120,7 +120,7 @@ def _counts(outcomes: Sequence[str]) -> dict:
 def pool_sim(results: Sequence[SimViewResult]) -> dict:
     """Pooled SSR with the outcome breakdown, overall and per shape, over the even spread; agreement with GSR
     matches; with ``SimJob.first``, "first": the first grasp of each view and the first N, apart."""
-    def spread(r, values):  # results made before ``spread`` existed: every trial
+    def spread(r, values):  # a result without spread marks (made by hand): every trial is in the spread
         return [v for v, s in zip(values, r.spread or [True] * len(values)) if s]
 
     outcomes = [o for r in results for o in spread(r, r.outcomes)]
