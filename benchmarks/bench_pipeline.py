@@ -3,8 +3,9 @@
     .venv/bin/python benchmarks/bench_pipeline.py [--checkpoint assets/kgn.pt] [--model compact] [--repeats 30]
     .venv/bin/python benchmarks/bench_pipeline.py --preset hold   # a decode preset at its own threshold and top-k
 
-Both runtimes in the same run, timed in alternation (so a load change on the shared machine
-hits both alike), one thread each as the Predictor: PyTorch eager and ONNX Runtime.
+Two runtimes in the same run, timed in alternation (so a load change on the shared machine
+hits both alike), one thread each as the Predictor: ``--baseline`` (PyTorch eager; ``onnx``: float32
+ONNX Runtime) and ``--runtime`` (auto: int8 ONNX Runtime for the shipped weights, float32 for others).
 forward = resize + input + network + output offsets (Predictor.forward); preprocess = resize +
 normalise/pad (no network); decode = peak suppression, top-k, offsets, orientation check (no PnP);
 PnP = solve_batch on the 100 keypoint sets; depth = the refinement's depth lookup;
@@ -32,6 +33,8 @@ def main() -> None:
     ap.add_argument("--model", default="compact", help="random-weight model when no checkpoint: compact | dla34")
     ap.add_argument("--repeats", type=int, default=30)
     ap.add_argument("--threads", type=int, default=1, help="torch threads (Predictor default: 1)")
+    ap.add_argument("--baseline", default="torch", choices=["torch", "onnx"], help="the runtime timed beside --runtime")
+    ap.add_argument("--runtime", default="auto", choices=["auto", "int8", "onnx"])
     ap.add_argument("--solver", default="IPPE")
     ap.add_argument("--keypoints", default="box")
     ap.add_argument("--preset", default=None,
@@ -57,8 +60,8 @@ def main() -> None:
 
     ck = Path(a.checkpoint) if a.checkpoint else (DEFAULT_CHECKPOINT if DEFAULT_CHECKPOINT.is_file() else None)
     model = Predictor.load(ck).model if ck else build_model(a.model)
-    pred_t = Predictor(model, threads=a.threads, runtime="torch")
-    pred = Predictor(model, threads=a.threads, runtime="auto")
+    pred_t = Predictor(model, threads=a.threads, runtime=a.baseline)
+    pred = Predictor(model, threads=a.threads, runtime=a.runtime)
     rng = np.random.default_rng(0)
     frame = RGBDFrame(
         rng.integers(0, 255, (480, 640, 3), dtype=np.uint8),
@@ -136,7 +139,7 @@ def main() -> None:
     print(f"frame {frame.size[0]}x{frame.size[1]} ({frame.name}), detections {len(det)}, valid PnP {int(np.sum(res.valid))}; "
           f"runtime {pred.runtime}{' (' + pred.runtime_note + ')' if pred.runtime_note else ''}")
     print(f"load average {load0:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (wall times include waiting for a core)")
-    print(f"forward     median {ft_ms:7.2f} ms  PyTorch       (CPU time {ftc_ms:6.2f} ms)")
+    print(f"forward     median {ft_ms:7.2f} ms  {pred_t.runtime:13s} (CPU time {ftc_ms:6.2f} ms)")
     print(f"forward     median {fo_ms:7.2f} ms  {pred.runtime:13s} (CPU time {foc_ms:6.2f} ms; {ft_ms / fo_ms:.2f}x wall)")
     print(f"forward     median {f1_ms:7.2f} ms  {pred.runtime:13s} with the {a.keypoints} keypoint head only "
           f"(all three: {fa_ms:.2f} ms)")
@@ -149,7 +152,7 @@ def main() -> None:
           f"workspace filter: {'on' if params.workspace else 'off'}; {len(g)} grasps kept"
           f"{', preset ' + a.preset if a.preset else ''})")
     print("  stages    " + ", ".join(f"{k} {np.median(v):.2f}" for k, v in stages.items()) + " ms (medians)")
-    print(f"end-to-end  median {et_ms:7.2f} ms  -> {1000.0 / et_ms:5.1f} FPS  PyTorch  "
+    print(f"end-to-end  median {et_ms:7.2f} ms  -> {1000.0 / et_ms:5.1f} FPS  {pred_t.runtime:7s}  "
           f"(CPU time {etc_ms:6.2f} ms -> {1000.0 / etc_ms:5.1f} FPS on a free core)")
     print(f"end-to-end  median {eo_ms:7.2f} ms  -> {1000.0 / eo_ms:5.1f} FPS  {pred.runtime:7s}  "
           f"(CPU time {eoc_ms:6.2f} ms -> {1000.0 / eoc_ms:5.1f} FPS on a free core)")

@@ -22,8 +22,10 @@ RECORDINGS_ENV = "KGN_VIZ_RECORDINGS"
 DEFAULT_CHECKPOINT = REPO_ROOT / "assets" / "kgn.pt"  # the shipped network
 MODELS_ENV = "KGN_VIZ_MODELS"
 MODEL_SUFFIXES = (".pt", ".pth")
-RUNTIMES = ("auto", "onnx", "torch")
-DEFAULT_RUNTIME = "auto"  # ONNX Runtime when installed and the export works, else PyTorch
+RUNTIMES = ("auto", "int8", "onnx", "torch")
+# auto: ONNX Runtime in int8 for the shipped weights (their int8 graph ships in assets/), in float32 for
+# any other checkpoint; PyTorch when ONNX Runtime is missing or rejects the export
+DEFAULT_RUNTIME = "auto"
 
 
 def recordings_dir() -> Path:

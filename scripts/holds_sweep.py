@@ -32,6 +32,7 @@ from kgn_viz.io.frames import load_frame
 from kgn_viz.io.npz import load_npz
 from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor
 from kgn_viz.rates import COUNT_KEYS, Pool
+from kgn_viz.settings import DEFAULT_RUNTIME, RUNTIMES
 from kgn_viz.synth.dataset import list_views
 from kgn_viz.trials import DEFAULT_PHYSICS, PHYSICS
 from kgn_viz.trials.evaluate import prediction_labels, trial_indices
@@ -105,7 +106,8 @@ def parse_variant(name: str) -> DecodeParams:
 
 
 def sim_sweep(data: Path, names: list[str], out: Path, max_grasps: int, checkpoint: Path,
-              score_model: SuccessModel | None = None, physics: str = DEFAULT_PHYSICS, first: int = 0) -> None:
+              score_model: SuccessModel | None = None, physics: str = DEFAULT_PHYSICS, first: int = 0,
+              runtime: str = DEFAULT_RUNTIME) -> None:
     params = {n: parse_variant(n) for n in names}
     rows_path = out / "sim.jsonl"
     done = set()
@@ -113,7 +115,7 @@ def sim_sweep(data: Path, names: list[str], out: Path, max_grasps: int, checkpoi
         for line in rows_path.read_text().splitlines():
             r = json.loads(line)
             done.add((r["view"], r["variant"]))
-    pred = Predictor.load(checkpoint)
+    pred = Predictor.load(checkpoint, runtime=runtime)
     views = list_views(data, "test")
     with rows_path.open("a") as fo:
         for vi, path in enumerate(views):
@@ -208,8 +210,8 @@ def first_grasps_line(name: str, rows: list[dict], shapes: list[str], ok) -> lis
 
 
 def real_sweep(folders: list[Path], names: list[str], out: Path, checkpoint: Path, judge_python: str,
-               score_model: SuccessModel | None = None, first: int = 0) -> None:
-    pred = Predictor.load(checkpoint)
+               score_model: SuccessModel | None = None, first: int = 0, runtime: str = DEFAULT_RUNTIME) -> None:
+    pred = Predictor.load(checkpoint, runtime=runtime)
     paths = frames_in(folders)
     frames = [(fp, load_frame(fp)) for fp in paths]
     raws = [pred.forward(f) for _, f in frames]
@@ -258,6 +260,7 @@ def main() -> None:
     ap.add_argument("--list", action="store_true")
     ap.add_argument("--score-model", type=Path, default=None,
                     help="a success-score JSON to decode with instead of assets/success_score.json (a candidate's)")
+    ap.add_argument("--runtime", default=DEFAULT_RUNTIME, choices=RUNTIMES, help="the network's runtime (as kgn-viz's)")
     a = ap.parse_args()
     candidate = load_model(a.score_model) if a.score_model is not None else None  # None: the shipped score
     if a.list:
@@ -266,9 +269,9 @@ def main() -> None:
     names = list(variants()) if a.variants == "all" else a.variants.split(",")
     a.out.mkdir(parents=True, exist_ok=True)
     if a.sim:
-        sim_sweep(a.sim, names, a.out, a.max_grasps, a.checkpoint, candidate, a.physics, a.first)
+        sim_sweep(a.sim, names, a.out, a.max_grasps, a.checkpoint, candidate, a.physics, a.first, a.runtime)
     if a.real:
-        real_sweep(a.real, names, a.out, a.checkpoint, a.judge_python, candidate, a.first)
+        real_sweep(a.real, names, a.out, a.checkpoint, a.judge_python, candidate, a.first, a.runtime)
 
 
 if __name__ == "__main__":

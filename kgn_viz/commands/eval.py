@@ -134,7 +134,8 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"{len(run.failed)} of {len(views)} view(s) failed; nothing pooled", err=True)
             raise typer.Exit(1)
         res = run.result
-        res.run.update(data=str(data), split=split, checkpoint=str(checkpoint or DEFAULT_CHECKPOINT))
+        res.run.update(data=str(data), split=split, checkpoint=str(checkpoint or DEFAULT_CHECKPOINT),
+                       runtime=pred.runtime)
         if paper == "auto":
             try:
                 meta = json.loads((data / "split.json").read_text()).get("meta", {})

@@ -227,10 +227,12 @@ def check_network(predictor, params) -> None:
 
 
 def runtime_option():
-    """``--runtime auto|onnx|torch`` (serve, predict, eval, ablate): one default everywhere."""
+    """``--runtime auto|int8|onnx|torch`` (serve, predict, eval, ablate): one default everywhere."""
     return typer.Option(
         DEFAULT_RUNTIME, "--runtime",
-        help="Network runtime: auto (ONNX Runtime when installed, else PyTorch) | onnx | torch.",
+        help="Network runtime: auto (ONNX Runtime: int8 for the shipped weights, float32 for other checkpoints; "
+             "PyTorch if ONNX Runtime is missing) | int8 (quantize any checkpoint on first use, cached) | "
+             "onnx (float32) | torch.",
         callback=_check_runtime,
     )
 

@@ -53,7 +53,7 @@ class EvalResult:
     per_view: list[dict]  # view name, n_pred, per-tolerance rates
     sim: dict | None = None  # trials.evaluate.pool_sim of the predictions (eval --sim)
     sim_gt: dict | None = None  # the same for the ground truth (eval --sim-gt)
-    run: dict = field(default_factory=dict)  # where it ran: data, split, checkpoint (set by the command)
+    run: dict = field(default_factory=dict)  # where it ran: data, split, checkpoint, runtime (set by the command)
 
     def to_json(self) -> dict:
         out = {}

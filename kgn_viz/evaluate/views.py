@@ -212,7 +212,8 @@ def format_table(res: EvalResult, paper_key: str | None = "single", title: str =
     tm = res.timing
     lines.append("")
     lines.append(
-        f"Speed: forward {tm.forward_median:.1f} ms, decode + PnP {tm.decode_pnp_median:.1f} ms, "
+        f"Speed{' (' + res.run['runtime'] + ')' if res.run.get('runtime') else ''}: "
+        f"forward {tm.forward_median:.1f} ms, decode + PnP {tm.decode_pnp_median:.1f} ms, "
         f"end-to-end {tm.end_to_end_median:.1f} ms median -> {res.fps:.1f} FPS "
         f"(paper: {PAPER['fps']} FPS on a GTX 1080)."
     )

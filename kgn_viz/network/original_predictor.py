@@ -67,9 +67,11 @@ class OriginalPredictor:
             try:
                 self.onnx = OriginalOnnx(self.model, threads)
             except Exception as e:  # an exporter or runtime that cannot take DeformConv
-                if runtime == "onnx":
+                if runtime in ("onnx", "int8"):
                     raise RuntimeUnavailable(f"cannot run this network in ONNX Runtime: {e}") from e
                 self.runtime_note = f"PyTorch fallback: {e}"
+            if runtime == "int8":  # the quantizer has no int8 DeformConv: say so rather than fail
+                self.runtime_note = "int8 is for kgn-viz's own networks; the original KGN runs in float32"
         self.model.to(self.device)
 
     @property

@@ -22,6 +22,7 @@ from threadpoolctl import threadpool_limits
 
 from kgn_viz.keypoints import KEYPOINT_TYPES
 from kgn_viz.network.model import KGN, OUTPUT_STRIDE, ModelConfig, network_input, numpy_outputs, prepare_frame
+from kgn_viz.network.int8 import Int8Graphs
 from kgn_viz.network.onnx import OnnxNetwork, RuntimeUnavailable
 from kgn_viz.types import require_dz
 from kgn_viz.settings import DEFAULT_CHECKPOINT, DEFAULT_RUNTIME, check_runtime
@@ -51,19 +52,27 @@ class Predictor:
         self.threads = threads
         self.onnx: OnnxNetwork | None = None  # every head
         self._onnx_subsets: dict[tuple[str, ...], OnnxNetwork] = {}  # fewer heads, made on first use
-        self.runtime_note = ""  # why "auto" fell back to PyTorch, if it did
-        if check_runtime(runtime) != "torch":
-            try:
+        self.int8: Int8Graphs | None = None  # set when the sessions run the int8 graph
+        self.runtime_note = ""  # why "auto" fell back, if it did
+        if check_runtime(runtime) == "torch":
+            return
+        try:
+            # auto: int8 only where it ships ready (the shipped weights); int8: quantize if need be
+            found = Int8Graphs.shipped(self.model, threads) if runtime == "auto" else (
+                Int8Graphs.any(self.model, threads) if runtime == "int8" else None)
+            if found is not None:
+                self.int8, self.onnx = found
+            else:
                 self.onnx = OnnxNetwork.from_model(self.model, threads)
-            except Exception as e:  # no onnxruntime/onnx, or an export the runtime rejects
-                if runtime == "onnx":
-                    raise RuntimeUnavailable(f"cannot run this network in ONNX Runtime: {e}") from e
-                self.runtime_note = f"PyTorch fallback: {e}"
+        except Exception as e:  # no onnxruntime/onnx, or an export the runtime rejects
+            if runtime != "auto":
+                raise RuntimeUnavailable(f"cannot run this network in ONNX Runtime ({runtime}): {e}") from e
+            self.runtime_note = f"PyTorch fallback: {e}"
 
     @property
     def runtime(self) -> str:
-        """The runtime in use: "onnx" or "torch"."""
-        return "torch" if self.onnx is None else "onnx"
+        """The runtime in use: "onnx-int8", "onnx" (float) or "torch"."""
+        return "torch" if self.onnx is None else ("onnx-int8" if self.int8 is not None else "onnx")
 
     @classmethod
     def load(cls, ckpt_path: str | Path = DEFAULT_CHECKPOINT, threads: int | None = 1,
@@ -92,7 +101,8 @@ class Predictor:
         if heads == tuple(self.model.heads.keys()):
             return self.onnx
         if heads not in self._onnx_subsets:
-            self._onnx_subsets[heads] = OnnxNetwork.from_model(self.model, self.threads, heads)
+            self._onnx_subsets[heads] = (self.int8.subset(heads) if self.int8 is not None
+                                         else OnnxNetwork.from_model(self.model, self.threads, heads))
         return self._onnx_subsets[heads]
 
     def forward(self, frame: RGBDFrame, keypoint_types=None) -> RawOutputs:
