@@ -31,7 +31,7 @@ its own folder and earlier stages ({stages}); `{infra}` runs jobs for any of the
 
 Outside the package: `app.py` (same as `kgn-viz serve`), `devkit/` (the browser launcher and the
 screenshot script; they need the test extras), `scripts/` (dev tools, `setup.sh`), `tests/`,
-`benchmarks/`, `recordings/` (saved `.rrd` runs), `assets/` (the checkpoint `kgn.pt`, two KGN demo
+`benchmarks/`, `recordings/` (saved `.rrd` runs), `assets/` (the checkpoint `kgn.pt` and its int8 graph, the success scores, two KGN demo
 frames), `docs/`.
 """
 

@@ -67,6 +67,20 @@ def _expected_default(app) -> float:
     return float(np.linalg.norm(v.eye - app.layers.world_from_cam[:3, 3]))
 
 
+def _at_default(page, app, timeout=40.0) -> None:
+    seen = []
+
+    def there() -> bool:
+        seen.append((page.evaluate(SENSOR_DISTANCE_JS), _expected_default(app)))
+        return abs(seen[-1][0] - seen[-1][1]) < 0.01
+
+    try:
+        wait_until(there, timeout=timeout)
+    except AssertionError as e:
+        raise AssertionError(f"tab not at the default view: distance to the sensor {seen[-1][0]:.3f} m, "
+                             f"the app's default {seen[-1][1]:.3f} m ({len(seen)} polls)") from e
+
+
 def test_tabs_open_at_the_default_view_and_buttons_move_one_tab(browser, app):
     first, second = _open(browser, app), _open(browser, app)
     try:
@@ -89,9 +103,10 @@ def test_tabs_open_at_the_default_view_and_buttons_move_one_tab(browser, app):
         app.panels.source.gen_view.value = 2
         # the new frame's views are known once set_frame has stored its cloud (a busy machine loads slowly)
         wait_until(lambda: app.layers.view_points is not old, what="the new frame's cloud")
-        d2 = _expected_default(app)
-        _sensor_distance(first, d2)
-        _sensor_distance(second, d2)
+        # each tab ends at the app's default view of the new frame, read as the tabs are polled (a busy machine
+        # delivers the re-aim late); a failure says where the tab was
+        for page in (first, second):
+            _at_default(page, app)
     finally:
         first.close()
         second.close()
