@@ -140,7 +140,7 @@ def main() -> None:
           f"runtime {pred.runtime}{' (' + pred.runtime_note + ')' if pred.runtime_note else ''}")
     print(f"load average {load0:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (wall times include waiting for a core)")
     print(f"forward     median {ft_ms:7.2f} ms  {pred_t.runtime:13s} (CPU time {ftc_ms:6.2f} ms)")
-    print(f"forward     median {fo_ms:7.2f} ms  {pred.runtime:13s} (CPU time {foc_ms:6.2f} ms; {ft_ms / fo_ms:.2f}x wall)")
+    print(f"forward     median {fo_ms:7.2f} ms  {pred.runtime:13s} (CPU time {foc_ms:6.2f} ms; {ft_ms / fo_ms:.2f}x {pred_t.runtime}'s speed)")
     print(f"forward     median {f1_ms:7.2f} ms  {pred.runtime:13s} with the {a.keypoints} keypoint head only "
           f"(all three: {fa_ms:.2f} ms)")
     print(f"preprocess  median {pre_ms:7.2f} ms  (resize + normalise/pad, part of forward)")
