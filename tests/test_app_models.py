@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kgn_viz.app.model_control import model_choices
+from kgn_viz.app.model_control import FLOAT_LABEL, ModelControl, model_choices
 from kgn_viz.app.models import load_model
 from kgn_viz.app.state import AppState
 from kgn_viz.app import text
@@ -49,6 +49,17 @@ def test_choices_list_the_given_the_shipped_and_the_models_folder(models_dir, tm
     c = model_choices(models_dir / "kgnv2_seeded.pth", models_dir)
     assert list(c)[0] == "kgnv2_seeded.pth" and len(c) == 2
     assert list(model_choices(None, tmp_path / "absent")) == [f"shipped ({DEFAULT_CHECKPOINT.name})"]
+
+
+def test_the_shipped_weights_are_offered_in_float32_beside_int8(tmp_path):
+    """With the int8 default the list also has the shipped file in float32, and choosing it loads that runtime."""
+    c = model_choices(None, tmp_path / "absent", float_twin=True)
+    shipped = f"shipped ({DEFAULT_CHECKPOINT.name})"
+    assert list(c) == [shipped, FLOAT_LABEL] and c[FLOAT_LABEL] == c[shipped]
+    control = ModelControl(None, None, None, None, None, c, "auto")
+    assert control.get(shipped).predictor.runtime == "onnx-int8"
+    twin = control.get(FLOAT_LABEL)
+    assert twin.predictor.runtime == "onnx" and "runtime onnx;" in twin.note()
 
 
 def test_switching_to_an_original_checkpoint_starts_from_its_decode(shipped, original, frame):

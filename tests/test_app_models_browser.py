@@ -7,6 +7,7 @@ import pytest
 
 from devkit.browser import launch_chromium
 from devkit.original_seeded import write_seeded_checkpoint
+from kgn_viz.app.model_control import FLOAT_LABEL
 from kgn_viz.settings import REPO_ROOT, free_port
 from test_app_browser import ARTIFACTS, choose, close_webgl_notice, dropdown_options, sync_api, wait_until
 
@@ -45,7 +46,7 @@ def test_switch_to_an_original_checkpoint_and_compare(app):
         page.goto(app.url)
         page.wait_for_function(f"() => ({NODES_JS})('/scene/pred/') > 0", timeout=60_000)
         close_webgl_notice(page)
-        assert dropdown_options(page, panel.model) == ["shipped (kgn.pt)", "kgnv2_seeded.pth"]
+        assert dropdown_options(page, panel.model) == ["shipped (kgn.pt)", FLOAT_LABEL, "kgnv2_seeded.pth"]
         shipped_forwards = state.stats.n_forward
 
         choose(page, panel.model, "kgnv2_seeded.pth")
@@ -82,4 +83,18 @@ def test_switch_to_an_original_checkpoint_and_compare(app):
         page.get_by_text("Second model's grippers").first.click()
         wait_until(lambda: not app.layers.compare.visible, 20, "layer hidden")
         assert app.drawn_counts()["pred"] == min(len(state.grasps), cap)
+
+        # the shipped weights (int8) against themselves in float32: what int8 changes on this frame
+        choose(page, panel.model, "shipped (kgn.pt)")
+        wait_until(lambda: state.raw is not None and state.raw.original is None, 120, "(the shipped network is back)")
+        page.get_by_text("runtime onnx-int8").first.wait_for(timeout=20_000)
+        choose(page, panel.compare, FLOAT_LABEL)
+        wait_until(lambda: state.comparison is not None and state.comparison.grasps is not None
+                   and state.comparison.model.label == FLOAT_LABEL, 120, "the float32 run")
+        assert state.comparison.model.predictor.runtime == "onnx"
+        n_int8, n_float = len(state.grasps), len(state.comparison.grasps)
+        assert n_float > 0 and abs(n_int8 - n_float) <= 0.2 * n_float  # nearly the same grasps
+        page.get_by_text("Metrics", exact=True).first.click()
+        wait_until(lambda: FLOAT_LABEL in page.locator("table", has_text="on object").first.inner_text(), 30,
+                   "the float32 row in Models on this frame")
         b.close()

@@ -117,3 +117,26 @@ def test_unknown_runtime_is_refused_and_int8_failure_is_clear(monkeypatch):
     monkeypatch.setattr(int8, "quantize_graph", broken)
     with pytest.raises(RuntimeUnavailable, match=r"\(int8\).*quantizer exploded"):
         Predictor(build_model("compact"), runtime="int8")
+
+
+def test_export_int8_writes_the_graph_and_what_it_was_made_from(tmp_path, monkeypatch):
+    """`kgn-viz export --int8` makes the file --runtime auto trusts: its key is the checkpoint's weights'."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from kgn_viz.commands.cli import app
+
+    real = int8.calibration_inputs
+    monkeypatch.setattr(int8, "calibration_inputs", lambda config: real(config, scenes=2))  # a faster calibration
+    out = tmp_path / "kgn_int8.onnx"
+    r = CliRunner().invoke(app, ["export", "--int8", "--onnx", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "int8" in r.output and "int8 vs float32 scores" in r.output
+    meta = json.loads(out.with_suffix(".json").read_text())
+    shipped = Predictor.load(DEFAULT_CHECKPOINT, runtime="torch").model
+    assert meta["weights_key"] == weights_key(shipped) and meta["recipe"] == int8.RECIPE
+    monkeypatch.setattr(int8, "INT8_ASSET", out)
+    monkeypatch.setattr(int8, "INT8_META", out.with_suffix(".json"))
+    p = Predictor.load(DEFAULT_CHECKPOINT)
+    assert p.runtime == "onnx-int8" and p.onnx.source == str(out)

@@ -21,9 +21,15 @@ from kgn_viz.app.render import Renderer
 from kgn_viz.app.state import AppState
 
 
-def model_choices(checkpoint: str | Path | None = None, folder: Path | None = None) -> dict[str, Path]:
+# The shipped weights in float32 beside their int8 default: *Compare with* it shows what int8 changes on a frame.
+FLOAT_LABEL = f"shipped, float32 ({Path(DEFAULT_CHECKPOINT).name})"
+
+
+def model_choices(checkpoint: str | Path | None = None, folder: Path | None = None,
+                  float_twin: bool = False) -> dict[str, Path]:
     """Model-choice label -> checkpoint: the given ``checkpoint`` (else the shipped one) first, then
-    the shipped one, then every ``*.pt`` / ``*.pth`` in ``models/`` (``settings.models_dir``)."""
+    the shipped one (and with ``float_twin`` its float32 run, ``FLOAT_LABEL``), then every ``*.pt`` /
+    ``*.pth`` in ``models/`` (``settings.models_dir``)."""
     out: dict[str, Path] = {}
 
     def add(path: Path, label: str) -> None:
@@ -33,6 +39,8 @@ def model_choices(checkpoint: str | Path | None = None, folder: Path | None = No
     if checkpoint:
         add(Path(checkpoint), Path(checkpoint).name)
     add(Path(DEFAULT_CHECKPOINT), f"shipped ({Path(DEFAULT_CHECKPOINT).name})")
+    if float_twin:  # the same file, another runtime: not deduplicated by path
+        out[FLOAT_LABEL] = Path(DEFAULT_CHECKPOINT)
     folder = models_dir() if folder is None else folder
     if folder.is_dir():
         for p in sorted(folder.iterdir()):
@@ -68,7 +76,8 @@ class ModelControl:
                 path = self.choices.get(label)
                 if path is None:
                     raise ValueError(f"{label}: not in the model list")
-                self._loaded[label] = load_model(path, label=label, runtime=self.runtime)
+                runtime = "onnx" if label == FLOAT_LABEL else self.runtime
+                self._loaded[label] = load_model(path, label=label, runtime=runtime)
             return self._loaded[label]
 
     def bind(self) -> None:

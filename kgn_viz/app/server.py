@@ -113,7 +113,8 @@ class KgnApp:
         state, files = self.state, FrameLoader.list_files(self.sources)
         p = state.params
         ok, _ = valid_solvers(p.keypoint_type)
-        self.model_choices = model_choices(self.checkpoint) if self.state.network is None else {"network": None}
+        self.model_choices = (model_choices(self.checkpoint, float_twin=self.runtime in ("auto", "int8"))
+                              if self.state.network is None else {"network": None})
         self.panels = panels = build_panels(server, p, ok, solver_note(p.keypoint_type), tolerances(), list(files),
                                             models=list(self.model_choices))
         self.layers = SceneLayers(server, on_pick=self._on_pick)

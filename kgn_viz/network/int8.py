@@ -6,8 +6,8 @@ calibration frames that the synthetic generator renders from seeded scenes (``ca
 never real frames). The choice of these settings and the gates that made int8 the shipped default
 are in docs/eval/holds_twentysixth_rule.txt; docs/runtime.md has the numbers.
 
-- The shipped checkpoint's int8 graph ships as ``assets/kgn_int8.onnx`` (``scripts/quantize_checkpoint.py``
-  writes it and ``kgn_int8.json`` beside it), tagged with the weights key it was made from, so
+- The shipped checkpoint's int8 graph ships as ``assets/kgn_int8.onnx`` (``kgn-viz export --int8 --onnx
+  assets/kgn_int8.onnx`` writes it and ``kgn_int8.json`` beside it: ``write_graph``), tagged with the weights key it was made from, so
   ``--runtime auto`` needs no calibration at start-up and a replaced checkpoint never runs a stale graph.
 - Any other checkpoint is quantized on the first ``--runtime int8`` load (about 10-20 s: it renders
   the calibration scenes) and cached beside the float exports (``onnx.cached_bytes``).
@@ -30,7 +30,7 @@ from kgn_viz.network.onnx import OnnxNetwork, cached_bytes, cached_export, weigh
 from kgn_viz.settings import REPO_ROOT
 
 INT8_ASSET = REPO_ROOT / "assets" / "kgn_int8.onnx"  # the shipped checkpoint's int8 graph
-INT8_META = INT8_ASSET.with_suffix(".json")  # what it was made from and how (scripts/quantize_checkpoint.py)
+INT8_META = INT8_ASSET.with_suffix(".json")  # what it was made from and how (write_graph)
 KEY_FIELD = "kgn_viz_weights_key"  # metadata of an int8 graph: the float weights it was made from
 RECIPE_FIELD = "kgn_viz_recipe"
 RECIPE = "qdq-perchannel-s8w-u8a-minmax-floatheads-v1"  # part of the cache key: a new recipe means a new file
@@ -80,6 +80,25 @@ def quantize_graph(float_onnx: bytes, inputs: list[np.ndarray], key: str = "") -
         model = onnx.load(str(out))
     onnx.helper.set_model_props(model, {KEY_FIELD: key, RECIPE_FIELD: RECIPE})
     return model.SerializeToString()
+
+
+def write_graph(model: nn.Module, path: str | Path) -> tuple[bytes, dict]:
+    """Quantize ``model`` afresh; write the graph to ``path`` and what it was made from to ``path``.json."""
+    import time
+
+    from kgn_viz.network.onnx import export_onnx
+
+    key = weights_key(model)
+    data = quantize_graph(export_onnx(model), calibration_inputs(model.config), key)
+    meta = {"weights_key": key, "recipe": RECIPE,
+            "calibration": f"{CALIBRATION_SCENES * CALIBRATION_VIEWS} frames of {CALIBRATION_SCENES} generated scenes, "
+                           f"seed {CALIBRATION_SEED}",
+            "made": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(data)
+    path.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n")
+    return data, meta
 
 
 def output_nodes(model) -> list[str]:
