@@ -13,13 +13,9 @@ from kgn_viz.network.onnx import RuntimeUnavailable, cache_dir, weights_key
 from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor
 from kgn_viz.synth.scene import generate_scene
 from kgn_viz.types import DecodeParams
+from test_onnx_runtime import _cache  # noqa: F401  (autouse: every test gets its own export cache)
 
 pytest.importorskip("onnxruntime")
-
-
-@pytest.fixture(autouse=True)
-def _cache(tmp_path, monkeypatch):
-    monkeypatch.setenv(onnx_runtime.CACHE_ENV, str(tmp_path / "cache"))
 
 
 @pytest.fixture(scope="module")
@@ -105,6 +101,15 @@ def test_an_int8_graph_of_another_recipe_or_key_is_not_trusted(tmp_path, monkeyp
     assert int8.Int8Graphs.shipped(m) is None  # the sidecar says yes, the graph itself says another key
     int8.INT8_META.write_text("{broken")
     assert Predictor(m).runtime == "onnx"
+
+
+def test_auto_falls_back_to_float32_when_the_int8_graph_fails(monkeypatch):
+    def broken(cls, *a, **k):
+        raise RuntimeError("QLinearConv not implemented")
+
+    monkeypatch.setattr(int8.Int8Graphs, "shipped", classmethod(broken))
+    p = Predictor.load(DEFAULT_CHECKPOINT)
+    assert p.runtime == "onnx" and "int8 graph failed" in p.runtime_note and "QLinearConv" in p.runtime_note
 
 
 def test_unknown_runtime_is_refused_and_int8_failure_is_clear(monkeypatch):

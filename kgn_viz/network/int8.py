@@ -1,15 +1,16 @@
-"""The network in int8: ONNX Runtime's static quantization of the float export, ~1.8x faster on CPU.
+"""The network in int8: ONNX Runtime's static quantization of the float export, a ~1.7x faster forward on CPU.
 
 QDQ graph with per-channel int8 weights and uint8 activations, each head's last layer in float32
-(``output_nodes``); activation ranges are MinMax over
-calibration frames that the synthetic generator renders from seeded scenes (``calibration_inputs``:
-never real frames). The choice of these settings and the gates that made int8 the shipped default
-are in docs/eval/holds_twentysixth_rule.txt; docs/runtime.md has the numbers.
+(``output_nodes``); activation ranges are MinMax over calibration frames that the synthetic generator
+renders from seeded scenes (``calibration_inputs``: never real frames). The choice of these settings
+and the gates that made int8 the shipped default are in docs/eval/holds_twentysixth_rule.txt;
+docs/runtime.md has the numbers.
 
-- The shipped checkpoint's int8 graph ships as ``assets/kgn_int8.onnx`` (``kgn-viz export --int8 --onnx
-  assets/kgn_int8.onnx`` writes it and ``kgn_int8.json`` beside it: ``write_graph``), tagged with the weights key it was made from, so
-  ``--runtime auto`` needs no calibration at start-up and a replaced checkpoint never runs a stale graph.
-- Any other checkpoint is quantized on the first ``--runtime int8`` load (about 10-20 s: it renders
+- The shipped checkpoint's int8 graph ships as ``assets/kgn_int8.onnx``, with ``kgn_int8.json`` beside
+  it (``kgn-viz export --int8 --onnx assets/kgn_int8.onnx``: ``write_graph``). Both record the weights
+  key it was made from, so ``--runtime auto`` needs no calibration at start-up and a replaced
+  checkpoint never runs a stale graph.
+- Any other checkpoint is quantized on the first ``--runtime int8`` load (about 10 s: it renders
   the calibration scenes) and cached beside the float exports (``onnx.cached_bytes``).
 - Fewer heads (``Predictor.forward(keypoint_types=...)``) are cut out of the full int8 graph with
   onnx's Extractor, so one calibration serves every head set and each keeps its quantization.
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import json
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +28,7 @@ import torch.nn as nn
 
 from kgn_viz.conventions import DEFAULT_K, DEFAULT_SIZE
 from kgn_viz.network.model import network_input, prepare_frame
-from kgn_viz.network.onnx import OnnxNetwork, cached_bytes, cached_export, weights_key
+from kgn_viz.network.onnx import OnnxNetwork, cached_bytes, cached_export, export_onnx, weights_key
 from kgn_viz.settings import REPO_ROOT
 
 INT8_ASSET = REPO_ROOT / "assets" / "kgn_int8.onnx"  # the shipped checkpoint's int8 graph
@@ -84,10 +86,6 @@ def quantize_graph(float_onnx: bytes, inputs: list[np.ndarray], key: str = "") -
 
 def write_graph(model: nn.Module, path: str | Path) -> tuple[bytes, dict]:
     """Quantize ``model`` afresh; write the graph to ``path`` and what it was made from to ``path``.json."""
-    import time
-
-    from kgn_viz.network.onnx import export_onnx
-
     key = weights_key(model)
     data = quantize_graph(export_onnx(model), calibration_inputs(model.config), key)
     meta = {"weights_key": key, "recipe": RECIPE,
@@ -124,11 +122,10 @@ def made_from(net: OnnxNetwork) -> str:
 
 
 class Int8Graphs:
-    """Int8 sessions of one model, every head or fewer: ``shipped`` (assets/ only) or any (quantize if needed)."""
+    """The int8 graph of one set of weights (every head), and its cut-down sessions for fewer heads."""
 
-    def __init__(self, model: nn.Module, threads: int | None, data: bytes, source: str):
-        self.model, self.threads, self.data, self.source = model, threads, data, source
-        self.key = weights_key(model)
+    def __init__(self, key: str, threads: int | None, data: bytes):
+        self.key, self.threads, self.data = key, threads, data
 
     @classmethod
     def shipped(cls, model: nn.Module, threads: int | None = 1) -> tuple["Int8Graphs", OnnxNetwork] | None:
@@ -142,7 +139,7 @@ class Int8Graphs:
         except (OSError, ValueError):
             return None
         net = OnnxNetwork(data, threads, source=str(INT8_ASSET))
-        return (cls(model, threads, data, str(INT8_ASSET)), net) if made_from(net) == key else None
+        return (cls(key, threads, data), net) if made_from(net) == key else None
 
     @classmethod
     def any(cls, model: nn.Module, threads: int | None = 1) -> tuple["Int8Graphs", OnnxNetwork]:
@@ -153,9 +150,9 @@ class Int8Graphs:
         key = weights_key(model)
         data, path = cached_bytes(f"{key}-{RECIPE}", lambda: quantize_graph(
             cached_export(model)[0], calibration_inputs(model.config), key))
-        source = str(path) if path else "memory"
-        return cls(model, threads, data, source), OnnxNetwork(data, threads, source=source)
+        return cls(key, threads, data), OnnxNetwork(data, threads, source=str(path) if path else "memory")
 
     def subset(self, heads: tuple[str, ...]) -> OnnxNetwork:
+        """A session of only ``heads`` (cut from the full graph; cached by weights and heads)."""
         data, path = cached_bytes(f"{self.key}-{RECIPE}-{'+'.join(heads)}", lambda: head_subset(self.data, heads))
         return OnnxNetwork(data, self.threads, source=str(path) if path else "memory")

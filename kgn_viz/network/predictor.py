@@ -53,17 +53,22 @@ class Predictor:
         self.onnx: OnnxNetwork | None = None  # every head
         self._onnx_subsets: dict[tuple[str, ...], OnnxNetwork] = {}  # fewer heads, made on first use
         self.int8: Int8Graphs | None = None  # set when the sessions run the int8 graph
-        self.runtime_note = ""  # why "auto" fell back, if it did
+        self.runtime_note = ""  # why "auto" fell back (to float32 or PyTorch), if it did
         if check_runtime(runtime) == "torch":
             return
-        try:
-            # auto: int8 only where it ships ready (the shipped weights); int8: quantize if need be
-            found = Int8Graphs.shipped(self.model, threads) if runtime == "auto" else (
-                Int8Graphs.any(self.model, threads) if runtime == "int8" else None)
+        if runtime in ("auto", "int8"):
+            try:  # auto: int8 only where it ships ready (the shipped weights); int8: quantize if need be
+                found = Int8Graphs.shipped(self.model, threads) if runtime == "auto" else Int8Graphs.any(self.model,
+                                                                                                         threads)
+            except Exception as e:  # an int8 graph this ONNX Runtime cannot run, a quantizer failure
+                if runtime == "int8":
+                    raise RuntimeUnavailable(f"cannot run this network in ONNX Runtime (int8): {e}") from e
+                found, self.runtime_note = None, f"float32: the int8 graph failed ({e})"
             if found is not None:
                 self.int8, self.onnx = found
-            else:
-                self.onnx = OnnxNetwork.from_model(self.model, threads)
+                return
+        try:
+            self.onnx = OnnxNetwork.from_model(self.model, threads)
         except Exception as e:  # no onnxruntime/onnx, or an export the runtime rejects
             if runtime != "auto":
                 raise RuntimeUnavailable(f"cannot run this network in ONNX Runtime ({runtime}): {e}") from e
