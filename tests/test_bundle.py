@@ -60,6 +60,11 @@ def test_predict_bundle_round_trip(tmp_path):
     assert "decode settings restored" in r.output and "the same grasps" in r.output
     again = json.loads((tmp_path / "b.json").read_text())
     assert again["params"]["topk"] == 7 and again["grasps"] == a["grasps"]
+    assert b.doc["model"]["runtime"] == "torch"
+    # replayed in int8 (the default): the grasps move a little, and the message says how to replay it as it was
+    r = CliRunner().invoke(cli, ["predict", str(path), "--rrd", "off"], env=WIDE)
+    assert r.exit_code == 0, r.output
+    assert "they differ (the bundle ran torch, this run onnx-int8: --runtime torch runs it as it was)" in r.output
     # and as the doctor's: the same findings
     r = CliRunner().invoke(cli, ["doctor", str(path), "--json", str(tmp_path / "d.json")], env=WIDE)
     assert r.exit_code in (0, 1), r.output

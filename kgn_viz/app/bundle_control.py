@@ -36,7 +36,9 @@ class BundleControl:
             return {"kind": "ground-truth labels", "file": None, "sha256": None}
         from kgn_viz.network.predictor import DEFAULT_CHECKPOINT
 
-        return model_identity("kgn-viz", self.checkpoint() or DEFAULT_CHECKPOINT)
+        runtime = getattr(getattr(self.state.model, "predictor", None), "runtime", None)  # int8 and float32 differ a little
+        return model_identity("kgn-viz", self.checkpoint() or DEFAULT_CHECKPOINT,
+                              {"runtime": runtime} if runtime else None)
 
     def save(self, event=None, path: Path | None = None) -> Path | None:
         with self.state.lock:

@@ -34,8 +34,12 @@ def bundle_params(frame: RGBDFrame, params: DecodeParams, typed: frozenset) -> D
     return decode_params(**kw)
 
 
-def compare_to_bundle(frame: RGBDFrame, grasps) -> None:
-    """Say whether the grasps equal those the bundle recorded (same model and settings: they should)."""
+# Predictor.runtime -> the --runtime value that runs it again
+RUNTIME_OPTION = {"onnx-int8": "int8", "onnx": "onnx", "torch": "torch"}
+
+
+def compare_to_bundle(frame: RGBDFrame, grasps, runtime: str | None = None) -> None:
+    """Say whether the grasps equal those the bundle recorded (same model, runtime and settings: they should)."""
     from kgn_viz.recording.bundle import bundle_of
 
     doc = bundle_of(frame)
@@ -43,8 +47,12 @@ def compare_to_bundle(frame: RGBDFrame, grasps) -> None:
         return
     saved = np.asarray([g["pose"] for g in doc["outputs"]["grasps"]], np.float64).reshape(-1, 4, 4)
     same = saved.shape == grasps.poses.shape and np.allclose(saved, grasps.poses, atol=1e-6)
+    why = "another model or settings?"
+    was = doc.get("model", {}).get("runtime")
+    if not same and was and runtime and was != runtime:
+        why = f"the bundle ran {was}, this run {runtime}: --runtime {RUNTIME_OPTION.get(was, was)} runs it as it was"
     typer.echo(f"bundle: {len(grasps)} grasps, the bundle recorded {len(saved)}: "
-               + ("the same grasps" if same else "they differ (another model or settings?)"))
+               + ("the same grasps" if same else f"they differ ({why})"))
 
 
 def checkpoint_identity(pred, checkpoint, model: dict) -> dict:

@@ -64,12 +64,13 @@ def grasps_to_json(grasps, frame, params, raw, model: dict | None = None, decode
 
 
 def model_identity(pred, checkpoint) -> dict:
-    """Which network made the grasps: its kind, file and (original checkpoints) hash and option set."""
+    """Which network made the grasps: its kind, file, runtime (int8 and float32 grasps differ by a little) and
+    (original checkpoints) hash and option set."""
     spec = getattr(pred, "spec", None)
     if spec is not None:
         return {"kind": "original KGN", "file": spec.source, "sha256": spec.sha256, "version": spec.version,
-                "input": spec.input_mod, "heads": dict(spec.heads)}
-    return {"kind": "kgn-viz", "file": Path(checkpoint).name if checkpoint else "kgn.pt"}
+                "input": spec.input_mod, "heads": dict(spec.heads), "runtime": pred.runtime}
+    return {"kind": "kgn-viz", "file": Path(checkpoint).name if checkpoint else "kgn.pt", "runtime": pred.runtime}
 
 
 def register(app: typer.Typer) -> None:
@@ -168,7 +169,7 @@ def register(app: typer.Typer) -> None:
         if json_out is not None:
             write_json(json_out, out)
             typer.echo(f"wrote {json_out}")
-        compare_to_bundle(frame, grasps)
+        compare_to_bundle(frame, grasps, pred.runtime)
         if bundle is not None:
             write_predict_bundle(bundle, frame, params, grasps, checkpoint_identity(pred, checkpoint, out["model"]),
                                  str(input))
