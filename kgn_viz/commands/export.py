@@ -24,7 +24,8 @@ def register(app: typer.Typer) -> None:
 
         from kgn_viz.commands.options import load_predictor
         from kgn_viz.network.int8 import write_graph
-        from kgn_viz.network.onnx import OPSET, OnnxNetwork, RuntimeUnavailable, export_onnx, max_difference
+        from kgn_viz.network.onnx import (OPSET, OnnxNetwork, RuntimeUnavailable, cached_export, export_onnx,
+                                          max_difference)
 
         pred = load_predictor(checkpoint, "torch")
         if not hasattr(pred, "config"):
@@ -43,7 +44,7 @@ def register(app: typer.Typer) -> None:
             try:
                 net = OnnxNetwork(data)
                 if int8:  # an int8 graph is not equal to float32: say how far its scores are
-                    ref = OnnxNetwork(export_onnx(pred.model))
+                    ref = OnnxNetwork(cached_export(pred.model)[0])  # write_graph's own float export
                     err = float(np.median(np.abs(net(x)["hm"] - ref(x)["hm"])))
                     msg += f"; int8 vs float32 scores: median abs difference {err:.2e}"
                 else:

@@ -28,7 +28,7 @@ import torch.nn as nn
 
 from kgn_viz.conventions import DEFAULT_K, DEFAULT_SIZE
 from kgn_viz.network.model import network_input, prepare_frame
-from kgn_viz.network.onnx import OnnxNetwork, cached_bytes, cached_export, export_onnx, weights_key
+from kgn_viz.network.onnx import OnnxNetwork, cached_bytes, cached_export, weights_key
 from kgn_viz.settings import REPO_ROOT
 
 INT8_ASSET = REPO_ROOT / "assets" / "kgn_int8.onnx"  # the shipped checkpoint's int8 graph
@@ -87,7 +87,7 @@ def quantize_graph(float_onnx: bytes, inputs: list[np.ndarray], key: str = "") -
 def write_graph(model: nn.Module, path: str | Path) -> tuple[bytes, dict]:
     """Quantize ``model`` afresh; write the graph to ``path`` and what it was made from to ``path``.json."""
     key = weights_key(model)
-    data = quantize_graph(export_onnx(model), calibration_inputs(model.config), key)
+    data = quantize_graph(cached_export(model)[0], calibration_inputs(model.config), key)
     meta = {"weights_key": key, "recipe": RECIPE,
             "calibration": f"{CALIBRATION_SCENES * CALIBRATION_VIEWS} frames of {CALIBRATION_SCENES} generated scenes, "
                            f"seed {CALIBRATION_SEED}",
@@ -128,9 +128,10 @@ class Int8Graphs:
         self.key, self.threads, self.data = key, threads, data
 
     @classmethod
-    def shipped(cls, model: nn.Module, threads: int | None = 1) -> tuple["Int8Graphs", OnnxNetwork] | None:
-        """The shipped int8 graph and its session when it was made from exactly these weights."""
-        key = weights_key(model)
+    def shipped(cls, model: nn.Module, threads: int | None = 1,
+                key: str | None = None) -> tuple["Int8Graphs", OnnxNetwork] | None:
+        """The shipped int8 graph and its session when it was made from exactly these weights (``key``: theirs)."""
+        key = key or weights_key(model)
         try:  # the sidecar first: no session is built for a checkpoint the asset is not for
             meta = json.loads(INT8_META.read_text())
             if meta.get("weights_key") != key or meta.get("recipe") != RECIPE:
@@ -144,10 +145,10 @@ class Int8Graphs:
     @classmethod
     def any(cls, model: nn.Module, threads: int | None = 1) -> tuple["Int8Graphs", OnnxNetwork]:
         """The shipped graph, else the cached one, else a new quantization (cached when the folder is writable)."""
-        found = cls.shipped(model, threads)
+        key = weights_key(model)  # hashes every weight: once
+        found = cls.shipped(model, threads, key)
         if found is not None:
             return found
-        key = weights_key(model)
         data, path = cached_bytes(f"{key}-{RECIPE}", lambda: quantize_graph(
             cached_export(model)[0], calibration_inputs(model.config), key))
         return cls(key, threads, data), OnnxNetwork(data, threads, source=str(path) if path else "memory")
