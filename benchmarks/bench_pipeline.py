@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_pipeline.py [--checkpoint assets/kgn.pt] [--model compact] [--repeats 30]
     .venv/bin/python benchmarks/bench_pipeline.py --preset hold   # a decode preset at its own threshold and top-k
+                                                                  # (hold: the default decode as the app runs it)
 
 Two runtimes in the same run, timed in alternation (so a load change on the shared machine
 hits both alike), one thread each as the Predictor: ``--baseline`` (PyTorch eager; ``onnx``: float32
@@ -11,7 +12,7 @@ normalise/pad (no network); decode = peak suppression, top-k, offsets, orientati
 PnP = solve_batch on the 100 keypoint sets; depth = the refinement's depth lookup;
 plane = the workspace filter's table-plane fit (RANSAC on the depth image); end-to-end = forward
 (only the decoded keypoint head, as predict and eval run it) + full decode (incl. PnP, the depth
-refinement and the workspace filter with its plane fit: the default decode).
+refinement and the workspace filter with its plane fit: the default decode's checks, ``DEFAULT_DECODE``).
 Forward and end-to-end also print CPU-time medians: on the shared machine wall time = CPU time +
 waiting for a core, so CPU time is the frame rate the pipeline reaches with a core to itself.
 Threshold 0 so exactly top-k = 100 detections reach PnP (orientation check off for the same reason).
@@ -56,7 +57,7 @@ def main() -> None:
     from kgn_viz.decode.pnp import solve_batch
     from kgn_viz.network.predictor import DEFAULT_CHECKPOINT, Predictor
     from kgn_viz.conventions import surface_depth, window_radius
-    from kgn_viz.types import DecodeParams, RGBDFrame
+    from kgn_viz.types import DEFAULT_DECODE, RGBDFrame
 
     ck = Path(a.checkpoint) if a.checkpoint else (DEFAULT_CHECKPOINT if DEFAULT_CHECKPOINT.is_file() else None)
     model = Predictor.load(ck).model if ck else build_model(a.model)
@@ -77,15 +78,15 @@ def main() -> None:
             frame = load_frame(demo / "color_img_0.png")
     except Exception:
         pass
-    base = DecodeParams()
+    base = DEFAULT_DECODE  # the default decode's checks (hold's since the twenty-eighth pass)
     refine = a.depth_refine or base.depth_refine
     refine = refine if (refine != "learned" or pred.config.dz_head) else "surface"
     ws = base.workspace if a.workspace is None else a.workspace
-    params = DecodeParams(threshold=0.0, topk=100, keypoint_type=a.keypoints, solver=a.solver, orientation_check=False,
-                          depth_refine=refine, workspace=ws)
+    params = base.with_(threshold=0.0, topk=100, keypoint_type=a.keypoints, solver=a.solver, orientation_check=False,
+                        depth_refine=refine, workspace=ws)
     if a.preset:  # the preset as the app and the CLI run it: its own (or the default) threshold, top-k, checks
-        params = DecodeParams(keypoint_type=a.keypoints, solver=a.solver, depth_refine=refine,
-                              workspace=ws).with_preset(a.preset)
+        params = base.with_(keypoint_type=a.keypoints, solver=a.solver, depth_refine=refine,
+                            workspace=ws).with_preset(a.preset)
     for kv in a.set:
         k, v = kv.split("=")
         kind = type(getattr(params, k))

@@ -323,14 +323,15 @@ class DecodeParams:
         return replace(self, **{f: getattr(chosen, f) for f in PRESET_FIELDS})
 
 
-# Named decodes (CLI --preset, the app's "Decode preset"). coverage is the default; hold is the setting for grasps
-# a robot will execute (docs/holds.md: chosen on validation splits by docs/eval/holds_level_rule.txt, its top-k by
-# holds_fourth_rule.txt, its surface back-off by holds_fifteenth_rule.txt; it holds more often in pybullet and passes
-# graspnet-baseline's collision judge on real frames, at about the default's coverage and half its frame rate);
-# hold-fine is hold with its surface test on every 2nd pixel (the nineteenth pass, docs/eval/holds_nineteenth_rule.txt:
-# more of its grasps hold and pass the judge, a little coverage less, its decode up to 1.5 x hold's); paper is the
-# paper's decode (3x3 peaks, threshold 0.3, no reprojection cap).
-DEFAULT_PRESET = "coverage"  # the name of DecodeParams() among the presets
+# Named decodes (CLI --preset, the app's "Decode preset"). hold is the default since the twenty-eighth pass: the
+# setting for grasps a robot will execute (docs/holds.md: chosen on validation splits by docs/eval/holds_level_rule.txt,
+# its top-k by holds_fourth_rule.txt, its surface back-off by holds_fifteenth_rule.txt; it holds in pybullet and passes
+# graspnet-baseline's collision judge on real frames, at about coverage's GCR and a third to a half of its frame rate);
+# coverage is DecodeParams() itself, the default before (the most grasps, the fastest); hold-fine is hold with its
+# surface test on every 2nd pixel (the nineteenth pass, docs/eval/holds_nineteenth_rule.txt: more of its grasps hold
+# and pass the judge, a little coverage less, its decode up to 1.5 x hold's); paper is the paper's decode (3x3 peaks,
+# threshold 0.3, no reprojection cap).
+DEFAULT_PRESET = "hold"  # the product's default decode (the twenty-eighth pass, docs/eval/holds_twentyeighth_rule.txt)
 _HOLD = dict(collision_margin=-0.003, width_margin=0.01, shadow_depth=0.02, noise_k=3.0,
              level_angle=20.0, repair_width=0.03, repair_turn=20.0,
              # the fifteenth pass (docs/eval/holds_fifteenth_rule.txt): a hand touching the observed surface
@@ -353,6 +354,9 @@ DECODE_PRESETS: dict[str, dict] = {
     "paper": dict(threshold=0.3, nms_kernel=3, max_reproj=0.0, rank="score"),  # the paper ranks by the network's score
 }
 PRESET_FIELDS = tuple(dict.fromkeys(f for kw in DECODE_PRESETS.values() for f in kw))
+# What every command and the app decode with unless told otherwise. DecodeParams()'s own field values are the
+# coverage decode (each pipeline step's plain setting, and what a preset leaves the fields it does not set at).
+DEFAULT_DECODE = DecodeParams().with_preset(DEFAULT_PRESET)
 
 
 def preset_name(params: "DecodeParams", base: "DecodeParams | None" = None) -> str | None:

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from kgn_viz.settings import free_port
-from kgn_viz.types import DecodeParams
+from kgn_viz.commands.options import DEFAULTS
+from kgn_viz.types import DEFAULT_PRESET, DecodeParams
 from _app_fixtures import synthetic_frame, synthetic_sources
 from kgn_viz.app.colors import legend_markdown
 from kgn_viz.style import grasp_colors, score_colors
@@ -35,7 +36,7 @@ def counting(forward):
 
 @pytest.fixture()
 def state():
-    st = AppState(forward=counting(labels_forward))
+    st = AppState(forward=counting(labels_forward), params=DecodeParams())  # coverage: every oracle grasp comes back
     st.set_frame(synthetic_frame(40, seed=1), "synthetic")
     return st
 
@@ -233,17 +234,22 @@ def test_app_starts_with_grasps_drawn(app):
 
 def test_topk_slider_fires_callback_and_redraws(app):
     n_fwd = app.state.stats.n_forward
-    app.panels.kgn.topk.value = 7
-    assert app.state.params.topk == 7
-    assert app.drawn_counts()["pred"] == 7
-    slim = app.layers.pred.slim  # the default style: 4 segments and one click dot per grasp
-    assert len(slim.knobs.batched_positions) == 7 and len(slim.lines.points) == 7 * 4
-    app.panels.display.style.value = "light"
-    assert {len(h.batched_positions) for h in app.layers.pred.handles.values()} == {7}  # every part
-    app.panels.display.style.value = "slim"
-    app.panels.kgn.topk.value = 100
-    assert app.drawn_counts()["pred"] == len(app.state.grasps) > 7
-    assert app.state.stats.n_forward == n_fwd  # decode changes never re-run the network
+    try:
+        app.panels.kgn.preset.value = "coverage"  # the decode that keeps all of its top-k here (hold drops some)
+        assert app.state.params == DecodeParams()
+        app.panels.kgn.topk.value = 7
+        assert app.state.params.topk == 7
+        assert app.drawn_counts()["pred"] == 7
+        slim = app.layers.pred.slim  # the default style: 4 segments and one click dot per grasp
+        assert len(slim.knobs.batched_positions) == 7 and len(slim.lines.points) == 7 * 4
+        app.panels.display.style.value = "light"
+        assert {len(h.batched_positions) for h in app.layers.pred.handles.values()} == {7}  # every part
+        app.panels.display.style.value = "slim"
+        app.panels.kgn.topk.value = 100
+        assert app.drawn_counts()["pred"] == len(app.state.grasps) > 7
+        assert app.state.stats.n_forward == n_fwd  # decode changes never re-run the network
+    finally:
+        app.panels.kgn.preset.value = DEFAULT_PRESET  # the module's app starts every test at the default
 
 
 def test_peak_suppression_and_reprojection_cap_controls(app):
@@ -273,7 +279,7 @@ def test_collision_check_controls(app):
     """Collision check toggle and margin re-decode the cached outputs; Metrics lists what it removed."""
     K, n_fwd = app.panels.kgn, app.state.stats.n_forward
     start = (app.state.params.collision, app.state.params.collision_margin)
-    assert start == (True, 0.004) and K.collision_margin.value == 4.0  # the CLI's defaults, in mm
+    assert start == (True, DEFAULTS.collision_margin) and K.collision_margin.value == DEFAULTS.collision_margin * 1e3  # mm
     try:
         assert "collision: removed, into the table" in app.panels.metrics_tab.metrics.content
         n_on = len(app.state.grasps)

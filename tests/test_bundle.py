@@ -37,7 +37,7 @@ def wait_until(cond, timeout=20.0):
 def test_predict_bundle_round_trip(tmp_path):
     src = save_frame(load_frame(DEV), tmp_path / "in.npz")
     out = tmp_path / "bug"
-    r = CliRunner().invoke(cli, ["predict", str(src), "--topk", "7", "--threshold", "0.2", "--rrd", "off",
+    r = CliRunner().invoke(cli, ["predict", str(src), "--preset", "coverage", "--topk", "7", "--threshold", "0.2", "--rrd", "off",
                                  "--runtime", "torch", "--json", str(tmp_path / "a.json"), "--bundle", str(out)], env=WIDE)
     assert r.exit_code == 0, r.output
     path = tmp_path / "bug.bundle.zip"

@@ -309,7 +309,7 @@ def test_predict_bad_option_names_that_option(tmp_path, opt, value, hint, text):
 def test_every_decoding_command_takes_the_same_decode_options_and_defaults():
     import typer.main
 
-    from kgn_viz.commands.options import DECODE_OPTIONS
+    from kgn_viz.commands.options import DECODE_OPTIONS, DEFAULTS
     from kgn_viz.types import DecodeParams
 
     cli = typer.main.get_command(app)
@@ -320,7 +320,7 @@ def test_every_decoding_command_takes_the_same_decode_options_and_defaults():
             if field in swept.get(name, ()):
                 assert field not in params
                 continue
-            assert params[field].default == getattr(DecodeParams(), field), (name, field)
+            assert params[field].default == getattr(DEFAULTS, field), (name, field)
     assert set(DECODE_OPTIONS) == {f for f in DecodeParams.__dataclass_fields__} - {"dz_min"}
 
 

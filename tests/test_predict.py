@@ -84,7 +84,7 @@ def test_predict_and_eval_commands(ckpt, tmp_path):
     path = save_npz(f, tmp_path / "view.npz")
     out = tmp_path / "g.json"
     r = CliRunner().invoke(app, ["predict", str(path), "--json", str(out), "--checkpoint", str(ckpt), "--topk", "20",
-                                 "--no-orientation-check", "--rrd", str(tmp_path / "predict.rrd")])
+                                 "--preset", "coverage", "--no-orientation-check", "--rrd", str(tmp_path / "predict.rrd")])
     assert r.exit_code == 0, r.output
     d = json.loads(out.read_text())
     assert d["params"]["topk"] == 20 and 0 < len(d["grasps"]) == d["counts"]["shown"] <= 20
@@ -154,22 +154,25 @@ def test_predict_report_on_real_demo_frame(tmp_path):
 
 
 def test_predict_preset_hold_and_typed_options_on_top(tmp_path):
-    """--preset hold decodes with the hold preset's fields, an option typed beside it wins, and a bad name is a
-    usage error naming the choices."""
+    """hold is the default decode; --preset coverage decodes with DecodeParams() (the previous default), an option
+    typed beside a preset wins, and a bad name is a usage error naming the choices."""
     from typer.testing import CliRunner
 
     from kgn_viz.commands.cli import app
     from kgn_viz.types import DecodeParams
 
     frame = str(DEMO / "color_img_0.png")
-    plain, hold, mine = (tmp_path / f"{n}.json" for n in ("plain", "hold", "mine"))
-    for args, out in (([], plain), (["--preset", "hold"], hold), (["--preset", "hold", "--min-success", "0.7"], mine)):
+    plain, cov, hold, mine = (tmp_path / f"{n}.json" for n in ("plain", "cov", "hold", "mine"))
+    for args, out in (([], plain), (["--preset", "coverage"], cov), (["--preset", "hold"], hold),
+                      (["--preset", "hold", "--min-success", "0.7"], mine)):
         r = CliRunner().invoke(app, ["predict", frame, "--rrd", "off", "--json", str(out), *args])
         assert r.exit_code == 0, r.output
-    p_plain, p_hold, p_mine = (json.loads(f.read_text()) for f in (plain, hold, mine))
+    p_plain, p_cov, p_hold, p_mine = (json.loads(f.read_text()) for f in (plain, cov, hold, mine))
     want = DecodeParams().with_preset("hold")
     assert all(p_hold["params"][f] == getattr(want, f) for f in ("min_success", "level_angle", "repair_turn", "shadow_depth"))
-    assert p_plain["params"]["min_success"] == 0.0 and p_mine["params"]["min_success"] == 0.7
+    assert p_plain["params"] == p_hold["params"] and p_plain["grasps"] == p_hold["grasps"]  # the default is hold
+    assert all(p_cov["params"][f] == getattr(DecodeParams(), f) for f in p_cov["params"] if hasattr(DecodeParams(), f))
+    assert p_cov["params"]["min_success"] == 0.0 and p_mine["params"]["min_success"] == 0.7
     assert p_mine["params"]["repair_turn"] == 20.0  # the rest of the preset stays
     assert len(p_mine["grasps"]) <= len(p_hold["grasps"])
     assert all(g["success"] >= want.min_success for g in p_hold["grasps"])

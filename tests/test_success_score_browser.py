@@ -1,5 +1,5 @@
 """In real Chromium: the app shows the learned success score in the selected grasp's details, colours by it and
-ranks by it, as the default decode does (the module-scoped app, browser and page of tests/test_app_browser.py)."""
+ranks by it (the module-scoped app, browser and page of tests/test_app_browser.py)."""
 
 from __future__ import annotations
 
@@ -7,11 +7,15 @@ import numpy as np
 
 from test_app_browser import app, browser, choose, dropdown_options, page, wait_until  # noqa: F401
 from kgn_viz.style import score_colors
+from kgn_viz.types import DEFAULT_DECODE, DecodeParams
 
 
 def test_success_score_in_details_colour_and_rank(page, app):
     panels, s = app.panels, app.state
-    # the default ranks by the success score: every grasp is scored, the likeliest to hold first
+    # coverage ranks by the success score (hold, the default, thresholds by it and keeps the network's order): every
+    # grasp is scored, the likeliest to hold first; in the network's order only a selected grasp is scored
+    choose(page, panels.kgn.preset, "coverage")
+    wait_until(lambda: s.params == DecodeParams(), what="the coverage decode")
     assert s.params.rank == "success" and panels.kgn.rank.value == "success"
     assert len(s.grasps) > 1 and s.grasps.success is not None and np.all(np.diff(s.grasps.success) <= 1e-12)
     app.pick(0)
@@ -37,3 +41,5 @@ def test_success_score_in_details_colour_and_rank(page, app):
     wait_until(lambda: s.params.rank == "success" and s.grasps.success is not None
                and bool(np.all(np.diff(s.grasps.success) <= 1e-12)), what="grasps ranked by success")
     choose(page, panels.display.color_by, "score")
+    choose(page, panels.kgn.preset, "hold")  # the module's app back at the default
+    wait_until(lambda: s.params == DEFAULT_DECODE, what="the default decode back")

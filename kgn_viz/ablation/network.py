@@ -15,7 +15,7 @@ from kgn_viz.io.npz import load_npz
 from kgn_viz.evaluate.metrics import TOLERANCES
 from kgn_viz.rates import rate
 from kgn_viz.trials.evaluate import SimJob, prediction_labels, sim_view, subset, world_from_camera
-from kgn_viz.types import DecodeParams, RawOutputs, RGBDFrame
+from kgn_viz.types import DEFAULT_DECODE, DecodeParams, RawOutputs, RGBDFrame
 from kgn_viz.ablation.grid import Pair, grid
 from kgn_viz.ablation.rows import AblationRow, _Accum, _mean, _skipped_row
 
@@ -29,7 +29,7 @@ class NetworkSweep:
 
     def __init__(self, base_params: DecodeParams | None = None, pairs: Sequence[Pair] | None = None,
                  sim: SimJob | None = None) -> None:
-        self.base = base_params or DecodeParams()
+        self.base = base_params or DEFAULT_DECODE
         self.pairs = list(grid() if pairs is None else pairs)
         ntol = len(TOLERANCES)
         self.acc = {(p.keypoint_type, p.solver): _Accum(ntol) for p in self.pairs if p.valid}

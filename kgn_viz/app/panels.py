@@ -30,8 +30,9 @@ from kgn_viz.synth.cameras import NUM_VIEWS
 from kgn_viz.rates import tolerance_label
 
 NO_FILE = "(choose a file)"
-PRESET_HINT = ("coverage: the default, the fastest; hold: grasps to execute (they hold in pybullet and clear real "
-               "surfaces, at about the default's coverage and half its speed: docs/holds.md); hold-fine: hold with "
+PRESET_HINT = ("hold: the default, grasps to execute (they hold in pybullet and clear real surfaces: docs/holds.md); "
+               "coverage: the most grasps and the fastest decode (about 3 x hold's frame rate), fewer of them hold; "
+               "hold-fine: hold with "
                "a finer surface test (more grasps hold, a slower decode); paper: the paper's decode; custom: shown "
                "when the sliders match no preset (choosing it changes nothing).")
 CUSTOM_PRESET = "custom"  # the dropdown's entry for a decode that matches no preset

@@ -29,7 +29,7 @@ import viser
 from kgn_viz.limits import DEFAULT_LIMITS, Limits, size_text
 from kgn_viz.rates import tolerance_label
 from kgn_viz.settings import DEFAULT_RUNTIME, recordings_dir
-from kgn_viz.types import DecodeParams, RGBDFrame
+from kgn_viz.types import DEFAULT_DECODE, DecodeParams, RGBDFrame
 from kgn_viz.style import SUCCESS_MODE
 from kgn_viz.app import upload_guard
 from kgn_viz.app.ablation_tab import AblationControl
@@ -68,7 +68,7 @@ class KgnApp:
         forward: Callable | None = None,
         sources: SceneSources | None = None,
         verbose: bool = True,
-        params: DecodeParams = DecodeParams(),
+        params: DecodeParams = DEFAULT_DECODE,
         limits: Limits | None = None,
         runtime: str = DEFAULT_RUNTIME,
     ) -> None:
@@ -318,7 +318,7 @@ class KgnApp:
 
 
 def run_app(host: str = "127.0.0.1", port: int = 8080, checkpoint=None, scene=None, rrd="auto",
-            params: DecodeParams = DecodeParams(), runtime: str = DEFAULT_RUNTIME) -> None:
+            params: DecodeParams = DEFAULT_DECODE, runtime: str = DEFAULT_RUNTIME) -> None:
     """Start the app and serve until interrupted (``kgn-viz serve``); SIGINT and SIGTERM both
     close the recording cleanly (its footer written, ``rerun rrd verify`` passes)."""
 

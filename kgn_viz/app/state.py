@@ -24,7 +24,7 @@ from kgn_viz.decode.pnp import check_solver
 from kgn_viz.decode.pnp import solver_support as _support
 from kgn_viz.network.original_decode import check_original_params
 from kgn_viz.keypoints import KEYPOINT_TYPES
-from kgn_viz.types import SOLVERS, DecodeParams, FrameError, Grasps, RawOutputs, RGBDFrame, require_dz
+from kgn_viz.types import DEFAULT_DECODE, SOLVERS, DecodeParams, FrameError, Grasps, RawOutputs, RGBDFrame, require_dz
 from kgn_viz.app.model_compare import Comparison
 from kgn_viz.app.sources import GeneratorSpec
 from kgn_viz.app.robot_view import RobotSettings
@@ -113,11 +113,11 @@ class AppState:
         self.prediction_source = NETWORK
         self.network_note = ""  # why the network is not available, when it is not
         self.model = None  # app.models.LoadedModel behind ``network`` (None: injected or none loaded)
-        self.app_params = params or DecodeParams()  # the CLI's decode: what a kgn-viz network starts with
+        self.app_params = params or DEFAULT_DECODE  # the CLI's decode: what a kgn-viz network starts with
         # A second model on the same frame (app.model_compare.Comparison), drawn as its own layer
         self.comparison = None
         self.generator = GeneratorSpec()  # the generator's scene (shown or not: the Source panel's choice)
-        self.params = params or DecodeParams()
+        self.params = params or DEFAULT_DECODE
         self.tolerance_index = tolerance_index
         self.frame: RGBDFrame | None = None
         self.source_label = ""

@@ -18,9 +18,9 @@ import typer
 from kgn_viz.settings import DEFAULT_RUNTIME, RUNTIMES
 from kgn_viz.types import check_mode
 from kgn_viz.trials import DEFAULT_PHYSICS, MAX_TRIALS_PER_VIEW, PHYSICS
-from kgn_viz.types import DECODE_PRESETS, DEFAULT_PRESET, TOPK_RANGE, DecodeParams
+from kgn_viz.types import DECODE_PRESETS, DEFAULT_DECODE, DEFAULT_PRESET, TOPK_RANGE, DecodeParams
 
-DEFAULTS = DecodeParams()  # the one set of decode defaults: every command and the app start from it
+DEFAULTS = DEFAULT_DECODE  # the one set of decode defaults: every command and the app start from it
 
 # DecodeParams field -> (option, help): one table for every command that decodes, so the
 # options, their defaults (DEFAULTS) and a bad value's message (naming what the user typed) agree.
@@ -100,8 +100,9 @@ def decode_option(field: str):
 def preset_option():
     """``--preset coverage|hold|hold-fine|paper`` (DECODE_PRESETS): a named decode; options typed beside it win."""
     return typer.Option(DEFAULT_PRESET, "--preset", callback=_check_preset,
-                        help="A named decode: coverage (the default), hold (grasps to execute: they hold in physics "
-                             "and clear real surfaces, at half the frame rate; docs/holds.md), hold-fine (hold with a "
+                        help="A named decode: hold (the default: grasps to execute, they hold in physics and clear real "
+                             "surfaces; docs/holds.md), coverage (the most grasps and the fastest decode, fewer of them "
+                             "hold), hold-fine (hold with a "
                              "finer surface test: more of its grasps hold, its decode up to 1.5 x slower) or paper "
                              "(the paper's decode). Options typed beside it override its values.")
 
@@ -152,7 +153,7 @@ def decode_options(exclude: tuple[str, ...] = ()):
 
 def params_for(predictor, params: DecodeParams, typed: frozenset[str]) -> DecodeParams:
     """The decode a command runs with ``predictor``: the model's own default decode (the shipped
-    network: ``DecodeParams()``; an original KGN checkpoint: the original's, ``ORIGINAL_DECODE``)
+    network: ``DEFAULTS``; an original KGN checkpoint: the original's, ``ORIGINAL_DECODE``)
     with the options the user typed (``typed``, from ``decode_options``) on top."""
     base = getattr(predictor, "decode_defaults", DEFAULTS)
     if base == DEFAULTS:

@@ -263,6 +263,8 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
         lap("stroke")
     if params.width_margin > 0:  # wider than regressed: the executed hand opens by this too
         det.widths = det.widths + params.width_margin
+        if gripper is not None:  # ... as far as its stroke lets it (the stroke check read the regressed widths)
+            det.widths = np.minimum(det.widths, gripper.stroke)
     if params.level_angle > 0 and plane is not None:
         poses, levelled = level_low_grasps(poses, det.widths + 2 * params.finger_clearance, plane, params.level_angle,
                                            boxes)

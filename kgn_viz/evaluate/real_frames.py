@@ -22,7 +22,7 @@ import numpy as np
 from kgn_viz.conventions import pixels_to_points, project_points
 from kgn_viz.rates import coverage_label, pct
 from kgn_viz.conventions import surface_depth, window_pixels
-from kgn_viz.types import DecodeParams, Grasps, RGBDFrame
+from kgn_viz.types import DEFAULT_DECODE, DecodeParams, Grasps, RGBDFrame
 from kgn_viz.decode.workspace import RULE_KEYS, fit_table_plane
 from kgn_viz.evaluate.real_robot import filter_real, pooled_removals, robot_run, row_cells, summary_line
 from kgn_viz.evaluate.stability import stability
@@ -92,7 +92,7 @@ def frame_report(frame: RGBDFrame, grasps: Grasps, plane: TablePlane | None = No
     return row
 
 
-def real_report(paths: Sequence[Path], predictor, params: DecodeParams = DecodeParams(), progress: bool = False,
+def real_report(paths: Sequence[Path], predictor, params: DecodeParams = DEFAULT_DECODE, progress: bool = False,
                 gripper=None, filters=None, cone_axis_given: bool = False, topics: tuple = (None, None)) -> dict:
     """Network + decode on every frame; per-frame rows and pooled figures (JSON-able). ``gripper`` (a
     GripperModel) and ``filters`` (ExecutionFilters, camera frame): kgn_viz.evaluate.real_robot; ``topics``: the

@@ -16,7 +16,7 @@ from kgn_viz.evaluate.results import EvalResult
 from kgn_viz.evaluate.views import ViewResult, evaluate_view, pool_views
 from kgn_viz.evaluate.metrics import TOLERANCES
 from kgn_viz.settings import DEFAULT_RUNTIME
-from kgn_viz.types import DecodeParams
+from kgn_viz.types import DEFAULT_DECODE, DecodeParams
 
 # Per worker process: (checkpoint path, runtime) -> Predictor (the network is loaded once, not per view).
 _PREDICTORS: dict = {}
@@ -25,7 +25,7 @@ _PREDICTORS: dict = {}
 @dataclass(frozen=True)
 class EvalJob:
     checkpoint: str
-    params: DecodeParams = DecodeParams()
+    params: DecodeParams = DEFAULT_DECODE
     tolerances: tuple = TOLERANCES
     runtime: str = DEFAULT_RUNTIME  # predictor.RUNTIMES: every worker runs the network the same way
     sim: object | None = None  # kgn_viz.trials.evaluate.SimJob: pybullet trials per view (eval --sim / --sim-gt)

@@ -23,7 +23,7 @@ from kgn_viz.io.npz import load_npz
 from kgn_viz.evaluate.metrics import TOLERANCES, Metrics, compute_metrics_multi
 from kgn_viz.rates import COUNT_KEYS, Pool, coverage_label, pct, tolerance_label
 from kgn_viz.evaluate.results import EvalResult, Rates, Timing
-from kgn_viz.types import DecodeParams
+from kgn_viz.types import DEFAULT_DECODE, DecodeParams
 
 # docs/conventions.md / the paper (DLA-34, GTX 1080): GSR / GCR / OSR % per tolerance.
 PAPER = {
@@ -88,7 +88,7 @@ def evaluate_view(path, predictor, params: DecodeParams, tolerances=TOLERANCES, 
                       (t1 - t0) * 1e3, (t2 - t1) * 1e3, sim_pred, sim_gt)
 
 
-def pool_views(results: Sequence[ViewResult], params: DecodeParams = DecodeParams(), tolerances=TOLERANCES) -> EvalResult:
+def pool_views(results: Sequence[ViewResult], params: DecodeParams = DEFAULT_DECODE, tolerances=TOLERANCES) -> EvalResult:
     """Pool per-view results (in view order) into the result of :func:`evaluate`."""
     nt = len(tolerances)
     overall = Pool(nt)
@@ -151,7 +151,7 @@ def pool_views(results: Sequence[ViewResult], params: DecodeParams = DecodeParam
 def evaluate(
     views: Sequence[Path],
     predictor,
-    params: DecodeParams = DecodeParams(),
+    params: DecodeParams = DEFAULT_DECODE,
     tolerances=TOLERANCES,
     progress: bool = True,
     recorder=None,
