@@ -55,7 +55,8 @@ def test_the_shipped_weights_are_offered_in_float32_beside_int8(tmp_path):
     """With the int8 default the list also has the shipped file in float32, and choosing it loads that runtime."""
     c = model_choices(None, tmp_path / "absent", float_twin=True)
     shipped = f"shipped ({DEFAULT_CHECKPOINT.name})"
-    assert list(c) == [shipped, FLOAT_LABEL] and c[FLOAT_LABEL] == c[shipped]
+    assert list(c) == [shipped, FLOAT_LABEL] and c[FLOAT_LABEL].path == c[shipped].path
+    assert c[shipped].runtime is None and c[FLOAT_LABEL].runtime == "onnx"  # the app's runtime, and float32
     control = ModelControl(None, None, None, None, None, c, "auto")
     assert control.get(shipped).predictor.runtime == "onnx-int8"
     twin = control.get(FLOAT_LABEL)

@@ -12,7 +12,8 @@ def test_hold_preset_sets_the_decode_and_coverage_restores_it(page, app):
     assert dropdown_options(page, panels.kgn.preset) == ["coverage", "hold", "hold-fine", "paper", "custom"]
     box = page.locator(f'[id="{panels.kgn.preset._impl.uuid}"]')
     hold = DecodeParams().with_preset("hold")
-    assert s.params == hold == DEFAULT_DECODE and box.input_value() == "hold"  # the app starts at the default
+    assert s.params == hold == DEFAULT_DECODE  # the app starts at the default, and the dropdown says so
+    wait_until(lambda: box.input_value() == "hold", what="the dropdown showing hold")
     choose(page, panels.kgn.preset, "coverage")
     wait_until(lambda: s.params == DecodeParams(), what="the coverage decode")
     wait_until(lambda: abs(panels.kgn.collision_margin.value - 4.0) < 1e-9, what="coverage's collision margin slider")

@@ -16,7 +16,8 @@ def test_success_score_in_details_colour_and_rank(page, app):
     # grasp is scored, the likeliest to hold first; in the network's order only a selected grasp is scored
     choose(page, panels.kgn.preset, "coverage")
     wait_until(lambda: s.params == DecodeParams(), what="the coverage decode")
-    assert s.params.rank == "success" and panels.kgn.rank.value == "success"
+    assert s.params.rank == "success"
+    wait_until(lambda: panels.kgn.rank.value == "success", what="the Ranking dropdown following the preset")
     assert len(s.grasps) > 1 and s.grasps.success is not None and np.all(np.diff(s.grasps.success) <= 1e-12)
     app.pick(0)
     best = float(s.grasps.success[0])

@@ -11,6 +11,7 @@ is a notification naming the problem; the shown model and frame stay.
 from __future__ import annotations
 
 import threading
+from dataclasses import dataclass
 from pathlib import Path
 
 from kgn_viz.settings import DEFAULT_CHECKPOINT, MODEL_SUFFIXES, models_dir
@@ -21,26 +22,34 @@ from kgn_viz.app.render import Renderer
 from kgn_viz.app.state import AppState
 
 
+@dataclass(frozen=True)
+class ModelChoice:
+    """One entry of the Model list: a checkpoint file and the runtime it runs in (None: the app's ``--runtime``)."""
+
+    path: Path
+    runtime: str | None = None
+
+
 # The shipped weights in float32 beside their int8 default: *Compare with* it shows what int8 changes on a frame.
 FLOAT_LABEL = f"shipped, float32 ({Path(DEFAULT_CHECKPOINT).name})"
 
 
 def model_choices(checkpoint: str | Path | None = None, folder: Path | None = None,
-                  float_twin: bool = False) -> dict[str, Path]:
-    """Model-choice label -> checkpoint: the given ``checkpoint`` (else the shipped one) first, then
+                  float_twin: bool = False) -> dict[str, ModelChoice]:
+    """Model-choice label -> checkpoint and runtime: the given ``checkpoint`` (else the shipped one) first, then
     the shipped one (and with ``float_twin`` its float32 run, ``FLOAT_LABEL``), then every ``*.pt`` /
-    ``*.pth`` in ``models/`` (``settings.models_dir``)."""
-    out: dict[str, Path] = {}
+    ``*.pth`` in ``models/`` (``settings.models_dir``); each file once in the app's runtime."""
+    out: dict[str, ModelChoice] = {}
 
     def add(path: Path, label: str) -> None:
-        if path.resolve() not in {p.resolve() for p in out.values()}:
-            out[label if label not in out else f"{label} ({path.parent.name})"] = path
+        if path.resolve() not in {c.path.resolve() for c in out.values() if c.runtime is None}:
+            out[label if label not in out else f"{label} ({path.parent.name})"] = ModelChoice(path)
 
     if checkpoint:
         add(Path(checkpoint), Path(checkpoint).name)
     add(Path(DEFAULT_CHECKPOINT), f"shipped ({Path(DEFAULT_CHECKPOINT).name})")
-    if float_twin:  # the same file, another runtime: not deduplicated by path
-        out[FLOAT_LABEL] = Path(DEFAULT_CHECKPOINT)
+    if float_twin:  # the same file in another runtime
+        out[FLOAT_LABEL] = ModelChoice(Path(DEFAULT_CHECKPOINT), "onnx")
     folder = models_dir() if folder is None else folder
     if folder.is_dir():
         for p in sorted(folder.iterdir()):
@@ -50,10 +59,10 @@ def model_choices(checkpoint: str | Path | None = None, folder: Path | None = No
 
 
 class ModelControl:
-    """Binds the Model panel; ``choices`` maps its labels to checkpoint files (``model_choices``)."""
+    """Binds the Model panel; ``choices`` maps its labels to checkpoints and runtimes (``model_choices``)."""
 
     def __init__(self, state: AppState, panel: ModelPanel, callbacks: Callbacks, renderer: Renderer,
-                 loader: FrameLoader, choices: dict[str, Path], runtime: str) -> None:
+                 loader: FrameLoader, choices: dict[str, ModelChoice], runtime: str) -> None:
         self.state, self.panel, self.callbacks, self.renderer, self.loader = state, panel, callbacks, renderer, loader
         self.choices, self.runtime = dict(choices), runtime
         self._loaded: dict[str, object] = {}  # label -> app.models.LoadedModel
@@ -73,11 +82,10 @@ class ModelControl:
 
         with self._load_lock:
             if label not in self._loaded:
-                path = self.choices.get(label)
-                if path is None:
+                choice = self.choices.get(label)
+                if choice is None:
                     raise ValueError(f"{label}: not in the model list")
-                runtime = "onnx" if label == FLOAT_LABEL else self.runtime
-                self._loaded[label] = load_model(path, label=label, runtime=runtime)
+                self._loaded[label] = load_model(choice.path, label=label, runtime=choice.runtime or self.runtime)
             return self._loaded[label]
 
     def bind(self) -> None:

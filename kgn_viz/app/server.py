@@ -180,8 +180,8 @@ class KgnApp:
             try:
                 from kgn_viz.app.models import load_model  # lazy: torch (~8 s) loads here, beside the first scene
 
-                label, path = next(iter(self.model_choices.items()))
-                model_box["model"] = load_model(path, label=label, runtime=self.runtime)
+                label, choice = next(iter(self.model_choices.items()))
+                model_box["model"] = load_model(choice.path, label=label, runtime=choice.runtime or self.runtime)
             except Exception as e:  # no checkpoint yet: fall back to the oracle, say so
                 model_box["error"] = f"{type(e).__name__}: {e}"
 
