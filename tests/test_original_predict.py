@@ -67,6 +67,13 @@ def test_predict_cli_runs_the_original_decode_and_says_so(v2_ckpt, tmp_path):
     d = json.loads(out.read_text())
     assert d["params"]["threshold"] == 0.6 and d["params"]["collision"] is True and d["params"]["topk"] == 100
     assert len(d["grasps"]) < n
+    # --preset hold (the shipped network's default, so typed only here) puts hold's fields over the original's decode
+    r = CliRunner().invoke(app, ["predict", str(find_demo_dir()), "--index", "0", "--checkpoint", str(v2_ckpt),
+                                 "--json", str(out), "--rrd", "off", "--preset", "hold"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(out.read_text())
+    assert d["params"]["min_success"] == 0.5 and d["params"]["shadow_depth"] == 0.02 and d["params"]["topk"] == 300
+    assert d["params"]["threshold"] == 0.3  # a field hold does not set stays the original's
 
 
 def test_options_an_original_network_cannot_serve_are_refused(v2_ckpt):
