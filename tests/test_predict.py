@@ -167,6 +167,8 @@ def test_predict_preset_hold_and_typed_options_on_top(tmp_path):
                       (["--preset", "hold", "--min-success", "0.7"], mine)):
         r = CliRunner().invoke(app, ["predict", frame, "--rrd", "off", "--json", str(out), *args])
         assert r.exit_code == 0, r.output
+        named = {(): "hold", ("--preset", "coverage"): "coverage", ("--preset", "hold"): "hold"}.get(tuple(args))
+        assert (f"grasps (decode preset {named})" in r.output) if named else "decode preset" not in r.output
     p_plain, p_cov, p_hold, p_mine = (json.loads(f.read_text()) for f in (plain, cov, hold, mine))
     want = DecodeParams().with_preset("hold")
     assert all(p_hold["params"][f] == getattr(want, f) for f in ("min_success", "level_angle", "repair_turn", "shadow_depth"))

@@ -14,7 +14,7 @@ from kgn_viz.commands.options import (check_network, check_output, check_rrd_out
 from kgn_viz.decode.collision import describe as describe_collisions
 from kgn_viz.decode.occlusion import describe as describe_shadow
 from kgn_viz.decode.pipeline import format_stage_times, stage_times
-from kgn_viz.types import DecodeParams
+from kgn_viz.types import DecodeParams, preset_name
 from kgn_viz.decode.workspace import describe, plane_json
 from kgn_viz.commands.bundles import (BUNDLE_HELP, bundle_params, checkpoint_identity, compare_to_bundle,
                                       write_predict_bundle)
@@ -146,8 +146,11 @@ def register(app: typer.Typer) -> None:
             raise typer.BadParameter(str(e), param_hint="--object-mask") from None
         decode_ms = (time.perf_counter() - t0) * 1e3
         c = grasps.counts
+        # an original checkpoint runs its own decode (said below), which no preset names
+        preset = None if getattr(pred, "decode_defaults", None) else preset_name(params)
         typer.echo(
-            f"{frame.name}: {len(grasps)} grasps ({c.get('above_threshold', 0)} above threshold, "
+            f"{frame.name}: {len(grasps)} grasps{f' (decode preset {preset})' if preset else ''} "
+            f"({c.get('above_threshold', 0)} above threshold, "
             f"{c.get('after_orientation', 0)} orientation-consistent, {c.get('valid_pnp', 0)} valid PnP); "
             f"forward {raw.forward_ms:.0f} ms, decode {decode_ms:.0f} ms ({frame.size[0]}x{frame.size[1]})"
         )
