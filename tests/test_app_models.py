@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from kgn_viz.app.model_control import FLOAT_LABEL, ModelControl, model_choices
+from kgn_viz.app.panels import CUSTOM_PRESET, shown_preset
 from kgn_viz.app.models import load_model
 from kgn_viz.app.state import AppState
 from kgn_viz.app import text
@@ -85,6 +86,11 @@ def test_switching_to_an_original_checkpoint_starts_from_its_decode(shipped, ori
     assert s.stats.n_forward == 2 and not np.allclose(s.grasps.poses, before)
     s.set_params(threshold=0.6)
     assert np.all(s.grasps.scores > 0.6)
+    # the original's own decode is no preset; "coverage" over it means coverage's settings, not the original's
+    assert shown_preset(ORIGINAL_DECODE, s.preset_base()) == CUSTOM_PRESET
+    cov = s.params.with_preset("coverage", s.preset_base())
+    assert (cov.threshold, cov.topk, cov.max_reproj) == (DecodeParams().threshold, DecodeParams().topk, 3.0)
+    assert shown_preset(cov, s.preset_base()) == "coverage" and cov.collision is False  # the rest stays the original's
     # back to the shipped model: the app's own decode again
     s.set_model(shipped)
     s.set_frame(frame, "demo")
