@@ -346,17 +346,16 @@ _HOLD = dict(collision_margin=-0.003, width_margin=0.01, shadow_depth=0.02, nois
              pregrasp_check=0.05, surface_points=12000,  # the sixth pass (docs/eval/holds_sixth_rule.txt)
              center_narrow=0.04,  # the seventh (docs/eval/holds_seventh_rule.txt)
              square_narrow=10.0)  # the eleventh (docs/eval/holds_eleventh_rule.txt)
-DECODE_PRESETS: dict[str, dict] = {
-    "coverage": {},  # DecodeParams()'s own values of every field a preset sets: filled in below
+_NAMED = {
     "hold": _HOLD,
     # hold-fine keeps the base score at 0.3: the far-tip one did not pass its fresh gate (the twenty-second pass)
     "hold-fine": dict(_HOLD, surface_points=48000, success_model="base", min_success=0.3),
     "paper": dict(threshold=0.3, nms_kernel=3, max_reproj=0.0, rank="score"),  # the paper ranks by the network's score
 }
-PRESET_FIELDS = tuple(dict.fromkeys(f for kw in DECODE_PRESETS.values() for f in kw))
-# Spelled out, so that over a model with its own decode (an original KGN checkpoint) coverage still means coverage's
-# settings, not "whatever that model's decode has"
-DECODE_PRESETS["coverage"] = {f: getattr(DecodeParams(), f) for f in PRESET_FIELDS}
+PRESET_FIELDS = tuple(dict.fromkeys(f for kw in _NAMED.values() for f in kw))
+# coverage spells out DecodeParams()'s own values of those fields, so that over a model with its own decode (an
+# original KGN checkpoint) it still means coverage's settings, not "whatever that model's decode has"
+DECODE_PRESETS: dict[str, dict] = {"coverage": {f: getattr(DecodeParams(), f) for f in PRESET_FIELDS}, **_NAMED}
 # What every command and the app decode with unless told otherwise. DecodeParams()'s own field values are the
 # coverage decode (each pipeline step's plain setting, and what a preset leaves the fields it does not set at).
 DEFAULT_DECODE = DecodeParams().with_preset(DEFAULT_PRESET)

@@ -133,9 +133,8 @@ def decode_options(exclude: tuple[str, ...] = ()):
             ctx, preset = kw.pop("decode_ctx"), kw.pop("decode_preset")
             # by name: typer ships its own copy of click, whose ParameterSource is another enum
             typed = {f for f in fields if getattr(ctx.get_parameter_source(f), "name", "DEFAULT") != "DEFAULT"}
-            # typed: --preset hold, the default's name, still puts hold's fields over a model's own decode
-            preset_typed = getattr(ctx.get_parameter_source("decode_preset"), "name", "DEFAULT") != "DEFAULT"
-            if preset_typed or preset != DEFAULT_PRESET:  # the preset's fields, then the options typed beside it
+            # typed, even as the default's name (--preset hold): its fields go over a model's own decode too
+            if getattr(ctx.get_parameter_source("decode_preset"), "name", "DEFAULT") != "DEFAULT":
                 base = DEFAULTS.with_preset(preset)
                 values = {f: v if f in typed else getattr(base, f) for f, v in values.items()}
                 typed |= set(DECODE_PRESETS[preset]) & set(values)  # over a model's own decode: only these
