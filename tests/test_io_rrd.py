@@ -132,6 +132,21 @@ def test_truncated_file_is_a_clear_error(tmp_path, frac):
         load_frame(t)
 
 
+def test_a_file_cut_between_two_messages_says_it_may_be_truncated(tmp_path):
+    """A cut that lands on a message boundary reads without error but holds no image: the message says the footer is
+    missing (as while rerun still writes the file), which a complete file of the same content does not."""
+    rec = rr.RecordingStream("other-tool", recording_id="cut")
+    rec.save(tmp_path / "open.rrd")
+    rec.log("cam", rr.Pinhole(image_from_camera=K, resolution=[W, H]))
+    rec.flush()  # on disk, no footer yet
+    with pytest.raises(FrameError, match="no RGB Image.*no footer: it may be truncated"):
+        load_rrd(tmp_path / "open.rrd")
+    rec.disconnect()  # the footer written
+    with pytest.raises(FrameError, match="no RGB Image") as e:
+        load_rrd(tmp_path / "open.rrd")
+    assert "footer" not in str(e.value)
+
+
 def test_not_an_rrd_and_no_file(tmp_path):
     p = tmp_path / "junk.rrd"
     p.write_bytes(b"hello, this is not a rerun file" * 10)

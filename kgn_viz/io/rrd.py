@@ -57,11 +57,12 @@ def _cell(col, i):
     return v.values
 
 
-def _read_store(path: Path) -> tuple[dict[str, list[tuple[dict, bytes, dict]]], set[str]]:
-    """entity -> list of (times per timeline, row id, {component: arrow cell}); all timelines."""
+def _read_store(path: Path) -> tuple[dict[str, list[tuple[dict, bytes, dict]]], set[str], bool]:
+    """entity -> list of (times per timeline, row id, {component: arrow cell}); all timelines; whether the file
+    lacks its footer (the reader warns: a file still being written, or one cut off between two messages)."""
     try:
-        with warnings.catch_warnings():  # a file still being written has no footer yet: fine here
-            warnings.simplefilter("ignore")
+        with warnings.catch_warnings(record=True) as caught:  # a file without a footer is read all the same
+            warnings.simplefilter("always")
             reader = RrdReader(path)
             if not reader.recordings():
                 raise FrameError(f"{path.name}: the .rrd file holds no recording "
@@ -92,7 +93,7 @@ def _read_store(path: Path) -> tuple[dict[str, list[tuple[dict, bytes, dict]]], 
             vals = {n: v for n, v in vals.items() if v is not None}
             if vals:
                 ent.append((times, rid[i].as_py() if rid is not None else b"", vals))
-    return rows, timelines
+    return rows, timelines, any("footer" in str(w.message) for w in caught)
 
 
 def _pick_timeline(timelines: set[str]) -> str | None:
@@ -198,7 +199,7 @@ def load_rrd(path: str | Path, frame_index: int | None = None, limits: Limits | 
     lim = DEFAULT_LIMITS if limits is None else limits
     if not path.is_file():
         raise FrameError(f"{name}: no such file")
-    raw, timelines = _read_store(path)
+    raw, timelines, footerless = _read_store(path)
     timeline = _pick_timeline(timelines)
     rows = {ent: _as_rows(r, timeline) for ent, r in raw.items()}
 
@@ -207,6 +208,7 @@ def load_rrd(path: str | Path, frame_index: int | None = None, limits: Limits | 
             f"{name}: the recording has no {what}; an RGB-D .rrd needs an RGB Image, a DepthImage "
             f"and a Pinhole (entities with image or camera data: "
             f"{', '.join(sorted(e for e in rows if e and not e.startswith('__'))) or 'none'})"
+            + ("; the file has no footer: it may be truncated, or still being written" if footerless else "")
         )
 
     images = {e: r for e, r in rows.items() if e != bp.HEATMAP}  # never our heatmap overlay
