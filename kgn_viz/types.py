@@ -18,6 +18,7 @@ from kgn_viz.keypoints import KEYPOINT_TYPES
 TOPK_RANGE = (1, 1000)  # detections kept before PnP (the paper uses 100)
 NMS_KERNEL_MAX = 99  # peak suppression window, output pixels
 SUCCESS_MODELS = ("base", "far-tip")  # the shipped success scores (decode.score.SCORE_FILES)
+SQUARE_GRIDS = ("fine", "surface")  # the observed points squaring reads (DecodeParams.square_grid)
 RANKS = ("score", "reproj", "success")  # success: decode.score's learned trial-success probability, descending
 SOLVERS = ("ITERATIVE", "EPNP", "P3P", "AP3P", "IPPE", "IPPE_SQUARE", "SQPNP")  # OpenCV PnP solvers (decode.pnp says which takes which keypoint set)
 REFINE_MODES = ("off", "surface", "learned")  # depth refinement (decode.refine)
@@ -270,6 +271,9 @@ class DecodeParams:
     # ... after first turning it about its approach, by at most this many degrees (0 = off), to close square across
     # the object between and beside its pads (a stick's labels close at 90 deg to it; docs/eval/holds_eleventh_rule.txt).
     square_narrow: float = 0.0
+    # ... reading the object's direction on centring's fine grid ("fine") or on the surface test's grid ("surface",
+    # surface_points; several times fewer points, so faster; the centring's extent stays on the fine grid).
+    square_grid: str = "fine"
     # The hand backed off this far (m) along its approach, where the trial and a robot start it (5 cm), must also
     # clear the table plane and the observed surface (0 = off): with the grasp pose it bounds the whole approach.
     pregrasp_check: float = 0.0
@@ -296,7 +300,8 @@ class DecodeParams:
             raise ParamError("nms_kernel", f"nms_kernel must be an odd number >= 1, got {self.nms_kernel}")
         for name, value, allowed in (("keypoint_type", self.keypoint_type, KEYPOINT_TYPES),
                                      ("solver", self.solver, SOLVERS), ("rank", self.rank, RANKS),
-                                     ("success_model", self.success_model, SUCCESS_MODELS)):
+                                     ("success_model", self.success_model, SUCCESS_MODELS),
+                                     ("square_grid", self.square_grid, SQUARE_GRIDS)):
             if not isinstance(value, str) or value not in allowed:
                 raise ParamError(name, f"{name.replace('_', ' ')} must be one of {', '.join(allowed)}, got {value!r}")
         for name in ("orientation_check", "workspace", "collision", "surface_backoff", "success_score"):

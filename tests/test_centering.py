@@ -71,3 +71,38 @@ def test_grasps_with_no_point_between_their_pads_stay_when_points_lie_elsewhere(
                lambda p: center_narrow(p, np.array([0.026, 0.02]), pts, 0.03, 20.0)):
         poses, moved = fn(np.stack([far, far]))
         assert not moved.any() and np.allclose(poses, far)
+
+
+def test_squaring_reads_the_points_it_is_given_and_centring_keeps_the_fine_grid():
+    """center_narrow's ``square_points`` (DecodeParams.square_grid = "surface"): the turn follows the stick in those
+    points, and the centring still reads the fine grid. Here the fine grid holds a stick along y 4 mm off the grasp's
+    axis and the squaring points a stick skewed 8 deg: the grasp turns by 8 deg and moves onto the fine grid's stick."""
+    from kgn_viz.decode.centering import center_narrow
+
+    a = np.deg2rad(8.0)
+    Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    grasp = make_pose(R_DOWN, [0.0, 0.0, 0.01])
+    fine = _stick_points(0.004)
+    skew = (_stick_points(0.0) @ Rz.T).astype(np.float32)  # a stick along Rz's y
+    own, _ = center_narrow(grasp[None], np.array([0.026]), fine, 0.03, 20.0)
+    assert np.allclose(own[0, :3, :3], grasp[:3, :3])  # square across the fine grid's stick already: no turn
+    read, moved = center_narrow(grasp[None], np.array([0.026]), fine, 0.03, 20.0, square_points=skew)
+    assert moved[0] and abs(read[0, :3, 2] @ (Rz @ [0, 1, 0])) < 0.02  # now square across the skewed stick
+    assert abs(read[0, :3, 3] @ [1, 0, 0] - 0.004) < 2e-3  # and centred on the fine grid's stick
+
+
+def test_square_grid_is_checked_and_the_surface_grid_changes_only_what_squaring_reads():
+    import pytest
+
+    from kgn_viz.types import DEFAULT_DECODE, ParamError
+
+    with pytest.raises(ParamError, match="square grid must be one of fine, surface"):
+        DecodeParams(square_grid="coarse")
+    _, frames = generate_scene(seed=4, index=0, mode="single", density=(5, 11), n_views=1)
+    f = frames[0]
+    raw = encoded_labels(f)
+    no_square = DEFAULT_DECODE.with_(square_narrow=0.0)
+    # without squaring the grid it would read makes no difference
+    assert np.array_equal(decode(raw, f, no_square).poses, decode(raw, f, no_square.with_(square_grid="surface")).poses)
+    g = decode(raw, f, DEFAULT_DECODE.with_(square_grid="surface"))
+    assert len(g) > 0 and "centred" in g.counts

@@ -66,6 +66,8 @@ DECODE_OPTIONS = {
                       "along its closing axis to the middle of the observed points between its fingers (0 = off)."),
     "square_narrow": ("--square-narrow", "With --center-narrow, a narrow grasp is first turned about its approach, up to "
                       "this many degrees, to close square across the elongated object between its pads (0 = off)."),
+    "square_grid": ("--square-grid", "With --square-narrow, the observed points the turn reads the object's direction "
+                    "on: fine (centring's grid, ~2.5 px apart) | surface (the surface test's, --surface-points)."),
     "pregrasp_check": ("--pregrasp-check", "Collision check: the hand backed off this far along its approach (m; the "
                        "pregrasp, 5 cm in the trial) must clear the table plane and the observed surface too (0 = off)."),
     "surface_points": ("--surface-points", "Collision check: observed points on the depth image's pixel grid that the "

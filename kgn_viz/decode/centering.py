@@ -27,27 +27,39 @@ SQUARE_MIN_POINTS = 10
 ELONGATION = 3.0  # the principal spread (std) at least this many times the other: an elongated object
 
 
-def center_narrow(poses: np.ndarray, widths: np.ndarray, grid: np.ndarray,
-                  max_width: float, square: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """(poses (G, 4, 4), (G,) bool: moved): camera-frame grasps; ``grid``: the frame's ``fine_grid``."""
+def center_narrow(poses: np.ndarray, widths: np.ndarray, grid: np.ndarray, max_width: float, square: float = 0.0,
+                  square_points: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(poses (G, 4, 4), (G,) bool: moved): camera-frame grasps; ``grid``: the frame's ``fine_grid``;
+    ``square_points``: the observed points squaring reads (None: ``grid``; DecodeParams.square_grid)."""
     poses, widths, moved, idx = _narrow(poses, widths, max_width)
     if len(idx) == 0:
         return poses, moved
-    # No point between the pads of a grasp at most max_width wide lies farther than this from its origin.
-    depth, across = (SQUARE_REACH, max_width / 2 + SQUARE_BAND) if square > 0 else (FINGER_HALF_DEPTH, max_width / 2)
-    reach = float(np.linalg.norm([max(-FINGER_BASE_X, FINGER_TIP_X), depth, across])) + 1e-3
+    # No point between (squaring: and beside) the pads of a grasp at most max_width wide lies farther than this from
+    # its origin.
+    reach_c = _reach(FINGER_HALF_DEPTH, max_width / 2)
+    reach_s = _reach(SQUARE_REACH, max_width / 2 + SQUARE_BAND)
+    own = square_points is None  # squaring on centring's own grid: one crop serves both
     # Nearby grasps together, each group against the points within reach of its own box: the same points
     # between the pads, far fewer pairs where the grasps spread over the frame.
     t = poses[idx, :3, 3]
-    grid = points_near(grid, t, reach)  # once, for every group
+    grid = points_near(grid, t, reach_s if square > 0 and own else reach_c)  # once, for every group
+    if square > 0 and not own:
+        square_points = points_near(square_points, t, reach_s)
     for group in (idx[g] for g in nearby_groups(t, CHUNK)):
-        near = points_near(grid, poses[group, :3, 3], reach)
+        near = points_near(grid, poses[group, :3, 3], reach_s if square > 0 and own else reach_c)
         if square > 0:
-            poses[group], turned = square_on_points(poses[group], widths[group], near, max_width, square)
+            read = near if own else points_near(square_points, poses[group, :3, 3], reach_s)
+            poses[group], turned = square_on_points(poses[group], widths[group], read, max_width, square)
         poses[group], moved[group] = center_on_points(poses[group], widths[group], near, max_width)
         if square > 0:
             moved[group] |= turned
     return poses, moved
+
+
+def _reach(depth: float, across: float) -> float:
+    """The farthest a point read at most ``depth`` along the fingers' depth axis and ``across`` the closing axis
+    from the grasp origin, within the fingers' span along the approach, lies from it (+ 1 mm)."""
+    return float(np.linalg.norm([max(-FINGER_BASE_X, FINGER_TIP_X), depth, across])) + 1e-3
 
 
 def fine_grid(depth: np.ndarray, K: np.ndarray, max_range: float, plane: TablePlane | None) -> np.ndarray:

@@ -271,12 +271,14 @@ def decode(raw: RawOutputs, frame: RGBDFrame, params: DecodeParams, geometry: Fr
         counts["levelled"] = int(levelled.sum())
     if params.center_narrow > 0:  # before the check, so that it sees the moved hand
         fine = geometry.fine if geometry.fine is not None else fine_grid(frame.depth, frame.K, params.max_range, plane)
-        poses, centred = center_narrow(poses, det.widths, fine, params.center_narrow, params.square_narrow)
+        square_points = None
+        if params.square_grid == "surface" and params.square_narrow > 0:  # squaring on the surface test's grid
+            square_points = _surface_grid(frame, params, geometry, plane)
+        poses, centred = center_narrow(poses, det.widths, fine, params.center_narrow, params.square_narrow,
+                                       square_points)
         counts["centred"] = int(centred.sum())
     if params.collision:
-        points = _observed_points(frame, params, geometry, plane)
-        if params.surface_points != SAMPLE_POINTS:  # a finer (or coarser) grid for the surface tests
-            points = geometry.surface if geometry.surface is not None else _surface_points(frame, params, plane, points)
+        points = _surface_grid(frame, params, geometry, plane)
         if uses_clearance(params):
             noise = geometry.noise if geometry.noise is not None else (
                 plane_noise(frame.depth, frame.K, plane, params.max_range) if params.noise_k > 0 else 0.0)
@@ -356,6 +358,15 @@ def score_grasps(grasps: Grasps, frame: RGBDFrame, params: DecodeParams, geometr
 def _hand_boxes(gripper: GripperModel | None):
     """widths -> (centers, halves) of the hand's boxes: a gripper model's, else the Panda's."""
     return collision_box_arrays if gripper is None else gripper.collision_box_arrays
+
+
+def _surface_grid(frame: RGBDFrame, params: DecodeParams, geometry: FrameGeometry, plane) -> np.ndarray:
+    """The surface test's observed points (at ``surface_points``): the frame geometry's, else made now."""
+    if params.surface_points == SAMPLE_POINTS:
+        return _observed_points(frame, params, geometry, plane)
+    if geometry.surface is not None:
+        return geometry.surface
+    return observed_points(frame.depth, frame.K, params.max_range, plane, params.surface_points)
 
 
 def _observed_points(frame: RGBDFrame, params: DecodeParams, geometry: FrameGeometry, plane) -> np.ndarray:
