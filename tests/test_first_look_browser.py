@@ -28,6 +28,13 @@ SENSOR_DISTANCE_JS = """() => {
   const s = m.camera.position.clone().set(0, 0, 0).applyMatrix4(o.matrixWorld);
   return m.camera.position.distanceTo(s);
 }"""
+# The /scene node's origin (the shown frame's sensor) in the three.js world: whether a tab has the new frame's pose yet.
+SENSOR_AT_JS = """() => {
+  const o = window.__viserMutable.nodeRefFromName['/scene'];
+  if (!o) return null;
+  o.updateWorldMatrix(true, false);
+  const e = o.matrixWorld.elements; return [e[12], e[13], e[14]];
+}"""
 LINES_JS = """() => { const st = window.__viserSceneTree ? window.__viserSceneTree.getState() : {};
   const v = st['/scene/pred/lines']; return v ? v.message.type : ''; }"""
 
@@ -67,7 +74,7 @@ def _expected_default(app) -> float:
     return float(np.linalg.norm(v.eye - app.layers.world_from_cam[:3, 3]))
 
 
-def _at_default(page, app, timeout=40.0) -> None:
+def _at_default(page, app, which: str, sensor_before, timeout=40.0) -> None:
     seen = []
 
     def there() -> bool:
@@ -77,8 +84,12 @@ def _at_default(page, app, timeout=40.0) -> None:
     try:
         wait_until(there, timeout=timeout)
     except AssertionError as e:
-        raise AssertionError(f"tab not at the default view: distance to the sensor {seen[-1][0]:.3f} m, "
-                             f"the app's default {seen[-1][1]:.3f} m ({len(seen)} polls)") from e
+        # whether the tab's /scene node moved with the new frame: if it did, the tab got the frame but not the re-aim;
+        # if not, it got neither
+        at = page.evaluate(SENSOR_AT_JS)
+        raise AssertionError(f"the {which} tab is not at the default view: distance to the sensor {seen[-1][0]:.3f} m, "
+                             f"the app's default {seen[-1][1]:.3f} m ({len(seen)} polls); its sensor node (three.js "
+                             f"world) was at {sensor_before} before the new frame, at {at} now") from e
 
 
 def test_tabs_open_at_the_default_view_and_buttons_move_one_tab(browser, app):
@@ -100,13 +111,14 @@ def test_tabs_open_at_the_default_view_and_buttons_move_one_tab(browser, app):
         second.get_by_role("button", name="View from sensor").click()
         _sensor_distance(second, 0.0)
         old = app.layers.view_points
+        before = {which: page.evaluate(SENSOR_AT_JS) for page, which in ((first, "first"), (second, "second"))}
         app.panels.source.gen_view.value = 2
         # the new frame's views are known once set_frame has stored its cloud (a busy machine loads slowly)
         wait_until(lambda: app.layers.view_points is not old, what="the new frame's cloud")
         # each tab ends at the app's default view of the new frame, read as the tabs are polled (a busy machine
         # delivers the re-aim late); a failure says where the tab was
-        for page in (first, second):
-            _at_default(page, app)
+        for page, which in ((first, "first"), (second, "second")):
+            _at_default(page, app, which, before[which])
     finally:
         first.close()
         second.close()
