@@ -36,17 +36,17 @@ def center_narrow(poses: np.ndarray, widths: np.ndarray, grid: np.ndarray, max_w
         return poses, moved
     # No point between (squaring: and beside) the pads of a grasp at most max_width wide lies farther than this from
     # its origin.
-    reach_c = _reach(FINGER_HALF_DEPTH, max_width / 2)
     reach_s = _reach(SQUARE_REACH, max_width / 2 + SQUARE_BAND)
     own = square_points is None  # squaring on centring's own grid: one crop serves both
+    reach = reach_s if square > 0 and own else _reach(FINGER_HALF_DEPTH, max_width / 2)  # the fine grid's crop
     # Nearby grasps together, each group against the points within reach of its own box: the same points
     # between the pads, far fewer pairs where the grasps spread over the frame.
     t = poses[idx, :3, 3]
-    grid = points_near(grid, t, reach_s if square > 0 and own else reach_c)  # once, for every group
+    grid = points_near(grid, t, reach)  # once, for every group
     if square > 0 and not own:
         square_points = points_near(square_points, t, reach_s)
     for group in (idx[g] for g in nearby_groups(t, CHUNK)):
-        near = points_near(grid, poses[group, :3, 3], reach_s if square > 0 and own else reach_c)
+        near = points_near(grid, poses[group, :3, 3], reach)
         if square > 0:
             read = near if own else points_near(square_points, poses[group, :3, 3], reach_s)
             poses[group], turned = square_on_points(poses[group], widths[group], read, max_width, square)
